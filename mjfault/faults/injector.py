@@ -1,0 +1,244 @@
+"""Building faults from TOML tables, and the injector the runner drives.
+
+Every fault table has the common keys
+
+name      str, required: the true fault signal's name (``fa``, ``fs``, ...), unique
+port      "actuator" | "sensor" | "parameter"
+kind      one of the port's kinds (``ACTUATOR_KINDS``, ``SENSOR_KINDS``, ``PARAMETER_KINDS``)
+channels  actuator/sensor: list of channel names of that port (required)
+weights   actuator/sensor kinds with a scalar signal: one float per channel,
+          default 1.0 each (the paper's distribution column, e.g. D of seed 004 eq. (1))
+start     [s], default 0; end [s], default +inf; active for start <= t < end
+plants    list of "mujoco" / "nominal", default both: the plants the fault exists on
+profile   table, for the profiled kinds (see :mod:`mjfault.faults.profiles`)
+
+plus the kind's own keys (see the port modules). Anything else is a
+ConfigError naming the fault, the key, the value and what is allowed.
+
+Random streams
+--------------
+``FaultInjector.reset(rng)`` spawns one child generator per *declared* fault
+(``rng.spawn(len(specs))``, declaration order, including the faults filtered
+out for this plant kind), so that a noise fault draws the same numbers on the
+MuJoCo and on the nominal plant. Child i depends only on the parent's seed and
+on i: appending a fault leaves the streams of the faults declared before it
+unchanged, but inserting one shifts the streams of every fault after it.
+``spawn`` advances the parent's spawn counter: pass a generator reserved for
+the injector (e.g. a child of the run's generator), the same one at every
+reset of a reproducible run.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+from mjfault.errors import ConfigError
+
+from .actuator import ACTUATOR_KINDS, ChannelFault, Fault, FaultCommon
+from .parameter import PARAMETER_KINDS, ParameterAccess, ParameterFault
+from .profiles import as_float, check_keys, get_float, get_str
+from .sensor import SENSOR_KINDS
+
+__all__ = ["make_fault", "FaultInjector", "PORTS", "PLANT_KINDS"]
+
+PORTS: dict[str, dict[str, type[Fault]]] = {
+    "actuator": ACTUATOR_KINDS,
+    "sensor": SENSOR_KINDS,
+    "parameter": PARAMETER_KINDS,
+}
+PLANT_KINDS = ("mujoco", "nominal")
+_COMMON_KEYS = frozenset({"name", "port", "kind", "start", "end", "plants"})
+
+
+def _channels(spec: dict, where: str, port: str, available: Sequence[str]) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    raw = spec["channels"]
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError(f"{where}: key 'channels' = {raw!r} must be a non-empty list of {port} "
+                          f"channel names; available: {', '.join(available)}")
+    names: list[str] = []
+    for k, ch in enumerate(raw):
+        if not isinstance(ch, str):
+            raise ConfigError(f"{where}: key 'channels[{k}]' = {ch!r} must be a channel name (string)")
+        if ch not in available:
+            raise ConfigError(f"{where}: key 'channels': unknown {port} channel {ch!r}; "
+                              f"available: {', '.join(available)}")
+        if ch in names:
+            raise ConfigError(f"{where}: key 'channels' = {raw!r} names {ch!r} twice")
+        names.append(ch)
+    return tuple(names), tuple(list(available).index(ch) for ch in names)
+
+
+def _plants(spec: dict, where: str) -> tuple[str, ...]:
+    if "plants" not in spec:
+        return PLANT_KINDS
+    raw = spec["plants"]
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError(f"{where}: key 'plants' = {raw!r} must be a non-empty list; "
+                          f"allowed entries: {', '.join(PLANT_KINDS)}")
+    for k, p in enumerate(raw):
+        if p not in PLANT_KINDS:
+            raise ConfigError(f"{where}: key 'plants[{k}]' = {p!r} is not allowed; allowed: {', '.join(PLANT_KINDS)}")
+    if len(set(raw)) != len(raw):
+        raise ConfigError(f"{where}: key 'plants' = {raw!r} lists a plant twice")
+    return tuple(raw)
+
+
+def make_fault(spec: Any, where: str, channel_names_by_port: dict[str, Sequence[str]],
+               plant: ParameterAccess | None = None) -> Fault:
+    """Validate one fault table and build its fault object.
+
+    ``where`` prefixes every error (e.g. ``"scenario.toml: faults[2]"``).
+    ``channel_names_by_port`` maps "actuator" and "sensor" to the port's
+    channel names in vector order. A parameter fault is bound to ``plant``
+    (and its element/field checked) when one is given.
+    """
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: a fault must be a table, got {spec!r}")
+    name = get_str(spec, "name", where)
+    if not name:
+        raise ConfigError(f"{where}: key 'name' = '' must not be empty")
+    port = get_str(spec, "port", where, choices=tuple(PORTS))
+    kinds = PORTS[port]
+    kind = get_str(spec, "kind", where, choices=None if "kind" in spec else tuple(kinds))
+    if kind not in kinds:
+        raise ConfigError(f"{where}: key 'kind' = {kind!r} is not supported on port {port!r}; "
+                          f"allowed: {', '.join(kinds)}")
+    cls = kinds[kind]
+    channelled = issubclass(cls, ChannelFault)
+    allowed = set(_COMMON_KEYS | cls.keys)
+    required = ["name", "port", "kind", *cls.required]
+    if channelled:
+        allowed.add("channels")
+        required.append("channels")
+        if cls.uses_weights:
+            allowed.add("weights")
+        elif "weights" in spec:
+            raise ConfigError(f"{where}: key 'weights' = {spec['weights']!r} has no meaning for kind "
+                              f"{kind!r} (it has no scalar signal to distribute); remove it")
+    check_keys(spec, where, allowed, required)
+
+    start = get_float(spec, "start", where, 0.0)
+    end = math.inf if "end" not in spec else as_float(spec["end"], "end", where, lo=start, lo_open=True,
+                                                       allow_inf=True)
+    plants = _plants(spec, where)
+    channels: tuple[str, ...] = ()
+    index: tuple[int, ...] = ()
+    weights: tuple[float, ...] = ()
+    if channelled:
+        if port not in channel_names_by_port:
+            raise ConfigError(f"{where}: no {port} channels are known for this plant")
+        channels, index = _channels(spec, where, port, tuple(channel_names_by_port[port]))
+        if "weights" in spec:
+            raw = spec["weights"]
+            if not isinstance(raw, list) or len(raw) != len(channels):
+                raise ConfigError(f"{where}: key 'weights' = {raw!r} must be a list of {len(channels)} "
+                                  f"number(s), one per channel of {list(channels)!r}")
+            weights = tuple(as_float(w, f"weights[{k}]", where) for k, w in enumerate(raw))
+        else:
+            weights = (1.0,) * len(channels)
+    common = FaultCommon(name=name, port=port, kind=kind, start=start, end=end, plants=plants,
+                         where=where, channels=channels, index=index, weights=weights)
+    fault = cls(common, spec)
+    if isinstance(fault, ParameterFault) and plant is not None:
+        fault.bind(plant)
+    return fault
+
+
+class FaultInjector:
+    """All faults of one run on one plant kind, applied at the three ports.
+
+    The runner calls, once per control step at t_k (never inside integrator
+    stages): ``apply_parameters(t)`` before stepping the physics,
+    ``apply_actuators(t, u_cmd, u_applied)`` on the controller output and
+    ``apply_sensors(t, y_clean, y_meas)`` on the sensor readings. Faults on
+    the same channel compose in declaration order (each sees the output of
+    the ones before). ``true_values`` / ``active`` hold, in ``names`` order,
+    what the last call of each port recorded.
+    """
+
+    def __init__(self, specs: list[dict], where: str, *, input_names: Sequence[str],
+                 output_names: Sequence[str], plant: ParameterAccess | None = None, plant_kind: str):
+        if plant_kind not in PLANT_KINDS:
+            raise ConfigError(f"{where}: plant kind {plant_kind!r} is not allowed; allowed: {', '.join(PLANT_KINDS)}")
+        if not isinstance(specs, list):
+            raise ConfigError(f"{where}: key 'faults' = {specs!r} must be an array of tables")
+        by_port = {"actuator": tuple(input_names), "sensor": tuple(output_names)}
+        first_index: dict[str, int] = {}
+        kept: list[tuple[int, Fault]] = []
+        for i, spec in enumerate(specs):
+            fwhere = f"{where}: faults[{i}]"
+            # Faults for the other plant kind are validated too, so a typo is
+            # caught on either plant; only their binding to a plant is skipped.
+            fault = make_fault(spec, fwhere, by_port)
+            if fault.name in first_index:
+                raise ConfigError(f"{fwhere}: key 'name' = {fault.name!r} is already used by "
+                                  f"faults[{first_index[fault.name]}]; fault names must be unique")
+            first_index[fault.name] = i
+            if plant_kind not in fault.plants:
+                continue
+            if isinstance(fault, ParameterFault):
+                if plant is None:
+                    raise ConfigError(f"{fwhere}: parameter fault {fault.name!r} needs a plant, none given")
+                fault.bind(plant)
+            kept.append((i, fault))
+
+        self.plant_kind = plant_kind
+        self.n_declared = len(specs)
+        self.faults: tuple[Fault, ...] = tuple(f for _, f in kept)
+        self.names: tuple[str, ...] = tuple(f.name for f in self.faults)
+        self.ports: tuple[str, ...] = tuple(f.port for f in self.faults)
+        self.kinds: tuple[str, ...] = tuple(f.kind for f in self.faults)
+        self._declared_index = tuple(i for i, _ in kept)
+        by = {p: tuple((k, f) for k, f in enumerate(self.faults) if f.port == p) for p in PORTS}
+        self._actuator = by["actuator"]
+        self._sensor = by["sensor"]
+        self._parameter = by["parameter"]
+        self.true_values = np.zeros(len(self.faults))
+        self.active = np.zeros(len(self.faults), dtype=bool)
+
+    def __len__(self) -> int:
+        return len(self.faults)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Restore changed parameters and start every fault afresh with its own child generator."""
+        self.restore_parameters()
+        children = rng.spawn(self.n_declared)
+        for fault, i in zip(self.faults, self._declared_index):
+            fault.reset(children[i])
+        self.true_values[:] = 0.0
+        self.active[:] = False
+
+    def restore_parameters(self) -> None:
+        """Undo parameter changes still in place, latest first (so stacked changes unwind)."""
+        for _, fault in reversed(self._parameter):
+            fault.restore()
+
+    def apply_parameters(self, t: float) -> None:
+        tv, act = self.true_values, self.active
+        for k, fault in self._parameter:
+            fault.apply(t)
+            tv[k] = fault.true_value
+            act[k] = fault.active
+
+    def apply_actuators(self, t: float, u_cmd: np.ndarray, out: np.ndarray) -> None:
+        out[...] = u_cmd
+        tv, act = self.true_values, self.active
+        for k, fault in self._actuator:
+            fault.apply(out, t)
+            tv[k] = fault.true_value
+            act[k] = fault.active
+
+    def apply_sensors(self, t: float, y_clean: np.ndarray, out: np.ndarray) -> None:
+        out[...] = y_clean
+        tv, act = self.true_values, self.active
+        for k, fault in self._sensor:
+            fault.apply(out, t)
+            tv[k] = fault.true_value
+            act[k] = fault.active
+
+    def __repr__(self) -> str:
+        body = ", ".join(f"{n}:{p}/{k}" for n, p, k in zip(self.names, self.ports, self.kinds))
+        return f"FaultInjector({self.plant_kind}: {body})"

@@ -1,0 +1,494 @@
+"""Time profiles of fault signals, and the helpers that read fault tables.
+
+A profile is the scalar fault signal f(t) of the papers (fa, fs, fp, ...)
+before it is distributed over channels. ``make_profile(spec, where)`` builds
+one from a TOML table; the result is a callable ``p(t) -> float`` of the
+absolute simulation time, cheap enough (a few hundred ns) to be evaluated at
+every control step.
+
+Kinds and keys
+--------------
+step              value
+ramp              slope [unit/s], offset = 0 (value at t0), t0 = 0;
+                  offset + slope * (t - t0) for t >= t0, offset before t0
+piecewise_linear  times (strictly increasing), values; linear in between,
+                  held at the end values outside
+sine              amplitude, exactly one of frequency_hz / omega [rad/s],
+                  phase = 0 [rad], offset = 0, t0 = 0;
+                  offset + amplitude * sin(omega * (t - t0) + phase)
+exponential       value, tau > 0, t0 = 0;
+                  value * (1 - exp(-(t - t0) / tau)) for t >= t0, else 0
+pulse_train       amplitude, period > 0, duty in (0, 1], t0 = 0; amplitude
+                  while t >= t0 and (t - t0) mod period < duty * period, else 0
+expression        expr: a formula in t as the papers write it, "0.5*sin(10*t)"
+piecewise         pieces = [{until = T1, expr = "..."}, ..., {expr = "..."}];
+                  piece i applies for until_{i-1} <= t < until_i; a last piece
+                  without ``until`` lasts forever, otherwise the profile is 0
+                  after the last ``until``.
+
+The piecewise kind is how the papers state their faults, e.g. seed 004
+section 4 (fa = 0.5 sin(10 t) for t <= 10, -0.25 + 2 sin(t - 10) for
+10 < t <= 16.3, 0 after) and seed 000 eq. (88)-(89). The papers' closed
+intervals overlap at their end points; here every boundary belongs to the
+later piece, which only matters on a measure-zero set of instants.
+
+Expressions allow numbers, ``t``, ``pi``, ``+ - * / **``, unary minus,
+parentheses and the functions sin cos tan exp log sqrt abs tanh sign. They are
+parsed with :mod:`ast`, checked against that whitelist and compiled once into
+a plain Python function over :mod:`math` (no numpy: scalar numpy calls cost
+~1 us each). ``**`` is evaluated by ``math.pow`` so that a negative base with a
+fractional exponent is an error instead of a complex number.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from bisect import bisect_right
+from typing import Any, Callable
+
+from mjfault.errors import ConfigError
+
+__all__ = ["Profile", "make_profile", "compile_expression", "PROFILE_KINDS"]
+
+# ---------------------------------------------------------------------------
+# Reading TOML tables. Shared by every fault module: an error always names the
+# place (``where``), the key, the offending value and what is allowed.
+# ---------------------------------------------------------------------------
+
+MISSING: Any = object()
+
+
+def check_keys(spec: Any, where: str, allowed: set[str] | frozenset[str], required=()) -> None:
+    """The table is a dict, has no unknown key and has every required key."""
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: must be a table, got {spec!r}")
+    unknown = sorted(set(spec) - set(allowed))
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key '{unknown[0]}' = {spec[unknown[0]]!r}; "
+            f"allowed: {', '.join(sorted(allowed))}"
+        )
+    for key in required:
+        if key not in spec:
+            raise ConfigError(f"{where}: missing key '{key}'")
+
+
+def _is_number(value: Any) -> bool:
+    # bool is an int subclass; `true` in a TOML file is never meant as 1.
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def as_float(value: Any, key: str, where: str, *, lo: float | None = None, lo_open: bool = False,
+             hi: float | None = None, hi_open: bool = False, allow_inf: bool = False) -> float:
+    """Validate one number; ``key`` is used in the message (may be 'times[3]')."""
+    if not _is_number(value):
+        raise ConfigError(f"{where}: key '{key}' = {value!r} must be a number")
+    x = float(value)
+    if math.isnan(x) or (math.isinf(x) and not allow_inf):
+        raise ConfigError(f"{where}: key '{key}' = {value!r} must be finite")
+    if lo is not None and (x <= lo if lo_open else x < lo):
+        raise ConfigError(f"{where}: key '{key}' = {value!r} must be {'>' if lo_open else '>='} {lo:g}")
+    if hi is not None and (x >= hi if hi_open else x > hi):
+        raise ConfigError(f"{where}: key '{key}' = {value!r} must be {'<' if hi_open else '<='} {hi:g}")
+    return x
+
+
+def get_float(spec: dict, key: str, where: str, default: Any = MISSING, **bounds) -> float:
+    if key not in spec:
+        if default is MISSING:
+            raise ConfigError(f"{where}: missing key '{key}'")
+        return default
+    return as_float(spec[key], key, where, **bounds)
+
+
+def get_int(spec: dict, key: str, where: str, default: Any = MISSING, *, lo: int | None = None) -> int:
+    if key not in spec:
+        if default is MISSING:
+            raise ConfigError(f"{where}: missing key '{key}'")
+        return default
+    value = spec[key]
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise ConfigError(f"{where}: key '{key}' = {value!r} must be an integer")
+    if lo is not None and value < lo:
+        raise ConfigError(f"{where}: key '{key}' = {value!r} must be >= {lo}")
+    return value
+
+
+def get_str(spec: dict, key: str, where: str, default: Any = MISSING, choices=None) -> str:
+    if key not in spec:
+        if default is MISSING:
+            raise ConfigError(f"{where}: missing key '{key}'"
+                              + (f"; allowed: {', '.join(choices)}" if choices else ""))
+        return default
+    value = spec[key]
+    if not isinstance(value, str):
+        raise ConfigError(f"{where}: key '{key}' = {value!r} must be a string")
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{where}: key '{key}' = {value!r} is not allowed; allowed: {', '.join(choices)}")
+    return value
+
+
+def get_float_list(spec: dict, key: str, where: str, default: Any = MISSING, *, min_len: int = 1,
+                   **bounds) -> list[float]:
+    if key not in spec:
+        if default is MISSING:
+            raise ConfigError(f"{where}: missing key '{key}'")
+        return default
+    value = spec[key]
+    if not isinstance(value, list) or len(value) < min_len:
+        raise ConfigError(f"{where}: key '{key}' = {value!r} must be a list of at least {min_len} number(s)")
+    return [as_float(v, f"{key}[{i}]", where, **bounds) for i, v in enumerate(value)]
+
+
+# ---------------------------------------------------------------------------
+# Expressions
+# ---------------------------------------------------------------------------
+
+
+def _sign(x: float) -> float:
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return x  # 0.0, -0.0 and NaN pass through, as numpy.sign does
+
+
+_FUNCTIONS: dict[str, Callable[[float], float]] = {
+    "sin": math.sin, "cos": math.cos, "tan": math.tan, "exp": math.exp, "log": math.log,
+    "sqrt": math.sqrt, "abs": math.fabs, "tanh": math.tanh, "sign": _sign,
+}
+_CONSTANTS = {"pi": math.pi}
+_BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"}
+_UNARYOPS = {ast.USub: "-", ast.UAdd: "+"}
+_ALLOWED_TEXT = "numbers, t, pi, + - * / **, unary -, parentheses, " + " ".join(_FUNCTIONS)
+# Name of math.pow inside the compiled function; user names never reach it
+# because every Name is checked against t / pi / _FUNCTIONS first.
+_POW = "_pow"
+
+
+def _reject(where: str, src: str, node: ast.AST, what: str) -> ConfigError:
+    token = ast.get_source_segment(src, node) or type(node).__name__
+    return ConfigError(f"{where}: expression {src!r}: {what} {token!r} is not allowed; allowed: {_ALLOWED_TEXT}")
+
+
+class _Rewrite(ast.NodeTransformer):
+    """Check every node against the whitelist and make it float-only."""
+
+    def __init__(self, src: str, where: str):
+        self.src, self.where = src, where
+
+    def generic_visit(self, node):  # anything not handled below
+        raise _reject(self.where, self.src, node, f"syntax {type(node).__name__}")
+
+    def visit_Expression(self, node):
+        node.body = self.visit(node.body)
+        return node
+
+    def visit_Constant(self, node):
+        if not _is_number(node.value):
+            raise _reject(self.where, self.src, node, "literal")
+        value = float(node.value)
+        if not math.isfinite(value):
+            raise _reject(self.where, self.src, node, "non-finite literal")
+        # Float literals keep every intermediate a float (2*3 would be int).
+        return ast.copy_location(ast.Constant(value), node)
+
+    def visit_Name(self, node):
+        if node.id == "t":
+            return node
+        if node.id in _CONSTANTS:
+            return ast.copy_location(ast.Constant(_CONSTANTS[node.id]), node)
+        if node.id in _FUNCTIONS:
+            raise _reject(self.where, self.src, node, "function used without a call:")
+        raise _reject(self.where, self.src, node, "unknown name")
+
+    def visit_BinOp(self, node):
+        if type(node.op) not in _BINOPS:
+            raise ConfigError(
+                f"{self.where}: expression {self.src!r}: operator "
+                f"'{ast.get_source_segment(self.src, node) or type(node.op).__name__}' "
+                f"({type(node.op).__name__}) is not allowed; allowed: {_ALLOWED_TEXT}"
+            )
+        left, right = self.visit(node.left), self.visit(node.right)
+        if isinstance(node.op, ast.Pow):
+            call = ast.Call(func=ast.Name(_POW, ast.Load()), args=[left, right], keywords=[])
+            return ast.copy_location(call, node)
+        node.left, node.right = left, right
+        return node
+
+    def visit_UnaryOp(self, node):
+        if type(node.op) not in _UNARYOPS:
+            raise _reject(self.where, self.src, node, "unary operator in")
+        node.operand = self.visit(node.operand)
+        return node
+
+    def visit_Call(self, node):
+        if isinstance(node.func, ast.Attribute):
+            raise _reject(self.where, self.src, node.func, "attribute access")
+        if not isinstance(node.func, ast.Name):
+            raise _reject(self.where, self.src, node.func, "call of")
+        if node.func.id not in _FUNCTIONS:
+            raise _reject(self.where, self.src, node.func, "unknown function")
+        if node.keywords or len(node.args) != 1 or isinstance(node.args[0], ast.Starred):
+            raise _reject(self.where, self.src, node, "call (functions take exactly one argument)")
+        node.args = [self.visit(node.args[0])]
+        return node
+
+    def visit_Attribute(self, node):
+        raise _reject(self.where, self.src, node, "attribute access")
+
+
+def compile_expression(expr: Any, where: str) -> Callable[[float], float]:
+    """Validate ``expr`` (a formula in t) and compile it to ``f(t) -> float``.
+
+    Raises ConfigError naming the offending token for anything outside the
+    whitelist. The returned function raises ConfigError (naming the formula
+    and t) if it cannot be evaluated, e.g. ``log(t)`` at t = 0.
+    """
+    if not isinstance(expr, str) or not expr.strip():
+        raise ConfigError(f"{where}: key 'expr' = {expr!r} must be a non-empty string (a formula in t)")
+    src = expr.strip()
+    try:
+        tree = ast.parse(src, mode="eval")
+    except SyntaxError as e:
+        raise ConfigError(
+            f"{where}: expression {src!r} is not valid ({e.msg} at column {e.offset}); "
+            "write products explicitly, e.g. 0.05*t"
+        ) from None
+    body = _Rewrite(src, where).visit(tree).body
+    args = ast.arguments(posonlyargs=[], args=[ast.arg("t")], kwonlyargs=[], kw_defaults=[], defaults=[])
+    lam = ast.Expression(ast.Lambda(args=args, body=body))
+    ast.fix_missing_locations(lam)
+    namespace = {"__builtins__": {}, _POW: math.pow, **_FUNCTIONS}
+    fn = eval(compile(lam, f"<{where}>", "eval"), namespace)  # safe: every node whitelisted above
+
+    def evaluate(t: float) -> float:
+        try:
+            return fn(t)
+        except (ValueError, ZeroDivisionError, OverflowError, TypeError) as e:
+            raise ConfigError(f"{where}: expression {src!r} cannot be evaluated at t = {t!r}: {e}") from None
+
+    evaluate.expr = src  # type: ignore[attr-defined]
+    return evaluate
+
+
+# ---------------------------------------------------------------------------
+# Profiles
+# ---------------------------------------------------------------------------
+
+
+class Profile:
+    """A scalar fault signal f(t) of absolute time t [s]. Subclasses define __call__."""
+
+    __slots__ = ()
+    kind = ""
+
+    def __call__(self, t: float) -> float:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        fields = ", ".join(f"{k}={getattr(self, k)!r}" for k in self.__slots__ if not k.startswith("_"))
+        return f"{type(self).__name__}({fields})"
+
+
+class StepProfile(Profile):
+    __slots__ = ("value",)
+    kind = "step"
+
+    def __init__(self, value: float):
+        self.value = value
+
+    def __call__(self, t: float) -> float:
+        return self.value
+
+
+class RampProfile(Profile):
+    __slots__ = ("slope", "offset", "t0")
+    kind = "ramp"
+
+    def __init__(self, slope: float, offset: float, t0: float):
+        self.slope, self.offset, self.t0 = slope, offset, t0
+
+    def __call__(self, t: float) -> float:
+        if t <= self.t0:
+            return self.offset
+        return self.offset + self.slope * (t - self.t0)
+
+
+class PiecewiseLinearProfile(Profile):
+    __slots__ = ("times", "values")
+    kind = "piecewise_linear"
+
+    def __init__(self, times: list[float], values: list[float]):
+        self.times, self.values = times, values
+
+    def __call__(self, t: float) -> float:
+        times, values = self.times, self.values
+        if t <= times[0]:
+            return values[0]
+        if t >= times[-1]:
+            return values[-1]
+        i = bisect_right(times, t)  # times[i-1] <= t < times[i]
+        t0, t1 = times[i - 1], times[i]
+        v0 = values[i - 1]
+        return v0 + (values[i] - v0) * ((t - t0) / (t1 - t0))
+
+
+class SineProfile(Profile):
+    __slots__ = ("amplitude", "omega", "phase", "offset", "t0")
+    kind = "sine"
+
+    def __init__(self, amplitude, omega, phase, offset, t0):
+        self.amplitude, self.omega, self.phase, self.offset, self.t0 = amplitude, omega, phase, offset, t0
+
+    def __call__(self, t: float) -> float:
+        return self.offset + self.amplitude * math.sin(self.omega * (t - self.t0) + self.phase)
+
+
+class ExponentialProfile(Profile):
+    __slots__ = ("value", "tau", "t0")
+    kind = "exponential"
+
+    def __init__(self, value, tau, t0):
+        self.value, self.tau, self.t0 = value, tau, t0
+
+    def __call__(self, t: float) -> float:
+        if t < self.t0:
+            return 0.0
+        return self.value * (1.0 - math.exp(-(t - self.t0) / self.tau))
+
+
+class PulseTrainProfile(Profile):
+    __slots__ = ("amplitude", "period", "duty", "t0", "_on")
+    kind = "pulse_train"
+
+    def __init__(self, amplitude, period, duty, t0):
+        self.amplitude, self.period, self.duty, self.t0 = amplitude, period, duty, t0
+        self._on = duty * period
+
+    def __call__(self, t: float) -> float:
+        if t < self.t0 or (t - self.t0) % self.period >= self._on:
+            return 0.0
+        return self.amplitude
+
+
+class ExpressionProfile(Profile):
+    __slots__ = ("expr", "_fn")
+    kind = "expression"
+
+    def __init__(self, expr: str, where: str):
+        self._fn = compile_expression(expr, where)
+        self.expr = self._fn.expr
+
+    def __call__(self, t: float) -> float:
+        return self._fn(t)
+
+
+def _constant(value: float) -> Callable[[float], float]:
+    return lambda t: value
+
+
+class PiecewiseProfile(Profile):
+    __slots__ = ("untils", "exprs", "_fns")
+    kind = "piecewise"
+
+    def __init__(self, untils: list[float], exprs: list, fns: list):
+        # len(fns) == len(untils) + 1: the last one applies after the last until.
+        self.untils, self.exprs, self._fns = untils, exprs, fns
+
+    def __call__(self, t: float) -> float:
+        return self._fns[bisect_right(self.untils, t)](t)
+
+
+def _make_piecewise(spec: dict, where: str) -> PiecewiseProfile:
+    pieces = spec["pieces"]
+    if not isinstance(pieces, list) or not pieces:
+        raise ConfigError(f"{where}: key 'pieces' = {pieces!r} must be a non-empty list of "
+                          "{until = <s>, expr = \"...\"} tables")
+    untils: list[float] = []
+    exprs: list = []
+    fns: list = []
+    for i, piece in enumerate(pieces):
+        pwhere = f"{where}.pieces[{i}]"
+        check_keys(piece, pwhere, {"until", "expr"}, required=("expr",))
+        last = i == len(pieces) - 1
+        if "until" in piece:
+            until = as_float(piece["until"], "until", pwhere)
+            if untils and until <= untils[-1]:
+                raise ConfigError(f"{pwhere}: key 'until' = {piece['until']!r} must be greater than "
+                                  f"the previous piece's until = {untils[-1]!r}")
+            untils.append(until)
+        elif not last:
+            raise ConfigError(f"{pwhere}: missing key 'until' (only the last piece may omit it)")
+        expr = piece["expr"]
+        # A constant piece may be written as a number: expr = 0.53.
+        if _is_number(expr):
+            fns.append(_constant(as_float(expr, "expr", pwhere)))
+        else:
+            fns.append(compile_expression(expr, pwhere))
+        exprs.append(expr)
+    if len(fns) == len(untils):  # the last piece is bounded: no fault afterwards
+        fns.append(_constant(0.0))
+    return PiecewiseProfile(untils, exprs, fns)
+
+
+_KEYS: dict[str, tuple[set[str], tuple[str, ...]]] = {
+    "step": ({"value"}, ("value",)),
+    "ramp": ({"slope", "offset", "t0"}, ("slope",)),
+    "piecewise_linear": ({"times", "values"}, ("times", "values")),
+    "sine": ({"amplitude", "frequency_hz", "omega", "phase", "offset", "t0"}, ("amplitude",)),
+    "exponential": ({"value", "tau", "t0"}, ("value", "tau")),
+    "pulse_train": ({"amplitude", "period", "duty", "t0"}, ("amplitude", "period", "duty")),
+    "expression": ({"expr"}, ("expr",)),
+    "piecewise": ({"pieces"}, ("pieces",)),
+}
+PROFILE_KINDS = tuple(_KEYS)
+
+
+def make_profile(spec: Any, where: str) -> Profile:
+    """Build a profile from its TOML table (see the module docstring for the kinds)."""
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: must be a table with a 'kind' key, got {spec!r}")
+    kind = get_str(spec, "kind", where, choices=PROFILE_KINDS)
+    allowed, required = _KEYS[kind]
+    check_keys(spec, where, allowed | {"kind"}, required)
+
+    if kind == "step":
+        return StepProfile(get_float(spec, "value", where))
+    if kind == "ramp":
+        return RampProfile(get_float(spec, "slope", where), get_float(spec, "offset", where, 0.0),
+                           get_float(spec, "t0", where, 0.0))
+    if kind == "piecewise_linear":
+        times = get_float_list(spec, "times", where)
+        values = get_float_list(spec, "values", where)
+        if len(values) != len(times):
+            raise ConfigError(f"{where}: key 'values' has {len(values)} entries but 'times' has "
+                              f"{len(times)}: values = {spec['values']!r}")
+        for i in range(1, len(times)):
+            if times[i] <= times[i - 1]:
+                raise ConfigError(f"{where}: key 'times' = {spec['times']!r} must be strictly "
+                                  f"increasing (times[{i}] = {times[i]!r} <= times[{i - 1}] = {times[i - 1]!r})")
+        return PiecewiseLinearProfile(times, values)
+    if kind == "sine":
+        if ("frequency_hz" in spec) == ("omega" in spec):
+            raise ConfigError(f"{where}: give exactly one of 'frequency_hz' [Hz] and 'omega' [rad/s] "
+                              f"(got frequency_hz = {spec.get('frequency_hz')!r}, omega = {spec.get('omega')!r})")
+        if "omega" in spec:
+            omega = get_float(spec, "omega", where, lo=0.0, lo_open=True)
+        else:
+            omega = 2.0 * math.pi * get_float(spec, "frequency_hz", where, lo=0.0, lo_open=True)
+        return SineProfile(get_float(spec, "amplitude", where), omega, get_float(spec, "phase", where, 0.0),
+                           get_float(spec, "offset", where, 0.0), get_float(spec, "t0", where, 0.0))
+    if kind == "exponential":
+        return ExponentialProfile(get_float(spec, "value", where),
+                                  get_float(spec, "tau", where, lo=0.0, lo_open=True),
+                                  get_float(spec, "t0", where, 0.0))
+    if kind == "pulse_train":
+        return PulseTrainProfile(get_float(spec, "amplitude", where),
+                                 get_float(spec, "period", where, lo=0.0, lo_open=True),
+                                 get_float(spec, "duty", where, lo=0.0, lo_open=True, hi=1.0),
+                                 get_float(spec, "t0", where, 0.0))
+    if kind == "expression":
+        return ExpressionProfile(spec["expr"], where)
+    return _make_piecewise(spec, where)

@@ -1,0 +1,357 @@
+"""Fault-estimation and fault-detection metrics, computed from plain arrays.
+
+Everything here is numpy on the arrays of a :class:`~mjfault.sim.result.SimResult`
+(or the same arrays read back from a recording), so that ``mjfault inspect`` can
+recompute the metrics of a run from its ``.rrd`` alone.
+
+Configuration: the scenario's ``[metrics]`` table
+-------------------------------------------------
+``window = [t0, t1]``
+    Evaluation window in seconds, both ends included (a sample at time t is in the
+    window when ``t0 <= t <= t1``). Default: the whole run, ``[t[0], t[-1]]``. A run
+    that stopped early is evaluated on the samples it has.
+``band = 0.1``
+    Convergence band, as a fraction of the *band reference* of the true fault
+    (below). Must be > 0.
+``fault_windows = {fa = [t0, t1]}``
+    Per-fault override of ``window`` for the estimate metrics (section ``faults``)
+    of every estimate of fault ``fa``. Detection metrics always use ``window``.
+``detection = [{residual = "sto/fa", fault = "fa", threshold = 0.3}, ...]``
+    One entry per evaluated residual: the residual key (``"<observer>/<name>"``,
+    also the key of its alarm), the true fault it is meant to detect and the
+    threshold that produced its alarm (reported, not re-applied: the alarm logic
+    may add hysteresis).
+
+Unknown keys anywhere are a :class:`~mjfault.errors.ConfigError`; ``CONFIG_KEYS``
+and ``DETECTION_KEYS`` list what is allowed.
+
+Fault estimates (section ``faults``)
+------------------------------------
+For an estimate key ``"<observer>/<fault>"`` the true signal is
+``faults_true[<fault>]``; when the scenario has no fault of that name (a healthy
+run) the true signal is 0. Over the window, with e = fhat - f on the samples
+where fhat is finite (``nan_samples`` counts the others):
+
+* ``rmse`` = sqrt(mean(e^2)); ``peak_abs_error`` = max |e|.
+* ``nrmse`` = rmse / (max f - min f) over the window: normalisation by the
+  *range* of the true fault. ``None`` when the range is 0 (constant or absent
+  fault), since no scale-free error exists then.
+* ``band_abs`` = band * reference, where the reference is the range of f over
+  the window, or, when that range is 0, max |f| over the window (so that a
+  constant step fault, evaluated on a window inside its episode, still has a
+  band); ``None`` when both are 0.
+* ``convergence_time_s``: with k* the first window sample such that |e| <= band_abs
+  at k* and at every later window sample (a non-finite estimate counts as
+  outside), ``t[k*] - t0``. ``None`` when the last window sample is outside the
+  band, or band_abs is ``None``.
+
+Detection (section ``detection``)
+---------------------------------
+An *episode* of fault f is a maximal run of consecutive samples with
+``faults_active[f]`` true, found over the whole run; it belongs to the window
+when its first sample lies in the window. For each configured residual:
+
+* ``episodes``: number of episodes of its fault in the window (0 when the
+  scenario has no fault of that name).
+* An episode is *detected* when the alarm is true at some sample from its first
+  to its last sample, both included; ``detection_delay_s`` is the mean, over the
+  detected episodes, of (time of the first such alarm sample - time of the
+  episode's first sample): an alarm already on when the episode starts gives 0.
+  ``None`` when no episode was detected.
+* ``missed_episodes``: episodes in the window that were not detected (an alarm
+  raised only after the episode ended counts as missed).
+* A sample is *fault-free* when none of the faults that the configured
+  residuals are meant to detect (their ``fault`` keys) is active at it; faults
+  no residual targets (measurement noise, a parameter change under study) do
+  not make a sample faulty.
+  ``false_alarm_rate`` = (fault-free window samples with the alarm on) /
+  ``fault_free_samples`` (fault-free window samples); ``None`` when there are
+  no fault-free samples.
+
+States (section ``states``)
+---------------------------
+When the true state and state estimates are given: per observer, per state name,
+the RMSE of xhat - x over ``window`` on the samples where the estimate is finite
+(``None`` if none is).
+
+The result holds only ``int``, ``float``, ``str``, lists and ``None``: never NaN,
+so it can be written with ``json.dump(..., allow_nan=False)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from mjfault.errors import ConfigError
+
+CONFIG_KEYS = frozenset({"window", "band", "detection", "fault_windows"})
+DETECTION_KEYS = frozenset({"residual", "fault", "threshold"})
+DEFAULT_BAND = 0.1
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+
+
+def _opt(x: float) -> float | None:
+    """A finite float, or None (JSON has no NaN)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _parse_window(value: Any, where: str) -> tuple[float, float]:
+    if (
+        not isinstance(value, Sequence)
+        or isinstance(value, str)
+        or len(value) != 2
+        or not all(_is_number(v) and math.isfinite(float(v)) for v in value)
+    ):
+        raise ConfigError(
+            f"metrics: {where} = {value!r} is not a window; expected [t0, t1], two finite "
+            "numbers in seconds"
+        )
+    t0, t1 = float(value[0]), float(value[1])
+    if not t0 <= t1:
+        raise ConfigError(f"metrics: {where} = {value!r} has t0 > t1; expected t0 <= t1")
+    return t0, t1
+
+
+def _check_series(name: str, arr: Any, n: int) -> np.ndarray:
+    a = np.asarray(arr)
+    if a.shape != (n,):
+        raise ConfigError(
+            f"metrics: signal {name!r} has shape {a.shape}; expected ({n},) like t"
+        )
+    return a
+
+
+def _episodes(active: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal runs of True as (first index, last index), both included."""
+    a = np.concatenate(([False], active.astype(bool), [False]))
+    d = np.diff(a.astype(np.int8))
+    starts = np.flatnonzero(d == 1)
+    ends = np.flatnonzero(d == -1) - 1
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def _estimate_metrics(t, t0, t1, true, est, band):
+    in_w = (t >= t0) & (t <= t1)
+    f = true[in_w]
+    fh = est[in_w]
+    tw = t[in_w]
+    out: dict[str, Any] = {"samples": int(in_w.sum())}
+    out["nan_samples"] = int((~np.isfinite(fh)).sum())
+    err = fh - f
+    finite = np.isfinite(err)
+    if finite.any():
+        e = err[finite]
+        rmse = float(np.sqrt(np.mean(e * e)))
+        peak = float(np.max(np.abs(e)))
+    else:
+        rmse = peak = None
+    rng = float(np.max(f) - np.min(f)) if f.size else 0.0
+    ref = rng if rng > 0.0 else (float(np.max(np.abs(f))) if f.size else 0.0)
+    band_abs = band * ref if ref > 0.0 else None
+    conv = None
+    if band_abs is not None and tw.size:
+        # NaN compares False, so a missing estimate is outside the band.
+        inside = np.abs(err) <= band_abs
+        if inside[-1]:
+            outside = np.flatnonzero(~inside)
+            k = 0 if outside.size == 0 else int(outside[-1]) + 1
+            conv = float(tw[k] - t0)
+    out.update(
+        rmse=_opt(rmse) if rmse is not None else None,
+        nrmse=_opt(rmse / rng) if (rmse is not None and rng > 0.0) else None,
+        peak_abs_error=_opt(peak) if peak is not None else None,
+        true_range=_opt(rng),
+        band_abs=_opt(band_abs) if band_abs is not None else None,
+        convergence_time_s=conv,
+    )
+    return out
+
+
+def compute_metrics(
+    t,
+    faults_true: Mapping[str, np.ndarray],
+    faults_active: Mapping[str, np.ndarray],
+    faults_est: Mapping[str, np.ndarray],
+    residuals: Mapping[str, np.ndarray],
+    alarms: Mapping[str, np.ndarray],
+    config: Mapping[str, Any],
+    *,
+    state=None,
+    state_est: Mapping[str, np.ndarray] | None = None,
+    state_names: Sequence[str] = (),
+) -> dict:
+    """Metrics of one run; definitions in the module docstring.
+
+    Returns ``{"window": [t0, t1], "samples": int, "faults": {...},
+    "detection": {...}, "states": {...}}``. Raises ConfigError for a malformed
+    ``config`` (naming the key and value) or arrays of the wrong shape.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1:
+        raise ConfigError(f"metrics: t has shape {t.shape}; expected (n,)")
+    n = t.shape[0]
+    if config is None:
+        config = {}
+    if not isinstance(config, Mapping):
+        raise ConfigError(f"metrics: the [metrics] table is {config!r}; expected a table")
+    unknown = sorted(set(config) - CONFIG_KEYS)
+    if unknown:
+        raise ConfigError(
+            f"metrics: unknown key(s) {unknown} in [metrics]; allowed: {sorted(CONFIG_KEYS)}"
+        )
+
+    if "window" in config:
+        t0, t1 = _parse_window(config["window"], "window")
+    else:
+        t0, t1 = (float(t[0]), float(t[-1])) if n else (0.0, 0.0)
+    band = config.get("band", DEFAULT_BAND)
+    if not _is_number(band) or not (math.isfinite(float(band)) and float(band) > 0.0):
+        raise ConfigError(f"metrics: band = {band!r}; expected a number > 0 (fraction of range)")
+    band = float(band)
+
+    fw_cfg = config.get("fault_windows", {})
+    if not isinstance(fw_cfg, Mapping):
+        raise ConfigError(
+            f"metrics: fault_windows = {fw_cfg!r}; expected a table fault name -> [t0, t1]"
+        )
+    fault_windows = {
+        str(k): _parse_window(v, f"fault_windows.{k}") for k, v in fw_cfg.items()
+    }
+
+    faults_true = {k: _check_series(f"faults_true/{k}", v, n).astype(float)
+                   for k, v in faults_true.items()}
+    faults_active = {k: _check_series(f"faults_active/{k}", v, n).astype(bool)
+                     for k, v in faults_active.items()}
+    in_window = (t >= t0) & (t <= t1)
+
+    # --- fault estimates
+    faults_out: dict[str, Any] = {}
+    zero = np.zeros(n)
+    for key, est in faults_est.items():
+        est = _check_series(f"faults_est/{key}", est, n).astype(float)
+        observer, sep, fault = key.partition("/")
+        if not sep or not observer or not fault:
+            raise ConfigError(
+                f"metrics: fault estimate key {key!r} is not of the form '<observer>/<fault>'"
+            )
+        w0, w1 = fault_windows.get(fault, (t0, t1))
+        true = faults_true.get(fault, zero)
+        m = _estimate_metrics(t, w0, w1, true, est, band)
+        m["true_fault"] = fault if fault in faults_true else None
+        m["window"] = [w0, w1]
+        faults_out[key] = m
+
+    # --- detection
+    det_cfg = config.get("detection", [])
+    if not isinstance(det_cfg, Sequence) or isinstance(det_cfg, str):
+        raise ConfigError(f"metrics: detection = {det_cfg!r}; expected a list of tables")
+    # Only the faults that some residual is meant to detect make a sample faulty:
+    # measurement noise is injected as a sensor fault too, and is always on.
+    targeted = [faults_active[e["fault"]] for e in det_cfg
+                if isinstance(e, Mapping) and e.get("fault") in faults_active]
+    if targeted:
+        any_active = np.logical_or.reduce(targeted)
+    else:
+        any_active = np.zeros(n, dtype=bool)
+    fault_free = in_window & ~any_active
+    n_free = int(fault_free.sum())
+    det_out: dict[str, Any] = {}
+    for i, entry in enumerate(det_cfg):
+        where = f"detection[{i}]"
+        if not isinstance(entry, Mapping):
+            raise ConfigError(f"metrics: {where} = {entry!r}; expected a table")
+        unknown = sorted(set(entry) - DETECTION_KEYS)
+        missing = sorted(DETECTION_KEYS - set(entry))
+        if unknown or missing:
+            raise ConfigError(
+                f"metrics: {where} has unknown key(s) {unknown} / missing key(s) {missing}; "
+                f"expected exactly {sorted(DETECTION_KEYS)}"
+            )
+        res_key, fault, thr = entry["residual"], entry["fault"], entry["threshold"]
+        if not isinstance(res_key, str) or res_key not in residuals:
+            raise ConfigError(
+                f"metrics: {where}.residual = {res_key!r} is not a residual of this run; "
+                f"available: {sorted(residuals)}"
+            )
+        if res_key not in alarms:
+            raise ConfigError(
+                f"metrics: {where}.residual = {res_key!r} has no alarm signal; "
+                f"alarms available: {sorted(alarms)}"
+            )
+        if not isinstance(fault, str):
+            raise ConfigError(f"metrics: {where}.fault = {fault!r}; expected a fault name")
+        if not _is_number(thr) or not math.isfinite(float(thr)):
+            raise ConfigError(f"metrics: {where}.threshold = {thr!r}; expected a finite number")
+        if res_key in det_out:
+            raise ConfigError(f"metrics: {where}.residual = {res_key!r} is listed twice")
+        alarm = _check_series(f"alarms/{res_key}", alarms[res_key], n).astype(bool)
+        _check_series(f"residuals/{res_key}", residuals[res_key], n)
+
+        eps = []
+        if fault in faults_active:
+            eps = [(s, e) for s, e in _episodes(faults_active[fault]) if t0 <= t[s] <= t1]
+        delays = []
+        for s, e in eps:
+            hits = np.flatnonzero(alarm[s:e + 1])
+            if hits.size:
+                delays.append(float(t[s + int(hits[0])] - t[s]))
+        det_out[res_key] = {
+            "fault": fault,
+            "threshold": float(thr),
+            "episodes": len(eps),
+            "detected_episodes": len(delays),
+            "missed_episodes": len(eps) - len(delays),
+            "detection_delay_s": float(np.mean(delays)) if delays else None,
+            "fault_free_samples": n_free,
+            "false_alarms": int((alarm & fault_free).sum()),
+            "false_alarm_rate": (float((alarm & fault_free).sum()) / n_free) if n_free else None,
+        }
+
+    # --- states
+    states_out: dict[str, Any] = {}
+    if state is not None and state_est:
+        x = np.asarray(state, dtype=float)
+        names = tuple(state_names)
+        if x.ndim != 2 or x.shape[0] != n or x.shape[1] != len(names):
+            raise ConfigError(
+                f"metrics: state has shape {x.shape}; expected ({n}, {len(names)}) "
+                f"for state_names {names}"
+            )
+        xw = x[in_window]
+        for obs, xh in state_est.items():
+            xh = np.asarray(xh, dtype=float)
+            if xh.shape != x.shape:
+                raise ConfigError(
+                    f"metrics: state_est[{obs!r}] has shape {xh.shape}; expected {x.shape}"
+                )
+            e = xh[in_window] - xw
+            per = {}
+            for j, name in enumerate(names):
+                ej = e[:, j][np.isfinite(e[:, j])]
+                per[name] = float(np.sqrt(np.mean(ej * ej))) if ej.size else None
+            states_out[obs] = per
+
+    return {
+        "window": [t0, t1],
+        "samples": int(in_window.sum()),
+        "faults": faults_out,
+        "detection": det_out,
+        "states": states_out,
+    }
+
+
+def metrics_for(result) -> dict:
+    """:func:`compute_metrics` on a SimResult, with its scenario's ``[metrics]`` table."""
+    return compute_metrics(
+        result.t, result.faults_true, result.faults_active, result.faults_est,
+        result.residuals, result.alarms, result.metrics_config,
+        state=result.state, state_est=result.state_est, state_names=result.state_names,
+    )

@@ -1,0 +1,634 @@
+"""Write finished runs to disk (.rrd, .npz, .json) and read them back.
+
+This is the only module that imports rerun (rerun-sdk 0.41). A run is written
+once, after it finished, with one batched ``send_columns`` per scalar entity;
+logging per sample costs ~30 µs a call and is never done.
+
+Files of a run ``<stem>``:
+
+``<stem>.rrd``
+    A rerun recording (application id ``"mjfault"``, recording name ``<stem>``)
+    with a default blueprint. Every signal is a float64 ``rr.Scalars`` entity on
+    two timelines, ``step`` (sequence, k) and ``sim_time`` (duration, seconds;
+    rerun stores it in integer nanoseconds, so exact times come from ``/meta``:
+    ``t[k] = k * control_dt``)::
+
+        /plant/state/<state>            /estimates/state/<observer>/<state>
+        /sensors/clean/<output>         /sensors/measured/<output>
+        /control/commanded/<input>      /control/applied/<input>
+        /faults/true/<fault>            /faults/active/<fault>      (0/1)
+        /faults/estimated/<observer>/<fault>
+        /disturbances/true/<name>       /disturbances/estimated/<observer>/<name>
+        /residuals/<observer>/<name>    /alarms/<observer>/<name>   (0/1)
+
+    ``/meta`` (static ``rr.TextDocument``) holds the JSON of :func:`run_meta`:
+    scenario, plant, seed, physics_dt, control_dt, n, status, step counts, the
+    scenario's ``[metrics]`` table, ``state_names``/``output_names``/``input_names``
+    and ``channels`` (the keys of every dict-valued group), which is what
+    :func:`read_rrd` uses to map entities back to arrays. NaN (sensor dropout) is stored as a float64 NaN and
+    comes back as NaN.
+``<stem>.npz``
+    Every array of the SimResult under the same group names (``t``, ``state``,
+    ``y_clean``, ``faults_true/<fault>``, ``faults_est/<observer>/<fault>``, ...),
+    channel names as unicode arrays and ``meta`` as a 0-d unicode array holding
+    the same JSON. No object arrays: it loads with ``allow_pickle=False``.
+``<stem>.json``
+    The metrics document given to :func:`write_run`, written with
+    ``allow_nan=False``.
+
+Every file is written under a temporary name in its final directory, flushed to
+disk and then ``os.replace``-d, so a crash or an exception never leaves a
+truncated file under a final name. :func:`write_run` renames only once all three
+temporaries are complete.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from mjfault.errors import ConfigError, MjfaultError
+from mjfault.metrics import compute_metrics
+from mjfault.sim.result import SimResult
+
+APPLICATION_ID = "mjfault"
+FORMAT_VERSION = 1
+META_ENTITY = "/meta"
+STEP = "step"
+SIM_TIME = "sim_time"
+_SCALARS = "Scalars:scalars"
+_TEXT = "TextDocument:text"
+
+# (group, entity prefix, kind): kind "matrix" = (n, k) array with a name list,
+# "dict" = name -> (n,), "observer_dict" = "<observer>/<name>" -> (n,),
+# "observer_matrix" = observer -> (n, nx) in state_names order.
+_GROUPS = (
+    ("state", ("plant", "state"), "matrix", "state_names"),
+    ("y_clean", ("sensors", "clean"), "matrix", "output_names"),
+    ("y_meas", ("sensors", "measured"), "matrix", "output_names"),
+    ("u_cmd", ("control", "commanded"), "matrix", "input_names"),
+    ("u_applied", ("control", "applied"), "matrix", "input_names"),
+    ("faults_true", ("faults", "true"), "dict", None),
+    ("faults_active", ("faults", "active"), "dict", None),
+    ("faults_est", ("faults", "estimated"), "observer_dict", None),
+    ("disturbances_true", ("disturbances", "true"), "dict", None),
+    ("disturbances_est", ("disturbances", "estimated"), "observer_dict", None),
+    ("state_est", ("estimates", "state"), "observer_matrix", "state_names"),
+    ("residuals", ("residuals",), "observer_dict", None),
+    ("alarms", ("alarms",), "observer_dict", None),
+)
+_BOOL_GROUPS = frozenset({"faults_active", "alarms"})
+_DICT_GROUPS = tuple(g for g, _, kind, _ in _GROUPS if kind != "matrix")
+
+
+def _path(*parts: str) -> str:
+    return "/" + "/".join(rr.escape_entity_path_part(p) for p in parts)
+
+
+def _split_key(group: str, key: str) -> tuple[str, str]:
+    observer, sep, name = key.partition("/")
+    if not sep or not observer or not name:
+        raise ConfigError(
+            f"record: key {key!r} of {group} is not of the form '<observer>/<name>'"
+        )
+    return observer, name
+
+
+@dataclass(frozen=True)
+class _Channel:
+    """One scalar entity: where it lives in the .rrd and in the SimResult."""
+
+    path: str
+    group: str
+    key: str | None  # dict key (None for matrix groups)
+    column: int | None  # column of a matrix / observer_matrix (None for dicts)
+    label: str
+
+
+def run_meta(result: SimResult) -> dict:
+    """The JSON-serialisable description of a run stored in ``/meta`` and the .npz."""
+    return {
+        "format": "mjfault-run",
+        "format_version": FORMAT_VERSION,
+        "scenario": result.scenario,
+        "plant": result.plant,
+        "seed": int(result.seed),
+        "physics_dt": float(result.physics_dt),
+        "control_dt": float(result.control_dt),
+        "n": result.n,
+        "status": result.status,
+        "physics_steps": int(result.physics_steps),
+        "control_steps": int(result.control_steps),
+        "wall_time_s": float(result.wall_time_s),
+        "metrics_config": result.metrics_config,
+        "state_names": list(result.state_names),
+        "output_names": list(result.output_names),
+        "input_names": list(result.input_names),
+        # the keys of every dict-valued signal group, e.g. channels["faults_est"] = ["sto/fa"]
+        "channels": {g: list(getattr(result, g)) for g in _DICT_GROUPS},
+    }
+
+
+def _meta_json(meta: dict) -> str:
+    try:
+        return json.dumps(meta, allow_nan=False, sort_keys=True)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(
+            f"record: run metadata is not JSON-serialisable ({exc}); metrics_config = "
+            f"{meta.get('metrics_config')!r} must hold only strings, numbers, booleans, "
+            "lists and tables of finite values"
+        ) from exc
+
+
+def _channels(meta: dict) -> list[_Channel]:
+    """Every scalar entity of a run, derived from the names in ``meta`` alone."""
+    names = {**meta["channels"], **{k: meta[k] for k in
+                                    ("state_names", "output_names", "input_names")}}
+    out: list[_Channel] = []
+    for group, prefix, kind, name_list in _GROUPS:
+        if kind == "matrix":
+            for j, nm in enumerate(names[name_list]):
+                out.append(_Channel(_path(*prefix, nm), group, None, j, f"{prefix[-1]} {nm}"))
+        elif kind == "dict":
+            for nm in names[group]:
+                out.append(_Channel(_path(*prefix, nm), group, nm, None, f"{prefix[-1]} {nm}"))
+        elif kind == "observer_dict":
+            for key in names[group]:
+                obs, nm = _split_key(group, key)
+                out.append(_Channel(_path(*prefix, obs, nm), group, key, None, f"{obs} {nm}"))
+        else:  # observer_matrix
+            for obs in names[group]:
+                for j, nm in enumerate(names[name_list]):
+                    out.append(
+                        _Channel(_path(*prefix, obs, nm), group, obs, j, f"{obs} {nm}")
+                    )
+    paths = [c.path for c in out]
+    if len(set(paths)) != len(paths):
+        dup = sorted({p for p in paths if paths.count(p) > 1})
+        raise ConfigError(f"record: channel names collide on entity path(s) {dup}")
+    return out
+
+
+def _values(result: SimResult, ch: _Channel) -> np.ndarray:
+    src = getattr(result, ch.group)
+    a = src[ch.key] if ch.key is not None else src
+    if ch.column is not None:
+        a = a[:, ch.column]
+    a = np.asarray(a)
+    if a.shape != (result.n,):
+        raise ConfigError(
+            f"record: {ch.group}[{ch.key if ch.key is not None else ch.column}] has shape "
+            f"{a.shape}; expected ({result.n},)"
+        )
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _blueprint(channels: list[_Channel], meta: dict) -> rrb.Blueprint:
+    by_group: dict[str, list[_Channel]] = {}
+    for ch in channels:
+        by_group.setdefault(ch.group, []).append(ch)
+
+    def paths(group, pred):
+        return [c.path for c in by_group.get(group, []) if pred(c)]
+
+    def name_of(c):
+        return c.key.partition("/")[2] if c.group in ("faults_est", "disturbances_est") else c.key
+
+    def pair_views(true_group, est_group):
+        names = list(dict.fromkeys(
+            [c.key for c in by_group.get(true_group, [])]
+            + [name_of(c) for c in by_group.get(est_group, [])]
+        ))
+        return [
+            rrb.TimeSeriesView(
+                name=nm, origin="/",
+                contents=paths(true_group, lambda c: c.key == nm)
+                + paths(est_group, lambda c: name_of(c) == nm),
+            )
+            for nm in names
+        ]
+
+    tabs = []
+    fault_views = pair_views("faults_true", "faults_est")
+    if fault_views:
+        tabs.append(rrb.Grid(*fault_views, name="faults"))
+    res_views = [
+        rrb.TimeSeriesView(name=c.key, origin="/",
+                           contents=[c.path] + paths("alarms", lambda a: a.key == c.key))
+        for c in by_group.get("residuals", [])
+    ]
+    if res_views:
+        tabs.append(rrb.Grid(*res_views, name="residuals"))
+    state_views = [
+        rrb.TimeSeriesView(name=nm, origin="/",
+                           contents=paths("state", lambda c: c.column == j)
+                           + paths("state_est", lambda c: c.column == j))
+        for j, nm in enumerate(meta["state_names"])
+    ]
+    if state_views:
+        tabs.append(rrb.Grid(*state_views, name="states"))
+    dist_views = pair_views("disturbances_true", "disturbances_est")
+    if dist_views:
+        tabs.append(rrb.Grid(*dist_views, name="disturbances"))
+    for title, names_key, g1, g2 in (
+        ("sensors", "output_names", "y_clean", "y_meas"),
+        ("control", "input_names", "u_cmd", "u_applied"),
+    ):
+        views = [
+            rrb.TimeSeriesView(name=nm, origin="/",
+                               contents=paths(g1, lambda c: c.column == j)
+                               + paths(g2, lambda c: c.column == j))
+            for j, nm in enumerate(meta[names_key])
+        ]
+        if views:
+            tabs.append(rrb.Grid(*views, name=title))
+    if not tabs:
+        return rrb.Blueprint(rrb.TextDocumentView(origin=META_ENTITY, name="meta"))
+    return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline=SIM_TIME))
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _temp_for(path: Path) -> Path:
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    return Path(name)
+
+
+def _write_rrd_raw(result: SimResult, path: Path, stem: str) -> None:
+    meta = run_meta(result)
+    meta_text = _meta_json(meta)
+    channels = _channels(meta)
+    blueprint = _blueprint(channels, meta)
+    # One explicit recording id per file: rerun's default id is shared by every
+    # recording of the process, which would merge runs written by one `bench`.
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(uuid.uuid4()))
+    if not rec.is_enabled():
+        raise MjfaultError(
+            "record: rerun logging is disabled (environment variable RERUN set to off?); "
+            "cannot write the .rrd"
+        )
+    steps = np.arange(result.n, dtype=np.int64)
+    index = [rr.TimeColumn(STEP, sequence=steps),
+             rr.TimeColumn(SIM_TIME, duration=np.asarray(result.t, dtype=np.float64))]
+    # The context manager finalises the file sink (footer, close) on exit, also
+    # when an exception leaves the block.
+    with rec:
+        rec.save(path, default_blueprint=blueprint)
+        rec.send_recording_name(stem)
+        rec.log(META_ENTITY, rr.TextDocument(meta_text, media_type=rr.MediaType.TEXT),
+                static=True)
+        for ch in channels:
+            step_mode = ch.group in _BOOL_GROUPS
+            rec.log(ch.path, rr.SeriesLines(
+                names=ch.label,
+                interpolation_mode="StepAfter" if step_mode else None), static=True)
+            rec.send_columns(ch.path, indexes=index,
+                             columns=rr.Scalars.columns(scalars=_values(result, ch)))
+    rec.disconnect()
+    _fsync(path)
+
+
+def _npz_arrays(result: SimResult) -> dict[str, np.ndarray]:
+    meta = run_meta(result)
+    out: dict[str, np.ndarray] = {
+        "meta": np.array(_meta_json(meta)),
+        "t": np.asarray(result.t, dtype=np.float64),
+        "state_names": np.array(list(result.state_names), dtype=str),
+        "output_names": np.array(list(result.output_names), dtype=str),
+        "input_names": np.array(list(result.input_names), dtype=str),
+    }
+    for group, _, kind, _ in _GROUPS:
+        src = getattr(result, group)
+        if kind == "matrix":
+            out[group] = np.asarray(src)
+        else:
+            for key, a in src.items():
+                out[f"{group}/{key}"] = np.asarray(a, dtype=bool if group in _BOOL_GROUPS else None)
+    for key, a in out.items():
+        if a.dtype.kind == "O":
+            raise ConfigError(f"record: array {key!r} has dtype object; expected numbers or bool")
+    return out
+
+
+def _write_npz_raw(result: SimResult, path: Path) -> None:
+    arrays = _npz_arrays(result)
+    # A file object, not a name: np.savez appends ".npz" to names not ending in it.
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _write_json_raw(doc: Any, path: Path) -> None:
+    try:
+        text = json.dumps(doc, indent=2, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(
+            f"record: metrics document is not strict JSON ({exc}); NaN/Inf must be None"
+        ) from exc
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(text + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _atomic(path: Path, writer: Callable[[Path], None]) -> Path:
+    path = Path(path)
+    tmp = _temp_for(path)
+    try:
+        writer(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_rrd(result: SimResult, path: str | os.PathLike, stem: str | None = None) -> Path:
+    """Write the .rrd of ``result`` atomically; recording name ``stem`` (default: file stem)."""
+    path = Path(path)
+    return _atomic(path, lambda p: _write_rrd_raw(result, p, stem or path.stem))
+
+
+def write_npz(result: SimResult, path: str | os.PathLike) -> Path:
+    """Write every array of ``result`` to ``path`` (.npz, no pickles) atomically."""
+    return _atomic(Path(path), lambda p: _write_npz_raw(result, p))
+
+
+def write_json(metrics_doc: Any, path: str | os.PathLike) -> Path:
+    """Write ``metrics_doc`` as strict JSON (indent 2, no NaN) atomically."""
+    return _atomic(Path(path), lambda p: _write_json_raw(metrics_doc, p))
+
+
+def write_run(result: SimResult, metrics: dict, out_dir: str | os.PathLike,
+              stem: str) -> dict[str, Path]:
+    """Write ``<stem>.rrd``, ``<stem>.npz`` and ``<stem>.json`` into ``out_dir``.
+
+    ``metrics`` is the JSON document written as is (the caller decides what
+    identification goes with the metrics).
+
+    All three are written to temporaries first and renamed only when all three
+    are complete: an exception leaves none of them under its final name (and
+    removes the temporaries). Returns ``{"rrd": path, "npz": path, "json": path}``.
+    """
+    if not isinstance(stem, str) or not stem or stem in (".", "..") or any(
+        c in stem for c in "/\\\0"
+    ):
+        raise ConfigError(f"record: stem {stem!r} is not a file name (no '/', '\\', empty)")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    finals = {ext: out_dir / f"{stem}.{ext}" for ext in ("rrd", "npz", "json")}
+    writers = {
+        "rrd": lambda p: _write_rrd_raw(result, p, stem),
+        "npz": lambda p: _write_npz_raw(result, p),
+        "json": lambda p: _write_json_raw(metrics, p),
+    }
+    temps: dict[str, Path] = {}
+    try:
+        for ext, final in finals.items():
+            temps[ext] = _temp_for(final)
+            writers[ext](temps[ext])
+        for ext, final in finals.items():
+            os.replace(temps[ext], final)
+    except BaseException:
+        for tmp in temps.values():
+            tmp.unlink(missing_ok=True)
+        raise
+    return finals
+
+
+# ---------------------------------------------------------------- reading
+
+
+def _result_from(meta: dict, t: np.ndarray, arrays: dict[str, Any]) -> SimResult:
+    return SimResult(
+        scenario=meta["scenario"], plant=meta["plant"], seed=int(meta["seed"]),
+        physics_dt=float(meta["physics_dt"]), control_dt=float(meta["control_dt"]), t=t,
+        state_names=tuple(meta["state_names"]), state=arrays["state"],
+        output_names=tuple(meta["output_names"]), y_clean=arrays["y_clean"],
+        y_meas=arrays["y_meas"], input_names=tuple(meta["input_names"]),
+        u_cmd=arrays["u_cmd"], u_applied=arrays["u_applied"],
+        faults_true=arrays["faults_true"], faults_active=arrays["faults_active"],
+        disturbances_true=arrays["disturbances_true"], faults_est=arrays["faults_est"],
+        disturbances_est=arrays["disturbances_est"], state_est=arrays["state_est"],
+        residuals=arrays["residuals"], alarms=arrays["alarms"],
+        physics_steps=int(meta["physics_steps"]), control_steps=int(meta["control_steps"]),
+        wall_time_s=float(meta["wall_time_s"]), status=meta["status"],
+        metrics_config=meta["metrics_config"],
+    )
+
+
+def _check_meta(meta: Any, source: Path) -> dict:
+    if not isinstance(meta, dict) or meta.get("format") != "mjfault-run":
+        raise ConfigError(f"{source}: /meta is not an mjfault run description")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise ConfigError(
+            f"{source}: format_version = {meta.get('format_version')!r}; this mjfault "
+            f"reads version {FORMAT_VERSION}"
+        )
+    return meta
+
+
+def read_npz(path: str | os.PathLike) -> SimResult:
+    """Read a .npz written by :func:`write_npz` back into a SimResult (exact arrays)."""
+    path = Path(path)
+    with np.load(path, allow_pickle=False) as z:
+        if "meta" not in z.files:
+            raise ConfigError(f"{path}: no 'meta' entry; not an mjfault .npz")
+        meta = _check_meta(json.loads(str(z["meta"][()])), path)
+        names = {**meta, **meta["channels"]}
+        arrays: dict[str, Any] = {}
+        for group, _, kind, _ in _GROUPS:
+            if kind == "matrix":
+                arrays[group] = z[group]
+            else:
+                arrays[group] = {key: z[f"{group}/{key}"] for key in names[group]}
+        t = z["t"]
+    return _result_from(meta, t, arrays)
+
+
+@dataclass
+class RecordedRun:
+    """What :func:`read_rrd` found in a .rrd.
+
+    ``series`` maps each scalar entity path to its (n,) float64 values indexed
+    by ``step`` (NaN where the entity has no sample); ``result`` is the run
+    rebuilt as a SimResult with ``t[k] = k * control_dt``, 0/1 channels as bool.
+    Every array field of SimResult (``t``, ``state``, ``faults_est``, ...) is
+    also readable directly on this object.
+    """
+
+    path: Path
+    application_id: str
+    recording_id: str
+    recording_name: str | None
+    has_blueprint: bool
+    meta: dict
+    entity_paths: list[str]
+    sample_counts: dict[str, int]
+    time_range: dict[str, tuple[float, float] | None]
+    series: dict[str, np.ndarray] = field(repr=False)
+    result: SimResult = field(repr=False)
+
+    def metrics(self) -> dict:
+        """The run's metrics recomputed from the recording alone."""
+        r = self.result
+        return compute_metrics(
+            r.t, r.faults_true, r.faults_active, r.faults_est, r.residuals, r.alarms,
+            self.meta["metrics_config"], state=r.state, state_est=r.state_est,
+            state_names=r.state_names,
+        )
+
+
+_RESULT_FIELDS = (
+    "t", "state_names", "state", "output_names", "y_clean", "y_meas", "input_names", "u_cmd",
+    "u_applied", "faults_true", "faults_active", "disturbances_true", "faults_est",
+    "disturbances_est", "state_est", "residuals", "alarms",
+)
+for _name in _RESULT_FIELDS:
+    setattr(RecordedRun, _name, property(lambda self, _n=_name: getattr(self.result, _n)))
+del _name
+
+
+def _iter_chunks(path: Path):
+    try:
+        reader = rr.chunk.RrdReader(path)
+        recordings = reader.recordings()
+    except RuntimeError as exc:  # rerun reports undecodable files as RuntimeError
+        raise ConfigError(f"{path}: not a readable .rrd file ({exc})") from exc
+    recs = [s for s in recordings if s.application_id == APPLICATION_ID]
+    if len(recs) != 1:
+        found = [s.application_id for s in recordings]
+        raise ConfigError(
+            f"{path}: expected one recording of application {APPLICATION_ID!r}; found {found}"
+        )
+    return reader, recs[0], reader.stream(store=recs[0])
+
+
+def _column(rb, name: str):
+    i = rb.schema.get_field_index(name)
+    return None if i < 0 else rb.column(i)
+
+
+def _one_per_row(col, what: str) -> np.ndarray:
+    """Values of a list<...> column holding exactly one value a row."""
+    offsets = col.offsets.to_numpy()
+    if np.any(np.diff(offsets) != 1) or col.null_count:
+        raise ConfigError(f"{what}: expected one value per row")
+    return col.flatten().to_numpy(zero_copy_only=False)
+
+
+def read_rrd(path: str | os.PathLike) -> RecordedRun:
+    """Read a .rrd written by :func:`write_rrd` with rerun's own file reader.
+
+    Reads the file directly (``rerun.chunk.RrdReader``): no viewer, no server,
+    no network.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"read_rrd: {path} does not exist")
+    reader, store, stream = _iter_chunks(path)
+    meta = None
+    name = None
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    ranges: dict[str, list[float]] = {}
+    entities: set[str] = set()
+    for chunk in stream:
+        ep = chunk.entity_path
+        if ep.startswith("/__"):
+            rb = chunk.to_record_batch()
+            col = _column(rb, "RecordingInfo:name")
+            if col is not None:
+                name = col.flatten()[0].as_py()
+            continue
+        entities.add(ep)
+        if chunk.is_static:
+            if ep == META_ENTITY:
+                col = _column(chunk.to_record_batch(), _TEXT)
+                if col is not None:
+                    meta = json.loads(col.flatten()[-1].as_py())
+            continue
+        rb = chunk.to_record_batch()
+        col = _column(rb, _SCALARS)
+        steps = _column(rb, STEP)
+        if col is None or steps is None:
+            continue
+        values = _one_per_row(col, f"{path}: {ep} {_SCALARS}")
+        k = steps.to_numpy(zero_copy_only=False).astype(np.int64)
+        parts.setdefault(ep, []).append((k, values.astype(np.float64)))
+        sim = _column(rb, SIM_TIME)
+        for tl, arr in ((STEP, k.astype(float)),
+                        (SIM_TIME, None if sim is None else
+                         sim.cast("int64").to_numpy(zero_copy_only=False) * 1e-9)):
+            if arr is not None and arr.size:
+                lo_hi = ranges.setdefault(tl, [math.inf, -math.inf])
+                lo_hi[0] = min(lo_hi[0], float(arr.min()))
+                lo_hi[1] = max(lo_hi[1], float(arr.max()))
+    if meta is None:
+        raise ConfigError(f"{path}: no {META_ENTITY} entity; not an mjfault recording")
+    meta = _check_meta(meta, path)
+    n = int(meta["n"])
+
+    series: dict[str, np.ndarray] = {}
+    counts: dict[str, int] = {}
+    for ep, chunks in parts.items():
+        a = np.full(n, np.nan)
+        c = 0
+        for k, v in chunks:
+            if k.size and (k.min() < 0 or k.max() >= n):
+                raise ConfigError(f"{path}: {ep} has steps outside 0..{n - 1}")
+            a[k] = v
+            c += k.size
+        series[ep] = a
+        counts[ep] = c
+
+    # Rebuild the SimResult from the channel layout of /meta.
+    names = {**meta, **meta["channels"]}
+    arrays: dict[str, Any] = {}
+    for group, _, kind, name_list in _GROUPS:
+        if kind == "matrix":
+            arrays[group] = np.full((n, len(names[name_list])), np.nan)
+        elif kind == "observer_matrix":
+            arrays[group] = {o: np.full((n, len(names[name_list])), np.nan)
+                             for o in names[group]}
+        else:
+            arrays[group] = {}
+    for ch in _channels(meta):
+        v = series.get(ch.path)
+        if v is None:
+            v = np.full(n, np.nan)
+        if ch.group in _BOOL_GROUPS:
+            v = v > 0.5
+        if ch.key is None:
+            arrays[ch.group][:, ch.column] = v
+        elif ch.column is None:
+            arrays[ch.group][ch.key] = v
+        else:
+            arrays[ch.group][ch.key][:, ch.column] = v
+    t = np.arange(n, dtype=np.float64) * float(meta["control_dt"])
+
+    return RecordedRun(
+        path=path, application_id=store.application_id, recording_id=store.recording_id,
+        recording_name=name, has_blueprint=bool(reader.blueprints()), meta=meta,
+        entity_paths=sorted(entities), sample_counts=counts,
+        time_range={tl: (lo, hi) for tl, (lo, hi) in ranges.items()},
+        series=series, result=_result_from(meta, t, arrays),
+    )

@@ -1,0 +1,541 @@
+"""The plant interface, and its MuJoCo implementation.
+
+A plant is what the runner steps: it holds the true state, takes the applied
+inputs with a zero-order hold over ``nsteps`` physics steps, and exposes its
+clean sensor values. Two implementations share the interface:
+
+* :class:`MujocoPlant` (this module): an MJCF model stepped by MuJoCo, read
+  and written by *name* (joints, actuators, sensors), resolved once at
+  construction into index arrays so the hot path only touches cached numpy
+  views of ``mjData``.
+* :class:`mjfault.plants.nominal.NominalPlant`: the paper's own ODE.
+
+Plant-specific classes (one module per plant) declare their names as class
+attributes and add ``disturbances()`` and, where MuJoCo alone is not enough,
+``custom_physics()``.
+"""
+
+from __future__ import annotations
+
+import math
+from os import PathLike
+
+import mujoco
+import numpy as np
+
+from mjfault.errors import ConfigError, SimulationDiverged
+
+__all__ = ["Plant", "MujocoPlant", "PARAMETER_ELEMENTS", "check_physics_dt"]
+
+# element -> (mjtObj used to resolve the target name, prefix of the mjModel arrays)
+_MODEL_ARRAYS = {
+    "joint": (mujoco.mjtObj.mjOBJ_JOINT, "jnt_"),
+    "dof": (mujoco.mjtObj.mjOBJ_JOINT, "dof_"),  # dof fields addressed by their joint's name
+    "body": (mujoco.mjtObj.mjOBJ_BODY, "body_"),
+    "geom": (mujoco.mjtObj.mjOBJ_GEOM, "geom_"),
+    "actuator": (mujoco.mjtObj.mjOBJ_ACTUATOR, "actuator_"),
+    "tendon": (mujoco.mjtObj.mjOBJ_TENDON, "tendon_"),
+}
+PARAMETER_ELEMENTS = (*_MODEL_ARRAYS, "option")
+# mjOption fields a parameter fault may not touch: the step is the runner's
+# business (physics_dt), the others are enums/flags, not physical parameters.
+_OPTION_FORBIDDEN = {"timestep", "integrator", "cone", "jacobian", "solver",
+                     "disableflags", "enableflags", "disableactuator"}
+_STATE_FIELDS = ("qpos", "qvel", "act")
+_WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(mujoco.mjtWarning.mjNWARNING))
+
+
+def check_physics_dt(physics_dt, where: str) -> float:
+    """``physics_dt`` as a float, or ConfigError unless it is finite and > 0."""
+    try:
+        value = float(physics_dt)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: physics_dt = {physics_dt!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise ConfigError(f"{where}: physics_dt = {physics_dt!r}; allowed: a finite number > 0 [s]")
+    return value
+
+
+class Plant:
+    """What the runner, the fault injector and the gymnasium env rely on.
+
+    State, input and output vectors are ordered as ``state_names``,
+    ``input_names`` and ``output_names``. Methods that fill ``out`` write into
+    the caller's preallocated array (no allocation on the hot path).
+    ``reset`` restores the state only: parameters changed with
+    ``set_parameter`` stay changed (the parameter faults restore them).
+    """
+
+    kind: str = ""
+    state_names: tuple[str, ...] = ()
+    input_names: tuple[str, ...] = ()
+    output_names: tuple[str, ...] = ()
+    physics_dt: float = 0.0
+
+    @property
+    def time(self) -> float:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def reset(self, x0: np.ndarray | None = None) -> None:  # pragma: no cover - interface
+        """Go to ``x0`` (state_names order) or, if None, to the operating point; time = 0."""
+        raise NotImplementedError
+
+    def state(self, out: np.ndarray) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def outputs(self, out: np.ndarray) -> None:  # pragma: no cover - interface
+        """Clean sensor values at the current state (before any sensor fault)."""
+        raise NotImplementedError
+
+    def advance(self, u: np.ndarray, nsteps: int) -> None:  # pragma: no cover - interface
+        """Hold ``u`` (input_names order) for ``nsteps`` physics steps."""
+        raise NotImplementedError
+
+    def disturbances(self) -> dict[str, float]:
+        """True values of the disturbances the design model leaves out.
+
+        The dict is owned by the plant and overwritten at the next call.
+        """
+        return {}
+
+    def get_parameter(self, element: str, target: str | None, field: str) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    def set_parameter(self, element: str, target: str | None, field: str, value) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def _state_vector(self, x0, where: str) -> np.ndarray:
+        """``x0`` checked against ``state_names``: a finite float vector of the right size."""
+        try:
+            x = np.array(x0, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where}: x0 = {x0!r} is not a vector of numbers") from None
+        if x.shape[0] != len(self.state_names):
+            raise ConfigError(f"{where}: x0 has {x.shape[0]} values; the plant has "
+                              f"{len(self.state_names)} states ({', '.join(self.state_names)})")
+        bad = [n for n, v in zip(self.state_names, x) if not math.isfinite(v)]
+        if bad:
+            raise ConfigError(f"{where}: x0 = {x.tolist()} is not finite in {', '.join(bad)}")
+        return x
+
+
+class MujocoPlant(Plant):
+    """An MJCF model as the true plant.
+
+    Subclasses declare, as class attributes,
+
+    * ``state_spec``: ``(state_name, field, element_name)`` per state, field
+      ``"qpos"`` / ``"qvel"`` of a named hinge or slide joint, or ``"act"`` of
+      a named actuator with one activation;
+    * ``input_names``: actuator names (ctrl order seen by the controller);
+    * ``output_names``: sensor names, each of dimension 1;
+    * ``keyframe``: the key ``reset(None)`` goes to (``"operating_point"``).
+
+    Sensors: after ``mj_step`` ``data.sensordata`` belongs to the state
+    *before* the last step (MuJoCo evaluates sensors inside the step's first
+    ``mj_forward``). ``outputs()`` therefore runs ``mj_forward`` once, lazily,
+    when the state changed since the last evaluation. Measured on the flexible
+    link (MuJoCo 4.0.1): ``mj_forward`` 1.5 us, the position+velocity stages
+    with their sensors 1.6 us (no cheaper), one RK4 step 5.9 us; so it costs
+    about 2.5 % of a 10-step control period, and it never changes the
+    trajectory (``mj_step`` recomputes the same quantities).
+
+    Divergence: after every ``advance`` the final state gets MuJoCo's own
+    checks (``mj_checkPos``/``mj_checkVel``: NaN, Inf or |value| > 1e10) and
+    the warning counters are tested; act (which MuJoCo never checks) is
+    tested for NaN/Inf. MuJoCo resets ``mjData`` when it
+    meets a bad qpos/qvel/qacc, so ``advance`` keeps the state it started
+    from (``mj_getState``, 0.9 us) and on failure replays the interval one
+    step at a time to report the exact time. This needs ``custom_physics`` to
+    depend on ``mjData`` only (keep its integrator states in ``data.act`` or
+    ``data.userdata``).
+    """
+
+    kind = "mujoco"
+    state_spec: tuple[tuple[str, str, str], ...] = ()
+    keyframe: str = "operating_point"
+
+    def __init__(self, xml_path: str | PathLike, physics_dt: float | None = None):
+        where = type(self).__name__
+        self.model = model = mujoco.MjModel.from_xml_path(str(xml_path))
+        if physics_dt is not None:
+            model.opt.timestep = check_physics_dt(physics_dt, where)
+        self.physics_dt = float(model.opt.timestep)
+        self.data = data = mujoco.MjData(model)
+        self.xml_path = str(xml_path)
+
+        self.state_names = tuple(name for name, _, _ in self.state_spec)
+        nq, nv, na = model.nq, model.nv, model.na
+        # The state is gathered from z = [qpos, qvel, act] and its derivative
+        # from zdot = [qvel, qacc, act_dot]: one take() each.
+        state_idx, deriv_idx = [], []
+        for name, field, element in self.state_spec:
+            if field == "act":
+                aid = self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, element, f"{where}: state {name!r}")
+                if model.actuator_actnum[aid] != 1:
+                    raise ConfigError(f"{where}: state {name!r}: actuator {element!r} has "
+                                      f"{model.actuator_actnum[aid]} activations; allowed: 1")
+                adr = int(model.actuator_actadr[aid])
+                state_idx.append(nq + nv + adr)
+                deriv_idx.append(2 * nv + adr)
+                continue
+            if field not in ("qpos", "qvel"):
+                raise ConfigError(f"{where}: state {name!r} field {field!r}; allowed: "
+                                  f"{', '.join(_STATE_FIELDS)}")
+            jid = self._id(mujoco.mjtObj.mjOBJ_JOINT, element, f"{where}: state {name!r}")
+            jtype = int(model.jnt_type[jid])
+            if jtype not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+                raise ConfigError(f"{where}: state {name!r}: joint {element!r} is "
+                                  f"{mujoco.mjtJoint(jtype).name}; allowed: hinge or slide")
+            qadr, dadr = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
+            if field == "qpos":
+                state_idx.append(qadr)
+                deriv_idx.append(dadr)  # hinge/slide: d qpos / dt = qvel
+            else:
+                state_idx.append(nq + dadr)
+                deriv_idx.append(nv + dadr)
+        self._state_idx = np.array(state_idx, dtype=np.intp)
+        self._deriv_idx = np.array(deriv_idx, dtype=np.intp)
+        self._z = np.zeros(nq + nv + na)
+        self._zdot = np.zeros(2 * nv + na)
+
+        act = [self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, n, f"{where}: input") for n in self.input_names]
+        self._ctrl_idx = np.array(act, dtype=np.intp)
+        contiguous = len(act) > 0 and act == list(range(act[0], act[0] + len(act)))
+        self._ctrl_sel = slice(act[0], act[0] + len(act)) if contiguous else self._ctrl_idx
+
+        out_idx = []
+        for n in self.output_names:
+            sid = self._id(mujoco.mjtObj.mjOBJ_SENSOR, n, f"{where}: output")
+            if model.sensor_dim[sid] != 1:
+                raise ConfigError(f"{where}: output sensor {n!r} has dimension "
+                                  f"{model.sensor_dim[sid]}; allowed: 1")
+            out_idx.append(int(model.sensor_adr[sid]))
+        self._out_idx = np.array(out_idx, dtype=np.intp)
+
+        self._key_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, self.keyframe)
+        if self._key_id < 0:
+            raise ConfigError(f"{where}: model {self.xml_path} has no keyframe {self.keyframe!r}")
+
+        # Cached views: the hot path never resolves a name.
+        self._qpos, self._qvel, self._act = data.qpos, data.qvel, data.act
+        self._qacc, self._act_dot = data.qacc, data.act_dot
+        self._ctrl, self._sensordata = data.ctrl, data.sensordata
+        self._warnings = data.warning.number  # live (strided) view of the 7 warning counters
+        self._no_warnings = bytes(self._warnings.nbytes)  # tobytes() compare: 0.2 us vs any() 1.2 us
+        self._has_act = model.na > 0
+        self._save_spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._saved = np.zeros(mujoco.mj_stateSize(model, self._save_spec))
+        self._sensors_stale = True
+        # C loop when the subclass adds no per-step physics.
+        self._custom = type(self).custom_physics is not MujocoPlant.custom_physics
+        self.reset()
+
+    # -- names ---------------------------------------------------------------------------------
+    def _id(self, objtype, name: str, where: str) -> int:
+        i = mujoco.mj_name2id(self.model, objtype, name)
+        if i < 0:
+            kind = mujoco.mjtObj(objtype).name[len("mjOBJ_"):].lower()
+            count = {"joint": self.model.njnt, "actuator": self.model.nu, "sensor": self.model.nsensor,
+                     "body": self.model.nbody, "geom": self.model.ngeom,
+                     "tendon": self.model.ntendon}.get(kind, 0)
+            names = [mujoco.mj_id2name(self.model, objtype, k) for k in range(count)]
+            raise ConfigError(f"{where}: no {kind} named {name!r} in {self.xml_path}; allowed: "
+                              f"{', '.join(repr(n) for n in names if n) or 'none'}")
+        return i
+
+    # -- interface -----------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return self.data.time
+
+    def reset(self, x0: np.ndarray | None = None) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, self._key_id)
+        if x0 is not None:
+            self._write_state(self._state_vector(x0, f"{type(self).__name__}.reset"))
+        mujoco.mj_forward(m, d)
+        self._sensors_stale = False
+        self._warnings[:] = 0
+
+    def state(self, out: np.ndarray) -> None:
+        z, nq, nv = self._z, self.model.nq, self.model.nv
+        z[:nq] = self._qpos
+        z[nq:nq + nv] = self._qvel
+        z[nq + nv:] = self._act
+        np.take(z, self._state_idx, out=out)
+
+    def outputs(self, out: np.ndarray) -> None:
+        if self._sensors_stale:
+            mujoco.mj_forward(self.model, self.data)
+            self._sensors_stale = False
+        np.take(self._sensordata, self._out_idx, out=out)
+
+    def custom_physics(self) -> None:
+        """Per-physics-step forces/states MuJoCo does not model (default: none).
+
+        Runs once before each ``mj_step`` (forces are then held over the RK4
+        stages). Must depend on ``mjData`` only, see the class docstring.
+        """
+
+    def advance(self, u: np.ndarray, nsteps: int) -> None:
+        """Hold ``u`` for ``nsteps`` physics steps; SimulationDiverged on a bad state.
+
+        After SimulationDiverged the data is MuJoCo's reset state: call reset().
+        """
+        if nsteps < 1:
+            raise ConfigError(f"{type(self).__name__}.advance: nsteps = {nsteps!r}; allowed: >= 1")
+        m, d = self.model, self.data
+        self._ctrl[self._ctrl_sel] = u
+        mujoco.mj_getState(m, d, self._saved, self._save_spec)
+        if self._custom:
+            for _ in range(nsteps):
+                self.custom_physics()
+                mujoco.mj_step(m, d)
+        else:
+            mujoco.mj_step(m, d, nsteps)
+        self._sensors_stale = True
+        # MuJoCo checks qpos/qvel (NaN, Inf, |x| > 1e10) at the start of each
+        # step, so only the final state is unchecked: run the same checks on it
+        # (0.3 us; act, which MuJoCo never checks, only if the model has any).
+        # Test counters, not deltas: MuJoCo's own mj_resetData on a bad state
+        # zeroes them before counting the new warning; reset() zeroes them too.
+        mujoco.mj_checkPos(m, d)
+        mujoco.mj_checkVel(m, d)
+        if self._warnings.tobytes() != self._no_warnings or (
+            self._has_act and not math.isfinite(sum(self._act.tolist()))
+        ):
+            self._diverged(nsteps)
+
+    # -- divergence ----------------------------------------------------------------------------
+    def _first_problem(self, seen: np.ndarray) -> tuple[str, str] | None:
+        """(channel, detail) of a new MuJoCo warning or a non-finite state entry, else None."""
+        m, w = self.model, self._warnings
+        for i in range(len(w)):
+            if w[i] != seen[i]:
+                info = int(self.data.warning[i].lastinfo)
+                name = _WARNING_NAMES[i]
+                if name in ("mjWARN_BADQACC", "mjWARN_BADQVEL"):
+                    joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.dof_jntid[info]))
+                    what = f"dof {info} (joint {joint!r})"
+                elif name == "mjWARN_BADQPOS":
+                    jid = int(np.searchsorted(m.jnt_qposadr, info, side="right") - 1)
+                    what = f"qpos {info} (joint {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, jid)!r})"
+                elif name == "mjWARN_BADCTRL":
+                    what = f"actuator {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, info)!r}"
+                else:
+                    return name, f"MuJoCo warning {name} (info {info})"
+                return name, f"MuJoCo warning {name} at {what} (NaN, Inf or |value| > 1e10)"
+        nq, nv = m.nq, m.nv
+        z = np.concatenate([self._qpos, self._qvel, self._act])
+        bad = np.flatnonzero(~np.isfinite(z))
+        if bad.size:
+            k = int(bad[0])
+            hits = np.flatnonzero(self._state_idx == k)
+            if hits.size:
+                channel = self.state_names[int(hits[0])]
+            else:
+                channel = "qpos" if k < nq else ("qvel" if k < nq + nv else "act")
+            return channel, f"non-finite value {z[k]} in {channel}"
+        return None
+
+    def _diverged(self, nsteps: int) -> None:
+        m, d = self.model, self.data
+        first_seen = self._warnings.copy()
+        mujoco.mj_setState(m, d, self._saved, self._save_spec)
+        t0 = d.time
+        t1 = t0 + nsteps * self.physics_dt
+        where = f"{type(self).__name__} ({self.xml_path})"
+        zero = np.zeros_like(first_seen)
+        for k in range(nsteps):
+            self._warnings[:] = 0
+            t_step = d.time
+            if self._custom:
+                self.custom_physics()
+            mujoco.mj_step(m, d)
+            # a warning raised inside the step concerns the state at t_step ...
+            problem, t = self._first_problem(zero), t_step
+            if problem is None:
+                # ... the checks of the step's result, the state at its end
+                mujoco.mj_checkPos(m, d)
+                mujoco.mj_checkVel(m, d)
+                problem, t = self._first_problem(zero), t_step + self.physics_dt
+            if problem is not None:
+                channel, detail = problem
+                raise SimulationDiverged(
+                    f"{where}: simulation diverged at t = {t:.6g} s (physics step {k + 1} of "
+                    f"{nsteps} in [{t0:.6g}, {t1:.6g}] s), channel {channel}: {detail}",
+                    time=t, channel=channel)
+        # Not reproduced on replay (custom physics with state outside mjData):
+        # report the interval and what the first pass saw.
+        self._warnings[:] = first_seen
+        channel, detail = self._first_problem(zero) or ("unknown", "not reproduced")
+        raise SimulationDiverged(
+            f"{where}: simulation diverged in [{t0:.6g}, {t1:.6g}] s, channel {channel}: "
+            f"{detail} (the replay did not reproduce it)", time=t1, channel=channel)
+
+    # -- state access --------------------------------------------------------------------------
+    def _write_state(self, x: np.ndarray) -> None:
+        m, d, z = self.model, self.data, self._z
+        nq, nv = m.nq, m.nv
+        z[:nq] = d.qpos
+        z[nq:nq + nv] = d.qvel
+        z[nq + nv:] = d.act
+        z[self._state_idx] = x
+        d.qpos[:] = z[:nq]
+        d.qvel[:] = z[nq:nq + nv]
+        d.act[:] = z[nq + nv:]
+        self._sensors_stale = True
+
+    def _derivative(self, fout: np.ndarray, yout: np.ndarray) -> None:
+        m, d, zd = self.model, self.data, self._zdot
+        nv = m.nv
+        self.custom_physics()
+        mujoco.mj_forward(m, d)
+        zd[:nv] = d.qvel
+        zd[nv:2 * nv] = d.qacc
+        zd[2 * nv:] = d.act_dot
+        np.take(zd, self._deriv_idx, out=fout)
+        np.take(d.sensordata, self._out_idx, out=yout)
+
+    def linearize(self, x0=None, u0=None, eps: float = 1e-6):
+        """Continuous-time (A, B, C, D) at (x0, u0), by central differences.
+
+        x' = A dx + B du, y = C dx + D du, states in ``state_names`` order,
+        inputs ``input_names``, outputs ``output_names``. Each column is
+        ``(f(x + eps e_i) - f(x - eps e_i)) / (2 eps)`` of qvel/qacc/act_dot and
+        sensordata evaluated by ``mj_forward`` (``mjd_transitionFD`` is discrete
+        and refuses RK4). ``x0``/``u0`` default to the keyframe. The simulation
+        state is restored afterwards.
+        """
+        m, d = self.model, self.data
+        where = f"{type(self).__name__}.linearize"
+        nx, nu, ny = len(self.state_names), len(self.input_names), len(self.output_names)
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        saved = np.zeros(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, saved, spec)
+        warnings = self._warnings.copy()
+        try:
+            if x0 is None or u0 is None:
+                mujoco.mj_resetDataKeyframe(m, d, self._key_id)
+            x = np.empty(nx)
+            self.state(x)
+            if x0 is not None:
+                x = self._state_vector(x0, where)
+            u = d.ctrl[self._ctrl_idx].copy()
+            if u0 is not None:
+                u = np.array(u0, dtype=float).reshape(-1)
+                if u.shape[0] != nu:
+                    raise ConfigError(f"{where}: u0 has {u.shape[0]} values; inputs: "
+                                      f"{', '.join(self.input_names)}")
+            eps = float(eps)
+            if not (math.isfinite(eps) and eps > 0):
+                raise ConfigError(f"{where}: eps = {eps!r}; allowed: a finite number > 0")
+            fp, fm, yp, ym = np.empty(nx), np.empty(nx), np.empty(ny), np.empty(ny)
+
+            def evaluate(xv, uv, f, y):
+                self._write_state(xv)
+                d.ctrl[self._ctrl_idx] = uv
+                self._derivative(f, y)
+
+            A, C = np.empty((nx, nx)), np.empty((ny, nx))
+            for i in range(nx):
+                dx = np.zeros(nx)
+                dx[i] = eps
+                evaluate(x + dx, u, fp, yp)
+                evaluate(x - dx, u, fm, ym)
+                A[:, i] = (fp - fm) / (2 * eps)
+                C[:, i] = (yp - ym) / (2 * eps)
+            B, D = np.empty((nx, nu)), np.empty((ny, nu))
+            for j in range(nu):
+                du = np.zeros(nu)
+                du[j] = eps
+                evaluate(x, u + du, fp, yp)
+                evaluate(x, u - du, fm, ym)
+                B[:, j] = (fp - fm) / (2 * eps)
+                D[:, j] = (yp - ym) / (2 * eps)
+        finally:
+            mujoco.mj_setState(m, d, saved, spec)
+            mujoco.mj_forward(m, d)
+            self._sensors_stale = False
+            self._warnings[:] = warnings
+        return A, B, C, D
+
+    # -- parameters ----------------------------------------------------------------------------
+    def _parameter_slot(self, element: str, target: str | None, field: str):
+        """(array, index) addressing one named element's field, or ConfigError."""
+        m = self.model
+        here = f"{type(self).__name__}: parameter element={element!r} target={target!r} field={field!r}"
+        if element == "option":
+            if target not in (None, ""):
+                raise ConfigError(f"{here}: element 'option' takes no target (mjOption has no "
+                                  f"named instances); got target {target!r}")
+            allowed = sorted(f for f in dir(m.opt) if not f.startswith("_")
+                             and f not in _OPTION_FORBIDDEN
+                             and isinstance(getattr(m.opt, f), (float, np.ndarray)))
+            if field not in allowed:
+                hint = " (set the step with physics_dt)" if field == "timestep" else ""
+                raise ConfigError(f"{here}: unknown or read-only option field{hint}; allowed: "
+                                  f"{', '.join(allowed)}")
+            return m.opt, field
+        if element not in _MODEL_ARRAYS:
+            raise ConfigError(f"{here}: unknown element; allowed: {', '.join(PARAMETER_ELEMENTS)}")
+        objtype, prefix = _MODEL_ARRAYS[element]
+        oid = self._id(objtype, target, here) if isinstance(target, str) else -1
+        if oid < 0:
+            raise ConfigError(f"{here}: target must be the name of a {element if element != 'dof' else 'joint'}")
+        if element == "dof":
+            start = int(m.jnt_dofadr[oid])
+            ndof = {int(mujoco.mjtJoint.mjJNT_FREE): 6,
+                    int(mujoco.mjtJoint.mjJNT_BALL): 3}.get(int(m.jnt_type[oid]), 1)
+            rows, count = slice(start, start + ndof), m.nv
+        else:
+            rows = oid
+            count = {"joint": m.njnt, "body": m.nbody, "geom": m.ngeom, "actuator": m.nu,
+                     "tendon": m.ntendon}[element]
+        allowed = sorted(
+            a[len(prefix):] for a in dir(m) if a.startswith(prefix)
+            and isinstance(getattr(m, a), np.ndarray) and getattr(m, a).shape[:1] == (count,)
+        )
+        if field not in allowed:
+            hint = ""
+            if element == "joint" and f"dof_{field}" in dir(m):
+                hint = f" ({field!r} is a dof field: use element 'dof' with the joint's name)"
+            raise ConfigError(f"{here}: unknown field{hint}; allowed: {', '.join(allowed)}")
+        return getattr(m, prefix + field), rows
+
+    def get_parameter(self, element: str, target: str | None, field: str) -> np.ndarray:
+        """A copy of a model field of a named element, flattened (e.g. gear -> 6 values)."""
+        owner, key = self._parameter_slot(element, target, field)
+        value = getattr(owner, key) if element == "option" else owner[key]
+        return np.array(value, copy=True).reshape(-1)
+
+    def set_parameter(self, element: str, target: str | None, field: str, value) -> None:
+        """Write a model field of a named element; ``value`` has the size ``get_parameter`` returns.
+
+        Takes effect at the next physics step. Derived constants computed at
+        compile time (``mj_setConst``: subtree masses, ``*_invweight0``,
+        ``actuator_length0``) are not recomputed.
+        """
+        owner, key = self._parameter_slot(element, target, field)
+        here = f"{type(self).__name__}: parameter element={element!r} target={target!r} field={field!r}"
+        current = np.asarray(getattr(owner, key) if element == "option" else owner[key])
+        if not np.issubdtype(current.dtype, np.floating):
+            raise ConfigError(f"{here}: field is {current.dtype} (an index/flag), not settable")
+        try:
+            new = np.array(value, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{here}: value {value!r} is not numeric") from None
+        if new.size != current.size:
+            raise ConfigError(f"{here}: value {new.tolist()} has {new.size} entries; the field has "
+                              f"{current.size} (now {current.reshape(-1).tolist()})")
+        if not np.all(np.isfinite(new)):
+            raise ConfigError(f"{here}: value {new.tolist()} is not finite")
+        if element == "option":
+            if current.ndim == 0:
+                setattr(owner, key, float(new[0]))
+            else:
+                getattr(owner, key)[:] = new.reshape(current.shape)
+        else:
+            owner[key] = new.reshape(current.shape)
+        self._sensors_stale = True

@@ -590,9 +590,13 @@ def test_injector_rejects_duplicate_names_and_bad_plant_kind():
         make_injector([NOISY[1], NOISY[1]])
     with pytest.raises(ConfigError, match="'real'.*mujoco, nominal"):
         make_injector(NOISY, plant_kind="real")
-    # a fault for the other plant kind is still validated
-    with pytest.raises(ConfigError, match="u_side"):
-        make_injector([{**BASE_BIAS, "channels": ["u_side"], "plants": ["mujoco"]}], plant_kind="nominal")
+    # a fault for the other plant kind may use that plant's channels and share a
+    # name with this plant's version of the fault; its `plants` key is still checked
+    other = {**BASE_BIAS, "channels": ["u_side"], "plants": ["mujoco"]}
+    inj = make_injector([other, {**BASE_BIAS, "plants": ["nominal"]}], plant_kind="nominal")
+    assert inj.names == (BASE_BIAS["name"],)
+    with pytest.raises(ConfigError, match="'plants' = \\['real'\\]"):
+        make_injector([{**BASE_BIAS, "plants": ["real"]}], plant_kind="nominal")
 
 
 # ---------------------------------------------------------------- parameter faults

@@ -147,6 +147,14 @@ def make_fault(spec: Any, where: str, channel_names_by_port: dict[str, Sequence[
     return fault
 
 
+def _applies_to(spec, plant_kind: str, where: str) -> bool:
+    plants = spec.get("plants", list(PLANT_KINDS)) if isinstance(spec, dict) else list(PLANT_KINDS)
+    if not isinstance(plants, list) or not plants or any(p not in PLANT_KINDS for p in plants):
+        raise ConfigError(f"{where}: key 'plants' = {plants!r}; allowed: a non-empty list of "
+                          f"{', '.join(repr(p) for p in PLANT_KINDS)}")
+    return plant_kind in plants
+
+
 class FaultInjector:
     """All faults of one run on one plant kind, applied at the three ports.
 
@@ -170,15 +178,18 @@ class FaultInjector:
         kept: list[tuple[int, Fault]] = []
         for i, spec in enumerate(specs):
             fwhere = f"{where}: faults[{i}]"
-            # Faults for the other plant kind are validated too, so a typo is
-            # caught on either plant; only their binding to a plant is skipped.
+            # A fault for the other plant kind may name channels this plant does
+            # not have (the nominal plant's fault_input): it is validated when
+            # that plant is built, and may share its name with this plant's
+            # version of the same fault.
+            if not _applies_to(spec, plant_kind, fwhere):
+                continue
             fault = make_fault(spec, fwhere, by_port)
             if fault.name in first_index:
                 raise ConfigError(f"{fwhere}: key 'name' = {fault.name!r} is already used by "
-                                  f"faults[{first_index[fault.name]}]; fault names must be unique")
+                                  f"faults[{first_index[fault.name]}] on the {plant_kind} plant; "
+                                  "fault names must be unique per plant")
             first_index[fault.name] = i
-            if plant_kind not in fault.plants:
-                continue
             if isinstance(fault, ParameterFault):
                 if plant is None:
                     raise ConfigError(f"{fwhere}: parameter fault {fault.name!r} needs a plant, none given")

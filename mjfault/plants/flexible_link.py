@@ -127,10 +127,7 @@ from mjfault.errors import ConfigError  # noqa: E402
 from .base import MujocoPlant  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
 
-try:  # installed wheel: models ship as mjfault.models
-    from mjfault.models import model_path  # noqa: E402
-except ModuleNotFoundError:  # source tree: models/ next to mjfault/
-    from models import model_path  # noqa: E402
+from mjfault.models import model_path  # noqa: E402  (models/ ships as mjfault.models)
 
 PHYSICS_DT = 1e-4  # the MJCF's <option timestep>; the nominal plant's default step
 OPERATING_POINT = (0.0, 0.0, 0.0, 0.0)  # keyframe "operating_point": link hanging, at rest

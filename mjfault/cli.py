@@ -1,0 +1,186 @@
+"""``mjfault list | run | inspect | design | plot | bench``.
+
+Bad arguments exit with status 2 and one line on stderr; a run that diverged
+exits with status 1 after writing what it simulated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from mjfault.errors import MjfaultError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _fmt(value, spec=".4g") -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return format(value, spec)
+    return str(value)
+
+
+def metrics_table(doc: dict) -> str:
+    """Human-readable headline metrics of one run."""
+    lines = [f"{doc['scenario']} [{doc['plant']}] seed {doc['seed']}: {doc['status']}, "
+             f"{doc['sim_time_s']:.3g} s simulated in {doc['wall_time_s']:.3g} s"]
+    if doc.get("faults"):
+        lines.append(f"  {'estimate':<16}{'rmse':>10}{'nrmse':>10}{'peak':>10}{'conv [s]':>10}")
+        for key, m in doc["faults"].items():
+            lines.append(f"  {key:<16}{_fmt(m['rmse']):>10}{_fmt(m['nrmse']):>10}"
+                         f"{_fmt(m['peak_abs_error']):>10}{_fmt(m['convergence_time_s']):>10}")
+    if doc.get("detection"):
+        lines.append(f"  {'residual':<16}{'thresh':>10}{'delay [s]':>10}{'FAR':>10}{'missed':>10}")
+        for key, m in doc["detection"].items():
+            missed = f"{m['missed_episodes']}/{m['episodes']}"
+            lines.append(f"  {key:<16}{_fmt(m['threshold']):>10}{_fmt(m['detection_delay_s']):>10}"
+                         f"{_fmt(m['false_alarm_rate']):>10}{missed:>10}")
+    return "\n".join(lines)
+
+
+def _cmd_list(args) -> int:
+    from mjfault.config import load_scenario, scenario_names
+
+    for name in scenario_names():
+        print(f"{name}  {load_scenario(name)['description']}")
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from mjfault.config import load_scenario
+    from mjfault.pipeline import run_and_write
+
+    scenario = load_scenario(args.name, args.set or [])
+    kinds = ("mujoco", "nominal") if args.plant == "both" else (args.plant,)
+    status = 0
+    for kind in kinds:
+        _, doc, paths, error = run_and_write(scenario, kind, Path(args.out), args.seed)
+        print(metrics_table(doc))
+        for path in paths.values():
+            print(f"  wrote {path}")
+        if error is not None:
+            print(f"mjfault: {error}", file=sys.stderr)
+            status = 1
+    return status
+
+
+def _cmd_inspect(args) -> int:
+    from mjfault.metrics import compute_metrics
+    from mjfault.record import read_rrd
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise MjfaultError(f"no such recording: {path}")
+    run = read_rrd(path)
+    metrics = compute_metrics(
+        run.t, run.faults_true, run.faults_active, run.faults_est, run.residuals, run.alarms,
+        run.meta["metrics_config"], state=run.state, state_est=run.state_est,
+        state_names=tuple(run.meta["state_names"]),
+    )
+    report = {
+        "file": str(path),
+        "meta": {k: v for k, v in run.meta.items() if k != "metrics_config"},
+        "time_range_s": [float(run.t[0]), float(run.t[-1])] if len(run.t) else None,
+        "entities": run.sample_counts,
+        **metrics,
+    }
+    if args.json:
+        print(json.dumps(report, indent=2, allow_nan=False))
+        return 0
+    print(f"{path}: {run.meta['scenario']} [{run.meta['plant']}], seed {run.meta['seed']}, "
+          f"t = {report['time_range_s']}")
+    for entity, count in run.sample_counts.items():
+        print(f"  {entity:<48} {count} samples")
+    doc = {"scenario": run.meta["scenario"], "plant": run.meta["plant"], "seed": run.meta["seed"],
+           "status": run.meta["status"], "sim_time_s": report["time_range_s"][1] if report["time_range_s"] else 0.0,
+           "wall_time_s": float("nan"), **metrics}
+    print(metrics_table(doc))
+    return 0
+
+
+def _cmd_design(args) -> int:
+    from mjfault.config import load_scenario
+    from mjfault.observers.registry import design_summaries
+
+    scenario = load_scenario(args.name, args.set or [])
+    summaries = design_summaries(scenario, args.plant)
+    print(json.dumps(summaries, indent=2, allow_nan=False))
+    return 0
+
+
+def _cmd_plot(args) -> int:
+    from mjfault.plotting import plot_runs
+
+    for path in plot_runs([Path(f) for f in args.files], Path(args.out)):
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from mjfault.bench import run_benchmark
+
+    doc, path = run_benchmark(args.name, Path(args.out), duration=args.duration)
+    print(json.dumps(doc["ratios"], indent=2))
+    print(f"wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="mjfault", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub.add_parser("list", help="one scenario per line: name, description").set_defaults(func=_cmd_list)
+
+    run = sub.add_parser("run", help="run a scenario, write DIR/NAME.<plant>.{rrd,npz,json}")
+    run.add_argument("name")
+    run.add_argument("--plant", choices=("mujoco", "nominal", "both"), default="mujoco")
+    run.add_argument("--seed", type=int, default=None)
+    run.add_argument("--out", default="runs")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="override a scenario key (dotted TOML path); repeatable")
+    run.set_defaults(func=_cmd_run)
+
+    inspect = sub.add_parser("inspect", help="summarise a recording and recompute its metrics")
+    inspect.add_argument("file")
+    inspect.add_argument("--json", action="store_true")
+    inspect.set_defaults(func=_cmd_inspect)
+
+    design = sub.add_parser("design", help="solve and print the observer designs of a scenario")
+    design.add_argument("name")
+    design.add_argument("--plant", choices=("mujoco", "nominal"), default="mujoco")
+    design.add_argument("--set", action="append", metavar="KEY=VALUE")
+    design.set_defaults(func=_cmd_design)
+
+    plot = sub.add_parser("plot", help="PNG figures of runs (.npz files)")
+    plot.add_argument("files", nargs="+")
+    plot.add_argument("--out", default="runs/plots")
+    plot.set_defaults(func=_cmd_plot)
+
+    bench = sub.add_parser("bench", help="speed benchmark, side by side in one run")
+    bench.add_argument("name", nargs="?", default="flexible-link-paper")
+    bench.add_argument("--out", default="benchmarks/results")
+    bench.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
+    bench.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except MjfaultError as exc:
+        print(f"mjfault: error: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as exc:
+        print(f"mjfault: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

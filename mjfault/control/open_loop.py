@@ -1,0 +1,64 @@
+"""Open-loop excitation: each input channel follows a time profile.
+
+Seed 004 does not say how its robot link was driven; an excitation keeps the
+observer comparison free of a feedback loop that would hide estimation errors
+(the estimates never act on the plant).
+
+Scenario table::
+
+    [controller]
+    kind = "open_loop"
+    [controller.inputs.motor]          # one table per commanded input channel
+    kind = "expression"                # any profile of mjfault.faults.profiles
+    expr = "2*sin(1.3*t) + 1.5*sin(3.1*t)"
+
+Channels that are not listed are commanded 0. ``kind = "none"`` commands 0 on
+every channel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mjfault.errors import ConfigError
+
+
+class OpenLoop:
+    def __init__(self, spec: dict, where: str, input_names: tuple[str, ...]):
+        from mjfault.faults.profiles import make_profile
+
+        allowed = {"kind", "inputs"}
+        unknown = sorted(set(spec) - allowed)
+        if unknown:
+            raise ConfigError(f"{where}: unknown key 'controller.{unknown[0]}'; allowed: inputs, kind")
+        inputs = spec.get("inputs", {})
+        if not isinstance(inputs, dict):
+            raise ConfigError(f"{where}: 'controller.inputs' must be a table of profiles")
+        self._profiles = []
+        for channel, profile in inputs.items():
+            if channel not in input_names:
+                raise ConfigError(
+                    f"{where}: controller.inputs.{channel}: unknown input channel {channel!r}; "
+                    f"available: {', '.join(input_names)}"
+                )
+            self._profiles.append(
+                (input_names.index(channel), make_profile(profile, f"{where}: controller.inputs.{channel}"))
+            )
+        self.nu = len(input_names)
+
+    def reset(self) -> None:
+        pass
+
+    def command(self, t: float, y: np.ndarray, estimates, out: np.ndarray) -> None:
+        out[:] = 0.0
+        for index, profile in self._profiles:
+            out[index] = profile(t)
+
+
+def make_controller(spec: dict, where: str, input_names: tuple[str, ...]):
+    kind = spec.get("kind", "none")
+    if kind == "none":
+        return OpenLoop({"kind": "none"}, where, input_names)
+    if kind == "open_loop":
+        return OpenLoop(spec, where, input_names)
+    raise ConfigError(f"{where}: key 'controller.kind' = {kind!r}; allowed: none, open_loop")

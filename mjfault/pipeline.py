@@ -1,0 +1,79 @@
+"""Run a scenario and write everything it produced: what ``mjfault run`` does.
+
+Output files are always named ``<scenario>.<plant>.<ext>`` (ext = rrd, npz,
+json), so that both plants can be run into one folder and a script can build
+the path without knowing whether the other plant was run too.
+"""
+
+from __future__ import annotations
+
+import platform
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+import mjfault
+from mjfault.errors import SimulationDiverged
+from mjfault.sim.result import SimResult
+from mjfault.sim.runner import Session
+
+
+def versions() -> dict[str, str]:
+    import rerun
+
+    return {
+        "mjfault": mjfault.__version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "rerun_sdk": rerun.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def run_document(result: SimResult) -> dict:
+    """The metrics JSON of a run: identification, cost, and metrics computed from the run."""
+    from mjfault.metrics import metrics_for
+
+    doc = {
+        "scenario": result.scenario,
+        "plant": result.plant,
+        "seed": result.seed,
+        "status": result.status,
+        "sim_time_s": float(result.t[-1]) if result.n else 0.0,
+        "wall_time_s": result.wall_time_s,
+        "physics_steps": result.physics_steps,
+        "control_steps": result.control_steps,
+        "physics_dt": result.physics_dt,
+        "control_dt": result.control_dt,
+        "versions": versions(),
+    }
+    doc.update(metrics_for(result))
+    return doc
+
+
+def output_stem(scenario_name: str, plant_kind: str) -> str:
+    return f"{scenario_name}.{plant_kind}"
+
+
+def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | None = None,
+                  record: bool = True):
+    """Run to the end (or to a divergence) and write rrd/npz/json.
+
+    Returns (result, document, paths, error) where error is the
+    SimulationDiverged that stopped the run, if any; the partial result is
+    written either way.
+    """
+    from mjfault.record import write_run
+
+    session = Session(scenario, plant_kind, seed)
+    error = None
+    try:
+        result = session.run()
+    except SimulationDiverged as exc:
+        result, error = exc.partial, exc
+    doc = run_document(result)
+    paths = {}
+    if record:
+        paths = write_run(result, doc, Path(out_dir), output_stem(scenario["name"], plant_kind))
+    return result, doc, paths, error

@@ -1,0 +1,113 @@
+"""PNG figures of finished runs, from their ``.npz`` arrays (``mjfault plot``).
+
+Per run ``<stem>``: ``<stem>.faults.png`` (each fault and disturbance, true
+against every observer's estimate: seed 004 Fig. 3), ``<stem>.states.png``
+(each state, true against estimates, and the estimation errors: Fig. 2),
+``<stem>.residuals.png`` (residuals against their thresholds, alarms shaded).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: no display on CI or servers
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mjfault.record import read_npz  # noqa: E402
+
+
+def _estimates_of(mapping: dict, name: str) -> dict[str, np.ndarray]:
+    return {key.split("/", 1)[0]: v for key, v in mapping.items() if key.split("/", 1)[1] == name}
+
+
+def _faults_figure(result, path: Path) -> Path:
+    panels = [(f"fault {name}", result.faults_true[name], _estimates_of(result.faults_est, name))
+              for name in result.faults_true if _estimates_of(result.faults_est, name)]
+    panels += [(f"disturbance {name}", result.disturbances_true[name],
+                _estimates_of(result.disturbances_est, name))
+               for name in result.disturbances_true if _estimates_of(result.disturbances_est, name)]
+    # faults some observer estimates but the scenario does not inject (healthy runs)
+    for key in result.faults_est:
+        name = key.split("/", 1)[1]
+        if name not in result.faults_true and all(p[0] != f"fault {name}" for p in panels):
+            panels.append((f"fault {name} (not injected)", np.zeros(result.n),
+                           _estimates_of(result.faults_est, name)))
+    fig, axes = plt.subplots(len(panels) or 1, 1, figsize=(8, 2.4 * max(len(panels), 1)),
+                             sharex=True, squeeze=False)
+    for ax, (title, true, estimates) in zip(axes[:, 0], panels):
+        ax.plot(result.t, true, "k", lw=1.5, label="true")
+        for observer, est in estimates.items():
+            ax.plot(result.t, est, lw=0.9, label=f"{observer} estimate")
+        ax.set_ylabel(title)
+        ax.legend(loc="upper right", fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(f"{result.scenario} [{result.plant}]: faults and their estimates")
+    return _save(fig, path)
+
+
+def _states_figure(result, path: Path) -> Path:
+    nx = len(result.state_names)
+    fig, axes = plt.subplots(nx, 2, figsize=(11, 2.2 * nx), sharex=True, squeeze=False)
+    for i, name in enumerate(result.state_names):
+        axes[i, 0].plot(result.t, result.state[:, i], "k", lw=1.5, label="true")
+        for observer, xhat in result.state_est.items():
+            axes[i, 0].plot(result.t, xhat[:, i], lw=0.9, label=observer)
+            axes[i, 1].plot(result.t, xhat[:, i] - result.state[:, i], lw=0.9, label=observer)
+        axes[i, 0].set_ylabel(name)
+        axes[i, 1].set_ylabel(f"error {name}")
+        for ax in axes[i]:
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=7)
+    axes[0, 1].legend(loc="upper right", fontsize=7)
+    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 1].set_xlabel("t [s]")
+    fig.suptitle(f"{result.scenario} [{result.plant}]: states, estimates and estimation errors")
+    return _save(fig, path)
+
+
+def _residuals_figure(result, path: Path) -> Path | None:
+    if not result.residuals:
+        return None
+    thresholds = {d["residual"]: d["threshold"] for d in result.metrics_config.get("detection", [])}
+    keys = list(result.residuals)
+    fig, axes = plt.subplots(len(keys), 1, figsize=(8, 2.2 * len(keys)), sharex=True, squeeze=False)
+    for ax, key in zip(axes[:, 0], keys):
+        ax.plot(result.t, result.residuals[key], lw=0.9, label=key)
+        if key in thresholds:
+            ax.axhline(thresholds[key], color="r", ls="--", lw=1, label="threshold")
+        if key in result.alarms:
+            ax.fill_between(result.t, 0, 1, where=result.alarms[key], color="r", alpha=0.12,
+                            transform=ax.get_xaxis_transform(), label="alarm")
+        ax.legend(loc="upper right", fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(f"{result.scenario} [{result.plant}]: residuals and alarms")
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.tight_layout()
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def plot_runs(npz_files, out_dir: Path) -> list[Path]:
+    """Write the figures of every run; return the paths written."""
+    written = []
+    for npz in npz_files:
+        result = read_npz(npz)
+        stem = Path(npz).name.removesuffix(".npz")
+        written.append(_faults_figure(result, out_dir / f"{stem}.faults.png"))
+        written.append(_states_figure(result, out_dir / f"{stem}.states.png"))
+        residuals = _residuals_figure(result, out_dir / f"{stem}.residuals.png")
+        if residuals is not None:
+            written.append(residuals)
+    return written

@@ -1,0 +1,248 @@
+"""The closed loop, one control instant at a time.
+
+At control instant ``t_k = k * control_dt`` (k = 0 .. n-1):
+
+1. parameter faults due at t_k change the plant;
+2. the clean sensors y_k are read and sensor faults give the measured y_k;
+3. each observer integrates over [t_{k-1}, t_k] with u_{k-1} and corrects
+   with the measured y_k (``Observer.update``);
+4. residuals above their thresholds raise alarms;
+5. the controller commands u_k, actuator faults turn it into the applied
+   input, which the plant holds for ``control_dt / physics_dt`` physics steps.
+
+Everything is written into arrays preallocated at ``reset()``; a divergence
+(NaN/Inf anywhere, or a MuJoCo warning) stops the run with
+:class:`SimulationDiverged` carrying the result up to that instant.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mjfault.control import make_controller
+from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.faults.injector import FaultInjector
+from mjfault.plants import make_plant
+from mjfault.sim.result import SimResult
+
+PLANT_KINDS = ("mujoco", "nominal")
+
+
+@dataclass(frozen=True)
+class ObserverContext:
+    """What an observer factory may know: the design side of the plant, never its truth."""
+
+    plant: str
+    plant_kind: str
+    control_dt: float
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    state_names: tuple[str, ...]
+
+
+class Session:
+    """A steppable closed-loop run of one scenario on one plant kind.
+
+    >>> session = Session(load_scenario("flexible-link-paper"), plant_kind="nominal")
+    >>> session.reset()
+    >>> while session.step(): pass
+    >>> result = session.result()
+    """
+
+    def __init__(self, scenario: dict, plant_kind: str = "mujoco", seed: int | None = None):
+        from mjfault.observers.registry import make_observer
+
+        if plant_kind not in PLANT_KINDS:
+            raise ConfigError(f"plant kind {plant_kind!r}; allowed: {', '.join(PLANT_KINDS)}")
+        where = scenario.get("_where", scenario["name"])
+        self.scenario = scenario
+        self.plant_kind = plant_kind
+        self.seed = scenario["seed"] if seed is None else int(seed)
+        if self.seed < 0:
+            raise ConfigError(f"seed = {self.seed}: must be >= 0")
+        self.control_dt = scenario["control_dt"]
+        self.physics_dt = scenario["physics_dt"]
+        self.substeps = int(round(self.control_dt / self.physics_dt))
+        self.n = int(round(scenario["duration"] / self.control_dt)) + 1
+
+        self.plant = make_plant(scenario["plant"], plant_kind, self.physics_dt)
+        plant = self.plant
+        self.injector = FaultInjector(
+            scenario["faults"], where, input_names=plant.input_names,
+            output_names=plant.output_names, plant=plant, plant_kind=plant_kind,
+        )
+        self.controller = make_controller(scenario["controller"], where, plant.input_names)
+        context = ObserverContext(
+            scenario["plant"], plant_kind, self.control_dt, plant.input_names,
+            plant.output_names, plant.state_names,
+        )
+        self.observers = []
+        for i, spec in enumerate(scenario["observers"]):
+            observer = make_observer(spec, f"{where}: observers[{i}]", context)
+            if observer is not None:  # a disabled observer is None
+                self.observers.append(observer)
+        names = [o.name for o in self.observers]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"{where}: observer names must be unique, got {names}")
+        self.thresholds = {d["residual"]: d["threshold"] for d in scenario["metrics"]["detection"]}
+        known = {f"{o.name}/{r}" for o in self.observers for r in o.residual_names}
+        for residual in self.thresholds:
+            if residual not in known:
+                raise ConfigError(
+                    f"{where}: metrics.detection residual {residual!r} is produced by no "
+                    f"observer; available: {', '.join(sorted(known)) or 'none'}"
+                )
+        x0 = scenario.get("initial_state")
+        if x0 is not None and len(x0) != len(plant.state_names):
+            raise ConfigError(
+                f"{where}: key 'initial_state' has {len(x0)} values; the plant has "
+                f"{len(plant.state_names)} states ({', '.join(plant.state_names)})"
+            )
+        self._x0 = None if x0 is None else np.array(x0, dtype=float)
+        self.k = 0
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def reset(self) -> None:
+        plant, n = self.plant, self.n
+        plant.reset(self._x0)
+        # One child per random consumer, spawned in a fixed order, so that adding a
+        # fault never shifts another consumer's stream.
+        fault_rng, self.controller_rng = np.random.default_rng(self.seed).spawn(2)
+        self.injector.reset(fault_rng)
+        self.controller.reset()
+        nx, ny, nu = len(plant.state_names), len(plant.output_names), len(plant.input_names)
+        self.t = np.arange(n) * self.control_dt
+        self.state = np.full((n, nx), np.nan)
+        self.y_clean = np.full((n, ny), np.nan)
+        self.y_meas = np.full((n, ny), np.nan)
+        self.u_cmd = np.full((n, nu), np.nan)
+        self.u_applied = np.full((n, nu), np.nan)
+        self.fault_values = np.zeros((n, len(self.injector.names)))
+        self.fault_active = np.zeros((n, len(self.injector.names)), dtype=bool)
+        self.disturbance_names = tuple(plant.disturbances())
+        self.disturbance_values = np.full((n, len(self.disturbance_names)), np.nan)
+        self.est_state = {o.name: np.full((n, nx), np.nan) for o in self.observers}
+        self.est_faults = {f"{o.name}/{f}": np.full(n, np.nan) for o in self.observers for f in o.fault_names}
+        self.est_dist = {f"{o.name}/{d}": np.full(n, np.nan) for o in self.observers for d in o.disturbance_names}
+        self.residuals = {f"{o.name}/{r}": np.full(n, np.nan) for o in self.observers for r in o.residual_names}
+        self.alarms = {key: np.zeros(n, dtype=bool) for key in self.thresholds}
+        self._u_prev = np.zeros(nu)
+        self._u = np.zeros(nu)
+        self._y = np.zeros(ny)
+        self.k = 0
+        self.physics_steps = 0
+        self._wall = 0.0
+        self._status = "ok"
+        self._started = False
+
+    def step(self) -> bool:
+        """Simulate one control instant; False once the run is complete."""
+        if self.k >= self.n:
+            return False
+        wall0 = _time.perf_counter()
+        k, t, plant, injector = self.k, self.t[self.k], self.plant, self.injector
+        injector.apply_parameters(t)
+        plant.state(self.state[k])
+        plant.outputs(self.y_clean[k])
+        injector.apply_sensors(t, self.y_clean[k], self.y_meas[k])
+        y = self.y_meas[k]
+        estimates = {}
+        for observer in self.observers:
+            if self._started:
+                estimate = observer.update(t, self._u_prev, y)
+            else:
+                estimate = observer.reset(t, y)
+            estimates[observer.name] = estimate
+            self._store_estimate(k, t, observer, estimate)
+        self.controller.command(t, y, estimates, self.u_cmd[k])
+        injector.apply_actuators(t, self.u_cmd[k], self.u_applied[k])
+        self.fault_values[k] = injector.true_values
+        self.fault_active[k] = injector.active
+        for j, value in enumerate(plant.disturbances().values()):
+            self.disturbance_values[k, j] = value
+        self._check_finite(k, t)
+        self._started = True
+        self.k = k + 1
+        if self.k < self.n:
+            try:
+                plant.advance(self.u_applied[k], self.substeps)
+            except SimulationDiverged as exc:
+                self._status = str(exc)
+                self._wall += _time.perf_counter() - wall0
+                raise SimulationDiverged(str(exc), exc.time, exc.channel, partial=self.result()) from None
+            self.physics_steps += self.substeps
+            self._u_prev[:] = self.u_cmd[k]
+        self._wall += _time.perf_counter() - wall0
+        return self.k < self.n
+
+    def _store_estimate(self, k, t, observer, estimate) -> None:
+        name = observer.name
+        self.est_state[name][k] = estimate.xhat
+        for fault, value in estimate.faults.items():
+            self.est_faults[f"{name}/{fault}"][k] = value
+        for dist, value in estimate.disturbances.items():
+            self.est_dist[f"{name}/{dist}"][k] = value
+        for residual, value in estimate.residuals.items():
+            key = f"{name}/{residual}"
+            self.residuals[key][k] = value
+            threshold = self.thresholds.get(key)
+            if threshold is not None:
+                self.alarms[key][k] = value > threshold
+
+    def _check_finite(self, k: int, t: float) -> None:
+        checks = [("plant state", self.plant.state_names, self.state[k]),
+                  ("control/commanded", self.plant.input_names, self.u_cmd[k]),
+                  ("control/applied", self.plant.input_names, self.u_applied[k])]
+        checks += [(f"estimate {name}", self.plant.state_names, arr[k]) for name, arr in self.est_state.items()]
+        for label, names, values in checks:
+            if not np.isfinite(values).all():
+                bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
+                self._fail(k, t, f"{label}/{bad}", f"non-finite value {values}")
+        for key, arr in self.est_faults.items():
+            if not np.isfinite(arr[k]):
+                self._fail(k, t, key, f"non-finite fault estimate {arr[k]}")
+
+    def _fail(self, k: int, t: float, channel: str, what: str) -> None:
+        self.k = k + 1
+        message = f"simulation diverged at t = {t:.6g} s on {channel}: {what}"
+        self._status = message
+        raise SimulationDiverged(message, time=float(t), channel=channel, partial=self.result())
+
+    # -- results -----------------------------------------------------------------------------
+    def result(self) -> SimResult:
+        """The run so far (all of it once ``step()`` returned False)."""
+        n = self.k
+        names = self.injector.names
+        plant = self.plant
+        return SimResult(
+            scenario=self.scenario["name"], plant=self.plant_kind, seed=self.seed,
+            physics_dt=self.physics_dt, control_dt=self.control_dt, t=self.t[:n].copy(),
+            state_names=tuple(plant.state_names), state=self.state[:n].copy(),
+            output_names=tuple(plant.output_names), y_clean=self.y_clean[:n].copy(),
+            y_meas=self.y_meas[:n].copy(), input_names=tuple(plant.input_names),
+            u_cmd=self.u_cmd[:n].copy(), u_applied=self.u_applied[:n].copy(),
+            faults_true={f: self.fault_values[:n, j].copy() for j, f in enumerate(names)},
+            faults_active={f: self.fault_active[:n, j].copy() for j, f in enumerate(names)},
+            disturbances_true={d: self.disturbance_values[:n, j].copy() for j, d in enumerate(self.disturbance_names)},
+            faults_est={k: v[:n].copy() for k, v in self.est_faults.items()},
+            disturbances_est={k: v[:n].copy() for k, v in self.est_dist.items()},
+            state_est={k: v[:n].copy() for k, v in self.est_state.items()},
+            residuals={k: v[:n].copy() for k, v in self.residuals.items()},
+            alarms={k: v[:n].copy() for k, v in self.alarms.items()},
+            physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
+            status=self._status, metrics_config=self.scenario["metrics"],
+        )
+
+    def run(self) -> SimResult:
+        self.reset()
+        while self.step():
+            pass
+        return self.result()
+
+
+def run_scenario(scenario: dict, plant_kind: str = "mujoco", seed: int | None = None) -> SimResult:
+    """Build, reset and run a session to the end."""
+    return Session(scenario, plant_kind, seed).run()

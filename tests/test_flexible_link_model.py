@@ -22,7 +22,7 @@ from mjfault.plants.flexible_link import (
     OUTPUT_NAMES, PAPER_E, PAPER_X0, PHYSICS_DT, S_L, S_M, STATE_NAMES, FlexibleLinkMujoco,
     FlexibleLinkNominal, _nominal_rhs, design_model, perturbation,
 )
-from models import model_path
+from mjfault.models import model_path
 
 MGB_JL = LINK_MASS * GRAVITY * LINK_COM / J_L
 

@@ -1,0 +1,84 @@
+"""The command-line contract later issues and users script against."""
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+REQUIRED_JSON_KEYS = {"scenario", "plant", "seed", "sim_time_s", "wall_time_s", "physics_steps",
+                      "control_steps", "versions", "faults", "detection"}
+
+
+def mjfault(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "mjfault.cli", *args], capture_output=True,
+                          text=True, timeout=600, cwd=cwd)
+
+
+def close(a, b, rel=1e-9):
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for key in a:
+            close(a[key], b[key], rel)
+    elif isinstance(a, list):
+        assert len(a) == len(b)
+        for x, y in zip(a, b):
+            close(x, y, rel)
+    elif isinstance(a, float) and isinstance(b, float):
+        assert math.isclose(a, b, rel_tol=rel, abs_tol=1e-300), (a, b)
+    else:
+        assert a == b
+
+
+def test_list_names_and_descriptions():
+    proc = mjfault("list")
+    assert proc.returncode == 0, proc.stderr
+    lines = dict(line.split("  ", 1) for line in proc.stdout.strip().splitlines())
+    assert {"flexible-link-paper", "flexible-link-healthy"} <= set(lines)
+    assert all(desc.strip() for desc in lines.values())
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("run", "no-such-scenario"), "unknown scenario 'no-such-scenario'"),
+    (("run", "flexible-link-paper", "--plant", "real"), "invalid choice: 'real'"),
+    (("run", "flexible-link-paper", "--set", "durration=2"), "unknown key 'durration'"),
+    (("run", "flexible-link-paper", "--set", "duration=-1"), "'duration' = -1.0: must be > 0"),
+    (("run", "flexible-link-paper", "--set", "faults.9.start=1"), "array index must be 0..4"),
+    (("run", "flexible-link-paper", "--seed", "x"), "invalid int value"),
+    (("inspect", "missing.rrd"), "no such recording"),
+    (("frobnicate",), "invalid choice"),
+])
+def test_bad_arguments_exit_nonzero_with_one_line(args, needle, tmp_path):
+    proc = mjfault(*args, "--out", str(tmp_path)) if args[0] == "run" else mjfault(*args)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert needle in proc.stderr
+
+
+def test_run_both_plants_then_inspect_recomputes_the_metrics(tmp_path):
+    proc = mjfault("run", "flexible-link-paper", "--plant", "both", "--seed", "3", "--out",
+                   str(tmp_path), "--set", "duration=3.0", "--set", "metrics.window=[1.0, 3.0]")
+    assert proc.returncode == 0, proc.stderr
+    for plant in ("mujoco", "nominal"):
+        for ext in ("rrd", "npz", "json"):
+            assert (tmp_path / f"flexible-link-paper.{plant}.{ext}").is_file()
+        doc = json.loads((tmp_path / f"flexible-link-paper.{plant}.json").read_text())
+        assert REQUIRED_JSON_KEYS <= doc.keys()
+        assert doc["plant"] == plant and doc["seed"] == 3 and doc["sim_time_s"] == 3.0
+        assert doc["physics_steps"] == 30000 and doc["control_steps"] == 3001
+        assert set(doc["versions"]) >= {"mjfault", "mujoco", "numpy", "rerun_sdk"}
+        assert set(doc["faults"]) >= {"smo/fa", "smo/fs", "kf/fa", "kf/fs"}
+        for entry in doc["detection"].values():
+            assert {"threshold", "detection_delay_s", "false_alarm_rate", "missed_episodes",
+                    "episodes"} <= entry.keys()
+
+        inspected = mjfault("inspect", str(tmp_path / f"flexible-link-paper.{plant}.rrd"), "--json")
+        assert inspected.returncode == 0, inspected.stderr
+        report = json.loads(inspected.stdout)
+        close(report["faults"], doc["faults"])
+        close(report["detection"], doc["detection"])
+        assert report["time_range_s"] == [0.0, 3.0]
+        assert report["entities"]["/faults/true/fa"] == 3001
+        text = mjfault("inspect", str(tmp_path / f"flexible-link-paper.{plant}.rrd"))
+        assert text.returncode == 0 and "/faults/estimated/smo/fa" in text.stdout

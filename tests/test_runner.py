@@ -1,0 +1,104 @@
+"""The closed loop: reproducibility, zero-order hold, faults acting on the plant, divergence."""
+
+import numpy as np
+import pytest
+
+from mjfault.config import load_scenario
+from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.sim import Session, run_scenario
+
+
+def short(name="flexible-link-paper", *extra):
+    return load_scenario(name, ["duration=1.0", *extra])
+
+
+def test_same_seed_same_result_bit_for_bit():
+    scenario = short()
+    a = run_scenario(scenario, "mujoco", seed=7)
+    b = run_scenario(scenario, "mujoco", seed=7)
+    for key in ("state", "y_meas", "u_applied"):
+        assert np.array_equal(getattr(a, key), getattr(b, key))
+    for key in a.faults_est:
+        assert np.array_equal(a.faults_est[key], b.faults_est[key], equal_nan=True)
+    c = run_scenario(scenario, "mujoco", seed=8)
+    # only the measurement noise is random: another seed changes the measurements
+    assert not np.array_equal(a.y_meas, c.y_meas)
+    assert np.array_equal(a.y_clean[0], c.y_clean[0])
+
+
+def test_grid_and_counts():
+    result = run_scenario(short(), "nominal")
+    assert result.n == 1001 and result.control_steps == 1001
+    assert np.array_equal(result.t, np.arange(1001) * 1e-3)
+    assert result.physics_steps == 1000 * 10
+    np.testing.assert_array_equal(result.state[0], [3.0, 2.75, 0.75, 1.5])
+
+
+def test_actuator_fault_really_acts_on_the_mujoco_plant():
+    """The applied input differs from the command by exactly the fault, and the
+    trajectory moves away from the fault-free one."""
+    faulty = run_scenario(short(), "mujoco")
+    healthy = run_scenario(short("flexible-link-healthy"), "mujoco")
+    motor = faulty.input_names.index("motor")
+    np.testing.assert_allclose(faulty.u_applied[:, motor] - faulty.u_cmd[:, motor],
+                               faulty.faults_true["fa"], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(faulty.u_cmd, healthy.u_cmd)
+    gap = np.abs(faulty.state[:, 1] - healthy.state[:, 1]).max()
+    assert gap > 0.1  # omega_m: 0.5 sin(10 t) V through Ktau/Jm = 21.6 rad/s^2/V
+
+
+def test_sensor_fault_through_its_weights():
+    result = run_scenario(short(), "nominal")
+    names = result.output_names
+    noise_free = result.y_meas - result.y_clean
+    fs = result.faults_true["fs"]
+    # D = (0, 0.1, 0.2) on (theta_m, omega_m, omega_l) plus noise of std 1e-3
+    for channel, weight in (("omega_m", 0.1), ("omega_l", 0.2)):
+        residual = noise_free[:, names.index(channel)] - weight * fs
+        assert np.abs(residual).max() < 6e-3 and np.std(residual) == pytest.approx(1e-3, rel=0.15)
+    assert np.abs(noise_free[:, names.index("theta_m")]).max() < 6e-3
+
+
+def test_zero_order_hold_between_control_instants():
+    scenario = short("flexible-link-healthy", "control_dt=0.01")
+    session = Session(scenario, "nominal")
+    session.reset()
+    assert session.substeps == 100
+    session.step()
+    # after one control interval the nominal plant integrated 100 RK4 steps with u_0 held
+    plant = session.plant
+    from mjfault.plants.flexible_link import FlexibleLinkNominal
+
+    ref = FlexibleLinkNominal(physics_dt=1e-4)
+    ref.reset(np.array([3.0, 2.75, 0.75, 1.5]))
+    ref.advance(session.u_applied[0], 100)
+    x, xr = np.zeros(4), np.zeros(4)
+    plant.state(x)
+    ref.state(xr)
+    np.testing.assert_array_equal(x, xr)
+
+
+def test_divergence_keeps_the_partial_result():
+    # a link damping of -500 N m s/rad from t = 0.05 s makes the link unstable
+    # (growth rate 500/Jl = 5400 1/s): MuJoCo flags the accelerations, the run
+    # stops naming time and channel, and returns what was simulated so far
+    scenario = short("flexible-link-healthy")
+    scenario["faults"].append({"name": "negative_damping", "port": "parameter", "kind": "set",
+                               "element": "dof", "target": "link", "field": "damping",
+                               "start": 0.05, "value": -500.0})
+    with pytest.raises(SimulationDiverged) as info:
+        run_scenario(scenario, "mujoco")
+    error, partial = info.value, info.value.partial
+    assert error.channel == "mjWARN_BADQACC"
+    assert 0.05 < error.time < 0.06 and "t = 0.05" in str(error)
+    assert partial.n == 53 and np.isfinite(partial.state).all()
+    assert partial.status == str(error)
+
+
+def test_bad_control_period_and_initial_state():
+    with pytest.raises(ConfigError, match="integer multiple"):
+        load_scenario("flexible-link-paper", ["control_dt=0.00015"])
+    with pytest.raises(ConfigError, match="initial_state.*3 values.*4 states"):
+        Session(load_scenario("flexible-link-paper", ["initial_state=[1.0, 2.0, 3.0]"]), "mujoco")
+    with pytest.raises(ConfigError, match="plant kind 'real'"):
+        Session(short(), "real")

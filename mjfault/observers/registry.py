@@ -14,7 +14,7 @@ observer (10)-(14) with the adaptive super-twisting observer (21)-(25):
 ``kind = "flexible_link_kf"`` — baseline augmented-state (extended) Kalman
 filter, faults as random walks: ``design`` as above, ``noise_std`` (measurement
 std it assumes, default 1e-3), ``q_fa``, ``q_fs`` (random-walk intensities,
-default 1e3), ``residual_tau``.
+default 1e2: the EKF of seed 004 tracks fa best there), ``residual_tau``.
 """
 
 from __future__ import annotations
@@ -106,7 +106,7 @@ def make_observer(spec: dict, where: str, context):
         observer = AugmentedKalmanFilter(
             design_model(variant), context.control_dt,
             noise_std=_number(spec, "noise_std", 1e-3, where),
-            q_fa=_number(spec, "q_fa", 1e3, where), q_fs=_number(spec, "q_fs", 1e3, where),
+            q_fa=_number(spec, "q_fa", 1e2, where), q_fs=_number(spec, "q_fs", 1e2, where),
             input_index=motor, residual_tau=residual_tau,
         )
     observer.name = spec["name"]

@@ -80,14 +80,22 @@ class Session:
             plant.output_names, plant.state_names,
         )
         self.observers = []
+        disabled = set()
         for i, spec in enumerate(scenario["observers"]):
             observer = make_observer(spec, f"{where}: observers[{i}]", context)
-            if observer is not None:  # a disabled observer is None
+            if observer is None:  # enabled = false
+                disabled.add(spec["name"])
+            else:
                 self.observers.append(observer)
         names = [o.name for o in self.observers]
         if len(set(names)) != len(names):
             raise ConfigError(f"{where}: observer names must be unique, got {names}")
-        self.thresholds = {d["residual"]: d["threshold"] for d in scenario["metrics"]["detection"]}
+        # A disabled observer (a baseline left out) takes its residuals with it.
+        self.metrics_config = dict(scenario["metrics"])
+        self.metrics_config["detection"] = [
+            d for d in scenario["metrics"]["detection"] if d["residual"].split("/", 1)[0] not in disabled
+        ]
+        self.thresholds = {d["residual"]: d["threshold"] for d in self.metrics_config["detection"]}
         known = {f"{o.name}/{r}" for o in self.observers for r in o.residual_names}
         for residual in self.thresholds:
             if residual not in known:
@@ -233,7 +241,7 @@ class Session:
             residuals={k: v[:n].copy() for k, v in self.residuals.items()},
             alarms={k: v[:n].copy() for k, v in self.alarms.items()},
             physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
-            status=self._status, metrics_config=self.scenario["metrics"],
+            status=self._status, metrics_config=self.metrics_config,
         )
 
     def run(self) -> SimResult:

@@ -23,6 +23,15 @@ def _estimates_of(mapping: dict, name: str) -> dict[str, np.ndarray]:
     return {key.split("/", 1)[0]: v for key, v in mapping.items() if key.split("/", 1)[1] == name}
 
 
+def _limits(true: np.ndarray, estimates) -> tuple[float, float]:
+    """Y range of a panel: the true signal with room, so a start-up transient
+    of an estimate does not flatten the part that matters (it is clipped)."""
+    values = true if np.ptp(true) > 0 else np.concatenate([e[np.isfinite(e)] for e in estimates])
+    lo, hi = float(np.min(values)), float(np.max(values))
+    pad = 0.5 * (hi - lo) if hi > lo else max(abs(hi), 1.0)
+    return lo - pad, hi + pad
+
+
 def _faults_figure(result, path: Path) -> Path:
     panels = [(f"fault {name}", result.faults_true[name], _estimates_of(result.faults_est, name))
               for name in result.faults_true if _estimates_of(result.faults_est, name)]
@@ -35,17 +44,27 @@ def _faults_figure(result, path: Path) -> Path:
         if name not in result.faults_true and all(p[0] != f"fault {name}" for p in panels):
             panels.append((f"fault {name} (not injected)", np.zeros(result.n),
                            _estimates_of(result.faults_est, name)))
-    fig, axes = plt.subplots(len(panels) or 1, 1, figsize=(8, 2.4 * max(len(panels), 1)),
-                             sharex=True, squeeze=False)
-    for ax, (title, true, estimates) in zip(axes[:, 0], panels):
-        ax.plot(result.t, true, "k", lw=1.5, label="true")
-        for observer, est in estimates.items():
-            ax.plot(result.t, est, lw=0.9, label=f"{observer} estimate")
-        ax.set_ylabel(title)
-        ax.legend(loc="upper right", fontsize=7)
-        ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(f"{result.scenario} [{result.plant}]: faults and their estimates")
+    observers = list(dict.fromkeys(o for _, _, est in panels for o in est))  # scenario order
+    rows, cols = max(len(panels), 1), max(len(observers), 1)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, 2.3 * rows), sharex=True, squeeze=False)
+    for r, (title, true, estimates) in enumerate(panels):
+        for c, observer in enumerate(observers):
+            ax = axes[r, c]
+            ax.plot(result.t, true, "k", lw=1.4, label="true")
+            if observer in estimates:
+                ax.plot(result.t, estimates[observer], "C0" if c == 0 else "C1", lw=0.7,
+                        label=f"{observer} estimate")
+                ax.set_ylim(*_limits(true, [estimates[observer]]))
+            else:
+                ax.text(0.5, 0.5, f"{observer} does not estimate it", ha="center",
+                        transform=ax.transAxes, color="0.5")
+            ax.set_ylabel(title)
+            ax.legend(loc="upper right", fontsize=7)
+            ax.grid(alpha=0.3)
+    for c in range(cols):
+        axes[-1, c].set_xlabel("t [s]")
+    fig.suptitle(f"{result.scenario} [{result.plant}]: faults and their estimates "
+                 "(start-up transients clipped)")
     return _save(fig, path)
 
 

@@ -1,0 +1,90 @@
+"""Seed 004's headline results through the real pipeline (runner, faults, observers, metrics).
+
+Measured values (seed 0, t in [1, 20] s; `mjfault run flexible-link-paper --plant both`):
+
+=================  =========  =========  ========  ========
+run                smo/fa     smo/fs     kf/fa     kf/fs
+=================  =========  =========  ========  ========
+nominal (paper E)  0.0329     0.548      0.0590    0.167
+mujoco (motor E)   0.153      0.727      0.0205    0.0659
+=================  =========  =========  ========  ========
+
+Tolerances below are those values with a stated margin. The paper's target
+NRMSE(fs) <= 0.10 is not met by the paper's observer; the strict xfail keeps
+that visible (docs/reproductions/flexible_link.md gives the evidence).
+"""
+
+import numpy as np
+import pytest
+
+from mjfault.config import load_scenario
+from mjfault.metrics import metrics_for
+from mjfault.sim import run_scenario
+
+pytestmark = pytest.mark.slow
+
+MOTOR_ON_NOMINAL = ["faults.0.plants=['mujoco']", "faults.1.plants=['mujoco', 'nominal']",
+                    "faults.2.plants=['mujoco']", "faults.3.plants=['mujoco', 'nominal']",
+                    "observers.0.design='motor'", "observers.1.design='motor'"]
+
+
+@pytest.fixture(scope="module")
+def runs():
+    paper = load_scenario("flexible-link-paper")
+    healthy = load_scenario("flexible-link-healthy")
+    out = {}
+    for kind in ("nominal", "mujoco"):
+        out["paper", kind] = metrics_for(run_scenario(paper, kind))
+        out["healthy", kind] = metrics_for(run_scenario(healthy, kind))
+    out["paper", "nominal-motor"] = metrics_for(
+        run_scenario(load_scenario("flexible-link-paper", MOTOR_ON_NOMINAL), "nominal"))
+    return out
+
+
+def nrmse(runs, key, estimate):
+    return runs[key]["faults"][estimate]["nrmse"]
+
+
+def test_nominal_actuator_fault_meets_the_target(runs):
+    # target 0.10; measured 0.0329, asserted with a 50 % margin on the measurement
+    assert nrmse(runs, ("paper", "nominal"), "smo/fa") <= 0.05
+
+
+def test_nominal_sensor_fault_shortfall_is_what_was_measured(runs):
+    # measured 0.548 (the paper's observer), 0.167 (EKF baseline): +-20 %
+    assert 0.44 <= nrmse(runs, ("paper", "nominal"), "smo/fs") <= 0.66
+    assert 0.13 <= nrmse(runs, ("paper", "nominal"), "kf/fs") <= 0.20
+    assert nrmse(runs, ("paper", "nominal"), "kf/fa") <= 0.07  # measured 0.0590
+
+
+@pytest.mark.xfail(strict=True, reason="seed 004's descriptor SMO cannot reconstruct fs to 10 % "
+                   "on its own example: xi has relative degree 2 in the descriptor form and "
+                   "(fa, xi, fs) -> y has an invariant zero at +6.87 (see the reproduction doc)")
+def test_nominal_sensor_fault_meets_the_paper_target(runs):
+    assert nrmse(runs, ("paper", "nominal"), "smo/fs") <= 0.10
+
+
+def test_mujoco_numbers(runs):
+    # measured smo 0.153 / 0.727, kf 0.0205 / 0.0659: +-20 % (upper bounds for the kf)
+    assert 0.12 <= nrmse(runs, ("paper", "mujoco"), "smo/fa") <= 0.19
+    assert 0.58 <= nrmse(runs, ("paper", "mujoco"), "smo/fs") <= 0.88
+    assert nrmse(runs, ("paper", "mujoco"), "kf/fa") <= 0.025
+    assert nrmse(runs, ("paper", "mujoco"), "kf/fs") <= 0.08
+
+
+def test_mujoco_gap_is_the_fault_distribution(runs):
+    """The MJCF link has exactly the paper's dynamics (plus the same link
+    friction), so running the nominal plant with the motor's fault
+    distribution reproduces the MuJoCo numbers."""
+    for estimate in ("smo/fa", "smo/fs", "kf/fa", "kf/fs"):
+        assert nrmse(runs, ("paper", "nominal-motor"), estimate) == pytest.approx(
+            nrmse(runs, ("paper", "mujoco"), estimate), rel=1e-3)
+
+
+@pytest.mark.parametrize("kind", ["nominal", "mujoco"])
+def test_healthy_false_alarm_rate_at_most_one_percent(runs, kind):
+    detection = runs["healthy", kind]["detection"]
+    assert set(detection) == {"smo/fa", "smo/fs", "kf/fa", "kf/fs"}
+    for residual, entry in detection.items():
+        assert entry["fault_free_samples"] == 19001, residual  # t = 1.000 .. 20.000 s
+        assert entry["false_alarm_rate"] <= 0.01, (residual, entry)

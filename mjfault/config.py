@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from mjfault.errors import ConfigError
+from mjfault.metrics import validate_config as validate_metrics_config
 
 _TOP_LEVEL = {
     "name": str,
@@ -47,8 +48,6 @@ _TOP_LEVEL = {
     "metrics": dict,
 }
 _REQUIRED = ("name", "description", "plant", "duration", "physics_dt", "control_dt")
-_METRICS_KEYS = {"window", "band", "detection", "fault_windows"}
-_DETECTION_KEYS = {"residual", "fault", "threshold"}
 
 
 def scenario_dir() -> Path:
@@ -178,7 +177,9 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
     scenario.setdefault("controller", {"kind": "none"})
     scenario.setdefault("observers", [])
     scenario.setdefault("faults", [])
-    scenario["metrics"] = _validate_metrics(scenario.get("metrics", {}), scenario, where)
+    scenario["metrics"] = validate_metrics_config(
+        scenario.get("metrics", {}), f"{where}: metrics", duration=scenario["duration"]
+    )
     if "initial_state" in scenario:
         for i, v in enumerate(scenario["initial_state"]):
             _check_type(v, float, f"initial_state[{i}]", where)
@@ -191,47 +192,3 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
             raise ConfigError(f"{where}: observers[{i}] must be a table, got {table!r}")
     scenario["_where"] = where
     return scenario
-
-
-def _validate_metrics(metrics: dict, scenario: dict, where: str) -> dict:
-    if not isinstance(metrics, dict):
-        raise ConfigError(f"{where}: 'metrics' must be a table")
-    unknown = sorted(set(metrics) - _METRICS_KEYS)
-    if unknown:
-        raise ConfigError(
-            f"{where}: unknown key 'metrics.{unknown[0]}'; allowed: {', '.join(sorted(_METRICS_KEYS))}"
-        )
-    out = dict(metrics)
-    window = out.setdefault("window", [0.0, scenario["duration"]])
-    if (
-        not isinstance(window, list)
-        or len(window) != 2
-        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in window)
-        or not window[0] < window[1]
-    ):
-        raise ConfigError(f"{where}: key 'metrics.window' = {window!r}: expected [t0, t1] with t0 < t1")
-    out["window"] = [float(v) for v in window]
-    band = _check_type(out.setdefault("band", 0.1), float, "metrics.band", where)
-    if band <= 0:
-        raise ConfigError(f"{where}: key 'metrics.band' = {band!r}: must be > 0")
-    out["band"] = band
-    detection = out.setdefault("detection", [])
-    if not isinstance(detection, list):
-        raise ConfigError(f"{where}: 'metrics.detection' must be an array of tables")
-    for i, item in enumerate(detection):
-        key = f"metrics.detection[{i}]"
-        if not isinstance(item, dict):
-            raise ConfigError(f"{where}: {key} must be a table")
-        bad = sorted(set(item) - _DETECTION_KEYS)
-        if bad:
-            raise ConfigError(f"{where}: unknown key '{key}.{bad[0]}'; allowed: residual, fault, threshold")
-        for need in ("residual", "fault", "threshold"):
-            if need not in item:
-                raise ConfigError(f"{where}: {key}: missing key {need!r}")
-        _check_type(item["residual"], str, f"{key}.residual", where)
-        _check_type(item["fault"], str, f"{key}.fault", where)
-        item["threshold"] = _check_type(item["threshold"], float, f"{key}.threshold", where)
-    fault_windows = out.setdefault("fault_windows", {})
-    if not isinstance(fault_windows, dict):
-        raise ConfigError(f"{where}: 'metrics.fault_windows' must be a table of [t0, t1]")
-    return out

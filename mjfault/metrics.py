@@ -111,13 +111,78 @@ def _parse_window(value: Any, where: str) -> tuple[float, float]:
         or not all(_is_number(v) and math.isfinite(float(v)) for v in value)
     ):
         raise ConfigError(
-            f"metrics: {where} = {value!r} is not a window; expected [t0, t1], two finite "
+            f"{where} = {value!r} is not a window; expected [t0, t1], two finite "
             "numbers in seconds"
         )
     t0, t1 = float(value[0]), float(value[1])
     if not t0 <= t1:
-        raise ConfigError(f"metrics: {where} = {value!r} has t0 > t1; expected t0 <= t1")
+        raise ConfigError(f"{where} = {value!r} has t0 > t1; expected t0 <= t1")
     return t0, t1
+
+
+def validate_config(config: Any, where: str = "metrics", duration: float | None = None) -> dict:
+    """Check a ``[metrics]`` table and fill in its defaults.
+
+    The scenario loader calls it with the file's name in ``where`` (and the
+    scenario duration as the default window); :func:`compute_metrics` calls it
+    again on whatever it is given, so a recording's stored config is checked
+    the same way. Returns a new dict with ``window`` (when known), ``band``,
+    ``fault_windows`` and ``detection`` (thresholds as floats).
+    """
+    if config is None:
+        config = {}
+    if not isinstance(config, Mapping):
+        raise ConfigError(f"{where}: the [metrics] table is {config!r}; expected a table")
+    unknown = sorted(set(config) - CONFIG_KEYS)
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(CONFIG_KEYS))}"
+        )
+    out: dict[str, Any] = {}
+    if "window" in config:
+        out["window"] = list(_parse_window(config["window"], f"{where}.window"))
+    elif duration is not None:
+        out["window"] = [0.0, float(duration)]
+    band = config.get("band", DEFAULT_BAND)
+    if not _is_number(band) or not (math.isfinite(float(band)) and float(band) > 0.0):
+        raise ConfigError(f"{where}.band = {band!r}; expected a number > 0 (fraction of range)")
+    out["band"] = float(band)
+    fw_cfg = config.get("fault_windows", {})
+    if not isinstance(fw_cfg, Mapping):
+        raise ConfigError(
+            f"{where}.fault_windows = {fw_cfg!r}; expected a table fault name -> [t0, t1]"
+        )
+    out["fault_windows"] = {
+        str(k): list(_parse_window(v, f"{where}.fault_windows.{k}")) for k, v in fw_cfg.items()
+    }
+    det_cfg = config.get("detection", [])
+    if not isinstance(det_cfg, Sequence) or isinstance(det_cfg, str):
+        raise ConfigError(f"{where}.detection = {det_cfg!r}; expected an array of tables")
+    detection, seen = [], set()
+    for i, entry in enumerate(det_cfg):
+        ewhere = f"{where}.detection[{i}]"
+        if not isinstance(entry, Mapping):
+            raise ConfigError(f"{ewhere} = {entry!r}; expected a table")
+        unknown = sorted(set(entry) - DETECTION_KEYS)
+        missing = sorted(DETECTION_KEYS - set(entry))
+        if unknown or missing:
+            raise ConfigError(
+                f"{ewhere} has unknown key(s) {unknown} / missing key(s) {missing}; "
+                f"expected exactly {sorted(DETECTION_KEYS)}"
+            )
+        res_key, fault, thr = entry["residual"], entry["fault"], entry["threshold"]
+        if not isinstance(res_key, str) or not res_key:
+            raise ConfigError(f"{ewhere}.residual = {res_key!r}; expected '<observer>/<residual>'")
+        if not isinstance(fault, str):
+            raise ConfigError(f"{ewhere}.fault = {fault!r}; expected a fault name")
+        if not _is_number(thr) or not math.isfinite(float(thr)):
+            raise ConfigError(f"{ewhere}.threshold = {thr!r}; expected a finite number")
+        if res_key in seen:
+            raise ConfigError(f"{ewhere}.residual = {res_key!r} is listed twice")
+        seen.add(res_key)
+        detection.append({"residual": res_key, "fault": fault, "threshold": float(thr)})
+    out["detection"] = detection
+    return out
 
 
 def _check_series(name: str, arr: Any, n: int) -> np.ndarray:
@@ -198,33 +263,13 @@ def compute_metrics(
     if t.ndim != 1:
         raise ConfigError(f"metrics: t has shape {t.shape}; expected (n,)")
     n = t.shape[0]
-    if config is None:
-        config = {}
-    if not isinstance(config, Mapping):
-        raise ConfigError(f"metrics: the [metrics] table is {config!r}; expected a table")
-    unknown = sorted(set(config) - CONFIG_KEYS)
-    if unknown:
-        raise ConfigError(
-            f"metrics: unknown key(s) {unknown} in [metrics]; allowed: {sorted(CONFIG_KEYS)}"
-        )
-
+    config = validate_config(config)
     if "window" in config:
-        t0, t1 = _parse_window(config["window"], "window")
+        t0, t1 = config["window"]
     else:
         t0, t1 = (float(t[0]), float(t[-1])) if n else (0.0, 0.0)
-    band = config.get("band", DEFAULT_BAND)
-    if not _is_number(band) or not (math.isfinite(float(band)) and float(band) > 0.0):
-        raise ConfigError(f"metrics: band = {band!r}; expected a number > 0 (fraction of range)")
-    band = float(band)
-
-    fw_cfg = config.get("fault_windows", {})
-    if not isinstance(fw_cfg, Mapping):
-        raise ConfigError(
-            f"metrics: fault_windows = {fw_cfg!r}; expected a table fault name -> [t0, t1]"
-        )
-    fault_windows = {
-        str(k): _parse_window(v, f"fault_windows.{k}") for k, v in fw_cfg.items()
-    }
+    band = config["band"]
+    fault_windows = {k: tuple(v) for k, v in config["fault_windows"].items()}
 
     faults_true = {k: _check_series(f"faults_true/{k}", v, n).astype(float)
                    for k, v in faults_true.items()}
@@ -250,13 +295,10 @@ def compute_metrics(
         faults_out[key] = m
 
     # --- detection
-    det_cfg = config.get("detection", [])
-    if not isinstance(det_cfg, Sequence) or isinstance(det_cfg, str):
-        raise ConfigError(f"metrics: detection = {det_cfg!r}; expected a list of tables")
+    det_cfg = config["detection"]
     # Only the faults that some residual is meant to detect make a sample faulty:
     # measurement noise is injected as a sensor fault too, and is always on.
-    targeted = [faults_active[e["fault"]] for e in det_cfg
-                if isinstance(e, Mapping) and e.get("fault") in faults_active]
+    targeted = [faults_active[e["fault"]] for e in det_cfg if e["fault"] in faults_active]
     if targeted:
         any_active = np.logical_or.reduce(targeted)
     else:
@@ -266,17 +308,8 @@ def compute_metrics(
     det_out: dict[str, Any] = {}
     for i, entry in enumerate(det_cfg):
         where = f"detection[{i}]"
-        if not isinstance(entry, Mapping):
-            raise ConfigError(f"metrics: {where} = {entry!r}; expected a table")
-        unknown = sorted(set(entry) - DETECTION_KEYS)
-        missing = sorted(DETECTION_KEYS - set(entry))
-        if unknown or missing:
-            raise ConfigError(
-                f"metrics: {where} has unknown key(s) {unknown} / missing key(s) {missing}; "
-                f"expected exactly {sorted(DETECTION_KEYS)}"
-            )
         res_key, fault, thr = entry["residual"], entry["fault"], entry["threshold"]
-        if not isinstance(res_key, str) or res_key not in residuals:
+        if res_key not in residuals:
             raise ConfigError(
                 f"metrics: {where}.residual = {res_key!r} is not a residual of this run; "
                 f"available: {sorted(residuals)}"
@@ -286,12 +319,6 @@ def compute_metrics(
                 f"metrics: {where}.residual = {res_key!r} has no alarm signal; "
                 f"alarms available: {sorted(alarms)}"
             )
-        if not isinstance(fault, str):
-            raise ConfigError(f"metrics: {where}.fault = {fault!r}; expected a fault name")
-        if not _is_number(thr) or not math.isfinite(float(thr)):
-            raise ConfigError(f"metrics: {where}.threshold = {thr!r}; expected a finite number")
-        if res_key in det_out:
-            raise ConfigError(f"metrics: {where}.residual = {res_key!r} is listed twice")
         alarm = _check_series(f"alarms/{res_key}", alarms[res_key], n).astype(bool)
         _check_series(f"residuals/{res_key}", residuals[res_key], n)
 

@@ -1,0 +1,133 @@
+"""The speed benchmark's contract: its JSON document and the scipy peer's closed loop.
+
+No timing is asserted here (the speed goals live in benchmarks/, measured on
+a quiet machine); what is asserted is that the document holds what the
+README quotes, computed from its own numbers, and that the peer is the same
+closed loop as the pipeline.
+"""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mjfault import bench
+from mjfault.config import load_scenario
+from mjfault.errors import ConfigError
+from mjfault.observers.registry import flexible_link_smo_design
+from mjfault.pipeline import run_and_write
+
+SHORT = 0.3  # s: 3000 physics steps, 301 control instants
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    doc, path = bench.run_benchmark("flexible-link-paper", out, duration=SHORT, repeats=1)
+    return doc, path, out
+
+
+def test_document_is_written_atomically_and_matches_the_return_value(short_run):
+    doc, path, out = short_run
+    assert path == out / "flexible-link-paper.json"
+    assert json.loads(path.read_text()) == json.loads(json.dumps(doc))
+    assert sorted(p.name for p in out.iterdir()) == ["flexible-link-paper.json"]  # no temp left
+
+
+def test_document_structure(short_run):
+    doc, _, _ = short_run
+    assert doc["scenario"] == "flexible-link-paper"
+    assert math.isclose(doc["duration"], SHORT, rel_tol=1e-12)
+    assert doc["physics_dt"] == 1e-4 and doc["control_dt"] == 1e-3 and doc["repeats"] == 1
+    assert "observers.1.enabled=false" in doc["overrides"]  # the Kalman baseline is off
+    assert {"platform", "cpu_count", "python"} <= set(doc["machine"])
+    assert {"mjfault", "mujoco", "numpy", "rerun_sdk", "python", "scipy"} <= set(doc["versions"])
+    assert set(doc["measurements"]) == set(bench.MEASUREMENTS)
+    for name, m in doc["measurements"].items():
+        assert len(m["times_s"]) == 1 and m["times_s"][0] > 0, name
+        assert m["median_s"] == m["best_s"] and math.isclose(m["median_s"], m["times_s"][0], abs_tol=1e-6)
+        assert math.isclose(m["realtime_factor"]["median"], SHORT / m["median_s"], rel_tol=1e-9)
+    for name in ("bare_mj_step", "pipeline_mujoco", "pipeline_nominal"):
+        m = doc["measurements"][name]
+        assert m["physics_steps"] == 3000
+        assert math.isclose(m["steps_per_s"]["median"], 3000 / m["median_s"], rel_tol=1e-12)
+    assert doc["measurements"]["pipeline_mujoco"]["control_steps"] == 301
+    # RK45 with max_step = 1 ms makes at least 300 steps of 6 evaluations each.
+    assert doc["measurements"]["peer_solve_ivp"]["rhs_evaluations"] >= 6 * 300
+
+
+def test_ratios_and_targets_follow_from_the_medians(short_run):
+    doc, _, _ = short_run
+    m, r = doc["measurements"], doc["ratios"]
+    assert math.isclose(r["pipeline_over_bare_step_rate"],
+                        m["bare_mj_step"]["median_s"] / m["pipeline_mujoco"]["median_s"], rel_tol=1e-9)
+    assert math.isclose(r["pipeline_mujoco_over_peer_realtime"],
+                        m["peer_solve_ivp"]["median_s"] / m["pipeline_mujoco"]["median_s"], rel_tol=1e-9)
+    assert math.isclose(r["pipeline_nominal_over_peer_realtime"],
+                        m["peer_solve_ivp"]["median_s"] / m["pipeline_nominal"]["median_s"], rel_tol=1e-9)
+    assert doc["targets"] == {"pipeline_over_bare_step_rate": 0.25, "pipeline_mujoco_over_peer_realtime": 1.0}
+    assert doc["pass"] == {k: r[k] >= v for k, v in doc["targets"].items()}
+
+
+def test_peer_uses_the_pipelines_faults_and_agrees_with_its_estimates(short_run):
+    doc, _, _ = short_run
+    a = doc["agreement"]
+    assert a["window_s"] == [0.0, SHORT]  # [1, T] of the scenario is empty at 0.3 s
+    assert a["peer_faults_max_abs_difference"] == {"fa": 0.0, "fs": 0.0}
+    # The pipeline's noise recovered from y_meas - y_clean - D fs: std 1e-3 (900 draws, +-15 %).
+    assert 0.85e-3 < a["noise_std_realised"] < 1.15e-3
+    for fault in ("fa", "fs"):
+        row = a[fault]
+        assert all(math.isfinite(v) for v in row.values()), row
+        # Measured at 0.3 s: fa 1.4e-4 vs 2.36, fs 0.45 vs 175 (the initial transient dominates).
+        assert row["peer_minus_pipeline_nrmse"] < 0.01 * row["pipeline_nrmse"], (fault, row)
+        assert math.isclose(row["peer_nrmse"], row["pipeline_nrmse"], rel_tol=0.02), (fault, row)
+
+
+def test_peer_time_series_match_the_pipeline_on_the_nominal_plant():
+    scenario = load_scenario("flexible-link-paper", ["observers.1.enabled=false", f"duration={SHORT}"])
+    design = flexible_link_smo_design("paper", 0.5)
+    constants = bench.observer_constants(design, scenario["control_dt"])
+    result, _doc, _paths, error = run_and_write(scenario, "nominal", Path("."), record=False)
+    assert error is None
+    noise = bench.realised_noise(result)
+    assert np.array_equal(noise[:, 0], result.y_meas[:, 0] - result.y_clean[:, 0])  # fs-free channel
+    peer = bench.peer_closed_loop(design, constants, SHORT, noise, scenario["control_dt"],
+                                  scenario["initial_state"])
+    assert peer.status == 0
+    np.testing.assert_allclose(peer.t, result.t, rtol=0, atol=1e-12)
+    for arr in (peer.fa_hat, peer.fs_hat, peer.beta, peer.k1):
+        assert arr.shape == (301,) and np.isfinite(arr).all()
+    assert peer.x.shape == (301, 4) and np.isfinite(peer.x).all()
+    # Same plant ODE; the pipeline holds u and fa over each 1 ms, the peer does not.
+    # Measured max |dx|: 1.6e-3 (omega_m).
+    assert np.abs(peer.x - result.state).max() < 5e-3
+    # Measured: fa 1.25e-4 (estimate up to 2.5), fs 0.17 (estimate up to 67 in the transient).
+    assert np.abs(peer.fa_hat - result.faults_est["smo/fa"]).max() < 1e-3
+    fs_ours = result.faults_est["smo/fs"]
+    assert np.abs(peer.fs_hat - fs_ours).max() < 0.01 * np.abs(fs_ours).max()
+    # The injection gain stays in [gamma, beta_max] = [1e-4, 5] as the discrete observer's does.
+    assert peer.beta.min() >= constants["gamma"] and peer.beta.max() <= constants["beta_max"]
+
+
+def test_paper_faults_exact_values():
+    assert bench.paper_fa(0.1) == 0.5 * math.sin(1.0)
+    assert bench.paper_fa(10.0) == -0.25  # the second piece starts at 10 s: -0.25 + 2 sin 0
+    assert bench.paper_fa(16.3) == 0.0 and bench.paper_fa(19.0) == 0.0
+    assert bench.paper_fs(4.9) == 0.1 * math.sin(98.0)
+    assert bench.paper_fs(6.0) == 0.1 * math.sin(120.0) + math.sin(5.0)
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    ({"name": "flexible-link-healthy"}, "scenario 'flexible-link-healthy' has no scipy peer"),
+    ({"repeats": 0}, "repeats = 0; allowed: int >= 1"),
+    ({"repeats": 1.5}, "repeats = 1.5; allowed: int >= 1"),
+    ({"duration": 1e-4}, "shorter than one control step"),
+])
+def test_bad_arguments_raise_config_error(kwargs, needle, tmp_path):
+    args = {"name": "flexible-link-paper", "out_dir": tmp_path, "duration": SHORT, **kwargs}
+    with pytest.raises(ConfigError, match=needle.replace("(", r"\(").replace(".", r"\.")):
+        bench.run_benchmark(**args)
+    assert not any(tmp_path.iterdir())

@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import warnings
 from pathlib import Path
+
+import numpy as np
 
 from mjfault.errors import MjfaultError
 
@@ -72,22 +76,18 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_inspect(args) -> int:
-    from mjfault.metrics import compute_metrics
     from mjfault.record import read_rrd
 
     path = Path(args.file)
     if not path.is_file():
         raise MjfaultError(f"no such recording: {path}")
     run = read_rrd(path)
-    metrics = compute_metrics(
-        run.t, run.faults_true, run.faults_active, run.faults_est, run.residuals, run.alarms,
-        run.meta["metrics_config"], state=run.state, state_est=run.state_est,
-        state_names=tuple(run.meta["state_names"]),
-    )
+    metrics = run.metrics()
+    sim_time = run.time_range.get("sim_time")
     report = {
         "file": str(path),
         "meta": {k: v for k, v in run.meta.items() if k != "metrics_config"},
-        "time_range_s": [float(run.t[0]), float(run.t[-1])] if len(run.t) else None,
+        "time_range_s": [float(sim_time[0]), float(sim_time[1])] if sim_time else None,
         "entities": run.sample_counts,
         **metrics,
     }
@@ -172,12 +172,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # The one-line contract: overflow in a diverging run and reader warnings are
+    # reported through the run's status / the error, not as extra stderr lines.
+    warnings.simplefilter("ignore")
     try:
-        return args.func(args)
-    except MjfaultError as exc:
-        print(f"mjfault: error: {exc}", file=sys.stderr)
-        return 2
-    except (OSError, ValueError) as exc:
+        with np.errstate(all="ignore"):
+            return args.func(args)
+    except BrokenPipeError:  # `mjfault inspect ... | head`
+        sys.stderr = open(os.devnull, "w")
+        return 0
+    except (MjfaultError, OSError, ValueError) as exc:
         print(f"mjfault: error: {exc}", file=sys.stderr)
         return 2
 

@@ -171,6 +171,12 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
             f"{where}: key 'control_dt' = {scenario['control_dt']!r}: must be an integer "
             f"multiple (>= 1) of physics_dt = {scenario['physics_dt']!r}"
         )
+    steps = scenario["duration"] / scenario["control_dt"]
+    if round(steps) < 1 or abs(steps - round(steps)) > 1e-9 * steps:
+        raise ConfigError(
+            f"{where}: key 'duration' = {scenario['duration']!r}: must be a positive integer "
+            f"multiple of control_dt = {scenario['control_dt']!r}"
+        )
     if scenario.get("seed", 0) < 0:
         raise ConfigError(f"{where}: key 'seed' = {scenario['seed']!r}: must be >= 0")
     scenario.setdefault("seed", 0)

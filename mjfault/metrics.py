@@ -363,7 +363,7 @@ def compute_metrics(
             per = {}
             for j, name in enumerate(names):
                 ej = e[:, j][np.isfinite(e[:, j])]
-                per[name] = float(np.sqrt(np.mean(ej * ej))) if ej.size else None
+                per[name] = _opt(np.sqrt(np.mean(ej * ej))) if ej.size else None
             states_out[obs] = per
 
     return {

@@ -7,6 +7,7 @@ the path without knowing whether the other plant was run too.
 
 from __future__ import annotations
 
+import os
 import platform
 from pathlib import Path
 
@@ -14,7 +15,7 @@ import mujoco
 import numpy as np
 
 import mjfault
-from mjfault.errors import SimulationDiverged
+from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.sim.result import SimResult
 from mjfault.sim.runner import Session
 
@@ -66,12 +67,22 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
     """
     from mjfault.record import write_run
 
+    out_dir = Path(out_dir)
+    if record:  # a bad --out must fail before the simulation, not after it
+        out_dir.mkdir(parents=True, exist_ok=True)
+        if not os.access(out_dir, os.W_OK):
+            raise ConfigError(f"output folder {out_dir} is not writable")
     session = Session(scenario, plant_kind, seed)
     error = None
     try:
         result = session.run()
     except SimulationDiverged as exc:
         result, error = exc.partial, exc
+    except ConfigError as exc:
+        # e.g. a fault expression that fails at some t: keep what was simulated
+        if session.k == 0:
+            raise
+        result, error = session.stop(f"stopped after t = {session.t[session.k - 1]:.6g} s: {exc}"), exc
     doc = run_document(result)
     paths = {}
     if record:

@@ -49,6 +49,7 @@ import math
 import os
 import tempfile
 import uuid
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -269,6 +270,10 @@ def _fsync(path: Path) -> None:
 def _temp_for(path: Path) -> Path:
     fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    # mkstemp makes the file private (0600); results are for sharing: honour the umask
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(name, 0o666 & ~umask)
     return Path(name)
 
 
@@ -450,6 +455,10 @@ def _check_meta(meta: Any, source: Path) -> dict:
 def read_npz(path: str | os.PathLike) -> SimResult:
     """Read a .npz written by :func:`write_npz` back into a SimResult (exact arrays)."""
     path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such file")
+    if not zipfile.is_zipfile(path):
+        raise ConfigError(f"{path}: not an mjfault .npz (written by `mjfault run`)")
     with np.load(path, allow_pickle=False) as z:
         if "meta" not in z.files:
             raise ConfigError(f"{path}: no 'meta' entry; not an mjfault .npz")

@@ -58,15 +58,17 @@ def test_bad_arguments_exit_nonzero_with_one_line(args, needle, tmp_path):
 
 def test_run_both_plants_then_inspect_recomputes_the_metrics(tmp_path):
     proc = mjfault("run", "flexible-link-paper", "--plant", "both", "--seed", "3", "--out",
-                   str(tmp_path), "--set", "duration=3.0", "--set", "metrics.window=[1.0, 3.0]")
+                   str(tmp_path), "--set", "duration=6.0", "--set", "metrics.window=[1.0, 6.0]")
     assert proc.returncode == 0, proc.stderr
     for plant in ("mujoco", "nominal"):
         for ext in ("rrd", "npz", "json"):
             assert (tmp_path / f"flexible-link-paper.{plant}.{ext}").is_file()
         doc = json.loads((tmp_path / f"flexible-link-paper.{plant}.json").read_text())
         assert REQUIRED_JSON_KEYS <= doc.keys()
-        assert doc["plant"] == plant and doc["seed"] == 3 and doc["sim_time_s"] == 3.0
-        assert doc["physics_steps"] == 30000 and doc["control_steps"] == 3001
+        assert doc["plant"] == plant and doc["seed"] == 3 and doc["sim_time_s"] == 6.0
+        assert doc["physics_steps"] == 60000 and doc["control_steps"] == 6001
+        # the fs episode starts at 5 s: the EKF detects it, so the comparison below is of numbers
+        assert doc["detection"]["kf/fs"]["detection_delay_s"] > 0
         assert set(doc["versions"]) >= {"mjfault", "mujoco", "numpy", "rerun_sdk"}
         assert set(doc["faults"]) >= {"smo/fa", "smo/fs", "kf/fa", "kf/fs"}
         for entry in doc["detection"].values():
@@ -78,7 +80,7 @@ def test_run_both_plants_then_inspect_recomputes_the_metrics(tmp_path):
         report = json.loads(inspected.stdout)
         close(report["faults"], doc["faults"])
         close(report["detection"], doc["detection"])
-        assert report["time_range_s"] == [0.0, 3.0]
-        assert report["entities"]["/faults/true/fa"] == 3001
+        assert report["time_range_s"] == [0.0, 6.0]
+        assert report["entities"]["/faults/true/fa"] == 6001
         text = mjfault("inspect", str(tmp_path / f"flexible-link-paper.{plant}.rrd"))
         assert text.returncode == 0 and "/faults/estimated/smo/fa" in text.stdout

@@ -9,7 +9,8 @@ nominal (paper E)  0.0329     0.548      0.0590    0.167
 mujoco (motor E)   0.153      0.727      0.0205    0.0659
 =================  =========  =========  ========  ========
 
-Tolerances below are those values with a stated margin. The paper's target
+The runs are deterministic for a seed; the +-5 % bands leave room for libm
+differences between machines and catch regressions. The paper's target
 NRMSE(fs) <= 0.10 is not met by the paper's observer; the strict xfail keeps
 that visible (docs/reproductions/flexible_link.md gives the evidence).
 """
@@ -35,7 +36,9 @@ def runs():
     out = {}
     for kind in ("nominal", "mujoco"):
         out["paper", kind] = metrics_for(run_scenario(paper, kind))
-        out["healthy", kind] = metrics_for(run_scenario(healthy, kind))
+        # the thresholds were set on seeds 0-4: false alarms are measured on held-out seeds
+        for seed in (5, 6):
+            out["healthy", kind, seed] = metrics_for(run_scenario(healthy, kind, seed=seed))
     out["paper", "nominal-motor"] = metrics_for(
         run_scenario(load_scenario("flexible-link-paper", MOTOR_ON_NOMINAL), "nominal"))
     return out
@@ -46,15 +49,15 @@ def nrmse(runs, key, estimate):
 
 
 def test_nominal_actuator_fault_meets_the_target(runs):
-    # target 0.10; measured 0.0329, asserted with a 50 % margin on the measurement
-    assert nrmse(runs, ("paper", "nominal"), "smo/fa") <= 0.05
+    # target 0.10; measured 0.0329
+    assert nrmse(runs, ("paper", "nominal"), "smo/fa") == pytest.approx(0.0329, rel=0.05)
 
 
 def test_nominal_sensor_fault_shortfall_is_what_was_measured(runs):
-    # measured 0.548 (the paper's observer), 0.167 (EKF baseline): +-20 %
-    assert 0.44 <= nrmse(runs, ("paper", "nominal"), "smo/fs") <= 0.66
-    assert 0.13 <= nrmse(runs, ("paper", "nominal"), "kf/fs") <= 0.20
-    assert nrmse(runs, ("paper", "nominal"), "kf/fa") <= 0.07  # measured 0.0590
+    # measured 0.548 (the paper's observer), 0.167 and 0.0590 (EKF baseline)
+    assert nrmse(runs, ("paper", "nominal"), "smo/fs") == pytest.approx(0.548, rel=0.05)
+    assert nrmse(runs, ("paper", "nominal"), "kf/fs") == pytest.approx(0.167, rel=0.05)
+    assert nrmse(runs, ("paper", "nominal"), "kf/fa") == pytest.approx(0.0590, rel=0.05)
 
 
 @pytest.mark.xfail(strict=True, reason="seed 004's descriptor SMO cannot reconstruct fs to 10 % "
@@ -65,11 +68,22 @@ def test_nominal_sensor_fault_meets_the_paper_target(runs):
 
 
 def test_mujoco_numbers(runs):
-    # measured smo 0.153 / 0.727, kf 0.0205 / 0.0659: +-20 % (upper bounds for the kf)
-    assert 0.12 <= nrmse(runs, ("paper", "mujoco"), "smo/fa") <= 0.19
-    assert 0.58 <= nrmse(runs, ("paper", "mujoco"), "smo/fs") <= 0.88
-    assert nrmse(runs, ("paper", "mujoco"), "kf/fa") <= 0.025
-    assert nrmse(runs, ("paper", "mujoco"), "kf/fs") <= 0.08
+    for estimate, measured in (("smo/fa", 0.153), ("smo/fs", 0.727), ("kf/fa", 0.0205),
+                               ("kf/fs", 0.0659)):
+        assert nrmse(runs, ("paper", "mujoco"), estimate) == pytest.approx(measured, rel=0.05)
+
+
+@pytest.mark.parametrize("kind, kf_delay", [("nominal", 0.178), ("mujoco", 0.236)])
+def test_sensor_fault_detection_from_its_episode(runs, kind, kf_delay):
+    """fs counts as a fault from t = 5 s (the paper: before that "no sensor
+    fault"). The EKF's |f̂s| crosses its threshold within a quarter second; the
+    SMO's healthy bias forces a threshold (6.7) its estimate never reaches."""
+    detection = runs["paper", kind]["detection"]
+    assert detection["kf/fs"]["episodes"] == 1 and detection["kf/fs"]["missed_episodes"] == 0
+    assert detection["kf/fs"]["detection_delay_s"] == pytest.approx(kf_delay, abs=0.02)
+    assert detection["smo/fs"]["episodes"] == 1 and detection["smo/fs"]["missed_episodes"] == 1
+    # fa acts from t = 0, before the window: no episode starts inside it
+    assert detection["kf/fa"]["episodes"] == 0
 
 
 def test_mujoco_gap_is_the_fault_distribution(runs):
@@ -82,8 +96,9 @@ def test_mujoco_gap_is_the_fault_distribution(runs):
 
 
 @pytest.mark.parametrize("kind", ["nominal", "mujoco"])
-def test_healthy_false_alarm_rate_at_most_one_percent(runs, kind):
-    detection = runs["healthy", kind]["detection"]
+@pytest.mark.parametrize("seed", [5, 6])
+def test_healthy_false_alarm_rate_at_most_one_percent(runs, kind, seed):
+    detection = runs["healthy", kind, seed]["detection"]
     assert set(detection) == {"smo/fa", "smo/fs", "kf/fa", "kf/fs"}
     for residual, entry in detection.items():
         assert entry["fault_free_samples"] == 19001, residual  # t = 1.000 .. 20.000 s

@@ -102,3 +102,55 @@ def test_bad_control_period_and_initial_state():
         Session(load_scenario("flexible-link-paper", ["initial_state=[1.0, 2.0, 3.0]"]), "mujoco")
     with pytest.raises(ConfigError, match="plant kind 'real'"):
         Session(short(), "real")
+
+
+def test_huge_finite_values_stop_the_nominal_plant_like_mujoco(tmp_path):
+    """MuJoCo flags |x| > 1e10; the nominal plant and the estimates are held to
+    the same bound, and the partial result is still written."""
+    from mjfault.pipeline import run_and_write
+
+    scenario = load_scenario("flexible-link-paper", ["initial_state=[1e200, 0.0, 0.0, 0.0]"])
+    result, doc, paths, error = run_and_write(scenario, "nominal", tmp_path)
+    assert isinstance(error, SimulationDiverged) and error.channel == "plant state/theta_m"
+    assert result.n == 1 and doc["status"].startswith("simulation diverged at t = 0 s")
+    assert all(path.is_file() for path in paths.values())
+
+
+def test_dropout_nan_is_recorded_and_held_for_the_observers():
+    scenario = short("flexible-link-healthy")
+    scenario["faults"].append({"name": "drop", "port": "sensor", "kind": "dropout", "mode": "nan",
+                               "channels": ["omega_l"], "probability": 0.05, "start": 0.2})
+    result = run_scenario(scenario, "nominal")  # runs to the end: no NaN reaches an estimate
+    column = result.y_meas[:, result.output_names.index("omega_l")]
+    dropped = np.isnan(column)
+    assert 20 < dropped.sum() < 80 and not dropped[:200].any()
+    assert np.isfinite(result.state_est["smo"]).all() and np.isfinite(result.faults_est["kf/fs"]).all()
+
+
+def test_output_files_follow_the_umask(tmp_path):
+    import os
+
+    from mjfault.pipeline import run_and_write
+
+    old = os.umask(0o022)
+    try:
+        _, _, paths, _ = run_and_write(short("flexible-link-healthy", "duration=0.01"), "nominal", tmp_path)
+    finally:
+        os.umask(old)
+    assert {oct(p.stat().st_mode & 0o777) for p in paths.values()} == {"0o644"}
+
+
+def test_metrics_must_name_known_faults_and_duration_fit_the_grid():
+    with pytest.raises(ConfigError, match="names fault 'nope'"):
+        Session(short("flexible-link-paper", "metrics.detection.0.fault='nope'"), "mujoco")
+    with pytest.raises(ConfigError, match="'duration' = 1e-09: must be a positive integer multiple"):
+        load_scenario("flexible-link-paper", ["duration=1e-9"])
+    with pytest.raises(ConfigError, match="'duration' = 1.0005"):
+        load_scenario("flexible-link-paper", ["duration=1.0005"])
+
+
+def test_episode_key_sets_when_a_fault_counts():
+    result = run_scenario(short("flexible-link-paper", "duration=6.0"), "nominal")
+    active = result.faults_active["fs"]
+    assert not active[result.t < 5.0].any() and active[result.t >= 5.0].all()
+    assert result.faults_true["fs"][100] != 0.0  # the signal acts before its episode

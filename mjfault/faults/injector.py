@@ -2,13 +2,15 @@
 
 Every fault table has the common keys
 
-name      str, required: the true fault signal's name (``fa``, ``fs``, ...), unique
+name      str, required: the true fault signal's name (``fa``, ``fs``, ...), unique per plant
 port      "actuator" | "sensor" | "parameter"
 kind      one of the port's kinds (``ACTUATOR_KINDS``, ``SENSOR_KINDS``, ``PARAMETER_KINDS``)
 channels  actuator/sensor: list of channel names of that port (required)
 weights   actuator/sensor kinds with a scalar signal: one float per channel,
           default 1.0 each (the paper's distribution column, e.g. D of seed 004 eq. (1))
 start     [s], default 0; end [s], default +inf; active for start <= t < end
+episode   [t0, t1] [s], default [start, end]: when the fault counts as present for the
+          detection metrics (``FaultInjector.active``), if that differs from when it acts
 plants    list of "mujoco" / "nominal", default both: the plants the fault exists on
 profile   table, for the profiled kinds (see :mod:`mjfault.faults.profiles`)
 
@@ -50,7 +52,7 @@ PORTS: dict[str, dict[str, type[Fault]]] = {
     "parameter": PARAMETER_KINDS,
 }
 PLANT_KINDS = ("mujoco", "nominal")
-_COMMON_KEYS = frozenset({"name", "port", "kind", "start", "end", "plants"})
+_COMMON_KEYS = frozenset({"name", "port", "kind", "start", "end", "plants", "episode"})
 
 
 def _channels(spec: dict, where: str, port: str, available: Sequence[str]) -> tuple[tuple[str, ...], tuple[int, ...]]:
@@ -142,9 +144,27 @@ def make_fault(spec: Any, where: str, channel_names_by_port: dict[str, Sequence[
     common = FaultCommon(name=name, port=port, kind=kind, start=start, end=end, plants=plants,
                          where=where, channels=channels, index=index, weights=weights)
     fault = cls(common, spec)
+    fault.episode = _episode(spec, where, start, end)
     if isinstance(fault, ParameterFault) and plant is not None:
         fault.bind(plant)
     return fault
+
+
+def _episode(spec: dict, where: str, start: float, end: float) -> tuple[float, float]:
+    """When the fault counts as present for detection metrics (key ``episode``).
+
+    Default: while it acts, [start, end). A paper may call part of an injected
+    signal "no fault" (seed 004: fs = 0.1 sin 20t for t <= 5 "i.e. no sensor
+    fault"); ``episode = [5.0, inf]`` says so without changing the signal.
+    """
+    if "episode" not in spec:
+        return (start, end)
+    raw = spec["episode"]
+    if not isinstance(raw, list) or len(raw) != 2:
+        raise ConfigError(f"{where}: key 'episode' = {raw!r}: expected [t0, t1] in seconds")
+    t0 = as_float(raw[0], "episode[0]", where)
+    t1 = as_float(raw[1], "episode[1]", where, lo=t0, lo_open=True, allow_inf=True)
+    return (t0, t1)
 
 
 def _applies_to(spec, plant_kind: str, where: str) -> bool:
@@ -232,7 +252,7 @@ class FaultInjector:
         for k, fault in self._parameter:
             fault.apply(t)
             tv[k] = fault.true_value
-            act[k] = fault.active
+            act[k] = fault.episode[0] <= t < fault.episode[1]
 
     def apply_actuators(self, t: float, u_cmd: np.ndarray, out: np.ndarray) -> None:
         out[...] = u_cmd
@@ -240,7 +260,7 @@ class FaultInjector:
         for k, fault in self._actuator:
             fault.apply(out, t)
             tv[k] = fault.true_value
-            act[k] = fault.active
+            act[k] = fault.episode[0] <= t < fault.episode[1]
 
     def apply_sensors(self, t: float, y_clean: np.ndarray, out: np.ndarray) -> None:
         out[...] = y_clean
@@ -248,7 +268,7 @@ class FaultInjector:
         for k, fault in self._sensor:
             fault.apply(out, t)
             tv[k] = fault.true_value
-            act[k] = fault.active
+            act[k] = fault.episode[0] <= t < fault.episode[1]
 
     def __repr__(self) -> str:
         body = ", ".join(f"{n}:{p}/{k}" for n, p, k in zip(self.names, self.ports, self.kinds))

@@ -67,7 +67,7 @@ class AugmentedKalmanFilter(Observer):
     disturbance_names = ()
     residual_names = ("fa", "fs")
 
-    def __init__(self, model, dt: float, *, noise_std=1e-3, q_fa: float = 1e3, q_fs: float = 1e3,
+    def __init__(self, model, dt: float, *, noise_std=1e-3, q_fa: float = 1e2, q_fs: float = 1e2,
                  q_x=(0.0, 0.0, 0.0, 1.0), p0: float = 10.0, input_index: int = 0,
                  residual_tau: float = 0.05):
         if not (np.isfinite(dt) and dt > 0):

@@ -45,6 +45,16 @@ _STATE_FIELDS = ("qpos", "qvel", "act")
 _WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(mujoco.mjtWarning.mjNWARNING))
 
 
+def _silent_warning(message: str) -> None:
+    """MuJoCo's default handler prints to stdout and appends to MUJOCO_LOG.TXT in
+    the working directory; every warning is read from ``data.warning`` and
+    reported as SimulationDiverged instead."""
+
+
+if mujoco.get_mju_user_warning() is None:  # leave a handler the user installed alone
+    mujoco.set_mju_user_warning(_silent_warning)
+
+
 def check_physics_dt(physics_dt, where: str) -> float:
     """``physics_dt`` as a float, or ConfigError unless it is finite and > 0."""
     try:

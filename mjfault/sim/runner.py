@@ -5,7 +5,8 @@ At control instant ``t_k = k * control_dt`` (k = 0 .. n-1):
 1. parameter faults due at t_k change the plant;
 2. the clean sensors y_k are read and sensor faults give the measured y_k;
 3. each observer integrates over [t_{k-1}, t_k] with u_{k-1} and corrects
-   with the measured y_k (``Observer.update``);
+   with the measured y_k (``Observer.update``); a dropped (NaN) sample holds
+   the channel's last finite value for the observers and the controller;
 4. residuals above their thresholds raise alarms;
 5. the controller commands u_k, actuator faults turn it into the applied
    input, which the plant holds for ``control_dt / physics_dt`` physics steps.
@@ -17,6 +18,7 @@ Everything is written into arrays preallocated at ``reset()``; a divergence
 
 from __future__ import annotations
 
+import math
 import time as _time
 from dataclasses import dataclass
 
@@ -29,6 +31,9 @@ from mjfault.plants import make_plant
 from mjfault.sim.result import SimResult
 
 PLANT_KINDS = ("mujoco", "nominal")
+# MuJoCo flags |qacc|, |qvel| above 1e10 as a divergence; the nominal plant and
+# the estimates are held to the same bound.
+DIVERGENCE_BOUND = 1e10
 
 
 @dataclass(frozen=True)
@@ -103,6 +108,18 @@ class Session:
                     f"{where}: metrics.detection residual {residual!r} is produced by no "
                     f"observer; available: {', '.join(sorted(known)) or 'none'}"
                 )
+        declared = {f.get("name") for f in scenario["faults"] if isinstance(f, dict)}
+        referenced = [(f"metrics.detection[{i}].fault", d["fault"])
+                      for i, d in enumerate(scenario["metrics"]["detection"])]
+        referenced += [(f"metrics.fault_windows.{name}", name) for name in scenario["metrics"]["fault_windows"]]
+        # a healthy scenario may name a fault it does not inject (its residual's target)
+        estimated = {f for o in self.observers for f in o.fault_names}
+        for key, name in referenced:
+            if name not in declared and name not in estimated:
+                raise ConfigError(
+                    f"{where}: key {key!r} names fault {name!r}, which the scenario does not declare "
+                    f"and no observer estimates; known: {', '.join(sorted(declared | estimated)) or 'none'}"
+                )
         x0 = scenario.get("initial_state")
         if x0 is not None and len(x0) != len(plant.state_names):
             raise ConfigError(
@@ -137,9 +154,18 @@ class Session:
         self.est_dist = {f"{o.name}/{d}": np.full(n, np.nan) for o in self.observers for d in o.disturbance_names}
         self.residuals = {f"{o.name}/{r}": np.full(n, np.nan) for o in self.observers for r in o.residual_names}
         self.alarms = {key: np.zeros(n, dtype=bool) for key in self.thresholds}
+        self._times = self.t.tolist()  # Python floats for the scalar code of faults and profiles
         self._u_prev = np.zeros(nu)
-        self._u = np.zeros(nu)
-        self._y = np.zeros(ny)
+        self._y_held = np.full(ny, np.nan)  # what the observers see through a dropout
+        # (array, key-or-None, threshold, alarm array) per estimate value, resolved once
+        self._slots = []
+        for o in self.observers:
+            slots = [(self.est_faults[f"{o.name}/{f}"], "faults", f) for f in o.fault_names]
+            slots += [(self.est_dist[f"{o.name}/{d}"], "disturbances", d) for d in o.disturbance_names]
+            residuals = [(self.residuals[f"{o.name}/{r}"], r, self.thresholds.get(f"{o.name}/{r}"),
+                          self.alarms.get(f"{o.name}/{r}")) for r in o.residual_names]
+            self._slots.append((o, self.est_state[o.name], slots, residuals))
+        self._estimates = {}
         self.k = 0
         self.physics_steps = 0
         self._wall = 0.0
@@ -151,20 +177,27 @@ class Session:
         if self.k >= self.n:
             return False
         wall0 = _time.perf_counter()
-        k, t, plant, injector = self.k, self.t[self.k], self.plant, self.injector
+        k, t, plant, injector = self.k, self._times[self.k], self.plant, self.injector
         injector.apply_parameters(t)
         plant.state(self.state[k])
         plant.outputs(self.y_clean[k])
         injector.apply_sensors(t, self.y_clean[k], self.y_meas[k])
-        y = self.y_meas[k]
-        estimates = {}
-        for observer in self.observers:
+        y = self._observed(self.y_meas[k])
+        estimates = self._estimates
+        for observer, xhat, slots, residuals in self._slots:
             if self._started:
                 estimate = observer.update(t, self._u_prev, y)
             else:
                 estimate = observer.reset(t, y)
             estimates[observer.name] = estimate
-            self._store_estimate(k, t, observer, estimate)
+            xhat[k] = estimate.xhat
+            for array, group, key in slots:
+                array[k] = getattr(estimate, group)[key]
+            for array, key, threshold, alarm in residuals:
+                value = estimate.residuals[key]
+                array[k] = value
+                if threshold is not None:
+                    alarm[k] = value > threshold
         self.controller.command(t, y, estimates, self.u_cmd[k])
         injector.apply_actuators(t, self.u_cmd[k], self.u_applied[k])
         self.fault_values[k] = injector.true_values
@@ -186,32 +219,38 @@ class Session:
         self._wall += _time.perf_counter() - wall0
         return self.k < self.n
 
-    def _store_estimate(self, k, t, observer, estimate) -> None:
-        name = observer.name
-        self.est_state[name][k] = estimate.xhat
-        for fault, value in estimate.faults.items():
-            self.est_faults[f"{name}/{fault}"][k] = value
-        for dist, value in estimate.disturbances.items():
-            self.est_dist[f"{name}/{dist}"][k] = value
-        for residual, value in estimate.residuals.items():
-            key = f"{name}/{residual}"
-            self.residuals[key][k] = value
-            threshold = self.thresholds.get(key)
-            if threshold is not None:
-                self.alarms[key][k] = value > threshold
+    def _observed(self, y_meas: np.ndarray) -> np.ndarray:
+        """The measurement the observers get: a dropped (NaN) sample holds the
+        channel's last finite value, as a sample-and-hold input stage would;
+        the recorded y_meas keeps the NaN."""
+        held = self._y_held
+        if math.isfinite(math.fsum(y_meas.tolist())):
+            held[:] = y_meas
+            return held
+        finite = np.isfinite(y_meas)
+        held[finite] = y_meas[finite]
+        return held
 
     def _check_finite(self, k: int, t: float) -> None:
+        """Stop on NaN/Inf or |value| > DIVERGENCE_BOUND (MuJoCo's own bound) in the
+        state, the inputs or any estimate, so both plants fail alike."""
+        values = [self.state[k], self.u_cmd[k], self.u_applied[k]]
+        values += [arr[k] for arr in self.est_state.values()]
+        total = sum(float(np.abs(v).max()) for v in values if v.size)
+        total += sum(abs(arr[k]) for arr in self.est_faults.values())
+        if total <= DIVERGENCE_BOUND:  # also False for NaN
+            return
         checks = [("plant state", self.plant.state_names, self.state[k]),
                   ("control/commanded", self.plant.input_names, self.u_cmd[k]),
                   ("control/applied", self.plant.input_names, self.u_applied[k])]
         checks += [(f"estimate {name}", self.plant.state_names, arr[k]) for name, arr in self.est_state.items()]
-        for label, names, values in checks:
-            if not np.isfinite(values).all():
-                bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
-                self._fail(k, t, f"{label}/{bad}", f"non-finite value {values}")
-        for key, arr in self.est_faults.items():
-            if not np.isfinite(arr[k]):
-                self._fail(k, t, key, f"non-finite fault estimate {arr[k]}")
+        checks += [(f"estimate {key}", ("value",), arr[k:k + 1]) for key, arr in self.est_faults.items()]
+        for label, names, vals in checks:
+            bad = ~(np.abs(vals) <= DIVERGENCE_BOUND)
+            if bad.any():
+                name = names[int(np.flatnonzero(bad)[0])]
+                self._fail(k, t, f"{label}/{name}",
+                           f"value {float(vals[bad][0])!r} is NaN, Inf or larger than {DIVERGENCE_BOUND:g}")
 
     def _fail(self, k: int, t: float, channel: str, what: str) -> None:
         self.k = k + 1
@@ -243,6 +282,11 @@ class Session:
             physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
             status=self._status, metrics_config=self.metrics_config,
         )
+
+    def stop(self, reason: str) -> SimResult:
+        """End the run early (an error outside the physics); the result so far."""
+        self._status = reason
+        return self.result()
 
     def run(self) -> SimResult:
         self.reset()

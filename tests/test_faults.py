@@ -595,7 +595,7 @@ def test_injector_rejects_duplicate_names_and_bad_plant_kind():
     other = {**BASE_BIAS, "channels": ["u_side"], "plants": ["mujoco"]}
     inj = make_injector([other, {**BASE_BIAS, "plants": ["nominal"]}], plant_kind="nominal")
     assert inj.names == (BASE_BIAS["name"],)
-    with pytest.raises(ConfigError, match="'plants' = \\['real'\\]"):
+    with pytest.raises(ConfigError, match="'plants\\[0\\]' = 'real'"):
         make_injector([{**BASE_BIAS, "plants": ["real"]}], plant_kind="nominal")
 
 

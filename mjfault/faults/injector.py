@@ -168,11 +168,9 @@ def _episode(spec: dict, where: str, start: float, end: float) -> tuple[float, f
 
 
 def _applies_to(spec, plant_kind: str, where: str) -> bool:
-    plants = spec.get("plants", list(PLANT_KINDS)) if isinstance(spec, dict) else list(PLANT_KINDS)
-    if not isinstance(plants, list) or not plants or any(p not in PLANT_KINDS for p in plants):
-        raise ConfigError(f"{where}: key 'plants' = {plants!r}; allowed: a non-empty list of "
-                          f"{', '.join(repr(p) for p in PLANT_KINDS)}")
-    return plant_kind in plants
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: a fault must be a table, got {spec!r}")
+    return plant_kind in _plants(spec, where)
 
 
 class FaultInjector:

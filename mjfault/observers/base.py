@@ -29,11 +29,16 @@ class Estimate:
 class Observer:
     """Runtime observer. Built from a synthesis ``Design``; no cvxpy here.
 
-    The runner calls, at each control instant t_k = k * dt:
+    The runner calls, at the first control instant t_0,
+      ``reset(t_0, y_0)``: initialise from the first measurement; return the
+      estimate at t_0;
+    and at every later instant t_k = k * dt,
       ``update(t_k, u_{k-1}, y_k)``: integrate the observer over
       [t_{k-1}, t_k] with the commanded input held at u_{k-1} (zero-order
       hold, as applied to the plant) and correct with the newest measurement
-      y_k; return the estimate at t_k. At k = 0, u_{-1} is the initial input.
+      y_k; return the estimate at t_k.
+    A dropped measurement reaches the observer as the channel's last finite
+    value (the runner holds it).
     """
 
     name: str = "observer"

@@ -21,6 +21,7 @@ __all__ = ["PLANT_NAMES", "PLANT_KINDS", "make_plant", "plant_class", "Plant"]
 _REGISTRY: dict[str, tuple[str, dict[str, str]]] = {
     "flexible_link": ("mjfault.plants.flexible_link",
                       {"mujoco": "FlexibleLinkMujoco", "nominal": "FlexibleLinkNominal"}),
+    "hydraulic_slider": ("mjfault.plants.hydraulic_slider", {"mujoco": "HydraulicSliderMujoco", "nominal": "HydraulicSliderNominal"}),
 }
 PLANT_NAMES = tuple(_REGISTRY)
 PLANT_KINDS = ("mujoco", "nominal")

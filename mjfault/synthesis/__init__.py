@@ -21,3 +21,23 @@ __all__ = [
     "k_condition",
     "transform_system",
 ]
+
+from mjfault.synthesis.hydraulic_smo import (  # noqa: E402
+    HydraulicSMODesign,
+    check_printed_smo,
+    design_hydraulic_smo,
+)
+from mjfault.synthesis.hydraulic_uio import (  # noqa: E402
+    HydraulicUIODesign,
+    augmented_descriptor,
+    design_hydraulic_uio,
+)
+
+__all__ += [
+    "HydraulicSMODesign",
+    "check_printed_smo",
+    "design_hydraulic_smo",
+    "HydraulicUIODesign",
+    "augmented_descriptor",
+    "design_hydraulic_uio",
+]

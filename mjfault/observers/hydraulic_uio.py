@@ -1,0 +1,124 @@
+"""Runtime unknown-input observer of seed 000 (position/velocity sensor faults).
+
+Built from :func:`mjfault.synthesis.hydraulic_uio.design_hydraulic_uio`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mjfault.errors import ConfigError
+from mjfault.observers.base import Estimate, Observer
+from mjfault.observers.descriptor_smo import zoh
+
+
+class HydraulicUIO(Observer):
+    """UIO (53) of seed ``000_8930b98878fd397e.txt`` on the augmented descriptor system (52).
+
+    .. math::
+
+        \\dot{\\bar z} = A_e\\bar z + (A_e H + K)\\bar y + G\\bar\\Theta u, \\qquad
+        \\hat\\chi = \\bar z + H\\bar y, \\qquad A_e = G\\bar\\Phi - K\\bar Y
+
+    (53) with M = G Phibar, N = Thetabar, f = 0 (linear design model (8)). With the
+    paper's G = [[I, 0], [-Y, 0]], H = [0; I] one has Ybar G = 0, so (53) is *exactly*
+
+    .. math::
+
+        \\dot{\\hat x} = \\Phi\\hat x + \\Theta u + K_1\\varepsilon, \\qquad
+        \\dot\\varepsilon = -(YK_1 + K_2)\\varepsilon, \\qquad
+        \\hat f_s = y - Y\\hat x - \\varepsilon, \\qquad \\varepsilon = y - \\bar Y\\hat\\chi
+
+    for every measurement signal y (eps = -Ybar z). Discretisation: exact zero-order
+    hold of u_{k-1} for the pair [xhat; eps] -- no approximation at all, and no y held
+    over the step (holding y in the z form costs O(||Ky|| ydot dt) ~ 1 at dt = 1e-3).
+    The estimate at t_k uses y_k.
+
+    Estimate: ``xhat`` = chi_hat[:n] (position, velocity), ``faults`` =
+    {fault_names[i]: fhat_s[i]} (default ``("fs_position", "fs_velocity")``, the order of
+    Y's rows), residuals:
+
+    * ``"output"``: ||y - Ybar chi_hat|| -- eq. (81) with the UIO's yhat. With the
+      paper's G, H this error obeys e_y' = -(Y K1 + K2) e_y (autonomous): it decays to
+      the discretisation level whatever the faults, so it cannot detect them.
+    * ``"sensor"``: ||y - Y xhat|| = ||S fhat_s||: eq. (81) with the fault-free output
+      estimate Y xhat, the residual the FTC switch of section 5.1 can use.
+    * one entry per fault name: |fhat_s[i]|.
+    """
+
+    name = "seed000_uio"
+    residual_names = ("output", "sensor")
+
+    def __init__(self, design, dt: float, *,
+                 fault_names: tuple[str, ...] = ("fs_position", "fs_velocity")):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ConfigError(f"HydraulicUIO: dt = {dt!r}; allowed: finite > 0")
+        n, s = design.n, design.s
+        if len(fault_names) != s or len(set(fault_names)) != s:
+            raise ConfigError(f"HydraulicUIO: fault_names = {fault_names!r}; allowed: {s} "
+                              "distinct names (one per sensor)")
+        g = design.gains
+        self.n, self.s = n, s
+        self.p = g["Ybar"].shape[0]
+        self.q = g["GTheta"].shape[1]
+        self.dt = float(dt)
+        self.fault_names = tuple(str(f) for f in fault_names)
+        self.residual_names = ("output", "sensor") + self.fault_names
+        K = g["K"]
+        Y = g["Ybar"][:, :n]
+        K1, K2 = K[:n], K[n:]
+        Phi = g["Ae"][:n, :n] + K1 @ Y  # top-left block of G Phibar
+        Theta = g["GTheta"][:n]
+        # exact: [xhat; eps]' = [[Phi, K1], [0, -(Y K1 + K2)]] [xhat; eps] + [Theta; 0] u
+        Aa = np.block([[Phi, K1], [np.zeros((self.p, n)), -(Y @ K1 + K2)]])
+        Ba = np.vstack([Theta, np.zeros((self.p, self.q))])
+        self.Ad, self.Bd = zoh(Aa, Ba, self.dt)
+        self.xe = np.zeros(n + self.p)
+        self.xe_tmp = np.zeros(n + self.p)
+        self.H = g["H"].copy()
+        self.Ybar = g["Ybar"].copy()
+        self.Y = self.Ybar[:, :n].copy()
+        nb = n + s
+        self.chi = np.zeros(nb)
+        self.ey = np.zeros(self.p)
+        self.es = np.zeros(self.p)
+        self.xhat = self.chi[:n]
+        self.fs = self.chi[n:]
+        self.est = Estimate(xhat=self.xhat, faults={f: 0.0 for f in self.fault_names},
+                            residuals={r: 0.0 for r in self.residual_names})
+
+    def _post(self, y: np.ndarray) -> Estimate:
+        n = self.n
+        self.chi[:n] = self.xe[:n]
+        np.dot(self.Y, self.xhat, out=self.es)
+        np.subtract(y, self.es, out=self.es)  # y - Y xhat = fhat_s + eps
+        np.subtract(self.es, self.xe[n:], out=self.fs)  # fhat_s = y - Y xhat - eps
+        self.ey[:] = self.xe[n:]
+        est = self.est
+        est.residuals["output"] = math.sqrt(float(self.ey @ self.ey))
+        est.residuals["sensor"] = math.sqrt(float(self.es @ self.es))
+        for i, f in enumerate(self.fault_names):
+            v = float(self.fs[i])
+            est.faults[f] = v
+            est.residuals[f] = abs(v)
+        return est
+
+    def reset(self, t0: float, y0: np.ndarray, xhat0: np.ndarray | None = None) -> Estimate:
+        """chi_hat(t0) = [xhat0; 0] (xhat0 default 0: the paper's zero initial estimate),
+        so eps(t0) = y0 - Y xhat0."""
+        y0 = np.asarray(y0, float)
+        if y0.shape != (self.p,):
+            raise ConfigError(f"HydraulicUIO.reset: y0 has shape {y0.shape}; allowed: ({self.p},)")
+        self.xe[:] = 0.0
+        if xhat0 is not None:
+            self.xe[: self.n] = np.asarray(xhat0, float)
+        self.xe[self.n:] = y0 - self.Y @ self.xe[: self.n]
+        return self._post(y0)
+
+    def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:
+        np.dot(self.Ad, self.xe, out=self.xe_tmp)
+        self.xe_tmp += self.Bd @ u[: self.q]  # small (3x1) product
+        self.xe[:] = self.xe_tmp
+        return self._post(y)

@@ -330,10 +330,8 @@ def run_benchmark(name: str = "flexible-link-paper", out_dir: Path = Path("bench
     T, physics_dt, control_dt = scenario["duration"], scenario["physics_dt"], scenario["control_dt"]
     substeps = int(round(control_dt / physics_dt))
     n_control = int(round(T / control_dt)) + 1
-    physics_steps = (n_control - 1) * substeps
+    physics_steps = (n_control - 1) * substeps  # the loader checked: duration fits the grid
     sim_time = (n_control - 1) * control_dt
-    if physics_steps < 1:
-        raise ConfigError(f"bench: duration = {T!r} s is shorter than one control step ({control_dt} s)")
     smo = [s for s in scenario["observers"] if s["kind"] == "flexible_link_smo" and s.get("enabled", True)]
     if len(smo) != 1 or smo[0].get("design", "auto") not in ("auto", "paper"):
         raise ConfigError(f"bench: {name!r} needs one enabled flexible_link_smo observer with design "

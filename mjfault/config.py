@@ -19,6 +19,8 @@ controller : table (see ``mjfault.control``)
 observers : array of tables (see the plant module's observer factories)
 faults : array of tables (see ``mjfault.faults``)
 metrics : table (see ``mjfault.metrics``)
+ftc : str, the fault-tolerant control mode the controller applies
+    (``mjfault.control.pid.FTC_MODES``; default "none")
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ _TOP_LEVEL = {
     "observers": list,
     "faults": list,
     "metrics": dict,
+    "ftc": str,
 }
 _REQUIRED = ("name", "description", "plant", "duration", "physics_dt", "control_dt")
 

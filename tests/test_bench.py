@@ -124,7 +124,7 @@ def test_paper_faults_exact_values():
     ({"name": "flexible-link-healthy"}, "scenario 'flexible-link-healthy' has no scipy peer"),
     ({"repeats": 0}, "repeats = 0; allowed: int >= 1"),
     ({"repeats": 1.5}, "repeats = 1.5; allowed: int >= 1"),
-    ({"duration": 1e-4}, "shorter than one control step"),
+    ({"duration": 1e-4}, "must be a positive integer multiple of control_dt"),
 ])
 def test_bad_arguments_raise_config_error(kwargs, needle, tmp_path):
     args = {"name": "flexible-link-paper", "out_dir": tmp_path, "duration": SHORT, **kwargs}

@@ -46,6 +46,9 @@ class OpenLoop:
             )
         self.nu = len(input_names)
 
+    def bind(self, control_dt: float) -> None:
+        pass
+
     def reset(self) -> None:
         pass
 
@@ -55,10 +58,16 @@ class OpenLoop:
             out[index] = profile(t)
 
 
-def make_controller(spec: dict, where: str, input_names: tuple[str, ...]):
+def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
+                    output_names: tuple[str, ...] = (), ftc="none"):
+    """The scenario's controller; ``ftc`` is the scenario's top-level FTC mode."""
     kind = spec.get("kind", "none")
     if kind == "none":
         return OpenLoop({"kind": "none"}, where, input_names)
     if kind == "open_loop":
         return OpenLoop(spec, where, input_names)
-    raise ConfigError(f"{where}: key 'controller.kind' = {kind!r}; allowed: none, open_loop")
+    if kind == "pid":
+        from mjfault.control.pid import PID
+
+        return PID(spec, where, tuple(input_names), tuple(output_names), ftc=ftc)
+    raise ConfigError(f"{where}: key 'controller.kind' = {kind!r}; allowed: none, open_loop, pid")

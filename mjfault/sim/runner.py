@@ -79,7 +79,9 @@ class Session:
             scenario["faults"], where, input_names=plant.input_names,
             output_names=plant.output_names, plant=plant, plant_kind=plant_kind,
         )
-        self.controller = make_controller(scenario["controller"], where, plant.input_names)
+        self.controller = make_controller(scenario["controller"], where, plant.input_names,
+                                          plant.output_names, ftc=scenario.get("ftc", "none"))
+        self.controller.bind(self.control_dt)
         context = ObserverContext(
             scenario["plant"], plant_kind, self.control_dt, plant.input_names,
             plant.output_names, plant.state_names,

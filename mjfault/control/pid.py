@@ -1,0 +1,215 @@
+"""PID position control and seed 000's fault compensation around it (section 5).
+
+Scenario table::
+
+    ftc = "none"            # top level: "none" | "sensor" | "actuator-sensor"
+
+    [controller]
+    kind = "pid"
+    input = "pump"          # the commanded input channel
+    output = "position"     # the measured output that tracks the reference
+    reference = { kind = "expression", expr = "1.5*sin(0.975*t) + 1.5" }
+    kp = 1.0
+    ki = 0.0
+    kd = 0.0
+    derivative_tau = 0.0    # s, first-order filter of the error derivative (0: none)
+    derivative_output = "velocity"   # optional: D term from this measured rate
+                                     # (d/dt of the reference minus it) instead of
+                                     # differencing the error
+    limits = [-1.0, 1.0]    # optional output saturation (the integrator stops at it)
+
+    [controller.compensation]           # used by ftc = "sensor" / "actuator-sensor"
+    actuator = { estimate = "smo/fa", gain = 1.0, residual = "smo/r", threshold = 0.01 }
+    sensor = { estimates = { position = "uio/fp", velocity = "uio/fv" },
+               residual = "uio/r", threshold = 0.01 }
+
+Fault compensation (seed 000, section 5): the binary decision of section 5.1
+is ``residual > threshold`` (the residual of eq. (81), computed by the named
+observer); while it is 1,
+
+* sensor compensation (83): the controller uses ``y_c = y - S f̂`` instead of
+  ``y`` on the outputs listed in ``sensor.estimates``;
+* actuator compensation (82): ``u = u_PID - u_f`` with ``u_f = K_a f̂a`` and
+  ``K_a = Θ⁺F`` given as ``gain`` (it cancels ``F fa`` through ``Θ u``).
+
+``ftc = "sensor"`` uses only the first, ``"actuator-sensor"`` both.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mjfault.errors import ConfigError
+
+FTC_MODES = ("none", "sensor", "actuator-sensor")
+_PID_KEYS = {"kind", "input", "output", "reference", "kp", "ki", "kd", "derivative_tau",
+             "derivative_output", "limits", "compensation"}
+
+
+def _number(spec: dict, key: str, where: str, default: float | None = None, minimum: float | None = None):
+    if key not in spec:
+        if default is None:
+            raise ConfigError(f"{where}: missing key {key!r}")
+        return float(default)
+    value = spec[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{where}: key {key!r} = {value!r}: expected a finite number")
+    if minimum is not None and value < minimum:
+        raise ConfigError(f"{where}: key {key!r} = {value!r}: must be >= {minimum}")
+    return float(value)
+
+
+def _name(spec: dict, key: str, where: str, allowed: tuple[str, ...]) -> str:
+    value = spec.get(key)
+    if value not in allowed:
+        raise ConfigError(f"{where}: key {key!r} = {value!r}; allowed: {', '.join(allowed)}")
+    return value
+
+
+def _estimate_ref(text, where: str) -> tuple[str, str]:
+    if not isinstance(text, str) or text.count("/") != 1 or not all(text.split("/")):
+        raise ConfigError(f"{where} = {text!r}: expected '<observer>/<name>'")
+    observer, name = text.split("/")
+    return observer, name
+
+
+class _Compensation:
+    """One compensation channel: an estimate switched on by a residual (section 5.1)."""
+
+    def __init__(self, spec, where: str, estimate_keys: tuple[str, ...]):
+        if not isinstance(spec, dict):
+            raise ConfigError(f"{where} must be a table")
+        allowed = set(estimate_keys) | {"residual", "threshold", "gain"}
+        unknown = sorted(set(spec) - allowed)
+        if unknown:
+            raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+        self.residual = _estimate_ref(spec.get("residual"), f"{where}.residual")
+        self.threshold = _number(spec, "threshold", where)
+        self.where = where
+
+    def on(self, estimates) -> bool:
+        observer, name = self.residual
+        return _lookup(estimates, observer, "residuals", name, self.where) > self.threshold
+
+
+def _lookup(estimates, observer: str, group: str, name: str, where: str) -> float:
+    try:
+        return getattr(estimates[observer], group)[name]
+    except KeyError:
+        raise ConfigError(
+            f"{where}: no {group[:-1]} {observer}/{name}; the observers are "
+            f"{', '.join(f'{o}: {sorted(getattr(e, group))}' for o, e in estimates.items()) or 'none'}"
+        ) from None
+
+
+class PID:
+    """Discrete PID with output saturation, conditional-integration anti-windup
+    and the optional fault compensation of seed 000 (eqs. 81-83)."""
+
+    def __init__(self, spec: dict, where: str, input_names, output_names, ftc: str = "none"):
+        from mjfault.faults.profiles import make_profile
+
+        where = f"{where}: controller"
+        unknown = sorted(set(spec) - _PID_KEYS)
+        if unknown:
+            raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(_PID_KEYS))}")
+        if ftc not in FTC_MODES:
+            raise ConfigError(f"{where}: key 'ftc' = {ftc!r}; allowed: {', '.join(FTC_MODES)}")
+        self.iu = input_names.index(_name(spec, "input", where, tuple(input_names)))
+        self.iy = output_names.index(_name(spec, "output", where, tuple(output_names)))
+        self.iv = None
+        if "derivative_output" in spec:
+            self.iv = output_names.index(_name(spec, "derivative_output", where, tuple(output_names)))
+        self._yc = np.zeros(len(output_names))
+        if "reference" not in spec:
+            raise ConfigError(f"{where}: missing key 'reference' (a profile table)")
+        self.reference = make_profile(spec["reference"], f"{where}.reference")
+        self.kp = _number(spec, "kp", where)
+        self.ki = _number(spec, "ki", where, 0.0)
+        self.kd = _number(spec, "kd", where, 0.0)
+        self.tau = _number(spec, "derivative_tau", where, 0.0, minimum=0.0)
+        limits = spec.get("limits", [-math.inf, math.inf])
+        if (not isinstance(limits, list) or len(limits) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in limits)
+                or not limits[0] < limits[1]):
+            raise ConfigError(f"{where}: key 'limits' = {limits!r}: expected [low, high] with low < high")
+        self.lo, self.hi = float(limits[0]), float(limits[1])
+        self.ftc = ftc
+        self.sensor = self.actuator = None
+        comp = spec.get("compensation", {})
+        if not isinstance(comp, dict) or sorted(set(comp) - {"actuator", "sensor"}):
+            raise ConfigError(f"{where}.compensation: expected a table with 'actuator' and/or 'sensor'")
+        if ftc != "none":
+            if "sensor" not in comp:
+                raise ConfigError(f"{where}.compensation: ftc = {ftc!r} needs a 'sensor' table")
+            self.sensor = _Compensation(comp["sensor"], f"{where}.compensation.sensor", ("estimates",))
+            estimates = comp["sensor"].get("estimates")
+            if not isinstance(estimates, dict) or not estimates:
+                raise ConfigError(f"{where}.compensation.sensor.estimates: expected a table output -> '<observer>/<fault>'")
+            self.sensor_map = []
+            for output, ref in estimates.items():
+                if output not in output_names:
+                    raise ConfigError(f"{where}.compensation.sensor.estimates: unknown output {output!r}; "
+                                      f"available: {', '.join(output_names)}")
+                self.sensor_map.append((output_names.index(output),
+                                        _estimate_ref(ref, f"{where}.compensation.sensor.estimates.{output}")))
+        if ftc == "actuator-sensor":
+            if "actuator" not in comp:
+                raise ConfigError(f"{where}.compensation: ftc = 'actuator-sensor' needs an 'actuator' table")
+            self.actuator = _Compensation(comp["actuator"], f"{where}.compensation.actuator", ("estimate",))
+            self.actuator_ref = _estimate_ref(comp["actuator"].get("estimate"),
+                                              f"{where}.compensation.actuator.estimate")
+            self.ka = _number(comp["actuator"], "gain", f"{where}.compensation.actuator")
+        self.where = where
+        self.dt = None
+        self.sensor_on = False
+        self.actuator_on = False
+        self.reset()
+
+    def bind(self, control_dt: float) -> None:
+        self.dt = float(control_dt)
+
+    def reset(self) -> None:
+        self.integral = 0.0
+        self.derivative = 0.0
+        self.e_prev = None
+        self.r_prev = None
+        self.sensor_on = self.actuator_on = False
+        self.error = 0.0
+
+    def command(self, t: float, y: np.ndarray, estimates, out: np.ndarray) -> None:
+        yc = self._yc
+        yc[:] = y
+        if self.sensor is not None:
+            self.sensor_on = self.sensor.on(estimates)
+            if self.sensor_on:  # eq. (83): y_c = y - S f̂
+                for index, (observer, name) in self.sensor_map:
+                    yc[index] -= _lookup(estimates, observer, "faults", name, self.where)
+        reference = self.reference(t)
+        e = reference - float(yc[self.iy])
+        self.error = e
+        dt = self.dt
+        if self.iv is not None:
+            rate = 0.0 if self.r_prev is None else (reference - self.r_prev) / dt
+            raw_derivative = rate - float(yc[self.iv])
+        elif self.e_prev is None:
+            raw_derivative = 0.0
+        else:
+            raw_derivative = (e - self.e_prev) / dt
+        self.e_prev = e
+        self.r_prev = reference
+        a = dt / (self.tau + dt)
+        self.derivative += a * (raw_derivative - self.derivative)
+        u = self.kp * e + self.ki * self.integral + self.kd * self.derivative
+        # integrate only while the output is not pushing further into a limit
+        if (u < self.hi or e < 0.0) and (u > self.lo or e > 0.0):
+            self.integral += e * dt
+        if self.actuator is not None:
+            self.actuator_on = self.actuator.on(estimates)
+            if self.actuator_on:
+                observer, name = self.actuator_ref
+                u -= self.ka * _lookup(estimates, observer, "faults", name, self.where)
+        out[:] = 0.0
+        out[self.iu] = min(max(u, self.lo), self.hi)

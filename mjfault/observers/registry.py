@@ -11,6 +11,16 @@ observer (10)-(14) with the adaptive super-twisting observer (21)-(25):
   "auto" is the paper's E and D on the nominal plant and the physical motor
   fault on MuJoCo; ``delta`` (> 0, default 0.5 as in the paper);
   ``residual_tau`` (s, default 0.05): low-pass of the |f̂| residuals.
+``kind = "hydraulic_smo"`` — seed 000's sliding-mode observer for the
+actuator fault (section 3, eqs. 10-50): ``design`` = "auto" | "paper" |
+"pressure" (``mjfault.plants.hydraulic_slider.design_model``; "auto" is
+"pressure", a load-pressure fault in Pa, on both plants), ``fault`` (the fault
+name it estimates, default "fa"), ``rho_a`` (bound of |fa| in its units, sets
+the switching gain k of (19); default 0.05).
+``kind = "hydraulic_uio"`` — seed 000's unknown-input observer for position
+and velocity sensor faults (section 4, eqs. 51-80): ``design`` as above,
+``faults`` = names of the position and velocity sensor faults (default
+["fp", "fv"]).
 ``kind = "flexible_link_kf"`` — baseline augmented-state (extended) Kalman
 filter, faults as random walks: ``design`` as above, ``noise_std`` (measurement
 std it assumes, default 1e-3), ``q_fa``, ``q_fs`` (random-walk intensities,
@@ -21,14 +31,21 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import numpy as np
+
 from mjfault.errors import ConfigError
 
 _COMMON = {"name", "kind", "enabled"}
 _KINDS = {
     "flexible_link_smo": _COMMON | {"design", "delta", "residual_tau"},
     "flexible_link_kf": _COMMON | {"design", "noise_std", "q_fa", "q_fs", "residual_tau"},
+    "hydraulic_smo": _COMMON | {"design", "fault", "rho_a"},
+    "hydraulic_uio": _COMMON | {"design", "faults"},
 }
-_DESIGN_VARIANTS = ("auto", "paper", "motor")
+_PLANT_OF_KIND = {"flexible_link_smo": "flexible_link", "flexible_link_kf": "flexible_link",
+                  "hydraulic_smo": "hydraulic_slider", "hydraulic_uio": "hydraulic_slider"}
+_DESIGN_VARIANTS = {"flexible_link": ("auto", "paper", "motor"),
+                    "hydraulic_slider": ("auto", "paper", "pressure")}
 
 
 def _number(spec: dict, key: str, default: float, where: str, positive: bool = True) -> float:
@@ -58,14 +75,17 @@ def _checked(spec: dict, where: str) -> str:
 
 
 def _variant(spec: dict, where: str, plant_kind: str) -> str:
+    plant = _PLANT_OF_KIND[spec["kind"]]
     variant = spec.get("design", "auto")
-    if variant not in _DESIGN_VARIANTS:
+    if variant not in _DESIGN_VARIANTS[plant]:
         raise ConfigError(
-            f"{where}: key 'design' = {variant!r}; allowed: {', '.join(_DESIGN_VARIANTS)}"
+            f"{where}: key 'design' = {variant!r}; allowed: {', '.join(_DESIGN_VARIANTS[plant])}"
         )
-    if variant == "auto":
-        return "paper" if plant_kind == "nominal" else "motor"
-    return variant
+    if variant != "auto":
+        return variant
+    if plant == "hydraulic_slider":
+        return "pressure"
+    return "paper" if plant_kind == "nominal" else "motor"
 
 
 @lru_cache(maxsize=16)
@@ -77,11 +97,31 @@ def flexible_link_smo_design(variant: str, delta: float):
     return design_descriptor_smo(design_model(variant), delta=delta)
 
 
+@lru_cache(maxsize=16)
+def hydraulic_smo_design(variant: str, rho_a: float):
+    from mjfault.plants.hydraulic_slider import design_model
+    from mjfault.synthesis import design_hydraulic_smo
+
+    m = design_model(variant)
+    return design_hydraulic_smo(m.Phi, m.Theta, m.F, m.Y, lipschitz=m.lipschitz, rho_a=rho_a)
+
+
+@lru_cache(maxsize=16)
+def hydraulic_uio_design(variant: str):
+    from mjfault.plants.hydraulic_slider import design_model
+    from mjfault.synthesis import design_hydraulic_uio
+
+    m = design_model(variant)
+    return design_hydraulic_uio(m.Phi, m.Theta, m.Psi, m.Y, m.S, delta_s=m.lipschitz_uio)
+
+
 def _require_plant(context, kind: str, where: str) -> None:
-    if context.plant != "flexible_link":
-        raise ConfigError(f"{where}: observer kind {kind!r} is for plant 'flexible_link', not {context.plant!r}")
-    if "motor" not in context.input_names:
-        raise ConfigError(f"{where}: the plant has no 'motor' input ({', '.join(context.input_names)})")
+    plant = _PLANT_OF_KIND[kind]
+    if context.plant != plant:
+        raise ConfigError(f"{where}: observer kind {kind!r} is for plant {plant!r}, not {context.plant!r}")
+    needed = "motor" if plant == "flexible_link" else "load_pressure"
+    if needed not in context.input_names:
+        raise ConfigError(f"{where}: the plant has no {needed!r} input ({', '.join(context.input_names)})")
 
 
 def make_observer(spec: dict, where: str, context):
@@ -91,6 +131,28 @@ def make_observer(spec: dict, where: str, context):
         return None
     _require_plant(context, kind, where)
     variant = _variant(spec, where, context.plant_kind)
+    if kind == "hydraulic_smo":
+        from mjfault.observers.hydraulic_smo import HydraulicSMO
+
+        fault = spec.get("fault", "fa")
+        if not isinstance(fault, str) or not fault:
+            raise ConfigError(f"{where}: key 'fault' = {fault!r}: expected a fault name")
+        design = hydraulic_smo_design(variant, _number(spec, "rho_a", 0.05, where))
+        observer = _Selecting(HydraulicSMO(design, context.control_dt, fault_name=fault),
+                              context.input_names.index("load_pressure"), *_channels(context, where))
+    elif kind == "hydraulic_uio":
+        from mjfault.observers.hydraulic_uio import HydraulicUIO
+
+        faults = spec.get("faults", ["fp", "fv"])
+        if not isinstance(faults, list) or not all(isinstance(f, str) and f for f in faults):
+            raise ConfigError(f"{where}: key 'faults' = {faults!r}: expected a list of fault names")
+        observer = _Selecting(HydraulicUIO(hydraulic_uio_design(variant), context.control_dt,
+                                           fault_names=tuple(faults)),
+                              context.input_names.index("load_pressure"), *_channels(context, where))
+    if kind.startswith("hydraulic"):
+        observer.name = spec["name"]
+        observer.design_variant = variant
+        return observer
     residual_tau = _number(spec, "residual_tau", 0.05, where)
     motor = context.input_names.index("motor")
     if kind == "flexible_link_smo":
@@ -112,6 +174,52 @@ def make_observer(spec: dict, where: str, context):
     observer.name = spec["name"]
     observer.design_variant = variant
     return observer
+
+
+def _channels(context, where: str):
+    """Where the design model's outputs and states sit in the plant's vectors."""
+    from mjfault.plants.hydraulic_slider import OUTPUT_NAMES, STATE_NAMES
+
+    missing = [name for name in OUTPUT_NAMES if name not in context.output_names]
+    missing += [name for name in STATE_NAMES if name not in context.state_names]
+    if missing:
+        raise ConfigError(f"{where}: the plant has no {missing} ({', '.join(context.output_names)})")
+    return ([context.output_names.index(name) for name in OUTPUT_NAMES],
+            [context.state_names.index(name) for name in STATE_NAMES], len(context.state_names))
+
+
+class _Selecting:
+    """Hands an observer built for the design model only the design model's
+    input and outputs out of the plant's vectors (the nominal plant also has
+    the paper's fault_input pseudo input; MuJoCo also measures the chamber
+    pressures, which the paper's observers do not use)."""
+
+    def __init__(self, observer, input_index: int, output_indices, state_indices, nx: int):
+        self.observer = observer
+        self.index = input_index
+        self.outputs = np.asarray(output_indices, dtype=int)
+        self.estimated_states = tuple(state_indices)
+        self._states = np.asarray(state_indices, dtype=int)
+        self.fault_names = observer.fault_names
+        self.disturbance_names = observer.disturbance_names
+        self.residual_names = observer.residual_names
+        self._u = np.zeros(1)
+        self._y = np.zeros(len(self.outputs))
+        self._xhat = np.full(nx, np.nan)  # states the design model does not have stay NaN
+
+    def _widen(self, estimate):
+        self._xhat[self._states] = estimate.xhat[: len(self._states)]
+        estimate.xhat = self._xhat
+        return estimate
+
+    def reset(self, t0, y0):
+        np.take(y0, self.outputs, out=self._y)
+        return self._widen(self.observer.reset(t0, self._y))
+
+    def update(self, t, u, y):
+        self._u[0] = u[self.index]
+        np.take(y, self.outputs, out=self._y)
+        return self._widen(self.observer.update(t, self._u, self._y))
 
 
 def design_summaries(scenario: dict, plant_kind: str) -> dict:

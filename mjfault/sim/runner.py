@@ -168,6 +168,8 @@ class Session:
                           self.alarms.get(f"{o.name}/{r}")) for r in o.residual_names]
             self._slots.append((o, self.est_state[o.name], slots, residuals))
         self._estimates = {}
+        # an observer may estimate only some plant states (its design model's); the rest stay NaN
+        self._estimated = {o.name: list(getattr(o, "estimated_states", range(nx))) for o in self.observers}
         self.k = 0
         self.physics_steps = 0
         self._wall = 0.0
@@ -237,7 +239,7 @@ class Session:
         """Stop on NaN/Inf or |value| > DIVERGENCE_BOUND (MuJoCo's own bound) in the
         state, the inputs or any estimate, so both plants fail alike."""
         values = [self.state[k], self.u_cmd[k], self.u_applied[k]]
-        values += [arr[k] for arr in self.est_state.values()]
+        values += [arr[k, self._estimated[name]] for name, arr in self.est_state.items()]
         total = sum(float(np.abs(v).max()) for v in values if v.size)
         total += sum(abs(arr[k]) for arr in self.est_faults.values())
         if total <= DIVERGENCE_BOUND:  # also False for NaN
@@ -245,7 +247,8 @@ class Session:
         checks = [("plant state", self.plant.state_names, self.state[k]),
                   ("control/commanded", self.plant.input_names, self.u_cmd[k]),
                   ("control/applied", self.plant.input_names, self.u_applied[k])]
-        checks += [(f"estimate {name}", self.plant.state_names, arr[k]) for name, arr in self.est_state.items()]
+        checks += [(f"estimate {name}", [self.plant.state_names[i] for i in self._estimated[name]],
+                    arr[k, self._estimated[name]]) for name, arr in self.est_state.items()]
         checks += [(f"estimate {key}", ("value",), arr[k:k + 1]) for key, arr in self.est_faults.items()]
         for label, names, vals in checks:
             bad = ~(np.abs(vals) <= DIVERGENCE_BOUND)

@@ -12,6 +12,11 @@ channels only, once per control step:
 * inactive: the vector is not touched at all (bit-for-bit identity) and
   ``true_value = 0``.
 
+This window logic is written once, in ``ChannelFault.apply``; a kind supplies
+``_act(signal, t) -> true_value`` (its formula, called while active) and, if
+it must record its input while inactive (``delay``, ``dropout(hold)``),
+``_idle(signal, t)``.
+
 ``true_value`` is the paper's scalar fault signal at the last ``apply``: the
 profile value f(t) before the channel weights for profiled kinds (``fa``,
 ``fs``), ``rate * (t - start)`` for drift, ``magnitude`` or 0 for
@@ -127,8 +132,51 @@ class ChannelFault(Fault):
         self._iw = tuple(zip(common.index, common.weights))
         self._i0 = common.index[0]
 
-    def apply(self, signal: np.ndarray, t: float) -> None:  # pragma: no cover - interface
+    def __init_subclass__(cls, **kwargs):
+        # A kind without an ``_idle`` of its own keeps the ``apply`` that does not call it (the
+        # call of the no-op would cost ~30 ns per inactive control step); one with it gets
+        # ``_apply_recording``. A kind that writes its own ``apply`` is left alone.
+        super().__init_subclass__(**kwargs)
+        templates = (ChannelFault.apply, ChannelFault._apply_recording)
+        if cls.apply in templates:
+            cls.apply = templates[cls._idle is not ChannelFault._idle]
+
+    def apply(self, signal: np.ndarray, t: float) -> None:
+        """Act on ``signal`` in place at time ``t`` (once per control step).
+
+        Active (``start <= t < end``): ``true_value = self._act(signal, t)``;
+        inactive: ``signal`` untouched (unless the kind's ``_idle`` records
+        it), ``true_value = 0``. ``active`` says which, after the call; if
+        ``_act`` raises, neither attribute changes.
+        """
+        if self.start <= t < self.end:
+            self.true_value = self._act(signal, t)
+            self.active = True
+        else:
+            self.active = False
+            self.true_value = 0.0
+
+    def _apply_recording(self, signal: np.ndarray, t: float) -> None:
+        """``apply`` of the kinds with an ``_idle`` (see ``__init_subclass__``): the same, and
+        ``_idle(signal, t)`` while inactive."""
+        if self.start <= t < self.end:
+            self.true_value = self._act(signal, t)
+            self.active = True
+        else:
+            self._idle(signal, t)
+            self.active = False
+            self.true_value = 0.0
+
+    def _act(self, signal: np.ndarray, t: float) -> float:  # pragma: no cover - interface
+        """The kind's formula on its channels of ``signal`` (in place); returns ``true_value``."""
         raise NotImplementedError
+
+    def _idle(self, signal: np.ndarray, t: float) -> None:
+        """Called instead of ``_act`` while inactive; must not change ``signal``.
+
+        For kinds that record history at every step (``delay``,
+        ``dropout(hold)``); the default does nothing.
+        """
 
     def __repr__(self) -> str:
         return super().__repr__()[:-1] + f", channels={self.channels!r})"
@@ -147,46 +195,31 @@ class ProfiledFault(ChannelFault):
 class Bias(ProfiledFault):
     """Additive fault, signal + w f(t) (seed 000 eq. (88)-(89), seed 004 section 4)."""
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            f = self.profile(t)
-            for i, w in self._iw:
-                signal[i] += w * f
-            self.active = True
-            self.true_value = f
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        f = self.profile(t)
+        for i, w in self._iw:
+            signal[i] += w * f
+        return f
 
 
 class LossOfEffectiveness(ProfiledFault):
     """Multiplicative loss, signal (1 - w f(t)); f is the lost fraction."""
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            f = self.profile(t)
-            for i, w in self._iw:
-                signal[i] *= 1.0 - w * f
-            self.active = True
-            self.true_value = f
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        f = self.profile(t)
+        for i, w in self._iw:
+            signal[i] *= 1.0 - w * f
+        return f
 
 
 class Gain(ProfiledFault):
     """Multiplicative gain, signal * (w f(t)); f is the gain."""
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            f = self.profile(t)
-            for i, w in self._iw:
-                signal[i] *= w * f
-            self.active = True
-            self.true_value = f
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        f = self.profile(t)
+        for i, w in self._iw:
+            signal[i] *= w * f
+        return f
 
 
 def _rate_with_hint(spec: dict, where: str, hint: str) -> float:
@@ -207,16 +240,11 @@ class Drift(ChannelFault):
         super().__init__(common, spec)
         self.rate = _rate_with_hint(spec, common.where, "for a decreasing drift give a negative weight")
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            f = self.rate * (t - self.start)
-            for i, w in self._iw:
-                signal[i] += w * f
-            self.active = True
-            self.true_value = f
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        f = self.rate * (t - self.start)
+        for i, w in self._iw:
+            signal[i] += w * f
+        return f
 
 
 class Freeze(ChannelFault):
@@ -229,34 +257,24 @@ class Freeze(ChannelFault):
         super().__init__(common, spec)
         self._clear()
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            clean0 = signal[self._i0]
-            held = self._held
-            if held is None:
-                held = self._held = [signal[i] for i in self.index]
-            for c, i in enumerate(self.index):
-                signal[i] = held[c]
-            self.active = True
-            self.true_value = float(signal[self._i0] - clean0)
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        clean0 = signal[self._i0]
+        held = self._held
+        if held is None:
+            held = self._held = [signal[i] for i in self.index]
+        for c, i in enumerate(self.index):
+            signal[i] = held[c]
+        return float(signal[self._i0] - clean0)
 
 
 class Float(ChannelFault):
     """Floating actuator (disconnected): the plant receives 0."""
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            clean0 = signal[self._i0]
-            for i in self.index:
-                signal[i] = 0.0
-            self.active = True
-            self.true_value = float(0.0 - clean0)
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        clean0 = signal[self._i0]
+        for i in self.index:
+            signal[i] = 0.0
+        return float(0.0 - clean0)
 
 
 class HardOver(ChannelFault):
@@ -287,21 +305,16 @@ class HardOver(ChannelFault):
         self._onset: list | None = None
         self._t_on = 0.0
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            clean0 = signal[self._i0]
-            if self._onset is None:
-                self._onset = [float(signal[i]) for i in self.index]
-                self._t_on = t
-            travel = self.rate * (t - self._t_on)
-            for c, i in enumerate(self.index):
-                u0, lim = self._onset[c], self.limit[c]
-                signal[i] = min(u0 + travel, lim) if u0 <= lim else max(u0 - travel, lim)
-            self.active = True
-            self.true_value = float(signal[self._i0] - clean0)
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        clean0 = signal[self._i0]
+        if self._onset is None:
+            self._onset = [float(signal[i]) for i in self.index]
+            self._t_on = t
+        travel = self.rate * (t - self._t_on)
+        for c, i in enumerate(self.index):
+            u0, lim = self._onset[c], self.limit[c]
+            signal[i] = min(u0 + travel, lim) if u0 <= lim else max(u0 - travel, lim)
+        return float(signal[self._i0] - clean0)
 
 
 class Intermittent(ChannelFault):
@@ -353,19 +366,13 @@ class Intermittent(ChannelFault):
             return bisect_right(self._edges, t) % 2 == 1
         return (t - self.start) % self.period < self._on_time
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            if self.is_on(t):
-                f = self.magnitude
-                for i, w in self._iw:
-                    signal[i] += w * f
-            else:
-                f = 0.0
-            self.active = True
-            self.true_value = f
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        if not self.is_on(t):
+            return 0.0
+        f = self.magnitude
+        for i, w in self._iw:
+            signal[i] += w * f
+        return f
 
 
 ACTUATOR_KINDS: dict[str, type[ChannelFault]] = {

@@ -55,19 +55,14 @@ class Noise(ChannelFault):
         self._scale = tuple((i, w * self.std) for i, w in self._iw)
         self._draw = np.empty(len(self.index))
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            self._rng.standard_normal(out=self._draw)
-            # Python floats: element access on a list is ~5x cheaper than on an ndarray.
-            draw = self._draw.tolist()
-            clean0 = signal[self._i0]
-            for (i, s), n in zip(self._scale, draw):
-                signal[i] += s * n
-            self.active = True
-            self.true_value = float(signal[self._i0] - clean0)
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        self._rng.standard_normal(out=self._draw)
+        # Python floats: element access on a list is ~5x cheaper than on an ndarray.
+        draw = self._draw.tolist()
+        clean0 = signal[self._i0]
+        for (i, s), n in zip(self._scale, draw):
+            signal[i] += s * n
+        return float(signal[self._i0] - clean0)
 
 
 class Dropout(ChannelFault):
@@ -88,36 +83,37 @@ class Dropout(ChannelFault):
     def _clear(self) -> None:
         self._last: list | None = None
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
+    def _act(self, signal: np.ndarray, t: float) -> float:
         index = self.index
         hold = self.mode == "hold"
-        if hold and self._last is None:
+        last = self._last
+        if hold and last is None:
             # Nothing was delivered before the first sample: "holding" it keeps it.
-            self._last = [signal[i] for i in index]
-        if self.start <= t < self.end:
-            clean0 = signal[self._i0]
-            p = self.probability
-            if p < 1.0:
-                self._rng.random(out=self._draw)
-                lost = [u < p for u in self._draw.tolist()]
-            else:
-                lost = self._all_lost
-            last = self._last
-            for c, i in enumerate(index):
-                if lost[c]:
-                    signal[i] = last[c] if hold else math.nan
-                elif hold:
-                    last[c] = signal[i]
-            self.active = True
-            # NaN - clean is NaN: a NaN dropout records NaN, as specified.
-            self.true_value = float(signal[self._i0] - clean0)
+            last = self._last = [signal[i] for i in index]
+        clean0 = signal[self._i0]
+        p = self.probability
+        if p < 1.0:
+            self._rng.random(out=self._draw)
+            lost = [u < p for u in self._draw.tolist()]
         else:
-            if hold:
-                last = self._last
-                for c, i in enumerate(index):
+            lost = self._all_lost
+        for c, i in enumerate(index):
+            if lost[c]:
+                signal[i] = last[c] if hold else math.nan
+            elif hold:
+                last[c] = signal[i]
+        # NaN - clean is NaN: a NaN dropout records NaN, as specified.
+        return float(signal[self._i0] - clean0)
+
+    def _idle(self, signal: np.ndarray, t: float) -> None:
+        # ``hold`` delivers the last sample seen, also one seen before the fault started.
+        if self.mode == "hold":
+            last = self._last
+            if last is None:
+                self._last = [signal[i] for i in self.index]
+            else:
+                for c, i in enumerate(self.index):
                     last[c] = signal[i]
-            self.active = False
-            self.true_value = 0.0
 
 
 class Delay(ChannelFault):
@@ -136,7 +132,7 @@ class Delay(ChannelFault):
         self._hist = [[0.0] * self._size for _ in self.index]
         self._count = 0
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
+    def _act(self, signal: np.ndarray, t: float) -> float:
         k = self._count
         size = self._size
         slot = k % size
@@ -144,19 +140,22 @@ class Delay(ChannelFault):
         # before N samples exist the buffer has not wrapped and slot 0 is the earliest.
         src = (k + 1) % size if k >= self.samples else 0
         self._count = k + 1
-        if self.start <= t < self.end:
-            clean0 = signal[self._i0]
-            for c, i in enumerate(self.index):
-                h = self._hist[c]
-                h[slot] = signal[i]
-                signal[i] = h[src]
-            self.active = True
-            self.true_value = float(signal[self._i0] - clean0)
-        else:
-            for c, i in enumerate(self.index):
-                self._hist[c][slot] = signal[i]
-            self.active = False
-            self.true_value = 0.0
+        clean0 = signal[self._i0]
+        hist = self._hist
+        for c, i in enumerate(self.index):
+            h = hist[c]
+            h[slot] = signal[i]
+            signal[i] = h[src]
+        return float(signal[self._i0] - clean0)
+
+    def _idle(self, signal: np.ndarray, t: float) -> None:
+        # Every control step is recorded, so that at onset the earlier samples exist.
+        k = self._count
+        slot = k % self._size
+        self._count = k + 1
+        hist = self._hist
+        for c, i in enumerate(self.index):
+            hist[c][slot] = signal[i]
 
 
 class Quantization(ChannelFault):
@@ -169,18 +168,13 @@ class Quantization(ChannelFault):
         super().__init__(common, spec)
         self.step = get_float(spec, "step", common.where, lo=0.0, lo_open=True)
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            q = self.step
-            clean0 = signal[self._i0]
-            for i in self.index:
-                # round(x, 0) keeps NaN/Inf (round(x) would raise on them).
-                signal[i] = q * round(float(signal[i]) / q, 0)
-            self.active = True
-            self.true_value = float(signal[self._i0] - clean0)
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        q = self.step
+        clean0 = signal[self._i0]
+        for i in self.index:
+            # round(x, 0) keeps NaN/Inf (round(x) would raise on them).
+            signal[i] = q * round(float(signal[i]) / q, 0)
+        return float(signal[self._i0] - clean0)
 
 
 class Spikes(ChannelFault):
@@ -201,20 +195,15 @@ class Spikes(ChannelFault):
         self._draw = np.empty(2 * n)
         self._scale = tuple((i, w * self.amplitude) for i, w in self._iw)
 
-    def apply(self, signal: np.ndarray, t: float) -> None:
-        if self.start <= t < self.end:
-            self._rng.random(out=self._draw)
-            draw = self._draw.tolist()
-            p, n = self.probability, self._n
-            clean0 = signal[self._i0]
-            for c, (i, a) in enumerate(self._scale):
-                if draw[c] < p:
-                    signal[i] += a if draw[n + c] < 0.5 else -a
-            self.active = True
-            self.true_value = float(signal[self._i0] - clean0)
-        else:
-            self.active = False
-            self.true_value = 0.0
+    def _act(self, signal: np.ndarray, t: float) -> float:
+        self._rng.random(out=self._draw)
+        draw = self._draw.tolist()
+        p, n = self.probability, self._n
+        clean0 = signal[self._i0]
+        for c, (i, a) in enumerate(self._scale):
+            if draw[c] < p:
+                signal[i] += a if draw[n + c] < 0.5 else -a
+        return float(signal[self._i0] - clean0)
 
 
 SENSOR_KINDS: dict[str, type[ChannelFault]] = {

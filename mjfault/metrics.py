@@ -88,7 +88,8 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 
-CONFIG_KEYS = frozenset({"window", "band", "detection", "fault_windows"})
+CONFIG_KEYS = frozenset({"window", "band", "detection", "fault_windows", "tracking"})
+TRACKING_KEYS = frozenset({"state", "periods", "modes"})
 DETECTION_KEYS = frozenset({"residual", "fault", "threshold"})
 DEFAULT_BAND = 0.1
 
@@ -182,7 +183,66 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
         seen.add(res_key)
         detection.append({"residual": res_key, "fault": fault, "threshold": float(thr)})
     out["detection"] = detection
+    if "tracking" in config:
+        out["tracking"] = _validate_tracking(config["tracking"], f"{where}.tracking")
     return out
+
+
+def _validate_tracking(spec: Any, where: str) -> dict:
+    """``tracking = {state, periods, modes}``: the seed-000 Table 2 comparison.
+
+    ``state`` is the plant state that tracks the controller's reference,
+    ``periods`` a list of [t0, t1], ``modes`` the FTC modes to compare; the
+    first mode is the baseline of eq. (86).
+    """
+    if not isinstance(spec, Mapping):
+        raise ConfigError(f"{where} = {spec!r}; expected a table with {sorted(TRACKING_KEYS)}")
+    unknown = sorted(set(spec) - TRACKING_KEYS)
+    missing = sorted(TRACKING_KEYS - set(spec))
+    if unknown or missing:
+        raise ConfigError(f"{where}: unknown key(s) {unknown} / missing key(s) {missing}; "
+                          f"expected exactly {sorted(TRACKING_KEYS)}")
+    if not isinstance(spec["state"], str):
+        raise ConfigError(f"{where}.state = {spec['state']!r}; expected a state name")
+    periods = spec["periods"]
+    if not isinstance(periods, Sequence) or isinstance(periods, str) or not periods:
+        raise ConfigError(f"{where}.periods = {periods!r}; expected a list of [t0, t1]")
+    modes = spec["modes"]
+    if (not isinstance(modes, Sequence) or isinstance(modes, str) or len(modes) < 2
+            or not all(isinstance(m, str) for m in modes) or len(set(modes)) != len(modes)):
+        raise ConfigError(f"{where}.modes = {modes!r}; expected at least two distinct mode names, "
+                          "the baseline first")
+    return {"state": spec["state"],
+            "periods": [list(_parse_window(p, f"{where}.periods[{i}]")) for i, p in enumerate(periods)],
+            "modes": list(modes)}
+
+
+def tracking_table(t: np.ndarray, reference: np.ndarray, tracked: dict[str, np.ndarray],
+                   periods, baseline: str) -> dict:
+    """Seed 000 section 5.3 / Table 2: per period the maximum tracking error
+    ``max |y_r - y|`` of each mode (eq. 85, with the error's norm at each
+    sample) and the performance index of eq. (86),
+    ``eta = (1 - max_err_mode / max_err_baseline) * 100 %``.
+
+    ``tracked`` maps a mode to its true tracked state over ``t``.
+    """
+    max_error: dict[str, list] = {}
+    for mode, y in tracked.items():
+        err = np.abs(np.asarray(reference, float) - np.asarray(y, float))
+        row = []
+        for t0, t1 in periods:
+            w = (t >= t0) & (t <= t1) & np.isfinite(err)
+            row.append(_opt(err[w].max()) if w.any() else None)
+        max_error[mode] = row
+    eta: dict[str, list] = {}
+    base = max_error[baseline]
+    for mode, row in max_error.items():
+        if mode == baseline:
+            continue
+        eta[mode] = [None if (b is None or m is None or b == 0.0) else _opt((1.0 - m / b) * 100.0)
+                     for m, b in zip(row, base)]
+    return {"periods": [list(p) for p in periods], "baseline": baseline,
+            "max_error": max_error, "eta_percent": eta}
 
 
 def _check_series(name: str, arr: Any, n: int) -> np.ndarray:

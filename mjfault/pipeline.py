@@ -53,6 +53,33 @@ def run_document(result: SimResult) -> dict:
     return doc
 
 
+def compare_modes(scenario: dict, plant_kind: str, seed, session: Session, result: SimResult,
+                  tracking: dict) -> dict:
+    """Seed 000 Table 2: rerun the scenario under every other FTC mode (same
+    seed, same plant, nothing recorded) and tabulate the tracking errors."""
+    from mjfault.metrics import tracking_table
+
+    state = tracking["state"]
+    if state not in result.state_names:
+        raise ConfigError(f"metrics.tracking.state = {state!r}; the plant's states: "
+                          f"{', '.join(result.state_names)}")
+    reference_profile = getattr(session.controller, "reference", None)
+    if reference_profile is None:
+        raise ConfigError("metrics.tracking needs a controller with a reference (kind = 'pid')")
+    index = result.state_names.index(state)
+    tracked = {}
+    for mode in tracking["modes"]:
+        if mode == scenario.get("ftc", "none"):
+            tracked[mode] = result.state[:, index]
+            continue
+        other = dict(scenario, ftc=mode)
+        tracked[mode] = Session(other, plant_kind, seed).run().state[:, index]
+    reference = [reference_profile(t) for t in result.t.tolist()]
+    table = tracking_table(result.t, reference, tracked, tracking["periods"], tracking["modes"][0])
+    table["state"] = state
+    return table
+
+
 def output_stem(scenario_name: str, plant_kind: str) -> str:
     return f"{scenario_name}.{plant_kind}"
 
@@ -84,6 +111,9 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
             raise
         result, error = session.stop(f"stopped after t = {session.t[session.k - 1]:.6g} s: {exc}"), exc
     doc = run_document(result)
+    tracking = scenario["metrics"].get("tracking")
+    if tracking is not None and error is None:
+        doc["tracking"] = compare_modes(scenario, plant_kind, seed, session, result, tracking)
     paths = {}
     if record:
         paths = write_run(result, doc, Path(out_dir), output_stem(scenario["name"], plant_kind))

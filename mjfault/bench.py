@@ -46,6 +46,8 @@ MEASUREMENTS = ("bare_mj_step", "pipeline_mujoco", "pipeline_nominal", "peer_sol
 BASELINE_KINDS = ("flexible_link_kf",)
 # Scenarios for which a hand-written peer exists (the peer hard-codes its paper's loop).
 PEER_SCENARIOS = ("flexible-link-paper",)
+# Scenarios measured against real time only (their issues' targets, simulated s per wall s).
+REALTIME_TARGETS = {"hydraulic-slider-combined": 10.0}
 TARGETS = {"pipeline_over_bare_step_rate": 0.25, "pipeline_mujoco_over_peer_realtime": 1.0}
 # The bare loop's constant input (V): mid-range, inside the MJCF's +-30 V ctrlrange.
 BARE_CTRL = 0.5
@@ -318,10 +320,13 @@ def run_benchmark(name: str = "flexible-link-paper", out_dir: Path = Path("bench
     from mjfault.pipeline import run_and_write, versions
     from mjfault.plants import make_plant
 
-    if name not in PEER_SCENARIOS:
-        raise ConfigError(f"bench: scenario {name!r} has no scipy peer; allowed: {', '.join(PEER_SCENARIOS)}")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise ConfigError(f"bench: repeats = {repeats!r}; allowed: int >= 1")
+    if name in REALTIME_TARGETS:
+        return run_realtime_benchmark(name, out_dir, duration, repeats)
+    if name not in PEER_SCENARIOS:
+        raise ConfigError(f"bench: no benchmark for scenario {name!r}; allowed: "
+                          f"{', '.join(PEER_SCENARIOS + tuple(REALTIME_TARGETS))}")
     overrides = [] if duration is None else [f"duration={float(duration)!r}"]
     raw = load_scenario(name, overrides)
     overrides += [f"observers.{i}.enabled=false" for i, spec in enumerate(raw["observers"])
@@ -437,6 +442,71 @@ def run_benchmark(name: str = "flexible-link-paper", out_dir: Path = Path("bench
         "pass": {key: bool(ratios[key] >= target) for key, target in TARGETS.items()},
         "peer_constants": {k: (None if math.isinf(v) else v) for k, v in constants.items()},
         "agreement": agreement,
+    }
+    path = Path(out_dir) / f"{name}.json"
+    _atomic_write_json(doc, path)
+    return doc, path
+
+
+def _bare_plant_loop(plant, u: np.ndarray, steps: int) -> float:
+    """The plant alone, one physics step per Python call (custom physics included)."""
+    plant.reset()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        plant.advance(u, 1)
+    return time.perf_counter() - t0
+
+
+def run_realtime_benchmark(name: str, out_dir: Path, duration: float | None = None,
+                           repeats: int = 3) -> tuple[dict, Path]:
+    """Real-time factor of the full pipeline (faults, observers, controller,
+    recording) on both plants, beside the bare plant's step rate, interleaved.
+
+    The Table-2 reruns of other FTC modes (``[metrics] tracking``) are extra
+    simulations, not part of one run, and are switched off here.
+    """
+    from mjfault.config import load_scenario
+    from mjfault.pipeline import versions
+    from mjfault.plants import make_plant
+
+    overrides = [] if duration is None else [f"duration={float(duration)!r}"]
+    scenario = load_scenario(name, overrides)
+    scenario["metrics"].pop("tracking", None)
+    T, physics_dt, control_dt = scenario["duration"], scenario["physics_dt"], scenario["control_dt"]
+    physics_steps = int(round(T / physics_dt))
+    plant = make_plant(scenario["plant"], "mujoco", physics_dt)
+    u = np.zeros(len(plant.input_names))
+    _bare_plant_loop(plant, u, min(physics_steps, 1000))  # warm-up
+    _pipeline(load_scenario(name, [f"duration={4 * control_dt!r}"]), "mujoco")
+    measurements = ("bare_plant_step", "pipeline_mujoco", "pipeline_nominal")
+    times = {m: [] for m in measurements}
+    for rnd in range(repeats):
+        order = measurements[rnd % 3:] + measurements[: rnd % 3]
+        for what in order:
+            gc.collect()
+            if what == "bare_plant_step":
+                wall = _bare_plant_loop(plant, u, physics_steps)
+            else:
+                wall, _ = _pipeline(scenario, what.removeprefix("pipeline_"))
+            times[what].append(wall)
+    meas = {m: {**_stats(times[m]), "realtime_factor": _per_second(T, _stats(times[m]))}
+            for m in measurements}
+    meas["bare_plant_step"]["what"] = "plant.advance(u, 1) in a Python loop (custom physics included)"
+    meas["bare_plant_step"]["steps_per_s"] = _per_second(physics_steps, _stats(times["bare_plant_step"]))
+    for kind in ("mujoco", "nominal"):
+        meas[f"pipeline_{kind}"]["what"] = (f"run_and_write(scenario, {kind!r}, tmpdir): faults, observers, "
+                                             "controller, metrics, rrd + npz + json")
+    target = REALTIME_TARGETS[name]
+    ratios = {f"pipeline_{k}_realtime": meas[f"pipeline_{k}"]["realtime_factor"]["median"]
+              for k in ("mujoco", "nominal")}
+    doc = {
+        "scenario": name,
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "duration": T, "physics_dt": physics_dt, "control_dt": control_dt, "repeats": repeats,
+        "order": "interleaved: one of each per round, order rotated each round",
+        "machine": _machine(), "versions": versions(), "measurements": meas, "ratios": ratios,
+        "targets": {"pipeline_mujoco_realtime": target},
+        "pass": {"pipeline_mujoco_realtime": bool(ratios["pipeline_mujoco_realtime"] >= target)},
     }
     path = Path(out_dir) / f"{name}.json"
     _atomic_write_json(doc, path)

@@ -121,7 +121,7 @@ def test_paper_faults_exact_values():
 
 
 @pytest.mark.parametrize("kwargs, needle", [
-    ({"name": "flexible-link-healthy"}, "scenario 'flexible-link-healthy' has no scipy peer"),
+    ({"name": "flexible-link-healthy"}, "no benchmark for scenario 'flexible-link-healthy'"),
     ({"repeats": 0}, "repeats = 0; allowed: int >= 1"),
     ({"repeats": 1.5}, "repeats = 1.5; allowed: int >= 1"),
     ({"duration": 1e-4}, "must be a positive integer multiple of control_dt"),

@@ -14,6 +14,19 @@ from mjfault.observers.base import Estimate, Observer
 from mjfault.observers.descriptor_smo import zoh
 
 
+def _solve_into(M: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """out = M^-1 b; the 2 x 2 case (this plant) in closed form, since
+    np.linalg.solve costs ~8 us per call and runs twice per control step."""
+    if M.shape == (2, 2):
+        a, c, d, e = M[0, 0], M[0, 1], M[1, 0], M[1, 1]
+        det = a * e - c * d
+        b0, b1 = b[0], b[1]
+        out[0] = (e * b0 - c * b1) / det
+        out[1] = (a * b1 - d * b0) / det
+    else:
+        out[:] = np.linalg.solve(M, b)
+
+
 class HydraulicSMO(Observer):
     """SMO (18) with the boundary-layer injection (46) and the reconstruction (50).
 
@@ -173,6 +186,6 @@ class HydraulicSMO(Observer):
             M[:, m:] += W
             np.dot(W, y, out=self.rhs)
             self.rhs += self.zpred
-            self.z[:] = np.linalg.solve(M, self.rhs)
+            _solve_into(M, self.rhs, self.z)
             self._inject(y)
         return self._fill()

@@ -5,13 +5,13 @@ Measured values (seed 0; ``mjfault run hydraulic-slider-<name> --plant both``):
 =================================  ===========  ===========
 quantity                           nominal      MuJoCo
 =================================  ===========  ===========
-NRMSE smo/fa, actuator-fault 2-5s  0.0398       1.078
-NRMSE uio/fp, position-sensor      0.00144      0.248
-NRMSE uio/fv, velocity-sensor      0.0160       0.299
-Table 2 eta actuator-sensor [%]    8.5 93.4     -810 68.1
-  (1-5, 5-8, 8-11, 11-15 s)        92.4 55.4    52.8 44.3
-Table 2 eta sensor [%]             0.0 93.4     -794 71.1
-                                   92.4 55.4    53.2 45.2
+NRMSE smo/fa, actuator-fault 2-5s  0.0398       0.598
+NRMSE uio/fp, position-sensor      0.00144      0.254
+NRMSE uio/fv, velocity-sensor      0.0160       0.283
+Table 2 eta actuator-sensor [%]    8.5 93.4     -1121 56.2
+  (1-5, 5-8, 8-11, 11-15 s)        92.4 97.0    53.2 68.7
+Table 2 eta sensor [%]             0.0 93.4     -1102 56.7
+                                   92.4 97.0    53.7 68.6
 =================================  ===========  ===========
 
 Runs are deterministic for a seed; the +-5 % bands (absolute 2 points on eta) catch regressions.
@@ -56,9 +56,9 @@ def eta(runs, kind, mode):
 
 
 @pytest.mark.parametrize("name, estimate, nominal, mujoco", [
-    ("actuator-fault", "smo/fa", 0.0398, 1.078),
-    ("position-sensor-fault", "uio/fp", 0.00144, 0.248),
-    ("velocity-sensor-fault", "uio/fv", 0.0160, 0.299),
+    ("actuator-fault", "smo/fa", 0.0398, 0.598),
+    ("position-sensor-fault", "uio/fp", 0.00144, 0.254),
+    ("velocity-sensor-fault", "uio/fv", 0.0160, 0.283),
 ])
 def test_fault_estimates(runs, name, estimate, nominal, mujoco):
     assert nrmse(runs, name, "nominal", estimate) == pytest.approx(nominal, rel=0.05)
@@ -82,10 +82,10 @@ def test_false_alarms_on_held_out_seeds(runs, kind):
 
 
 @pytest.mark.parametrize("kind, mode, measured", [
-    ("nominal", "actuator-sensor", [8.49, 93.44, 92.42, 55.40]),
-    ("nominal", "sensor", [0.0, 93.44, 92.43, 55.41]),
-    ("mujoco", "actuator-sensor", [-809.8, 68.09, 52.75, 44.31]),
-    ("mujoco", "sensor", [-793.6, 71.05, 53.18, 45.18]),
+    ("nominal", "actuator-sensor", [8.49, 93.44, 92.42, 96.97]),
+    ("nominal", "sensor", [0.0, 93.44, 92.43, 96.97]),
+    ("mujoco", "actuator-sensor", [-1121.2, 56.17, 53.18, 68.69]),
+    ("mujoco", "sensor", [-1101.9, 56.68, 53.69, 68.56]),
 ])
 def test_table2_eta_is_what_was_measured(runs, kind, mode, measured):
     for got, want in zip(eta(runs, kind, mode), measured):
@@ -93,8 +93,9 @@ def test_table2_eta_is_what_was_measured(runs, kind, mode, measured):
 
 
 def test_nominal_sensor_periods_meet_80_percent(runs):
-    # 5-8 and 8-11 s: the position sensor fault is compensated
-    for period in (1, 2):
+    # 5-8, 8-11 and 11-15 s: the position sensor fault is compensated (the switch's
+    # hysteresis keeps it on while fp dips to 0.9 mm at 12.7 s)
+    for period in (1, 2, 3):
         assert eta(runs, "nominal", "actuator-sensor")[period] >= 80.0
 
 
@@ -108,13 +109,6 @@ def test_nominal_actuator_sensor_not_worse_than_sensor(runs):
                    "87 % of its error under fa (0.266 mm); perfect compensation gives eta <= 12.8 %")
 def test_nominal_eta_1_5_s_reaches_80_percent(runs):
     assert eta(runs, "nominal", "actuator-sensor")[0] >= 80.0
-
-
-@pytest.mark.xfail(strict=True, reason="11-15 s: fp drops to 1.9 mm at 11.79 s and 0.9 mm at 12.7 s, "
-                   "below the switch threshold (3.2 mm, set above the fa leak and MuJoCo's healthy "
-                   "residual); the memoryless switch of section 5.1 turns compensation off there")
-def test_nominal_eta_11_15_s_reaches_80_percent(runs):
-    assert eta(runs, "nominal", "actuator-sensor")[3] >= 80.0
 
 
 @pytest.mark.xfail(strict=True, reason="MuJoCo: the UIO's xhat is an open-loop run of model (8); "

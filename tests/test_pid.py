@@ -80,3 +80,18 @@ def test_velocity_derivative_uses_the_compensated_rate():
 def test_bad_pid_specs(extra, ftc, needle):
     with pytest.raises(ConfigError, match=needle.replace("[", r"\[").replace("]", r"\]")):
         make_controller({**BASE, **extra}, "test.toml", INPUTS, OUTPUTS, ftc=ftc)
+
+
+def test_switch_hysteresis_holds_until_quiet_long_enough():
+    comp = {"sensor": {"estimates": {"position": "uio/fp"}, "residual": "uio/r", "threshold": 1.0,
+                       "release": 0.2, "hold": 0.05}}
+    c, out = controller("sensor", compensation=comp), np.zeros(2)
+    residuals = [2.0, 0.5, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.5, 0.1]
+    states = []
+    for k, r in enumerate(residuals):
+        c.command(0.01 * k, np.zeros(2), estimates(r_uio=r), out)
+        states.append(c.sensor_on)
+    # on at 2.0; 0.5 is above release (stays on); quiet from t = 0.02, released at t = 0.07
+    assert states == [True, True, True, True, True, True, True, False, False, False]
+    with pytest.raises(ConfigError, match="'release' = 2.0 must be <= threshold"):
+        controller("sensor", compensation={"sensor": {**comp["sensor"], "release": 2.0}})

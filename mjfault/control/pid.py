@@ -21,7 +21,7 @@ Scenario table::
     [controller.compensation]           # used by ftc = "sensor" / "actuator-sensor"
     actuator = { estimate = "smo/fa", gain = 1.0, residual = "smo/r", threshold = 0.01 }
     sensor = { estimates = { position = "uio/fp", velocity = "uio/fv" },
-               residual = "uio/r", threshold = 0.01 }
+               residual = "uio/r", threshold = 0.01, release = 0.001, hold = 0.5 }
 
 Fault compensation (seed 000, section 5): the binary decision of section 5.1
 is ``residual > threshold`` (the residual of eq. (81), computed by the named
@@ -76,22 +76,48 @@ def _estimate_ref(text, where: str) -> tuple[str, str]:
 
 
 class _Compensation:
-    """One compensation channel: an estimate switched on by a residual (section 5.1)."""
+    """One compensation channel: an estimate switched on by a residual (section 5.1).
+
+    The binary decision is 1 once the residual exceeds ``threshold``; it
+    returns to 0 only after the residual has stayed at or below ``release``
+    (default: the threshold) for ``hold`` seconds (default 0: the paper's
+    memoryless decision). Hysteresis keeps compensating a fault whose size
+    dips below the threshold without lowering the threshold into the noise.
+    """
 
     def __init__(self, spec, where: str, estimate_keys: tuple[str, ...]):
         if not isinstance(spec, dict):
             raise ConfigError(f"{where} must be a table")
-        allowed = set(estimate_keys) | {"residual", "threshold", "gain"}
+        allowed = set(estimate_keys) | {"residual", "threshold", "gain", "release", "hold"}
         unknown = sorted(set(spec) - allowed)
         if unknown:
             raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
         self.residual = _estimate_ref(spec.get("residual"), f"{where}.residual")
         self.threshold = _number(spec, "threshold", where)
+        self.release = _number(spec, "release", where, self.threshold)
+        if self.release > self.threshold:
+            raise ConfigError(f"{where}: key 'release' = {self.release!r} must be <= threshold = {self.threshold!r}")
+        self.hold = _number(spec, "hold", where, 0.0, minimum=0.0)
         self.where = where
+        self.reset()
 
-    def on(self, estimates) -> bool:
+    def reset(self) -> None:
+        self.state = False
+        self.quiet_since = None
+
+    def on(self, estimates, t: float) -> bool:
         observer, name = self.residual
-        return _lookup(estimates, observer, "residuals", name, self.where) > self.threshold
+        r = _lookup(estimates, observer, "residuals", name, self.where)
+        if r > self.threshold:
+            self.state, self.quiet_since = True, None
+        elif self.state:
+            if r > self.release:
+                self.quiet_since = None
+            elif self.quiet_since is None:
+                self.quiet_since = t
+            if self.quiet_since is not None and t - self.quiet_since >= self.hold:
+                self.state, self.quiet_since = False, None
+        return self.state
 
 
 def _lookup(estimates, observer: str, group: str, name: str, where: str) -> float:
@@ -178,12 +204,15 @@ class PID:
         self.r_prev = None
         self.sensor_on = self.actuator_on = False
         self.error = 0.0
+        for switch in (self.sensor, self.actuator):
+            if switch is not None:
+                switch.reset()
 
     def command(self, t: float, y: np.ndarray, estimates, out: np.ndarray) -> None:
         yc = self._yc
         yc[:] = y
         if self.sensor is not None:
-            self.sensor_on = self.sensor.on(estimates)
+            self.sensor_on = self.sensor.on(estimates, t)
             if self.sensor_on:  # eq. (83): y_c = y - S f̂
                 for index, (observer, name) in self.sensor_map:
                     yc[index] -= _lookup(estimates, observer, "faults", name, self.where)
@@ -207,7 +236,7 @@ class PID:
         if (u < self.hi or e < 0.0) and (u > self.lo or e > 0.0):
             self.integral += e * dt
         if self.actuator is not None:
-            self.actuator_on = self.actuator.on(estimates)
+            self.actuator_on = self.actuator.on(estimates, t)
             if self.actuator_on:
                 observer, name = self.actuator_ref
                 u -= self.ka * _lookup(estimates, observer, "faults", name, self.where)

@@ -180,6 +180,11 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
             f"{where}: key 'duration' = {scenario['duration']!r}: must be a positive integer "
             f"multiple of control_dt = {scenario['control_dt']!r}"
         )
+    if "ftc" in scenario:
+        from mjfault.control.pid import FTC_MODES
+
+        if scenario["ftc"] not in FTC_MODES:
+            raise ConfigError(f"{where}: key 'ftc' = {scenario['ftc']!r}; allowed: {', '.join(FTC_MODES)}")
     if scenario.get("seed", 0) < 0:
         raise ConfigError(f"{where}: key 'seed' = {scenario['seed']!r}: must be >= 0")
     scenario.setdefault("seed", 0)

@@ -212,6 +212,11 @@ def _validate_tracking(spec: Any, where: str) -> dict:
             or not all(isinstance(m, str) for m in modes) or len(set(modes)) != len(modes)):
         raise ConfigError(f"{where}.modes = {modes!r}; expected at least two distinct mode names, "
                           "the baseline first")
+    from mjfault.control.pid import FTC_MODES
+
+    bad = [m for m in modes if m not in FTC_MODES]
+    if bad:
+        raise ConfigError(f"{where}.modes: {bad[0]!r} is not an FTC mode; allowed: {', '.join(FTC_MODES)}")
     return {"state": spec["state"],
             "periods": [list(_parse_window(p, f"{where}.periods[{i}]")) for i, p in enumerate(periods)],
             "modes": list(modes)}

@@ -113,7 +113,10 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
     doc = run_document(result)
     tracking = scenario["metrics"].get("tracking")
     if tracking is not None and error is None:
-        doc["tracking"] = compare_modes(scenario, plant_kind, seed, session, result, tracking)
+        try:
+            doc["tracking"] = compare_modes(scenario, plant_kind, seed, session, result, tracking)
+        except (ConfigError, SimulationDiverged) as exc:  # the finished run is still written
+            doc["tracking"] = {"error": str(exc)}
     paths = {}
     if record:
         paths = write_run(result, doc, Path(out_dir), output_stem(scenario["name"], plant_kind))

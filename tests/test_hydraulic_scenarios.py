@@ -116,3 +116,42 @@ def test_nominal_eta_1_5_s_reaches_80_percent(runs):
                    "(friction, drive lag, leakage); 1-5 s also switches on fa's 3.9 mm leak")
 def test_mujoco_ftc_beats_pid_in_every_period(runs):
     assert all(e > 0.0 for e in eta(runs, "mujoco", "actuator-sensor"))
+
+
+def test_state_estimates_reach_the_result_through_the_runner():
+    """The observers' state estimates (design-model states) are what the result records;
+    the chamber pressures, which the design model lacks, stay NaN."""
+    import numpy as np
+
+    from mjfault.sim import run_scenario
+
+    for kind in ("nominal", "mujoco"):
+        result = run_scenario(load_scenario("hydraulic-slider-healthy", ["duration=4.0"]), kind)
+        position = result.state_names.index("position")
+        late = result.t >= 1.0
+        for observer in ("smo", "uio"):
+            xhat = result.state_est[observer]
+            error = np.abs(xhat[late, position] - result.state[late, position]).max()
+            # measured max error over 1-4 s: smo 3.6e-5 m on both plants; uio 2.0e-6 m
+            # (nominal) and 2.6e-3 m on MuJoCo (its x-hat is an open-loop run of model (8))
+            assert error < (1e-3 if kind == "nominal" else 6e-3), (kind, observer, error)
+            # it moves with the piston (a frozen estimate has ptp 0)
+            assert np.ptp(xhat[late, position]) > 0.5 * np.ptp(result.state[late, position])
+        if kind == "mujoco":
+            assert np.isnan(result.state_est["smo"][:, result.state_names.index("p1")]).all()
+
+
+@pytest.mark.parametrize("override, needle", [
+    ("observers.0.design='paper'", "'design' = 'paper' .* no physical actuator port on the MuJoCo plant"),
+    ("controller.compensation.actuator.estimate='smo/nope'", "actuator.estimate = 'smo/nope': no such fault"),
+    ("metrics.tracking.modes=['none', 'bogus']", "'bogus' is not an FTC mode"),
+    ("metrics.tracking.state='nope'", "'metrics.tracking.state' = 'nope'"),
+    ("ftc='bogus'", "key 'ftc' = 'bogus'; allowed: none, sensor, actuator-sensor"),
+    ("controller.compensation.sensor.release=-1.0", "'release' = -1.0: must be >= 0.0"),
+])
+def test_bad_hydraulic_settings_fail_before_the_run(override, needle):
+    from mjfault.errors import ConfigError
+    from mjfault.sim import Session
+
+    with pytest.raises(ConfigError, match=needle):
+        Session(load_scenario("hydraulic-slider-combined", [override]), "mujoco")

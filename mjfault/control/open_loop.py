@@ -49,6 +49,9 @@ class OpenLoop:
     def bind(self, control_dt: float) -> None:
         pass
 
+    def check_references(self, observers) -> None:
+        pass
+
     def reset(self) -> None:
         pass
 

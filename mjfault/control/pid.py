@@ -93,8 +93,8 @@ class _Compensation:
         if unknown:
             raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
         self.residual = _estimate_ref(spec.get("residual"), f"{where}.residual")
-        self.threshold = _number(spec, "threshold", where)
-        self.release = _number(spec, "release", where, self.threshold)
+        self.threshold = _number(spec, "threshold", where, minimum=0.0)
+        self.release = _number(spec, "release", where, self.threshold, minimum=0.0)
         if self.release > self.threshold:
             raise ConfigError(f"{where}: key 'release' = {self.release!r} must be <= threshold = {self.threshold!r}")
         self.hold = _number(spec, "hold", where, 0.0, minimum=0.0)
@@ -196,6 +196,23 @@ class PID:
 
     def bind(self, control_dt: float) -> None:
         self.dt = float(control_dt)
+
+    def check_references(self, observers) -> None:
+        """Every '<observer>/<name>' the compensation uses must exist (checked
+        before the run, not when the switch first fires)."""
+        known = {"faults": {f"{o.name}/{f}" for o in observers for f in o.fault_names},
+                 "residuals": {f"{o.name}/{r}" for o in observers for r in o.residual_names}}
+        refs = []
+        if self.sensor is not None:
+            refs.append(("residuals", self.sensor.residual, f"{self.where}.compensation.sensor.residual"))
+            refs += [("faults", ref, f"{self.where}.compensation.sensor.estimates") for _, ref in self.sensor_map]
+        if self.actuator is not None:
+            refs.append(("residuals", self.actuator.residual, f"{self.where}.compensation.actuator.residual"))
+            refs.append(("faults", self.actuator_ref, f"{self.where}.compensation.actuator.estimate"))
+        for group, (observer, name), where in refs:
+            if f"{observer}/{name}" not in known[group]:
+                raise ConfigError(f"{where} = '{observer}/{name}': no such {group[:-1]}; available: "
+                                  f"{', '.join(sorted(known[group])) or 'none'}")
 
     def reset(self) -> None:
         self.integral = 0.0

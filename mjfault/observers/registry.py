@@ -34,6 +34,7 @@ from functools import lru_cache
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.observers.base import Estimate
 
 _COMMON = {"name", "kind", "enabled"}
 _KINDS = {
@@ -80,6 +81,11 @@ def _variant(spec: dict, where: str, plant_kind: str) -> str:
     if variant not in _DESIGN_VARIANTS[plant]:
         raise ConfigError(
             f"{where}: key 'design' = {variant!r}; allowed: {', '.join(_DESIGN_VARIANTS[plant])}"
+        )
+    if plant == "hydraulic_slider" and variant == "paper" and plant_kind != "nominal":
+        raise ConfigError(
+            f"{where}: key 'design' = 'paper' (F = the printed Psi) has no physical actuator port on "
+            "the MuJoCo plant; allowed there: 'auto', 'pressure'"
         )
     if variant != "auto":
         return variant
@@ -206,11 +212,16 @@ class _Selecting:
         self._u = np.zeros(1)
         self._y = np.zeros(len(self.outputs))
         self._xhat = np.full(nx, np.nan)  # states the design model does not have stay NaN
+        self.est = None
 
-    def _widen(self, estimate):
-        self._xhat[self._states] = estimate.xhat[: len(self._states)]
-        estimate.xhat = self._xhat
-        return estimate
+    def _widen(self, inner):
+        """Our own Estimate over the plant's states; the fault and residual dicts
+        are the inner observer's, which it updates in place."""
+        if self.est is None or self.est.faults is not inner.faults:
+            self.est = Estimate(xhat=self._xhat, faults=inner.faults,
+                                disturbances=inner.disturbances, residuals=inner.residuals)
+        self._xhat[self._states] = inner.xhat[: len(self._states)]
+        return self.est
 
     def reset(self, t0, y0):
         np.take(y0, self.outputs, out=self._y)

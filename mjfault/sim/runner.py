@@ -97,6 +97,11 @@ class Session:
         names = [o.name for o in self.observers]
         if len(set(names)) != len(names):
             raise ConfigError(f"{where}: observer names must be unique, got {names}")
+        self.controller.check_references(self.observers)
+        tracking = scenario["metrics"].get("tracking")
+        if tracking is not None and tracking["state"] not in plant.state_names:
+            raise ConfigError(f"{where}: key 'metrics.tracking.state' = {tracking['state']!r}; "
+                              f"the plant's states: {', '.join(plant.state_names)}")
         # A disabled observer (a baseline left out) takes its residuals with it.
         self.metrics_config = dict(scenario["metrics"])
         self.metrics_config["detection"] = [

@@ -407,3 +407,21 @@ def test_cost_per_physics_step_is_reported(capsys):
               f"mj_step {t_mj * 1e6:.2f} us, advance {t_adv * 1e6:.2f} us "
               f"(15 s at 1e-4 s: {t_adv * 150000:.2f} s)")
     assert t_adv > 0
+
+
+def test_a_rejected_parameter_value_changes_nothing():
+    from mjfault.errors import ConfigError
+    from mjfault.plants.hydraulic_slider import HydraulicSliderMujoco, HydraulicSliderNominal
+
+    nominal = HydraulicSliderNominal()
+    for name, bad in (("load_mass", -7.0), ("stribeck_velocity", 0.0), ("damping", -1.0)):
+        before = nominal.parameters
+        with pytest.raises(ConfigError, match=name if name != "load_mass" else "mass"):
+            nominal.set_parameter("nominal", name, "value", bad)
+        assert nominal.parameters == before
+    nominal.set_parameter("nominal", "load_mass", "value", 6.0)  # still settable afterwards
+    mujoco = HydraulicSliderMujoco()
+    before = mujoco.get_parameter("dof", "piston", "frictionloss").copy()
+    with pytest.raises(ConfigError):
+        mujoco.set_parameter("dof", "piston", "frictionloss", 5.0)
+    assert np.array_equal(mujoco.get_parameter("dof", "piston", "frictionloss"), before)

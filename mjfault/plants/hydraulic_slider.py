@@ -372,9 +372,14 @@ class HydraulicSliderMujoco(MujocoPlant):
 
     def set_parameter(self, element: str, target: str | None, field: str, value) -> None:
         if element != "hydraulic":
+            before = super().get_parameter(element, target, field)
             super().set_parameter(element, target, field, value)
             if element == "dof" and field == "frictionloss":
-                self._check_friction_split(type(self).__name__)
+                try:
+                    self._check_friction_split(type(self).__name__)
+                except ConfigError:
+                    super().set_parameter(element, target, field, before)  # leave the model as it was
+                    raise
             self._refresh()
             return
         attrs, unit, lower = self._hydraulic_slot(target, field)
@@ -431,6 +436,11 @@ def _nominal_coefficients(p, F) -> tuple:
     mass = p["piston_mass"] + p["load_mass"]
     if mass <= 0:
         raise ConfigError(f"HydraulicSliderNominal: mass {mass} kg; allowed: > 0")
+    for name in ("stiffness", "damping", "coulomb_friction", "stribeck_friction"):
+        if p[name] < 0:
+            raise ConfigError(f"HydraulicSliderNominal: {name} = {p[name]}; allowed: >= 0")
+    if p["stribeck_velocity"] <= 0:
+        raise ConfigError(f"HydraulicSliderNominal: stribeck_velocity = {p['stribeck_velocity']}; allowed: > 0")
     r = M_P / mass
     return (
         PAPER_PHI[1, 0] * p["stiffness"] / K_SP * r,

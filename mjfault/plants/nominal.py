@@ -211,5 +211,6 @@ class NominalPlant(Plant):
             raise ConfigError(f"{here}: value {value!r} is not numeric") from None
         if v.size != 1 or not math.isfinite(v[0]):
             raise ConfigError(f"{here}: value {v.tolist()}; allowed: one finite number")
-        self._params[name] = float(v[0])
-        self._coef = self._coefficients(self._params)
+        trial = {**self._params, name: float(v[0])}
+        self._coef = self._coefficients(trial)  # raises on a value the model rejects: nothing changed
+        self._params = trial

@@ -84,3 +84,17 @@ def test_run_both_plants_then_inspect_recomputes_the_metrics(tmp_path):
         assert report["entities"]["/faults/true/fa"] == 6001
         text = mjfault("inspect", str(tmp_path / f"flexible-link-paper.{plant}.rrd"))
         assert text.returncode == 0 and "/faults/estimated/smo/fa" in text.stdout
+
+
+@pytest.mark.parametrize("name, plant, lmis", [
+    ("flexible-link-paper", "nominal", {"smo"}),
+    ("hydraulic-slider-combined", "mujoco", {"smo", "uio"}),
+])
+def test_design_prints_every_lmi_certificate_as_strict_json(name, plant, lmis):
+    proc = mjfault("design", name, "--plant", plant)
+    assert proc.returncode == 0, proc.stderr
+    summaries = json.loads(proc.stdout)  # strict: no NaN/Infinity tokens
+    for observer in lmis:
+        entry = summaries[observer]
+        assert entry["solver_status"] == "optimal" and entry["margin"] > 0
+        assert entry["gains"] and entry["certificate"]

@@ -233,30 +233,51 @@ class _Selecting:
         return self._widen(self.observer.update(t, self._u, self._y))
 
 
+def _design_of(kind: str, spec: dict, variant: str, where: str):
+    """The LMI design an observer of this kind is built from (None for the EKF)."""
+    if kind == "flexible_link_smo":
+        return flexible_link_smo_design(variant, _number(spec, "delta", 0.5, where))
+    if kind == "hydraulic_smo":
+        return hydraulic_smo_design(variant, _number(spec, "rho_a", 0.05, where))
+    if kind == "hydraulic_uio":
+        return hydraulic_uio_design(variant)
+    return None
+
+
 def design_summaries(scenario: dict, plant_kind: str) -> dict:
     """What ``mjfault design`` prints: every LMI design of a scenario, rechecked."""
-    import numpy as np
+
+    def plain(value):
+        """JSON-ready: arrays as nested lists, non-finite numbers (an unbounded
+        certificate figure) as None."""
+        try:
+            array = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            return str(value)
+        if array.ndim == 0:
+            return float(array) if np.isfinite(array) else None
+        rounded = np.where(np.isfinite(array), array.round(6), np.nan).tolist()
+
+        def clean(item):
+            return [clean(x) for x in item] if isinstance(item, list) else (None if item != item else item)
+
+        return clean(rounded)
 
     out = {}
     for i, spec in enumerate(scenario["observers"]):
         where = f"{scenario.get('_where', scenario['name'])}: observers[{i}]"
         kind = _checked(spec, where)
         variant = _variant(spec, where, plant_kind)
-        if kind != "flexible_link_smo":
+        design = _design_of(kind, spec, variant, where)
+        if design is None:
             out[spec["name"]] = {"kind": kind, "design": variant, "lmi": None}
             continue
-        design = flexible_link_smo_design(variant, _number(spec, "delta", 0.5, where))
-
-        def plain(value):
-            array = np.asarray(value, dtype=float)
-            return array.round(6).tolist() if array.ndim else float(array)
-
         out[spec["name"]] = {
             "kind": kind,
             "design": variant,
             "solver_status": design.solver_status,
-            "margin": design.margin,
-            "residuals": {k: float(v) for k, v in design.residuals.items()},
+            "margin": plain(design.margin),
+            "residuals": {k: plain(v) for k, v in design.residuals.items()},
             "gains": {k: plain(v) for k, v in design.gains.items()},
             "certificate": {k: plain(v) for k, v in design.certificate.items()},
         }

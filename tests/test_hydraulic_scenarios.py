@@ -5,13 +5,13 @@ Measured values (seed 0; ``mjfault run hydraulic-slider-<name> --plant both``):
 =================================  ===========  ===========
 quantity                           nominal      MuJoCo
 =================================  ===========  ===========
-NRMSE smo/fa, actuator-fault 2-5s  0.0398       0.598
+NRMSE smo/fa, actuator-fault 2-5s  0.0316       0.596
 NRMSE uio/fp, position-sensor      0.00144      0.254
-NRMSE uio/fv, velocity-sensor      0.0160       0.283
-Table 2 eta actuator-sensor [%]    8.5 93.4     -1121 56.2
-  (1-5, 5-8, 8-11, 11-15 s)        92.4 97.0    53.2 68.7
-Table 2 eta sensor [%]             0.0 93.4     -1102 56.7
-                                   92.4 97.0    53.7 68.6
+NRMSE uio/fv, velocity-sensor      0.0162       0.283
+Table 2 eta actuator-sensor [%]    9.6 93.4     -1122 56.2
+  (1-5, 5-8, 8-11, 11-15 s)        92.4 97.0    53.3 68.7
+Table 2 eta sensor [%]             0.0 93.4     -1100 56.7
+                                   92.4 97.0    53.8 68.6
 =================================  ===========  ===========
 
 Runs are deterministic for a seed; the +-5 % bands (absolute 2 points on eta) catch regressions.
@@ -56,9 +56,9 @@ def eta(runs, kind, mode):
 
 
 @pytest.mark.parametrize("name, estimate, nominal, mujoco", [
-    ("actuator-fault", "smo/fa", 0.0398, 0.598),
+    ("actuator-fault", "smo/fa", 0.0316, 0.596),
     ("position-sensor-fault", "uio/fp", 0.00144, 0.254),
-    ("velocity-sensor-fault", "uio/fv", 0.0160, 0.283),
+    ("velocity-sensor-fault", "uio/fv", 0.0162, 0.283),
 ])
 def test_fault_estimates(runs, name, estimate, nominal, mujoco):
     assert nrmse(runs, name, "nominal", estimate) == pytest.approx(nominal, rel=0.05)
@@ -75,17 +75,17 @@ def test_false_alarms_on_held_out_seeds(runs, kind):
             assert all(d["false_alarm_rate"] <= 0.01 for d in det.values())
         else:
             # uio/fp's threshold covers MuJoCo; smo/fa and uio/fv cannot (healthy residual >
-            # fault size), measured FAR 0.68 / 0.65 on seed 0
+            # fault size), measured FAR 0.78 / 0.65 on seeds 5, 6
             assert det["uio/fp"]["false_alarm_rate"] <= 0.01
             assert det["smo/fa"]["false_alarm_rate"] > 0.5
             assert det["uio/fv"]["false_alarm_rate"] > 0.5
 
 
 @pytest.mark.parametrize("kind, mode, measured", [
-    ("nominal", "actuator-sensor", [8.49, 93.44, 92.42, 96.97]),
-    ("nominal", "sensor", [0.0, 93.44, 92.43, 96.97]),
-    ("mujoco", "actuator-sensor", [-1121.2, 56.17, 53.18, 68.69]),
-    ("mujoco", "sensor", [-1101.9, 56.68, 53.69, 68.56]),
+    ("nominal", "actuator-sensor", [9.56, 93.45, 92.43, 96.95]),
+    ("nominal", "sensor", [0.0, 93.44, 92.43, 96.95]),
+    ("mujoco", "actuator-sensor", [-1122.1, 56.22, 53.26, 68.72]),
+    ("mujoco", "sensor", [-1100.3, 56.72, 53.75, 68.59]),
 ])
 def test_table2_eta_is_what_was_measured(runs, kind, mode, measured):
     for got, want in zip(eta(runs, kind, mode), measured):

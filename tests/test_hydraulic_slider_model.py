@@ -425,3 +425,25 @@ def test_a_rejected_parameter_value_changes_nothing():
     with pytest.raises(ConfigError):
         mujoco.set_parameter("dof", "piston", "frictionloss", 5.0)
     assert np.array_equal(mujoco.get_parameter("dof", "piston", "frictionloss"), before)
+
+
+def test_leakage_growth_as_a_scenario_parameter_fault_acts_on_the_plant():
+    """Issue 3: leakage growth is a parameter fault; x20 leakage from t = 0.5 s changes
+    the run (the piston drifts against the controller) and is restored at the end."""
+    from mjfault.config import load_scenario
+    from mjfault.sim import Session
+
+    healthy = load_scenario("hydraulic-slider-healthy", ["duration=2.0"])
+    leaky = load_scenario("hydraulic-slider-healthy", ["duration=2.0"])
+    leaky["faults"].append({"name": "leakage", "port": "parameter", "kind": "scale",
+                            "element": "hydraulic", "target": "circuit", "field": "leakage",
+                            "start": 0.5, "end": 1.5, "factor": 20.0})
+    a = Session(healthy, "mujoco").run()
+    session = Session(leaky, "mujoco")
+    b = session.run()
+    before = a.t < 0.5
+    assert np.array_equal(a.state[before], b.state[before])
+    assert np.abs(a.state[:, 2] - b.state[:, 2]).max() > 1e3  # p1 [Pa] moves
+    assert b.faults_active["leakage"][(b.t >= 0.5) & (b.t < 1.5)].all()
+    leak = session.plant.get_parameter("hydraulic", "circuit", "leakage")
+    assert leak[0] == pytest.approx(2e-13)  # restored at end = 1.5 s

@@ -38,7 +38,11 @@ from .profiles import as_float, get_str
 __all__ = ["ParameterAccess", "ParameterFault", "SetParameter", "ScaleParameter",
            "PARAMETER_KINDS", "PARAMETER_ELEMENTS"]
 
-PARAMETER_ELEMENTS = ("joint", "dof", "body", "geom", "actuator", "tendon", "option", "nominal")
+# The elements the shipped plants understand; a plant may add its own (the hydraulic
+# slider's "hydraulic"), so the plant, not this list, has the last word when the
+# fault is bound to it.
+PARAMETER_ELEMENTS = ("joint", "dof", "body", "geom", "actuator", "tendon", "option", "nominal",
+                      "hydraulic")
 
 _PENDING, _APPLIED, _DONE = 0, 1, 2
 

@@ -22,6 +22,7 @@ _REGISTRY: dict[str, tuple[str, dict[str, str]]] = {
     "flexible_link": ("mjfault.plants.flexible_link",
                       {"mujoco": "FlexibleLinkMujoco", "nominal": "FlexibleLinkNominal"}),
     "hydraulic_slider": ("mjfault.plants.hydraulic_slider", {"mujoco": "HydraulicSliderMujoco", "nominal": "HydraulicSliderNominal"}),
+    "uav_longitudinal": ("mjfault.plants.uav_longitudinal", {"mujoco": "UavLongitudinalMujoco", "nominal": "UavLongitudinalNominal"}),
 }
 PLANT_NAMES = tuple(_REGISTRY)
 PLANT_KINDS = ("mujoco", "nominal")

@@ -1,0 +1,514 @@
+r"""Fixed-wing UAV, longitudinal motion (seed 003_05df4b6d9b2c6654.txt, section 5).
+
+Seed 003 (Zhang, Zhu, Yi, Electronics 2021, 10, 1487): the nonlinear
+longitudinal model (25), Table 1, and the linear model (26) with the printed
+A, B1, B2, C and the exosystem matrices W, V of Models 1 and 2. This module
+holds, as every plant module does:
+
+* the physical parameters (Table 1, signs recovered: README "Signs");
+* the paper's **design model** (26), with the signs the extraction lost
+  recovered from the physics (:func:`design_model`);
+* the MuJoCo plant (rigid airframe, slide x, slide z, pitch hinge; thrust
+  and elevator servo actuators; aerodynamics (25) in ``custom_physics``) and
+  the **nominal plant** (the design model (26) as an ODE).
+
+Eq. (25) with gravity (the extracted text prints no gravity terms; a rigid
+body in MuJoCo has them) in wind axes, ``gamma = theta - alpha``:
+
+.. math::
+
+    \dot V &= \frac{\bar q S}{m}(C_{X1} + C_{X\alpha}\alpha + C_{X\alpha^2}\alpha^2)
+              + \frac{T\cos\alpha}{m} - g\sin\gamma \\
+    \dot\alpha &= \frac{1}{mV}\left[\bar q S (C_{Z1} + C_{Z\alpha}\alpha) - T\sin\alpha\right]
+              + q + \frac{g\cos\gamma}{V} \\
+    \dot q &= \frac{\bar q S \bar c}{I_{yy}}(C_{M1} + C_{Me}\delta_e + C_{M\alpha}\alpha
+              + C_{M\tilde q}\tilde q), \quad \tilde q = \frac{\bar c q}{2V},
+              \quad \bar q = \tfrac12 \rho V^2 \\
+    \dot\theta &= q
+
+Units: inside this module (and MuJoCo) radians; the **paper's units** (V m/s,
+alpha deg, q deg/s, theta deg, T N, delta_e deg) are what the plants expose
+(outputs, elevator command) and what the design model uses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# --- Table 1 (signs recovered, README "Signs") ---------------------------------------------
+GRAVITY = 9.81  # [m/s^2]
+RHO = 1.205  # air density [kg/m^3]
+MASS = 28.0  # [kg]
+WING_AREA = 1.8  # S [m^2]
+CHORD = 0.58  # mean aerodynamic chord c_bar [m]
+IYY = 10.9  # pitch moment of inertia [kg m^2]
+# Force coefficients along the wind axes: X forward (negative = drag), Z down (negative = lift).
+CX1 = -2.12e-2
+CXA = -2.66e-2  # [1/rad]
+CXA2 = -1.55  # [1/rad^2]
+CZ1 = -1.29e-2
+CZA = -3.25  # [1/rad]
+CM1 = 2.08e-2
+CME = -5.45e-1  # [1/rad], trailing edge down positive -> nose-down moment
+CMA = -9.03e-2  # [1/rad], statically stable
+CMQ = -9.83  # per unit q_tilde = c q / (2V)
+TABLE1_MAGNITUDES = {"CX1": 2.12e-2, "CXA": 2.66e-2, "CXA2": 1.55, "CZ1": 1.29e-2, "CZA": 3.25,
+                     "CM1": 2.08e-2, "CME": 5.45e-1, "CMA": 9.03e-2, "CMQ": 9.83}
+# Not in the paper (our choices, README):
+ELEVATOR_TIME_CONSTANT = 0.05  # first-order servo [s] (20 rad/s bandwidth)
+ELEVATOR_LIMIT_DEG = 25.0
+THRUST_MAX = 1000.0  # [N]
+MIN_AIRSPEED = 1.0  # floor of V in q_tilde and the alpha' denominator [m/s]
+
+TRIM_AIRSPEED = 100.0  # V0 of section 5 [m/s]; level flight (gamma = 0)
+PHYSICS_DT = 1e-3  # the MJCF's <option timestep>; the nominal plant's default step
+DEG = 180.0 / math.pi
+
+STATE_NAMES = ("airspeed", "alpha", "pitch_rate", "pitch")  # paper's x = (V, alpha, q, theta)
+OUTPUT_NAMES = STATE_NAMES
+INPUT_NAMES = ("thrust", "elevator")  # T [N], delta_e [deg]
+DISTURBANCE_INPUT = "disturbance"  # nominal plant only: d of (26), column B2
+
+# --- section 5, printed magnitudes (every minus sign lost in the extraction) -----------------
+PAPER_A_ABS = np.array([
+    [0.0088, 0.0105, 0.0, 0.0409],
+    [0.0915, 0.4917, 1.0, 0.0],
+    [0.0294, 2.5464, 0.8966, 0.0],
+    [0.0, 0.0, 1.0, 0.0],
+])
+PAPER_B1_ABS = np.array([[0.0], [0.1011], [7.7307], [0.0]])
+PAPER_B2_ABS = np.array([[0.1], [0.0], [3.0], [0.1]])
+PAPER_C = np.array([[1.0, 0.0, 0.0, 0.0]])  # printed "C = [1 0 0 0]^T"
+# Recovered signs (README "Signs"): from the analytic/MJCF linearisation where it is
+# nonzero; M_V (row 3, col 1) is 0 at trim (Cm = 0, q = 0) and B2 is a disturbance
+# distribution with no physics behind it: printed (positive) signs kept.
+PAPER_A_SIGN = np.array([
+    [-1.0, -1.0, 0.0, -1.0],
+    [-1.0, -1.0, 1.0, 0.0],
+    [1.0, -1.0, -1.0, 0.0],
+    [0.0, 0.0, 1.0, 0.0],
+])
+PAPER_B1_SIGN = np.array([[0.0], [-1.0], [-1.0], [0.0]])
+PAPER_A = PAPER_A_ABS * PAPER_A_SIGN
+PAPER_B1 = PAPER_B1_ABS * PAPER_B1_SIGN
+PAPER_B2 = PAPER_B2_ABS.copy()
+# Exosystem (4)/(9) w' = W w, d = V w. W printed [0 4; 4 0.3] ("attenuated harmonic",
+# Fig. 3): skew-symmetric with damping -> [0 4; -4 -0.3]; Model 2 [0 5; -5 0].
+PAPER_W = {1: np.array([[0.0, 4.0], [-4.0, -0.3]]), 2: np.array([[0.0, 5.0], [-5.0, 0.0]])}
+PAPER_V = {1: np.array([[0.5, 0.1]]), 2: np.array([[1.0, 0.0]])}
+
+
+@dataclass(frozen=True)
+class DesignModel:
+    r"""Eq. (26) of seed 003 with the recovered signs, states and inputs in the paper's units.
+
+    .. math::
+
+        \dot x = A x + B_1 (u + F) + B_2 d, \quad y = C x, \quad
+        \dot w = W w, \quad d = V w
+
+    x = (V [m/s], alpha [deg], q [deg/s], theta [deg]) as deviations from
+    the trim, u = delta_e [deg] (the paper's one input). ``A_abs`` etc. are
+    the printed magnitudes.
+    """
+
+    model: int
+    A: np.ndarray  # (4, 4)
+    B1: np.ndarray  # (4, 1)
+    B2: np.ndarray  # (4, 1)
+    C: np.ndarray  # (1, 4)
+    W: np.ndarray  # (2, 2)
+    V: np.ndarray  # (1, 2)
+    A_abs: np.ndarray
+    B1_abs: np.ndarray
+    B2_abs: np.ndarray
+    state_names: tuple[str, ...] = STATE_NAMES
+
+    @property
+    def nx(self) -> int:
+        return self.A.shape[0]
+
+
+def design_model(model: int = 1) -> DesignModel:
+    """The paper's (26) with the recovered signs; ``model`` 1 or 2 selects W, V of section 5."""
+    if model not in (1, 2):
+        from mjfault.errors import ConfigError
+
+        raise ConfigError(f"design_model: model = {model!r}; allowed: 1, 2 (section 5, Model 1/2)")
+    return DesignModel(model, PAPER_A.copy(), PAPER_B1.copy(), PAPER_B2.copy(), PAPER_C.copy(),
+                       PAPER_W[model].copy(), PAPER_V[model].copy(), PAPER_A_ABS.copy(),
+                       PAPER_B1_ABS.copy(), PAPER_B2_ABS.copy())
+
+
+# --- eq. (25): the nonlinear airframe, trim, analytic linearisation --------------------------
+def aero_coefficients(alpha: float, elevator: float, q_tilde: float) -> tuple[float, float, float]:
+    """(C_X, C_Z, C_M) of eq. (25); alpha, elevator [rad]."""
+    cx = CX1 + CXA * alpha + CXA2 * alpha * alpha
+    cz = CZ1 + CZA * alpha
+    cm = CM1 + CME * elevator + CMA * alpha + CMQ * q_tilde
+    return cx, cz, cm
+
+
+def airframe_rhs(x, u) -> np.ndarray:
+    """Eq. (25) with gravity, SI/radians: x = (V, alpha, q, theta), u = (T, delta_e)."""
+    V, a, q, th = (float(v) for v in x)
+    T, de = (float(v) for v in u)
+    Vs = max(V, MIN_AIRSPEED)
+    Q = 0.5 * RHO * V * V * WING_AREA
+    cx, cz, cm = aero_coefficients(a, de, CHORD * q / (2.0 * Vs))
+    g = th - a
+    return np.array([
+        (Q * cx + T * math.cos(a)) / MASS - GRAVITY * math.sin(g),
+        (Q * cz - T * math.sin(a)) / (MASS * Vs) + q + GRAVITY * math.cos(g) / Vs,
+        Q * CHORD * cm / IYY,
+        q,
+    ])
+
+
+@dataclass(frozen=True)
+class Trim:
+    """Steady level flight: SI/radian values and the paper-unit vectors."""
+
+    airspeed: float  # [m/s]
+    alpha: float  # [rad]
+    theta: float  # [rad]
+    thrust: float  # [N]
+    elevator: float  # [rad]
+
+    @property
+    def x_paper(self) -> np.ndarray:
+        return np.array([self.airspeed, self.alpha * DEG, 0.0, self.theta * DEG])
+
+    @property
+    def u_paper(self) -> np.ndarray:
+        return np.array([self.thrust, self.elevator * DEG])
+
+
+def trim(airspeed: float = TRIM_AIRSPEED, gamma: float = 0.0) -> Trim:
+    """Solve (25) for alpha, T, delta_e with V' = alpha' = q' = 0, q = 0 (Newton on alpha)."""
+    Q = 0.5 * RHO * airspeed * airspeed * WING_AREA
+    w = MASS * GRAVITY
+
+    def residual(a):
+        T = (w * math.sin(gamma) - Q * (CX1 + CXA * a + CXA2 * a * a)) / math.cos(a)
+        return Q * (CZ1 + CZA * a) - T * math.sin(a) + w * math.cos(gamma), T
+
+    a = 0.0
+    for _ in range(50):
+        r, _ = residual(a)
+        dr = (residual(a + 1e-7)[0] - residual(a - 1e-7)[0]) / 2e-7
+        step = r / dr
+        a -= step
+        if abs(step) < 1e-15:
+            break
+    T = residual(a)[1]
+    de = -(CM1 + CMA * a) / CME
+    return Trim(airspeed, a, a + gamma, T, de)
+
+
+def analytic_linearization(tr: Trim | None = None, paper_units: bool = True):
+    r"""Closed-form Jacobians (A, B) of eq. (25) at ``tr`` (default: :func:`trim`).
+
+    B columns: (T, delta_e). With ``paper_units`` states/inputs in deg where
+    the paper uses deg: :math:`A_p = D A D^{-1}`, :math:`B_p = D B D_u^{-1}`.
+    """
+    tr = trim() if tr is None else tr
+    V, a, q, th, T, de = tr.airspeed, tr.alpha, 0.0, tr.theta, tr.thrust, tr.elevator
+    m, S, c, g0 = MASS, WING_AREA, CHORD, GRAVITY
+    Q = 0.5 * RHO * V * V * S
+    cx, cz, cm = aero_coefficients(a, de, c * q / (2 * V))
+    g = th - a
+    A = np.zeros((4, 4))
+    B = np.zeros((4, 2))
+    A[0] = [RHO * V * S * cx / m, (Q * (CXA + 2 * CXA2 * a) - T * math.sin(a)) / m + g0 * math.cos(g),
+            0.0, -g0 * math.cos(g)]
+    A[1] = [RHO * S * cz / (2 * m) + T * math.sin(a) / (m * V * V) - g0 * math.cos(g) / (V * V),
+            (Q * CZA - T * math.cos(a)) / (m * V) + g0 * math.sin(g) / V, 1.0, -g0 * math.sin(g) / V]
+    A[2] = [RHO * V * S * c * cm / IYY - Q * c * CMQ * c * q / (2 * V * V) / IYY,
+            Q * c * CMA / IYY, Q * c * CMQ * c / (2 * V) / IYY, 0.0]
+    A[3] = [0.0, 0.0, 1.0, 0.0]
+    B[0, 0] = math.cos(a) / m
+    B[1, 0] = -math.sin(a) / (m * V)
+    B[2, 1] = Q * c * CME / IYY
+    if paper_units:
+        D = np.diag([1.0, DEG, DEG, DEG])
+        Du = np.diag([1.0, DEG])
+        A = D @ A @ np.linalg.inv(D)
+        B = D @ B @ np.linalg.inv(Du)
+    return A, B
+
+
+# --- plants ----------------------------------------------------------------------------------
+import mujoco  # noqa: E402
+
+from mjfault.errors import ConfigError  # noqa: E402
+from mjfault.models import model_path  # noqa: E402
+
+from .base import MujocoPlant  # noqa: E402
+from .nominal import NominalPlant  # noqa: E402
+
+
+class UavLongitudinalMujoco(MujocoPlant):
+    r"""The MJCF ``models/uav_longitudinal/uav_longitudinal.xml`` as the true plant.
+
+    MuJoCo integrates the rigid airframe (28 kg, Iyy = 10.9 kg m^2) on slide
+    ``forward`` (x), slide ``altitude`` (z) and hinge ``pitch`` (axis -y: nose
+    up positive), with gravity, the ``thrust`` actuator (a force along the body
+    x axis at the COM) and the ``elevator`` servo (``filterexact``, tau =
+    0.05 s; act = deflection [deg], no force of its own). :meth:`custom_physics`
+    applies, once per physics step, lift, drag and pitching moment of eq. (25)
+    at the COM through ``xfrc_applied``, from the air-relative velocity
+    (ground velocity minus the wind of :meth:`set_wind`, kept in
+    ``userdata[0:2]``).
+
+    State: the joint coordinates and velocities plus the servo deflection.
+    Outputs: the paper's x = (V [m/s], alpha [deg], q [deg/s], theta [deg]),
+    computed from qpos/qvel (V, alpha are no scalar MuJoCo sensors). Inputs:
+    ``thrust`` [N], ``elevator`` command [deg]. :meth:`linearize_paper` gives
+    (A, B) in the paper's coordinates.
+    """
+
+    state_spec = (
+        ("x", "qpos", "forward"),
+        ("z", "qpos", "altitude"),
+        ("theta", "qpos", "pitch"),
+        ("vx", "qvel", "forward"),
+        ("vz", "qvel", "altitude"),
+        ("q", "qvel", "pitch"),
+        ("elevator", "act", "elevator"),
+    )
+    input_names = INPUT_NAMES
+    output_names = ()  # resolved by the base as MuJoCo sensors: none; set after __init__
+
+    def __init__(self, physics_dt: float | None = None, xml_path=None):
+        where = type(self).__name__
+        super().__init__(model_path("uav_longitudinal") if xml_path is None else xml_path, physics_dt)
+        self.output_names = OUTPUT_NAMES
+        m = self.model
+        self._dx = int(m.jnt_dofadr[self._id(mujoco.mjtObj.mjOBJ_JOINT, "forward", where)])
+        self._dz = int(m.jnt_dofadr[self._id(mujoco.mjtObj.mjOBJ_JOINT, "altitude", where)])
+        self._dp = int(m.jnt_dofadr[self._id(mujoco.mjtObj.mjOBJ_JOINT, "pitch", where)])
+        self._qp = int(m.jnt_qposadr[self._id(mujoco.mjtObj.mjOBJ_JOINT, "pitch", where)])
+        self._ae = int(m.actuator_actadr[self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, "elevator", where)])
+        self._body = self._id(mujoco.mjtObj.mjOBJ_BODY, "airframe", where)
+        if m.nuserdata < 2:
+            raise ConfigError(f"{where}: {self.xml_path} needs <size nuserdata='2'/> (wind)")
+        self._xfrc = self.data.xfrc_applied[self._body]
+        self._userdata = self.data.userdata
+        self._dist = {"wind_x": 0.0, "wind_z": 0.0}
+        self.reset()
+
+    def reset(self, x0=None) -> None:
+        super().reset(x0)
+        self.data.userdata[:] = 0.0
+        self.data.xfrc_applied[:] = 0.0
+
+    def set_wind(self, wind_x: float, wind_z: float) -> None:
+        """Horizontal and vertical wind [m/s] (world frame) seen by the aerodynamics from the next step."""
+        self._userdata[0] = float(wind_x)
+        self._userdata[1] = float(wind_z)
+        self._sensors_stale = True
+
+    def disturbances(self) -> dict[str, float]:
+        self._dist["wind_x"] = self._userdata.item(0)
+        self._dist["wind_z"] = self._userdata.item(1)
+        return self._dist
+
+    def _air(self):
+        """(V, gamma, alpha, q) from the state and the wind, radians."""
+        vx = self._qvel.item(self._dx) - self._userdata.item(0)
+        vz = self._qvel.item(self._dz) - self._userdata.item(1)
+        V = math.sqrt(vx * vx + vz * vz)
+        gam = math.atan2(vz, vx)
+        return V, gam, self._qpos.item(self._qp) - gam, self._qvel.item(self._dp)
+
+    def custom_physics(self) -> None:
+        """Lift, drag and pitching moment of eq. (25) at the COM (xfrc_applied, world frame).
+
+        Wind axes: X along the air-relative velocity, Z perpendicular (down
+        for gamma = 0); F = q_bar S (C_X e_v - C_Z e_L), e_L = (-sin g, cos g);
+        pitch moment M (nose up) is the torque -M about world y.
+        """
+        V, gam, a, q = self._air()
+        Vs = V if V > MIN_AIRSPEED else MIN_AIRSPEED
+        Q = 0.5 * RHO * V * V * WING_AREA
+        de = self._act.item(self._ae) / DEG
+        cx = CX1 + CXA * a + CXA2 * a * a
+        cz = CZ1 + CZA * a
+        cm = CM1 + CME * de + CMA * a + CMQ * CHORD * q / (2.0 * Vs)
+        cg, sg = math.cos(gam), math.sin(gam)
+        X, Z = Q * cx, Q * cz
+        f = self._xfrc
+        f[0] = X * cg + Z * sg
+        f[2] = X * sg - Z * cg
+        f[4] = -Q * CHORD * cm  # torque about world y = -M
+        # (f[1], f[3], f[5] stay 0: planar)
+
+    def outputs(self, out: np.ndarray) -> None:
+        V, _, a, q = self._air()
+        out[0] = V
+        out[1] = a * DEG
+        out[2] = q * DEG
+        out[3] = self._qpos.item(self._qp) * DEG
+
+    def _derivative(self, fout: np.ndarray, yout: np.ndarray) -> None:
+        m, d, zd = self.model, self.data, self._zdot
+        nv = m.nv
+        self.custom_physics()
+        mujoco.mj_forward(m, d)
+        zd[:nv] = d.qvel
+        zd[nv:2 * nv] = d.qacc
+        zd[2 * nv:] = d.act_dot
+        np.take(zd, self._deriv_idx, out=fout)
+        if yout.shape[0] == len(self.output_names):
+            self.outputs(yout)
+
+    def paper_derivative(self, xp, deflection_deg: float, thrust: float) -> np.ndarray:
+        """(V', alpha', q', theta') in paper units from MuJoCo's qacc at paper state ``xp``.
+
+        The elevator is set to ``deflection_deg`` directly (servo bypassed);
+        no wind. Restores nothing: callers save/restore the state.
+        """
+        V, a, q, th = xp[0], xp[1] / DEG, xp[2] / DEG, xp[3] / DEG
+        d = self.data
+        gam = th - a
+        d.qpos[self._qp] = th
+        d.qvel[self._dx], d.qvel[self._dz], d.qvel[self._dp] = V * math.cos(gam), V * math.sin(gam), q
+        d.act[self._ae] = deflection_deg
+        d.ctrl[self._ctrl_idx] = (thrust, deflection_deg)
+        self._userdata[:2] = 0.0
+        self.custom_physics()
+        mujoco.mj_forward(self.model, d)
+        vx, vz = d.qvel[self._dx], d.qvel[self._dz]
+        ax, az = d.qacc[self._dx], d.qacc[self._dz]
+        Vd = (vx * ax + vz * az) / V
+        gd = (vx * az - vz * ax) / (V * V)
+        qd = d.qacc[self._dp]
+        return np.array([Vd, (q - gd) * DEG, qd * DEG, q * DEG])
+
+    def linearize_paper(self, tr: Trim | None = None, eps: float = 1e-5):
+        """(A, B) of the MJCF in the paper's (V, alpha, q, theta; T, delta_e) units at ``tr``.
+
+        Central differences of :meth:`paper_derivative` with the servo state
+        held at the deflection (B's delta_e column is the surface, not the
+        servo command). The simulation state is restored.
+        """
+        tr = trim() if tr is None else tr
+        m, d = self.model, self.data
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        saved = np.zeros(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, saved, spec)
+        x, u = tr.x_paper, tr.u_paper
+        A, B = np.zeros((4, 4)), np.zeros((4, 2))
+        try:
+            for i in range(4):
+                e = np.zeros(4)
+                e[i] = eps * max(1.0, abs(x[i]))
+                A[:, i] = (self.paper_derivative(x + e, u[1], u[0])
+                           - self.paper_derivative(x - e, u[1], u[0])) / (2 * e[i])
+            for j in range(2):
+                e = np.zeros(2)
+                e[j] = eps * max(1.0, abs(u[j]))
+                up, um = u + e, u - e
+                B[:, j] = (self.paper_derivative(x, up[1], up[0])
+                           - self.paper_derivative(x, um[1], um[0])) / (2 * e[j])
+        finally:
+            mujoco.mj_setState(m, d, saved, spec)
+            mujoco.mj_forward(m, d)
+            self._sensors_stale = False
+        return A, B
+
+
+def _nominal_coefficients(p, x_op, u_op) -> tuple:
+    k = float(p["elevator_gain"])
+    # the last entry caches the n-step RK4 matrices of _nominal_stepper, keyed by (h, n)
+    return (tuple(PAPER_A.reshape(-1)), tuple(k * PAPER_B1[:, 0]), tuple(PAPER_B2[:, 0]),
+            tuple(x_op), float(u_op[1]), {})
+
+
+def _nominal_rhs(x, u, c):
+    """Eq. (26) about the trim: x' = A (x - x*) + B1 (delta_e - delta_e*) + B2 d (thrust held)."""
+    A, b1, b2, xo, deo, _ = c
+    dx0, dx1, dx2, dx3 = x[0] - xo[0], x[1] - xo[1], x[2] - xo[2], x[3] - xo[3]
+    du = u[1] - deo
+    d = u[2]
+    return [
+        A[0] * dx0 + A[1] * dx1 + A[2] * dx2 + A[3] * dx3 + b1[0] * du + b2[0] * d,
+        A[4] * dx0 + A[5] * dx1 + A[6] * dx2 + A[7] * dx3 + b1[1] * du + b2[1] * d,
+        A[8] * dx0 + A[9] * dx1 + A[10] * dx2 + A[11] * dx3 + b1[2] * du + b2[2] * d,
+        A[12] * dx0 + A[13] * dx1 + A[14] * dx2 + A[15] * dx3 + b1[3] * du + b2[3] * d,
+    ]
+
+
+def _nominal_stepper(x, u, c, h, n):
+    r"""``n`` classic RK4 steps of the affine (26) in closed form.
+
+    For :math:`\dot e = A e + b` (e = x - x*, b held) one RK4 step is exactly
+    :math:`e^+ = M e + N b` with :math:`M = \sum_{k=0}^{4} (hA)^k / k!`,
+    :math:`N = h \sum_{k=0}^{3} (hA)^k / (k+1)!`; n steps give
+    :math:`M^n e + (\sum_{k<n} M^k) N b`, cached per (h, n). Agrees with the
+    generic RK4 to rounding (tests).
+    """
+    A, b1, b2, xo, deo, cache = c
+    key = (h, n)
+    mats = cache.get(key)
+    if mats is None:
+        hA = h * np.array(A).reshape(4, 4)
+        eye = np.eye(4)
+        hA2 = hA @ hA
+        hA3 = hA2 @ hA
+        M = eye + hA + hA2 / 2 + hA3 / 6 + hA3 @ hA / 24
+        N = h * (eye + hA / 2 + hA2 / 6 + hA3 / 24)
+        Mn, S = eye.copy(), np.zeros((4, 4))
+        for _ in range(n):
+            S += Mn
+            Mn = Mn @ M
+        mats = cache[key] = (Mn, S @ N)
+    Mn, G = mats
+    du, d = u[1] - deo, u[2]
+    e = np.array([x[0] - xo[0], x[1] - xo[1], x[2] - xo[2], x[3] - xo[3]])
+    b = np.array([b1[0] * du + b2[0] * d, b1[1] * du + b2[1] * d,
+                  b1[2] * du + b2[2] * d, b1[3] * du + b2[3] * d])
+    e = Mn @ e + G @ b
+    return [float(e[0]) + xo[0], float(e[1]) + xo[1], float(e[2]) + xo[2], float(e[3]) + xo[3]]
+
+
+NOMINAL_PARAMETERS = {"elevator_gain": 1.0}  # scales B1 (loss of elevator effectiveness)
+
+
+class UavLongitudinalNominal(NominalPlant):
+    r"""The paper's linear model (26) as an ODE about the trim of eq. (25).
+
+    .. math::
+
+        \dot x = A (x - x^*) + B_1 (\delta_e - \delta_e^*) + B_2 d
+
+    with the recovered A, B1, B2 (:func:`design_model`), x in the paper's
+    units (V m/s, alpha deg, q deg/s, theta deg), absolute values so that a
+    scenario reads the same outputs as on the MuJoCo plant. Inputs:
+    ``thrust`` [N] (no column: the paper's model has one input, thrust stays
+    at trim), ``elevator`` [deg], ``disturbance`` (d of (26), column B2; the
+    controller commands 0 and the scenario's exosystem drives it). An
+    actuator fault on ``elevator`` is the paper's B1 F. Output: the full
+    state (the printed C = [1 0 0 0] is ``design_model().C``).
+    """
+
+    def __init__(self, physics_dt: float | None = None):
+        tr = trim()
+        x_op, u_op = tr.x_paper, tr.u_paper
+        super().__init__(
+            rhs=_nominal_rhs,
+            coefficients=lambda p: _nominal_coefficients(p, x_op, u_op),
+            parameters=NOMINAL_PARAMETERS,
+            state_names=STATE_NAMES,
+            input_names=(*INPUT_NAMES, DISTURBANCE_INPUT),
+            output_names=OUTPUT_NAMES,
+            C=np.eye(4),
+            x_operating_point=x_op,
+            physics_dt=PHYSICS_DT if physics_dt is None else physics_dt,
+            stepper=_nominal_stepper,
+        )
+        self.u_operating_point = np.array([*u_op, 0.0])

@@ -14,10 +14,15 @@ duration : float > 0 [s]
 physics_dt : float > 0 [s]
 control_dt : float, an integer multiple of physics_dt [s]
 seed : int >= 0 (default seed of the run; ``--seed`` overrides)
-initial_state : list of floats, one per plant state (default: the model keyframe)
+initial_state : list of floats, one per plant state (default: the model keyframe),
+    or a table state name -> value (the rest at the operating point; a plant
+    may accept its paper's state names, e.g. uav_longitudinal's airspeed,
+    alpha, pitch_rate, pitch, so that one table serves both plants)
 controller : table (see ``mjfault.control``)
 observers : array of tables (see the plant module's observer factories)
 faults : array of tables (see ``mjfault.faults``)
+disturbances : array of tables (see ``mjfault.disturbances``): exogenous
+    signals such as seed 003's exosystem (4), and how each reaches each plant
 metrics : table (see ``mjfault.metrics``)
 ftc : str, the fault-tolerant control mode the controller applies
     (``mjfault.control.pid.FTC_MODES``; default "none")
@@ -43,10 +48,11 @@ _TOP_LEVEL = {
     "physics_dt": float,
     "control_dt": float,
     "seed": int,
-    "initial_state": list,
+    "initial_state": (list, dict),
     "controller": dict,
     "observers": list,
     "faults": list,
+    "disturbances": list,
     "metrics": dict,
     "ftc": str,
 }
@@ -132,7 +138,12 @@ def _index(node: list, part: str, path: str, where: str) -> int:
     return int(part)
 
 
-def _check_type(value: Any, expected: type, key: str, where: str) -> Any:
+def _check_type(value: Any, expected, key: str, where: str) -> Any:
+    if isinstance(expected, tuple):  # one of several container types
+        if not isinstance(value, expected):
+            raise ConfigError(f"{where}: key {key!r} = {value!r}: expected "
+                              f"{' or '.join(e.__name__ for e in expected)}")
+        return value
     if isinstance(value, bool) and expected is not bool:
         raise ConfigError(f"{where}: key {key!r} = {value!r}: expected {expected.__name__}")
     if expected is float and isinstance(value, int):
@@ -181,7 +192,7 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
             f"multiple of control_dt = {scenario['control_dt']!r}"
         )
     if "ftc" in scenario:
-        from mjfault.control.pid import FTC_MODES
+        from mjfault.control import FTC_MODES
 
         if scenario["ftc"] not in FTC_MODES:
             raise ConfigError(f"{where}: key 'ftc' = {scenario['ftc']!r}; allowed: {', '.join(FTC_MODES)}")
@@ -191,10 +202,17 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
     scenario.setdefault("controller", {"kind": "none"})
     scenario.setdefault("observers", [])
     scenario.setdefault("faults", [])
+    scenario.setdefault("disturbances", [])
+    from mjfault.disturbances import validate_disturbances
+
+    validate_disturbances(scenario["disturbances"], where)
     scenario["metrics"] = validate_metrics_config(
         scenario.get("metrics", {}), f"{where}: metrics", duration=scenario["duration"]
     )
-    if "initial_state" in scenario:
+    if isinstance(scenario.get("initial_state"), dict):
+        for k, v in scenario["initial_state"].items():
+            scenario["initial_state"][k] = _check_type(v, float, f"initial_state.{k}", where)
+    elif "initial_state" in scenario:
         for i, v in enumerate(scenario["initial_state"]):
             _check_type(v, float, f"initial_state[{i}]", where)
         scenario["initial_state"] = [float(v) for v in scenario["initial_state"]]

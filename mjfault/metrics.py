@@ -16,6 +16,12 @@ Configuration: the scenario's ``[metrics]`` table
 ``fault_windows = {fa = [t0, t1]}``
     Per-fault override of ``window`` for the estimate metrics (section ``faults``)
     of every estimate of fault ``fa``. Detection metrics always use ``window``.
+``disturbance_windows = {d = [t0, t1]}``
+    Per-disturbance override of ``window`` for the disturbance estimates
+    (section ``disturbances``): every estimate ``"<observer>/<d>"`` whose
+    disturbance ``d`` has a recorded true signal gets the same figures as a
+    fault estimate (rmse, nrmse, peak, convergence); estimates of a
+    disturbance without a true signal are left out.
 ``detection = [{residual = "sto/fa", fault = "fa", threshold = 0.3}, ...]``
     One entry per evaluated residual: the residual key (``"<observer>/<name>"``,
     also the key of its alarm), the true fault it is meant to detect and the
@@ -33,9 +39,11 @@ run) the true signal is 0. Over the window, with e = fhat - f on the samples
 where fhat is finite (``nan_samples`` counts the others):
 
 * ``rmse`` = sqrt(mean(e^2)); ``peak_abs_error`` = max |e|.
-* ``nrmse`` = rmse / (max f - min f) over the window: normalisation by the
-  *range* of the true fault. ``None`` when the range is 0 (constant or absent
-  fault), since no scale-free error exists then.
+* ``nrmse`` = rmse / reference, the reference being the *range* of the true
+  fault over the window (max f - min f), or, when that range is 0 (a step
+  fault evaluated inside its episode, as seed 003's issue asks over [12 s,
+  end]), max |f| over the window; ``nrmse_reference`` says which ("range" |
+  "max_abs"). ``None`` when both are 0 (an absent fault: no scale exists).
 * ``band_abs`` = band * reference, where the reference is the range of f over
   the window, or, when that range is 0, max |f| over the window (so that a
   constant step fault, evaluated on a window inside its episode, still has a
@@ -88,7 +96,8 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 
-CONFIG_KEYS = frozenset({"window", "band", "detection", "fault_windows", "tracking"})
+CONFIG_KEYS = frozenset({"window", "band", "detection", "fault_windows", "disturbance_windows",
+                         "tracking"})
 TRACKING_KEYS = frozenset({"state", "periods", "modes"})
 DETECTION_KEYS = frozenset({"residual", "fault", "threshold"})
 DEFAULT_BAND = 0.1
@@ -155,6 +164,14 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
         )
     out["fault_windows"] = {
         str(k): list(_parse_window(v, f"{where}.fault_windows.{k}")) for k, v in fw_cfg.items()
+    }
+    dw_cfg = config.get("disturbance_windows", {})
+    if not isinstance(dw_cfg, Mapping):
+        raise ConfigError(
+            f"{where}.disturbance_windows = {dw_cfg!r}; expected a table disturbance name -> [t0, t1]"
+        )
+    out["disturbance_windows"] = {
+        str(k): list(_parse_window(v, f"{where}.disturbance_windows.{k}")) for k, v in dw_cfg.items()
     }
     det_cfg = config.get("detection", [])
     if not isinstance(det_cfg, Sequence) or isinstance(det_cfg, str):
@@ -296,7 +313,8 @@ def _estimate_metrics(t, t0, t1, true, est, band):
             conv = float(tw[k] - t0)
     out.update(
         rmse=_opt(rmse) if rmse is not None else None,
-        nrmse=_opt(rmse / rng) if (rmse is not None and rng > 0.0) else None,
+        nrmse=_opt(rmse / ref) if (rmse is not None and ref > 0.0) else None,
+        nrmse_reference=("range" if rng > 0.0 else "max_abs") if ref > 0.0 else None,
         peak_abs_error=_opt(peak) if peak is not None else None,
         true_range=_opt(rng),
         band_abs=_opt(band_abs) if band_abs is not None else None,
@@ -317,11 +335,13 @@ def compute_metrics(
     state=None,
     state_est: Mapping[str, np.ndarray] | None = None,
     state_names: Sequence[str] = (),
+    disturbances_true: Mapping[str, np.ndarray] | None = None,
+    disturbances_est: Mapping[str, np.ndarray] | None = None,
 ) -> dict:
     """Metrics of one run; definitions in the module docstring.
 
     Returns ``{"window": [t0, t1], "samples": int, "faults": {...},
-    "detection": {...}, "states": {...}}``. Raises ConfigError for a malformed
+    "disturbances": {...}, "detection": {...}, "states": {...}}``. Raises ConfigError for a malformed
     ``config`` (naming the key and value) or arrays of the wrong shape.
     """
     t = np.asarray(t, dtype=float)
@@ -358,6 +378,21 @@ def compute_metrics(
         m["true_fault"] = fault if fault in faults_true else None
         m["window"] = [w0, w1]
         faults_out[key] = m
+
+    # --- disturbance estimates (only those with a true signal)
+    dist_out: dict[str, Any] = {}
+    dist_windows = {k: tuple(v) for k, v in config["disturbance_windows"].items()}
+    dist_true = disturbances_true or {}
+    for key, est in (disturbances_est or {}).items():
+        name = key.partition("/")[2]
+        if name not in dist_true:
+            continue
+        true = _check_series(f"disturbances_true/{name}", dist_true[name], n).astype(float)
+        est = _check_series(f"disturbances_est/{key}", est, n).astype(float)
+        w0, w1 = dist_windows.get(name, (t0, t1))
+        m = _estimate_metrics(t, w0, w1, true, est, band)
+        m["window"] = [w0, w1]
+        dist_out[key] = m
 
     # --- detection
     det_cfg = config["detection"]
@@ -435,6 +470,7 @@ def compute_metrics(
         "window": [t0, t1],
         "samples": int(in_window.sum()),
         "faults": faults_out,
+        "disturbances": dist_out,
         "detection": det_out,
         "states": states_out,
     }
@@ -446,4 +482,5 @@ def metrics_for(result) -> dict:
         result.t, result.faults_true, result.faults_active, result.faults_est,
         result.residuals, result.alarms, result.metrics_config,
         state=result.state, state_est=result.state_est, state_names=result.state_names,
+        disturbances_true=result.disturbances_true, disturbances_est=result.disturbances_est,
     )

@@ -88,6 +88,7 @@ _GROUPS = (
     ("state_est", ("estimates", "state"), "observer_matrix", "state_names"),
     ("residuals", ("residuals",), "observer_dict", None),
     ("alarms", ("alarms",), "observer_dict", None),
+    ("controller_signals", ("control", "internal"), "dict", None),
 )
 _BOOL_GROUPS = frozenset({"faults_active", "alarms"})
 _DICT_GROUPS = tuple(g for g, _, kind, _ in _GROUPS if kind != "matrix")
@@ -253,6 +254,9 @@ def _blueprint(channels: list[_Channel], meta: dict) -> rrb.Blueprint:
             for j, nm in enumerate(meta[names_key])
         ]
         if views:
+            if title == "control":  # the controller's own signals (e.g. a sliding variable)
+                views += [rrb.TimeSeriesView(name=c.key, origin="/", contents=[c.path])
+                          for c in by_group.get("controller_signals", [])]
             tabs.append(rrb.Grid(*views, name=title))
     if not tabs:
         return rrb.Blueprint(rrb.TextDocumentView(origin=META_ENTITY, name="meta"))
@@ -435,6 +439,7 @@ def _result_from(meta: dict, t: np.ndarray, arrays: dict[str, Any]) -> SimResult
         disturbances_true=arrays["disturbances_true"], faults_est=arrays["faults_est"],
         disturbances_est=arrays["disturbances_est"], state_est=arrays["state_est"],
         residuals=arrays["residuals"], alarms=arrays["alarms"],
+        controller_signals=arrays.get("controller_signals", {}),
         physics_steps=int(meta["physics_steps"]), control_steps=int(meta["control_steps"]),
         wall_time_s=float(meta["wall_time_s"]), status=meta["status"],
         metrics_config=meta["metrics_config"],
@@ -503,14 +508,15 @@ class RecordedRun:
         return compute_metrics(
             r.t, r.faults_true, r.faults_active, r.faults_est, r.residuals, r.alarms,
             self.meta["metrics_config"], state=r.state, state_est=r.state_est,
-            state_names=r.state_names,
+            state_names=r.state_names, disturbances_true=r.disturbances_true,
+            disturbances_est=r.disturbances_est,
         )
 
 
 _RESULT_FIELDS = (
     "t", "state_names", "state", "output_names", "y_clean", "y_meas", "input_names", "u_cmd",
     "u_applied", "faults_true", "faults_active", "disturbances_true", "faults_est",
-    "disturbances_est", "state_est", "residuals", "alarms",
+    "disturbances_est", "state_est", "residuals", "alarms", "controller_signals",
 )
 for _name in _RESULT_FIELDS:
     setattr(RecordedRun, _name, property(lambda self, _n=_name: getattr(self.result, _n)))

@@ -91,8 +91,10 @@ def test_constant_true_fault_and_healthy_run():
     f = np.full(5, 2.0)
     fh = np.array([0.0, 1.0, 1.9, 2.1, 2.0])
     m = run(t, {"fa": f}, {"fa": np.ones(5, bool)}, {"obs/fa": fh})["faults"]["obs/fa"]
-    assert m["nrmse"] is None and m["true_range"] == 0.0
-    # range 0: the band falls back to band * max|f| = 0.2
+    assert m["true_range"] == 0.0
+    # range 0: NRMSE and band fall back to max|f| = 2 (band * 2 = 0.2)
+    assert m["nrmse_reference"] == "max_abs"
+    assert m["nrmse"] == pytest.approx(m["rmse"] / 2.0, rel=1e-15)
     assert m["band_abs"] == pytest.approx(0.2)
     assert m["convergence_time_s"] == pytest.approx(0.2, abs=1e-12)
     assert m["rmse"] == pytest.approx(math.sqrt((4 + 1 + 0.01 + 0.01) / 5), rel=1e-14)

@@ -74,6 +74,7 @@ def expected_paths(r: SimResult):
     p |= {f"/estimates/state/{o}/{s}" for o in r.state_est for s in r.state_names}
     p |= {f"/residuals/{k}" for k in r.residuals}
     p |= {f"/alarms/{k}" for k in r.alarms}
+    p |= {f"/control/internal/{k}" for k in r.controller_signals}
     return p
 
 
@@ -162,8 +163,10 @@ def test_rrd_entities_counts_meta_and_metrics(written):
     recomputed = rec.metrics()
     original = compute_metrics(
         r.t, r.faults_true, r.faults_active, r.faults_est, r.residuals, r.alarms,
-        r.metrics_config, state=r.state, state_est=r.state_est, state_names=r.state_names)
+        r.metrics_config, state=r.state, state_est=r.state_est, state_names=r.state_names,
+        disturbances_true=r.disturbances_true, disturbances_est=r.disturbances_est)
     assert_close_nested(original, recomputed, rel=1e-9)
+    assert recomputed["disturbances"]["smo/xi"]["rmse"] == pytest.approx(0.01, rel=1e-12)
     assert_close_nested(m, recomputed, rel=1e-9)
     # the synthetic run exercises the detection paths, not only None branches
     assert m["detection"]["sto/r"]["episodes"] == 1

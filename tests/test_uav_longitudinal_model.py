@@ -204,12 +204,22 @@ def test_recovered_signs_are_those_of_the_linearisation():
 def test_nominal_plant_is_the_design_model():
     n = make_plant("uav_longitudinal", "nominal", None)
     assert isinstance(n, UavLongitudinalNominal)
-    assert n.input_names == ("thrust", "elevator", "disturbance")
+    assert n.input_names == ("thrust", "elevator")
+    assert n.disturbance_inputs == ("d",)
     A, B, C, _ = n.linearize(u0=n.u_operating_point)
     assert np.allclose(A, PAPER_A, atol=1e-9)
     assert np.allclose(B[:, 1:2], PAPER_B1, atol=1e-9)
-    assert np.allclose(B[:, 2:3], PAPER_B2, atol=1e-9)
     assert np.allclose(B[:, 0], 0.0)
+    # d enters through B2: one second of d = 0.3 from the trim vs the closed form
+    n.reset()
+    n.set_disturbance_inputs([0.3])
+    n.advance(n.u_operating_point, 1000)
+    y = np.zeros(4)
+    n.outputs(y)
+    import scipy.linalg
+    expected = scipy.linalg.solve(PAPER_A, (scipy.linalg.expm(PAPER_A) - np.eye(4)) @ PAPER_B2[:, 0] * 0.3)
+    assert y - trim().x_paper == pytest.approx(expected, abs=1e-9)
+    n.set_disturbance_inputs([0.0])
     assert np.array_equal(C, np.eye(4))
     # at the trim with trim inputs it stays there
     n.reset()
@@ -223,14 +233,14 @@ def test_nominal_closed_form_stepper_is_rk4():
     n = UavLongitudinalNominal()
     u = n.u_operating_point.copy()
     u[1] += 1.0
-    u[2] = 0.3
     x0 = [100.0, 0.0, 2.0, 1.0]  # the paper's x0
     n.reset(x0)
+    n.set_disturbance_inputs([0.3])
     for _ in range(501):
         n.advance(u, 10)
     x = np.zeros(4)
     n.state(x)
-    ref = n.rk4(list(x0), list(u), 5010)
+    ref = n.rk4(list(x0), [*u, 0.3], 5010)
     assert np.abs(np.array(ref) - x).max() < 1e-9  # measured 1.2e-12
 
 

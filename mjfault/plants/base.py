@@ -80,6 +80,8 @@ class Plant:
     state_names: tuple[str, ...] = ()
     input_names: tuple[str, ...] = ()
     output_names: tuple[str, ...] = ()
+    # exogenous inputs a scenario's [[disturbances]] may drive (mjfault.disturbances)
+    disturbance_inputs: tuple[str, ...] = ()
     physics_dt: float = 0.0
 
     @property
@@ -107,6 +109,28 @@ class Plant:
         The dict is owned by the plant and overwritten at the next call.
         """
         return {}
+
+    def initial_state(self, values, where: str) -> np.ndarray:
+        """A state vector from a table ``{state name: value}``: the operating point
+        with the named states replaced (a scenario's ``initial_state = {...}``)."""
+        if not hasattr(values, "items"):
+            raise ConfigError(f"{where}: initial_state = {values!r}: expected a table state name -> value")
+        unknown = sorted(set(values) - set(self.state_names))
+        if unknown:
+            raise ConfigError(f"{where}: initial_state names unknown state {unknown[0]!r}; the plant's "
+                              f"states: {', '.join(self.state_names)}")
+        self.reset(None)
+        x = np.zeros(len(self.state_names))
+        self.state(x)
+        for name, value in values.items():
+            x[self.state_names.index(name)] = float(value)
+        return self._state_vector(x, where)
+
+    def set_disturbance_inputs(self, values: np.ndarray) -> None:
+        """Hold ``values`` (``disturbance_inputs`` order) from the next physics step on."""
+        if self.disturbance_inputs:  # pragma: no cover - a plant with inputs overrides this
+            raise NotImplementedError
+        raise ConfigError(f"{type(self).__name__} has no disturbance inputs")
 
     def get_parameter(self, element: str, target: str | None, field: str) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
@@ -226,6 +250,8 @@ class MujocoPlant(Plant):
         self._key_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, self.keyframe)
         if self._key_id < 0:
             raise ConfigError(f"{where}: model {self.xml_path} has no keyframe {self.keyframe!r}")
+        # the inputs that hold the operating point (the keyframe's ctrl), input_names order
+        self.u_operating_point = model.key_ctrl[self._key_id][self._ctrl_idx].copy()
 
         # Cached views: the hot path never resolves a name.
         self._qpos, self._qvel, self._act = data.qpos, data.qvel, data.act

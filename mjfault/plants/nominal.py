@@ -47,6 +47,9 @@ class NominalPlant(Plant):
         "damping")``) also runs on the nominal plant.
     x_operating_point : the state ``reset(None)`` goes to (the MJCF keyframe).
     stepper : optional fast ``stepper(x, u, coef, h, n) -> x`` doing n RK4 steps.
+    disturbance_inputs : names of exogenous inputs (a scenario's
+        ``[[disturbances]]``); ``rhs`` and ``stepper`` receive them appended
+        to u, held at their last value (0 until set).
     """
 
     kind = "nominal"
@@ -65,6 +68,7 @@ class NominalPlant(Plant):
         physics_dt: float,
         stepper: Stepper | None = None,
         aliases: Mapping[tuple[str, str, str], str] | None = None,
+        disturbance_inputs: Sequence[str] = (),
     ):
         where = type(self).__name__
         self.physics_dt = check_physics_dt(physics_dt, where)
@@ -88,6 +92,8 @@ class NominalPlant(Plant):
         self._xa = np.zeros(len(self.state_names))
         self._steps = 0
         self._nu = len(self.input_names)
+        self.disturbance_inputs = tuple(disturbance_inputs)
+        self._disturbance = [0.0] * len(self.disturbance_inputs)
 
     # -- integration ---------------------------------------------------------------------------
     def rk4(self, x: list, u: list, nsteps: int) -> list:
@@ -113,6 +119,7 @@ class NominalPlant(Plant):
         else:
             self._x = [float(v) for v in self._state_vector(x0, f"{type(self).__name__}.reset")]
         self._steps = 0
+        self._disturbance = [0.0] * len(self.disturbance_inputs)
 
     def state(self, out: np.ndarray) -> None:
         out[:] = self._x
@@ -132,6 +139,7 @@ class NominalPlant(Plant):
             if not math.isfinite(v):
                 raise SimulationDiverged(f"{where}: non-finite input {name} = {v} at t = {self.time:.6g} s",
                                          time=self.time, channel=name)
+        uu += self._disturbance
         try:
             if self._stepper is not None:
                 x = self._stepper(self._x, uu, self._coef, self.physics_dt, nsteps)
@@ -143,6 +151,12 @@ class NominalPlant(Plant):
             self._diverged(uu, nsteps)
         self._x = x
         self._steps += nsteps
+
+    def set_disturbance_inputs(self, values) -> None:
+        if len(values) != len(self.disturbance_inputs):
+            raise ConfigError(f"{type(self).__name__}.set_disturbance_inputs: {len(values)} values; "
+                              f"inputs: {', '.join(self.disturbance_inputs) or 'none'}")
+        self._disturbance = [float(v) for v in values]
 
     def _diverged(self, u: list, nsteps: int) -> None:
         """Replay the hold one step at a time and raise at the first bad step."""
@@ -176,7 +190,8 @@ class NominalPlant(Plant):
         u = np.zeros(self._nu) if u0 is None else np.array(u0, dtype=float).reshape(-1)
         if u.shape[0] != self._nu:
             raise ConfigError(f"linearize: u0 has {u.shape[0]} values; inputs: {', '.join(self.input_names)}")
-        f = lambda xv, uv: np.array(self._rhs(list(xv), list(uv), self._coef), dtype=float)  # noqa: E731
+        d = self._disturbance
+        f = lambda xv, uv: np.array(self._rhs(list(xv), [*uv, *d], self._coef), dtype=float)  # noqa: E731
         nx = x.shape[0]
         A = np.column_stack([(f(x + e, u) - f(x - e, u)) / (2 * eps) for e in np.eye(nx) * eps])
         B = np.column_stack([(f(x, u + e) - f(x, u - e)) / (2 * eps) for e in np.eye(self._nu) * eps])

@@ -70,7 +70,8 @@ DEG = 180.0 / math.pi
 STATE_NAMES = ("airspeed", "alpha", "pitch_rate", "pitch")  # paper's x = (V, alpha, q, theta)
 OUTPUT_NAMES = STATE_NAMES
 INPUT_NAMES = ("thrust", "elevator")  # T [N], delta_e [deg]
-DISTURBANCE_INPUT = "disturbance"  # nominal plant only: d of (26), column B2
+DISTURBANCE_INPUT = "d"  # nominal plant: d of (26), column B2 (a scenario's [[disturbances]])
+WIND_INPUTS = ("wind_x", "wind_z")  # MuJoCo plant: world-frame wind [m/s] (the physical gust)
 
 # --- section 5, printed magnitudes (every minus sign lost in the extraction) -----------------
 PAPER_A_ABS = np.array([
@@ -99,6 +100,21 @@ PAPER_B2 = PAPER_B2_ABS.copy()
 # Fig. 3): skew-symmetric with damping -> [0 4; -4 -0.3]; Model 2 [0 5; -5 0].
 PAPER_W = {1: np.array([[0.0, 4.0], [-4.0, -0.3]]), 2: np.array([[0.0, 5.0], [-5.0, 0.0]])}
 PAPER_V = {1: np.array([[0.5, 0.1]]), 2: np.array([[1.0, 0.0]])}
+# Section 5's design parameters per model (lambda0 is not printed: 1). ``decay`` is ours: the
+# observers' decay rate added to LMIs (11) and (15) (mjfault/synthesis/uav_composite.py).
+SECTION5_PARAMETERS = {
+    1: {"lambda0": 1.0, "lambda1": 1.0, "lambda2": 1.0, "gamma": 1.0, "eta": 0.1, "h": 1.0, "decay": 4.0},
+    2: {"lambda0": 1.0, "lambda1": 0.5, "lambda2": 0.5, "gamma": 1.0, "eta": 0.5, "h": 1e-6, "decay": 4.0},
+}
+
+
+def model_parameters(model: int) -> dict[str, float]:
+    """Section 5's lambda, gamma, eta, h of Model 1 or 2 (and our decay rate)."""
+    if model not in SECTION5_PARAMETERS:
+        from mjfault.errors import ConfigError
+
+        raise ConfigError(f"model = {model!r}; allowed: 1, 2 (seed 003 section 5, Model 1/2)")
+    return dict(SECTION5_PARAMETERS[model])
 
 
 @dataclass(frozen=True)
@@ -282,6 +298,7 @@ class UavLongitudinalMujoco(MujocoPlant):
     )
     input_names = INPUT_NAMES
     output_names = ()  # resolved by the base as MuJoCo sensors: none; set after __init__
+    disturbance_inputs = WIND_INPUTS
 
     def __init__(self, physics_dt: float | None = None, xml_path=None):
         where = type(self).__name__
@@ -311,6 +328,24 @@ class UavLongitudinalMujoco(MujocoPlant):
         self._userdata[0] = float(wind_x)
         self._userdata[1] = float(wind_z)
         self._sensors_stale = True
+
+    def initial_state(self, values, where: str) -> np.ndarray:
+        """Also accepts the paper's state (airspeed [m/s], alpha, pitch_rate, pitch [deg]):
+        missing entries at the trim, level position, elevator at trim, no wind."""
+        if not hasattr(values, "items") or not set(values) <= set(STATE_NAMES):
+            return super().initial_state(values, where)
+        tr = trim()
+        xp = dict(zip(STATE_NAMES, tr.x_paper))
+        xp.update({k: float(v) for k, v in values.items()})
+        theta, alpha = xp["pitch"] / DEG, xp["alpha"] / DEG
+        gam = theta - alpha
+        x = np.array([0.0, 0.0, theta, xp["airspeed"] * math.cos(gam), xp["airspeed"] * math.sin(gam),
+                      xp["pitch_rate"] / DEG, tr.elevator * DEG])
+        return self._state_vector(x, where)
+
+    def set_disturbance_inputs(self, values) -> None:
+        """A scenario's gust: ``values`` = (wind_x, wind_z) [m/s], see :meth:`set_wind`."""
+        self.set_wind(values[0], values[1])
 
     def disturbances(self) -> dict[str, float]:
         self._dist["wind_x"] = self._userdata.item(0)
@@ -490,8 +525,8 @@ class UavLongitudinalNominal(NominalPlant):
     units (V m/s, alpha deg, q deg/s, theta deg), absolute values so that a
     scenario reads the same outputs as on the MuJoCo plant. Inputs:
     ``thrust`` [N] (no column: the paper's model has one input, thrust stays
-    at trim), ``elevator`` [deg], ``disturbance`` (d of (26), column B2; the
-    controller commands 0 and the scenario's exosystem drives it). An
+    at trim), ``elevator`` [deg]; disturbance input ``d`` (of (26), column
+    B2), driven by a scenario's ``[[disturbances]]`` exosystem (4). An
     actuator fault on ``elevator`` is the paper's B1 F. Output: the full
     state (the printed C = [1 0 0 0] is ``design_model().C``).
     """
@@ -504,11 +539,12 @@ class UavLongitudinalNominal(NominalPlant):
             coefficients=lambda p: _nominal_coefficients(p, x_op, u_op),
             parameters=NOMINAL_PARAMETERS,
             state_names=STATE_NAMES,
-            input_names=(*INPUT_NAMES, DISTURBANCE_INPUT),
+            input_names=INPUT_NAMES,
+            disturbance_inputs=(DISTURBANCE_INPUT,),
             output_names=OUTPUT_NAMES,
             C=np.eye(4),
             x_operating_point=x_op,
             physics_dt=PHYSICS_DT if physics_dt is None else physics_dt,
             stepper=_nominal_stepper,
         )
-        self.u_operating_point = np.array([*u_op, 0.0])
+        self.u_operating_point = np.array(u_op)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjfault.control import make_controller
+from mjfault.disturbances import Disturbances
 from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.faults.injector import FaultInjector
 from mjfault.plants import make_plant
@@ -79,6 +80,11 @@ class Session:
             scenario["faults"], where, input_names=plant.input_names,
             output_names=plant.output_names, plant=plant, plant_kind=plant_kind,
         )
+        self.disturbances = Disturbances(scenario.get("disturbances", []), where, plant, plant_kind)
+        clash = set(self.disturbances.names) & set(plant.disturbances())
+        if clash:
+            raise ConfigError(f"{where}: disturbance name(s) {sorted(clash)} are taken by the plant's own "
+                              f"disturbances ({', '.join(plant.disturbances())})")
         self.controller = make_controller(scenario["controller"], where, plant.input_names,
                                           plant.output_names, ftc=scenario.get("ftc", "none"))
         self.controller.bind(self.control_dt)
@@ -128,6 +134,8 @@ class Session:
                     f"and no observer estimates; known: {', '.join(sorted(declared | estimated)) or 'none'}"
                 )
         x0 = scenario.get("initial_state")
+        if isinstance(x0, dict):
+            x0 = plant.initial_state(x0, where)
         if x0 is not None and len(x0) != len(plant.state_names):
             raise ConfigError(
                 f"{where}: key 'initial_state' has {len(x0)} values; the plant has "
@@ -154,13 +162,17 @@ class Session:
         self.u_applied = np.full((n, nu), np.nan)
         self.fault_values = np.zeros((n, len(self.injector.names)))
         self.fault_active = np.zeros((n, len(self.injector.names)), dtype=bool)
-        self.disturbance_names = tuple(plant.disturbances())
+        self.disturbances.reset(self.t)
+        self.disturbance_names = (*self.disturbances.names, *plant.disturbances())
         self.disturbance_values = np.full((n, len(self.disturbance_names)), np.nan)
         self.est_state = {o.name: np.full((n, nx), np.nan) for o in self.observers}
         self.est_faults = {f"{o.name}/{f}": np.full(n, np.nan) for o in self.observers for f in o.fault_names}
         self.est_dist = {f"{o.name}/{d}": np.full(n, np.nan) for o in self.observers for d in o.disturbance_names}
         self.residuals = {f"{o.name}/{r}": np.full(n, np.nan) for o in self.observers for r in o.residual_names}
         self.alarms = {key: np.zeros(n, dtype=bool) for key in self.thresholds}
+        # a controller may publish internal signals (dict ``signals``, fixed keys)
+        self._controller_signals = getattr(self.controller, "signals", {})
+        self.controller_signals = {key: np.full(n, np.nan) for key in self._controller_signals}
         self._times = self.t.tolist()  # Python floats for the scalar code of faults and profiles
         self._u_prev = np.zeros(nu)
         self._y_held = np.full(ny, np.nan)  # what the observers see through a dropout
@@ -208,11 +220,17 @@ class Session:
                 if threshold is not None:
                     alarm[k] = value > threshold
         self.controller.command(t, y, estimates, self.u_cmd[k])
+        for key, value in self._controller_signals.items():
+            self.controller_signals[key][k] = value
         injector.apply_actuators(t, self.u_cmd[k], self.u_applied[k])
         self.fault_values[k] = injector.true_values
         self.fault_active[k] = injector.active
+        # the scenario's disturbances, held over [t_k, t_k+1) like u_k, then the plant's own
+        signals = self.disturbances.apply(k)
+        ns = signals.shape[0]
+        self.disturbance_values[k, :ns] = signals
         for j, value in enumerate(plant.disturbances().values()):
-            self.disturbance_values[k, j] = value
+            self.disturbance_values[k, ns + j] = value
         self._check_finite(k, t)
         self._started = True
         self.k = k + 1
@@ -289,6 +307,7 @@ class Session:
             state_est={k: v[:n].copy() for k, v in self.est_state.items()},
             residuals={k: v[:n].copy() for k, v in self.residuals.items()},
             alarms={k: v[:n].copy() for k, v in self.alarms.items()},
+            controller_signals={k: v[:n].copy() for k, v in self.controller_signals.items()},
             physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
             status=self._status, metrics_config=self.metrics_config,
         )

@@ -47,7 +47,9 @@ BASELINE_KINDS = ("flexible_link_kf",)
 # Scenarios for which a hand-written peer exists (the peer hard-codes its paper's loop).
 PEER_SCENARIOS = ("flexible-link-paper",)
 # Scenarios measured against real time only (their issues' targets, simulated s per wall s).
-REALTIME_TARGETS = {"hydraulic-slider-combined": 10.0}
+# scenario -> real-time factor the full pipeline must reach on MuJoCo (issues 3 and 5)
+REALTIME_TARGETS = {"hydraulic-slider-combined": 10.0, "uav-model-1": 20.0, "uav-model-2": 20.0,
+                    "uav-healthy": 20.0}
 TARGETS = {"pipeline_over_bare_step_rate": 0.25, "pipeline_mujoco_over_peer_realtime": 1.0}
 # The bare loop's constant input (V): mid-range, inside the MJCF's +-30 V ctrlrange.
 BARE_CTRL = 0.5
@@ -475,7 +477,7 @@ def run_realtime_benchmark(name: str, out_dir: Path, duration: float | None = No
     T, physics_dt, control_dt = scenario["duration"], scenario["physics_dt"], scenario["control_dt"]
     physics_steps = int(round(T / physics_dt))
     plant = make_plant(scenario["plant"], "mujoco", physics_dt)
-    u = np.zeros(len(plant.input_names))
+    u = plant.u_operating_point  # the keyframe's inputs: a UAV with no thrust would not fly
     _bare_plant_loop(plant, u, min(physics_steps, 1000))  # warm-up
     _pipeline(load_scenario(name, [f"duration={4 * control_dt!r}"]), "mujoco")
     measurements = ("bare_plant_step", "pipeline_mujoco", "pipeline_nominal")

@@ -1,6 +1,11 @@
 """Controllers: what the plant's inputs are commanded to, from measurements and estimates."""
 
 from mjfault.control.open_loop import OpenLoop, make_controller
-from mjfault.control.pid import FTC_MODES, PID
+from mjfault.control.pid import FTC_MODES as PID_FTC_MODES
+from mjfault.control.pid import PID
+from mjfault.control.uav_smc import UAV_FTC_MODES
+
+# every controller's FTC modes (the scenario's top-level ``ftc``); each controller checks its own
+FTC_MODES = tuple(dict.fromkeys((*PID_FTC_MODES, *UAV_FTC_MODES)))
 
 __all__ = ["FTC_MODES", "OpenLoop", "PID", "make_controller"]

@@ -73,4 +73,8 @@ def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
         from mjfault.control.pid import PID
 
         return PID(spec, where, tuple(input_names), tuple(output_names), ftc=ftc)
-    raise ConfigError(f"{where}: key 'controller.kind' = {kind!r}; allowed: none, open_loop, pid")
+    if kind == "uav_smc":
+        from mjfault.control.uav_smc import UavSMC
+
+        return UavSMC(spec, where, tuple(input_names), tuple(output_names), ftc=ftc)
+    raise ConfigError(f"{where}: key 'controller.kind' = {kind!r}; allowed: none, open_loop, pid, uav_smc")

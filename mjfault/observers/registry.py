@@ -21,6 +21,11 @@ the switching gain k of (19); default 0.05).
 and velocity sensor faults (section 4, eqs. 51-80): ``design`` as above,
 ``faults`` = names of the position and velocity sensor faults (default
 ["fp", "fv"]).
+``kind = "uav_fdo_do"`` — seed 003's fault diagnosis observer (2) and
+disturbance observer (7)-(8) on the design model (26): ``model`` = 1 | 2
+(section 5's W, V and lambda, gamma, eta), ``decay`` (the observers' decay
+rate added to LMIs (11), (15); default 4 /s), ``fault`` / ``disturbance``
+(the scenario's names of F and d, default "F", "d").
 ``kind = "flexible_link_kf"`` — baseline augmented-state (extended) Kalman
 filter, faults as random walks: ``design`` as above, ``noise_std`` (measurement
 std it assumes, default 1e-3), ``q_fa``, ``q_fs`` (random-walk intensities,
@@ -42,11 +47,14 @@ _KINDS = {
     "flexible_link_kf": _COMMON | {"design", "noise_std", "q_fa", "q_fs", "residual_tau"},
     "hydraulic_smo": _COMMON | {"design", "fault", "rho_a"},
     "hydraulic_uio": _COMMON | {"design", "faults"},
+    "uav_fdo_do": _COMMON | {"model", "decay", "fault", "disturbance"},
 }
 _PLANT_OF_KIND = {"flexible_link_smo": "flexible_link", "flexible_link_kf": "flexible_link",
-                  "hydraulic_smo": "hydraulic_slider", "hydraulic_uio": "hydraulic_slider"}
+                  "hydraulic_smo": "hydraulic_slider", "hydraulic_uio": "hydraulic_slider",
+                  "uav_fdo_do": "uav_longitudinal"}
 _DESIGN_VARIANTS = {"flexible_link": ("auto", "paper", "motor"),
-                    "hydraulic_slider": ("auto", "paper", "pressure")}
+                    "hydraulic_slider": ("auto", "paper", "pressure"),
+                    "uav_longitudinal": ("auto", "paper")}
 
 
 def _number(spec: dict, key: str, default: float, where: str, positive: bool = True) -> float:
@@ -89,6 +97,8 @@ def _variant(spec: dict, where: str, plant_kind: str) -> str:
         )
     if variant != "auto":
         return variant
+    if plant == "uav_longitudinal":
+        return "paper"  # the printed (26) with the recovered signs, on both plants
     if plant == "hydraulic_slider":
         return "pressure"
     return "paper" if plant_kind == "nominal" else "motor"
@@ -121,11 +131,29 @@ def hydraulic_uio_design(variant: str):
     return design_hydraulic_uio(m.Phi, m.Theta, m.Psi, m.Y, m.S, delta_s=m.lipschitz_uio)
 
 
+@lru_cache(maxsize=16)
+def uav_composite_design(model: int, decay: float):
+    from mjfault.plants.uav_longitudinal import design_model, model_parameters
+    from mjfault.synthesis.uav_composite import design_uav_composite
+
+    m, p = design_model(model), model_parameters(model)
+    return design_uav_composite(m.A, m.B1, m.B2, m.W, m.V, lambda0=p["lambda0"], lambda1=p["lambda1"],
+                                lambda2=p["lambda2"], gamma=p["gamma"], eta=p["eta"], decay=decay)
+
+
+def _uav_model(spec: dict, where: str) -> int:
+    model = spec.get("model", 1)
+    if isinstance(model, bool) or model not in (1, 2):
+        raise ConfigError(f"{where}: key 'model' = {model!r}; allowed: 1, 2 (seed 003 section 5)")
+    return int(model)
+
+
 def _require_plant(context, kind: str, where: str) -> None:
     plant = _PLANT_OF_KIND[kind]
     if context.plant != plant:
         raise ConfigError(f"{where}: observer kind {kind!r} is for plant {plant!r}, not {context.plant!r}")
-    needed = "motor" if plant == "flexible_link" else "load_pressure"
+    needed = {"flexible_link": "motor", "hydraulic_slider": "load_pressure",
+              "uav_longitudinal": "elevator"}[plant]
     if needed not in context.input_names:
         raise ConfigError(f"{where}: the plant has no {needed!r} input ({', '.join(context.input_names)})")
 
@@ -137,6 +165,30 @@ def make_observer(spec: dict, where: str, context):
         return None
     _require_plant(context, kind, where)
     variant = _variant(spec, where, context.plant_kind)
+    if kind == "uav_fdo_do":
+        from mjfault.observers.uav_composite import CompositeObserver
+        from mjfault.plants.uav_longitudinal import STATE_NAMES, model_parameters, trim
+
+        model = _uav_model(spec, where)
+        decay = _number(spec, "decay", model_parameters(model)["decay"], where)
+        names = {}
+        for key, default in (("fault", "F"), ("disturbance", "d")):
+            names[key] = spec.get(key, default)
+            if not isinstance(names[key], str) or not names[key] or "/" in names[key]:
+                raise ConfigError(f"{where}: key {key!r} = {names[key]!r}: expected a name without '/'")
+        missing = [n for n in STATE_NAMES if n not in context.output_names]
+        if missing:
+            raise ConfigError(f"{where}: the observers of seed 003 measure the full state; the plant has no "
+                              f"output(s) {', '.join(missing)}")
+        tr = trim()
+        observer = CompositeObserver(
+            uav_composite_design(model, decay), context.control_dt, tr.x_paper, tr.u_paper[1],
+            [context.output_names.index(n) for n in STATE_NAMES], context.input_names.index("elevator"),
+            fault_name=names["fault"], disturbance_name=names["disturbance"],
+            nx_plant=len(context.state_names))
+        observer.name = spec["name"]
+        observer.design_variant = variant
+        return observer
     if kind == "hydraulic_smo":
         from mjfault.observers.hydraulic_smo import HydraulicSMO
 
@@ -241,6 +293,11 @@ def _design_of(kind: str, spec: dict, variant: str, where: str):
         return hydraulic_smo_design(variant, _number(spec, "rho_a", 0.05, where))
     if kind == "hydraulic_uio":
         return hydraulic_uio_design(variant)
+    if kind == "uav_fdo_do":
+        from mjfault.plants.uav_longitudinal import model_parameters
+
+        model = _uav_model(spec, where)
+        return uav_composite_design(model, _number(spec, "decay", model_parameters(model)["decay"], where))
     return None
 
 

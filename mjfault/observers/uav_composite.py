@@ -1,0 +1,138 @@
+r"""Seed 003's composite observer: fault diagnosis observer (2) + disturbance observer (7)-(8).
+
+Both observers read the measured state x (deviations from the trim, the
+paper's units) and the elevator command u (deviation from the trim
+deflection):
+
+.. math::
+
+    \hat F &= v - L_1 x, &
+    \dot v &= L_1 B_1 \hat F + L_1 (A x + B_1 u + B_2 \hat d) \quad (2) \\
+    \hat w &= r - L_2 x, \quad \hat d = V \hat w, &
+    \dot r &= (W + L_2 B_2 V)\hat w + L_2 (A x + B_1 u + B_1 \hat F) \quad (7), (8)
+
+(signs reconstructed from the error systems (3) and (9), which they produce
+exactly: :math:`\dot e_F = L_1 B_1 e_F - L_1 B_2 e_d - \dot F`,
+:math:`\dot e_w = (W + L_2 B_2 V) e_w - L_2 B_1 e_F`). The printed (2) reads
+":math:`\dot v = L_1 B_1 v - L_1 x + L_1 A x + B_1 u + B_2 \hat d`": with
+:math:`\hat F = v - L_1 x` the first two terms are :math:`L_1 B_1 \hat F`.
+
+Eliminating :math:`\hat F, \hat w`, the auxiliary state z = (v, r) obeys one
+linear ODE :math:`\dot z = A_z z + B_x x + B_u u`, where :math:`A_z` is the
+coupled error matrix (10) up to the sign change diag(I, -I). It is
+discretised exactly at the control period with the measurement x linear
+between samples (first-order hold: x is known at both ends of the interval)
+and u held (the plant's zero-order hold): one 3x3 matrix-vector product per
+step plus the input terms.
+
+Residual ``|F̂|`` (the fault estimate's magnitude) for detection.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from mjfault.errors import ConfigError
+from mjfault.observers.base import Estimate, Observer
+
+__all__ = ["CompositeObserver"]
+
+
+class CompositeObserver(Observer):
+    """FDO (2) + DO (7)-(8) on a :class:`~mjfault.synthesis.uav_composite.CompositeDesign`.
+
+    Parameters
+    ----------
+    design : the rechecked design (L1, L2 and the model A, B1, B2, W, V).
+    control_dt : the control period [s].
+    x_trim, u_trim : the operating point the design model (26) is linearised
+        at, subtracted from the measurement and the command.
+    output_indices : where the design model's states sit in the measurement y.
+    input_index : where the elevator command sits in u.
+    fault_name, disturbance_name : the scenario's names of F and d.
+    nx_plant : length of the plant's state vector (xhat is NaN: the state
+        is measured, not estimated).
+    """
+
+    def __init__(self, design, control_dt: float, x_trim, u_trim: float, output_indices,
+                 input_index: int, fault_name: str = "F", disturbance_name: str = "d",
+                 nx_plant: int = 4):
+        if not control_dt > 0:
+            raise ConfigError(f"CompositeObserver: control_dt = {control_dt!r}; must be > 0")
+        A, B1, B2, W, V = design.A, design.B1, design.B2, design.W, design.V
+        L1, L2 = design.gains["L1"], design.gains["L2"]
+        n, m1 = B1.shape
+        q = W.shape[0]
+        if B1.shape[1] != 1 or V.shape[0] != 1:
+            raise ConfigError("CompositeObserver: one fault and one disturbance channel (seed 003, section 5)")
+        self.fault_names = (fault_name,)
+        self.disturbance_names = (disturbance_name,)
+        self.residual_names = (fault_name,)
+        self.estimated_states = ()
+        Wc = W + L2 @ B2 @ V
+        Az = np.block([[L1 @ B1, L1 @ B2 @ V], [L2 @ B1, Wc]])
+        Bx = np.vstack([L1 @ A - L1 @ B1 @ L1 - L1 @ B2 @ V @ L2,
+                        L2 @ A - Wc @ L2 - L2 @ B1 @ L1])
+        Bu = np.vstack([L1 @ B1, L2 @ B1])
+        nz = m1 + q
+        h = float(control_dt)
+        # exact discretisation: x(t) = x0 + (t - t0) delta, u held; state (z, x0, u, delta)
+        big = np.zeros((nz + 2 * n + m1, nz + 2 * n + m1))
+        big[:nz, :nz] = Az
+        big[:nz, nz:nz + n] = Bx
+        big[:nz, nz + n:nz + n + m1] = Bu
+        big[nz:nz + n, nz + n + m1:] = np.eye(n)
+        E = scipy.linalg.expm(big * h)
+        Phi = E[:nz, :nz]
+        Gx = E[:nz, nz:nz + n]
+        Gu = E[:nz, nz + n:nz + n + m1]
+        Gd = E[:nz, nz + n + m1:] / h
+        self._Phi = Phi
+        self._G0 = Gx - Gd  # multiplies x_{k-1}
+        self._G1 = Gd  # multiplies x_k
+        self._Gu = Gu[:, 0]
+        self._L1 = L1[0]
+        self._L2 = L2
+        self._V = V[0]
+        self._x_trim = np.asarray(x_trim, dtype=float)
+        self._u_trim = float(u_trim)
+        self._out = np.asarray(output_indices, dtype=int)
+        self._iu = int(input_index)
+        self._z = np.zeros(nz)
+        self._x = np.zeros(n)
+        self._x_prev = np.zeros(n)
+        self._what = np.zeros(q)
+        self.xhat = np.full(nx_plant, np.nan)
+        self.est = Estimate(xhat=self.xhat, faults={fault_name: 0.0},
+                            disturbances={disturbance_name: 0.0}, residuals={fault_name: 0.0})
+        self._fault, self._dist = fault_name, disturbance_name
+
+    def _measure(self, y) -> None:
+        np.take(y, self._out, out=self._x)
+        self._x -= self._x_trim
+
+    def _publish(self) -> Estimate:
+        x = self._x
+        F = float(self._z[0] - self._L1 @ x)
+        np.subtract(self._z[1:], self._L2 @ x, out=self._what)
+        e = self.est
+        e.faults[self._fault] = F
+        e.disturbances[self._dist] = float(self._V @ self._what)
+        e.residuals[self._fault] = abs(F)
+        return e
+
+    def reset(self, t0: float, y0) -> Estimate:
+        """F̂ = 0 and ŵ = 0 at t0: v = L1 x0, r = L2 x0."""
+        self._measure(y0)
+        self._z[0] = self._L1 @ self._x
+        self._z[1:] = self._L2 @ self._x
+        self._x_prev[:] = self._x
+        return self._publish()
+
+    def update(self, t: float, u, y) -> Estimate:
+        self._measure(y)
+        du = float(u[self._iu]) - self._u_trim
+        self._z = self._Phi @ self._z + self._G0 @ self._x_prev + self._G1 @ self._x + self._Gu * du
+        self._x_prev[:] = self._x
+        return self._publish()

@@ -3,7 +3,10 @@
 Per run ``<stem>``: ``<stem>.faults.png`` (each fault and disturbance, true
 against every observer's estimate: seed 004 Fig. 3), ``<stem>.states.png``
 (each state, true against estimates, and the estimation errors: Fig. 2),
-``<stem>.residuals.png`` (residuals against their thresholds, alarms shaded).
+``<stem>.residuals.png`` (residuals against their thresholds, alarms shaded),
+``<stem>.control.png`` (each measured output, each input as commanded and as
+applied, and the controller's own signals such as seed 003's sliding
+variable: seed 003 Figs. 4-6, 9-15).
 """
 
 from __future__ import annotations
@@ -108,6 +111,24 @@ def _residuals_figure(result, path: Path) -> Path | None:
     return _save(fig, path)
 
 
+def _control_figure(result, path: Path) -> Path:
+    panels = [(f"output {name}", [("clean", result.y_clean[:, j], "k"), ("measured", result.y_meas[:, j], "C0")])
+              for j, name in enumerate(result.output_names)]
+    panels += [(f"input {name}", [("commanded", result.u_cmd[:, j], "C0"), ("applied", result.u_applied[:, j], "C3")])
+               for j, name in enumerate(result.input_names)]
+    panels += [(f"controller {name}", [(name, v, "C2")]) for name, v in result.controller_signals.items()]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 1.9 * len(panels)), sharex=True, squeeze=False)
+    for ax, (title, lines) in zip(axes[:, 0], panels):
+        for label, values, color in lines:
+            ax.plot(result.t, values, color, lw=0.8 if label != "clean" else 1.3, label=label)
+        ax.set_ylabel(title, fontsize=8)
+        ax.legend(loc="upper right", fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(f"{result.scenario} [{result.plant}]: outputs, inputs and controller signals")
+    return _save(fig, path)
+
+
 def _save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
@@ -129,4 +150,5 @@ def plot_runs(npz_files, out_dir: Path) -> list[Path]:
         residuals = _residuals_figure(result, out_dir / f"{stem}.residuals.png")
         if residuals is not None:
             written.append(residuals)
+        written.append(_control_figure(result, out_dir / f"{stem}.control.png"))
     return written

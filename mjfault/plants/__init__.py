@@ -23,6 +23,7 @@ _REGISTRY: dict[str, tuple[str, dict[str, str]]] = {
                       {"mujoco": "FlexibleLinkMujoco", "nominal": "FlexibleLinkNominal"}),
     "hydraulic_slider": ("mjfault.plants.hydraulic_slider", {"mujoco": "HydraulicSliderMujoco", "nominal": "HydraulicSliderNominal"}),
     "uav_longitudinal": ("mjfault.plants.uav_longitudinal", {"mujoco": "UavLongitudinalMujoco", "nominal": "UavLongitudinalNominal"}),
+    "bicycle_car": ("mjfault.plants.bicycle_car", {"mujoco": "BicycleCarMujoco", "nominal": "BicycleCarNominal"}),
 }
 PLANT_NAMES = tuple(_REGISTRY)
 PLANT_KINDS = ("mujoco", "nominal")

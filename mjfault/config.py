@@ -24,8 +24,9 @@ faults : array of tables (see ``mjfault.faults``)
 disturbances : array of tables (see ``mjfault.disturbances``): exogenous
     signals such as seed 003's exosystem (4), and how each reaches each plant
 metrics : table (see ``mjfault.metrics``)
-ftc : str, the fault-tolerant control mode the controller applies
-    (``mjfault.control.pid.FTC_MODES``; default "none")
+ftc : str or bool, the fault-tolerant control mode the controller applies
+    (``mjfault.control.FTC_MODES``: each controller accepts its own; seed
+    001's lane keeping is switched with true/false; default "none")
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ _TOP_LEVEL = {
     "faults": list,
     "disturbances": list,
     "metrics": dict,
-    "ftc": str,
+    "ftc": (str, bool),
 }
 _REQUIRED = ("name", "description", "plant", "duration", "physics_dt", "control_dt")
 
@@ -195,7 +196,8 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
         from mjfault.control import FTC_MODES
 
         if scenario["ftc"] not in FTC_MODES:
-            raise ConfigError(f"{where}: key 'ftc' = {scenario['ftc']!r}; allowed: {', '.join(FTC_MODES)}")
+            raise ConfigError(f"{where}: key 'ftc' = {scenario['ftc']!r}; allowed: "
+                              f"{', '.join(str(m).lower() if isinstance(m, bool) else m for m in FTC_MODES)}")
     if scenario.get("seed", 0) < 0:
         raise ConfigError(f"{where}: key 'seed' = {scenario['seed']!r}: must be >= 0")
     scenario.setdefault("seed", 0)

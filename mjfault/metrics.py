@@ -22,6 +22,12 @@ Configuration: the scenario's ``[metrics]`` table
     disturbance ``d`` has a recorded true signal gets the same figures as a
     fault estimate (rmse, nrmse, peak, convergence); estimates of a
     disturbance without a true signal are left out.
+``output_windows = {yaw_rate = [[t0, t1], ...]}``
+    Where the estimates of plant outputs (section ``outputs``, observers with
+    ``output_estimates``) are scored against the clean outputs: one window
+    or a list of windows (e.g. seed 002's "after the transient that follows
+    each fault onset"). Default: ``window``. Reported: ``rmse`` and
+    ``max_abs_error`` over the union of the windows.
 ``detection = [{residual = "sto/fa", fault = "fa", threshold = 0.3}, ...]``
     One entry per evaluated residual: the residual key (``"<observer>/<name>"``,
     also the key of its alarm), the true fault it is meant to detect and the
@@ -97,8 +103,8 @@ import numpy as np
 from mjfault.errors import ConfigError
 
 CONFIG_KEYS = frozenset({"window", "band", "detection", "fault_windows", "disturbance_windows",
-                         "tracking"})
-TRACKING_KEYS = frozenset({"state", "periods", "modes"})
+                         "output_windows", "tracking"})
+TRACKING_KEYS = frozenset({"state", "output", "periods", "modes"})
 DETECTION_KEYS = frozenset({"residual", "fault", "threshold"})
 DEFAULT_BAND = 0.1
 
@@ -173,6 +179,16 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
     out["disturbance_windows"] = {
         str(k): list(_parse_window(v, f"{where}.disturbance_windows.{k}")) for k, v in dw_cfg.items()
     }
+    ow_cfg = config.get("output_windows", {})
+    if not isinstance(ow_cfg, Mapping):
+        raise ConfigError(f"{where}.output_windows = {ow_cfg!r}; expected a table output name -> "
+                          "[t0, t1] or a list of them")
+    out["output_windows"] = {}
+    for k, v in ow_cfg.items():
+        many = isinstance(v, Sequence) and v and all(isinstance(x, Sequence) and not isinstance(x, str) for x in v)
+        windows = v if many else [v]
+        out["output_windows"][str(k)] = [list(_parse_window(w, f"{where}.output_windows.{k}[{i}]"))
+                                         for i, w in enumerate(windows)]
     det_cfg = config.get("detection", [])
     if not isinstance(det_cfg, Sequence) or isinstance(det_cfg, str):
         raise ConfigError(f"{where}.detection = {det_cfg!r}; expected an array of tables")
@@ -206,37 +222,48 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
 
 
 def _validate_tracking(spec: Any, where: str) -> dict:
-    """``tracking = {state, periods, modes}``: the seed-000 Table 2 comparison.
+    """``tracking = {state | output, periods, modes}``: the comparison of FTC modes.
 
-    ``state`` is the plant state that tracks the controller's reference,
-    ``periods`` a list of [t0, t1], ``modes`` the FTC modes to compare; the
-    first mode is the baseline of eq. (86).
+    ``state`` is the plant state that tracks the controller's reference
+    (seed 000 Table 2), or ``output`` a clean plant output that should stay
+    at 0 (seed 001: the lateral deviation from the path); ``periods`` a list
+    of [t0, t1], ``modes`` the FTC modes to compare (names, or true/false);
+    the first mode is the baseline of eq. (86).
     """
     if not isinstance(spec, Mapping):
         raise ConfigError(f"{where} = {spec!r}; expected a table with {sorted(TRACKING_KEYS)}")
     unknown = sorted(set(spec) - TRACKING_KEYS)
-    missing = sorted(TRACKING_KEYS - set(spec))
-    if unknown or missing:
-        raise ConfigError(f"{where}: unknown key(s) {unknown} / missing key(s) {missing}; "
-                          f"expected exactly {sorted(TRACKING_KEYS)}")
-    if not isinstance(spec["state"], str):
-        raise ConfigError(f"{where}.state = {spec['state']!r}; expected a state name")
+    missing = sorted({"periods", "modes"} - set(spec))
+    if unknown or missing or ("state" in spec) == ("output" in spec):
+        raise ConfigError(f"{where}: unknown key(s) {unknown} / missing key(s) {missing}; expected "
+                          "periods, modes and exactly one of state, output")
+    key = "state" if "state" in spec else "output"
+    if not isinstance(spec[key], str):
+        raise ConfigError(f"{where}.{key} = {spec[key]!r}; expected a {key} name")
     periods = spec["periods"]
     if not isinstance(periods, Sequence) or isinstance(periods, str) or not periods:
         raise ConfigError(f"{where}.periods = {periods!r}; expected a list of [t0, t1]")
     modes = spec["modes"]
     if (not isinstance(modes, Sequence) or isinstance(modes, str) or len(modes) < 2
-            or not all(isinstance(m, str) for m in modes) or len(set(modes)) != len(modes)):
-        raise ConfigError(f"{where}.modes = {modes!r}; expected at least two distinct mode names, "
-                          "the baseline first")
-    from mjfault.control.pid import FTC_MODES
+            or not all(isinstance(m, (str, bool)) for m in modes)
+            or len({mode_label(m) for m in modes}) != len(modes)):
+        raise ConfigError(f"{where}.modes = {modes!r}; expected at least two distinct mode names "
+                          "(or true/false), the baseline first")
+    from mjfault.control import FTC_MODES
 
-    bad = [m for m in modes if m not in FTC_MODES]
+    bad = [m for m in modes if m not in FTC_MODES or (isinstance(m, bool) and not any(
+        x is m for x in FTC_MODES))]
     if bad:
-        raise ConfigError(f"{where}.modes: {bad[0]!r} is not an FTC mode; allowed: {', '.join(FTC_MODES)}")
-    return {"state": spec["state"],
+        raise ConfigError(f"{where}.modes: {bad[0]!r} is not an FTC mode; allowed: "
+                          f"{', '.join(mode_label(m) for m in FTC_MODES)}")
+    return {key: spec[key],
             "periods": [list(_parse_window(p, f"{where}.periods[{i}]")) for i, p in enumerate(periods)],
             "modes": list(modes)}
+
+
+def mode_label(mode) -> str:
+    """An FTC mode as a JSON key: names as they are, booleans as "true"/"false"."""
+    return str(mode).lower() if isinstance(mode, bool) else str(mode)
 
 
 def tracking_table(t: np.ndarray, reference: np.ndarray, tracked: dict[str, np.ndarray],
@@ -337,6 +364,9 @@ def compute_metrics(
     state_names: Sequence[str] = (),
     disturbances_true: Mapping[str, np.ndarray] | None = None,
     disturbances_est: Mapping[str, np.ndarray] | None = None,
+    outputs_est: Mapping[str, np.ndarray] | None = None,
+    y_clean=None,
+    output_names: Sequence[str] = (),
 ) -> dict:
     """Metrics of one run; definitions in the module docstring.
 
@@ -393,6 +423,31 @@ def compute_metrics(
         m = _estimate_metrics(t, w0, w1, true, est, band)
         m["window"] = [w0, w1]
         dist_out[key] = m
+
+    # --- estimates of plant outputs, against the clean outputs
+    outputs_out: dict[str, Any] = {}
+    if outputs_est:
+        names = tuple(output_names)
+        y = np.asarray(y_clean, dtype=float)
+        if y.ndim != 2 or y.shape != (n, len(names)):
+            raise ConfigError(f"metrics: y_clean has shape {y.shape}; expected ({n}, {len(names)}) "
+                              f"for output_names {names}")
+        for key, est in outputs_est.items():
+            name = key.partition("/")[2]
+            if name not in names:
+                raise ConfigError(f"metrics: output estimate {key!r}: the plant has no output {name!r}")
+            est = _check_series(f"outputs_est/{key}", est, n).astype(float)
+            windows = config["output_windows"].get(name, [[t0, t1]])
+            mask = np.zeros(n, dtype=bool)
+            for w0, w1 in windows:
+                mask |= (t >= w0) & (t <= w1)
+            e = (est - y[:, names.index(name)])[mask]
+            e = e[np.isfinite(e)]
+            outputs_out[key] = {
+                "windows": [list(w) for w in windows], "samples": int(e.size),
+                "rmse": _opt(np.sqrt(np.mean(e * e))) if e.size else None,
+                "max_abs_error": _opt(np.abs(e).max()) if e.size else None,
+            }
 
     # --- detection
     det_cfg = config["detection"]
@@ -471,6 +526,7 @@ def compute_metrics(
         "samples": int(in_window.sum()),
         "faults": faults_out,
         "disturbances": dist_out,
+        "outputs": outputs_out,
         "detection": det_out,
         "states": states_out,
     }
@@ -483,4 +539,5 @@ def metrics_for(result) -> dict:
         result.residuals, result.alarms, result.metrics_config,
         state=result.state, state_est=result.state_est, state_names=result.state_names,
         disturbances_true=result.disturbances_true, disturbances_est=result.disturbances_est,
+        outputs_est=result.outputs_est, y_clean=result.y_clean, output_names=result.output_names,
     )

@@ -55,28 +55,36 @@ def run_document(result: SimResult) -> dict:
 
 def compare_modes(scenario: dict, plant_kind: str, seed, session: Session, result: SimResult,
                   tracking: dict) -> dict:
-    """Seed 000 Table 2: rerun the scenario under every other FTC mode (same
-    seed, same plant, nothing recorded) and tabulate the tracking errors."""
-    from mjfault.metrics import tracking_table
+    """Rerun the scenario under every other FTC mode (same seed, same plant,
+    nothing recorded) and tabulate the tracking errors: seed 000 Table 2 (a
+    state against the controller's reference) or seed 001 Fig. 7 (a clean
+    output that should stay at 0, e.g. the lateral deviation from the path)."""
+    from mjfault.metrics import mode_label, tracking_table
 
-    state = tracking["state"]
-    if state not in result.state_names:
-        raise ConfigError(f"metrics.tracking.state = {state!r}; the plant's states: "
-                          f"{', '.join(result.state_names)}")
-    reference_profile = getattr(session.controller, "reference", None)
-    if reference_profile is None:
-        raise ConfigError("metrics.tracking needs a controller with a reference (kind = 'pid')")
-    index = result.state_names.index(state)
+    if "state" in tracking:
+        name, names, signal = tracking["state"], result.state_names, "state"
+        reference_profile = getattr(session.controller, "reference", None)
+        if reference_profile is None:
+            raise ConfigError("metrics.tracking.state needs a controller with a reference (kind = 'pid')")
+        reference = [reference_profile(t) for t in result.t.tolist()]
+    else:
+        name, names, signal = tracking["output"], result.output_names, "y_clean"
+        reference = np.zeros(result.n)
+    if name not in names:
+        raise ConfigError(f"metrics.tracking.{'state' if signal == 'state' else 'output'} = {name!r}; "
+                          f"the plant's: {', '.join(names)}")
+    index = names.index(name)
     tracked = {}
+    current = scenario.get("ftc", "none")
     for mode in tracking["modes"]:
-        if mode == scenario.get("ftc", "none"):
-            tracked[mode] = result.state[:, index]
+        if mode == current and isinstance(mode, bool) == isinstance(current, bool):
+            tracked[mode_label(mode)] = getattr(result, signal)[:, index]
             continue
         other = dict(scenario, ftc=mode)
-        tracked[mode] = Session(other, plant_kind, seed).run().state[:, index]
-    reference = [reference_profile(t) for t in result.t.tolist()]
-    table = tracking_table(result.t, reference, tracked, tracking["periods"], tracking["modes"][0])
-    table["state"] = state
+        tracked[mode_label(mode)] = getattr(Session(other, plant_kind, seed).run(), signal)[:, index]
+    table = tracking_table(result.t, reference, tracked, tracking["periods"],
+                           mode_label(tracking["modes"][0]))
+    table["state" if signal == "state" else "output"] = name
     return table
 
 

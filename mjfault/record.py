@@ -89,6 +89,7 @@ _GROUPS = (
     ("residuals", ("residuals",), "observer_dict", None),
     ("alarms", ("alarms",), "observer_dict", None),
     ("controller_signals", ("control", "internal"), "dict", None),
+    ("outputs_est", ("estimates", "outputs"), "observer_dict", None),
 )
 _BOOL_GROUPS = frozenset({"faults_active", "alarms"})
 _DICT_GROUPS = tuple(g for g, _, kind, _ in _GROUPS if kind != "matrix")
@@ -440,6 +441,7 @@ def _result_from(meta: dict, t: np.ndarray, arrays: dict[str, Any]) -> SimResult
         disturbances_est=arrays["disturbances_est"], state_est=arrays["state_est"],
         residuals=arrays["residuals"], alarms=arrays["alarms"],
         controller_signals=arrays.get("controller_signals", {}),
+        outputs_est=arrays.get("outputs_est", {}),
         physics_steps=int(meta["physics_steps"]), control_steps=int(meta["control_steps"]),
         wall_time_s=float(meta["wall_time_s"]), status=meta["status"],
         metrics_config=meta["metrics_config"],
@@ -509,14 +511,15 @@ class RecordedRun:
             r.t, r.faults_true, r.faults_active, r.faults_est, r.residuals, r.alarms,
             self.meta["metrics_config"], state=r.state, state_est=r.state_est,
             state_names=r.state_names, disturbances_true=r.disturbances_true,
-            disturbances_est=r.disturbances_est,
+            disturbances_est=r.disturbances_est, outputs_est=r.outputs_est, y_clean=r.y_clean,
+            output_names=r.output_names,
         )
 
 
 _RESULT_FIELDS = (
     "t", "state_names", "state", "output_names", "y_clean", "y_meas", "input_names", "u_cmd",
     "u_applied", "faults_true", "faults_active", "disturbances_true", "faults_est",
-    "disturbances_est", "state_est", "residuals", "alarms", "controller_signals",
+    "disturbances_est", "state_est", "residuals", "alarms", "controller_signals", "outputs_est",
 )
 for _name in _RESULT_FIELDS:
     setattr(RecordedRun, _name, property(lambda self, _n=_name: getattr(self.result, _n)))

@@ -249,3 +249,38 @@ def test_bad_shapes_raise():
         run(t, {}, {}, {"o/fa": np.zeros(4)})
     with pytest.raises(ConfigError, match="'<observer>/<fault>'"):
         run(t, {}, {}, {"fa": np.zeros(3)})
+
+
+def test_disturbance_and_output_estimates_hand_computed():
+    t = grid(6)  # 0.0 .. 0.5
+    d = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+    y = np.column_stack([np.zeros(6), d])
+    est_y = d + np.array([9.0, 0.0, 0.1, -0.2, 9.0, 0.3])
+    m = run(t, {}, {}, {}, config={"disturbance_windows": {"d": [0.1, 0.35]},
+                                   "output_windows": {"r": [[0.1, 0.15], [0.3, 0.5]]}},
+            disturbances_true={"d": d}, disturbances_est={"o/d": d + 0.5, "o/xi": d},
+            outputs_est={"o/r": est_y}, y_clean=y, output_names=("q", "r"))
+    dist = m["disturbances"]["o/d"]
+    assert dist["window"] == [0.1, 0.35] and dist["rmse"] == pytest.approx(0.5, rel=1e-14)
+    assert dist["nrmse"] == pytest.approx(0.25, rel=1e-14)  # range 2 over the window
+    assert "o/xi" not in m["disturbances"]  # no true xi: left out
+    out = m["outputs"]["o/r"]
+    # windows pick samples 1 and 3, 4, 5: errors 0, -0.2, 9, 0.3
+    assert out["samples"] == 4 and out["max_abs_error"] == pytest.approx(9.0)
+    assert out["rmse"] == pytest.approx(math.sqrt((0.04 + 81 + 0.09) / 4), rel=1e-14)
+    with pytest.raises(ConfigError, match="no output 'v'"):
+        run(t, {}, {}, {}, outputs_est={"o/v": est_y}, y_clean=y, output_names=("q", "r"))
+    with pytest.raises(ConfigError, match="output_windows"):
+        run(t, {}, {}, {}, config={"output_windows": {"r": "soon"}})
+
+
+def test_tracking_on_an_output_with_boolean_modes():
+    from mjfault.metrics import validate_config
+
+    cfg = validate_config({"tracking": {"output": "lateral_deviation", "periods": [[0, 1]],
+                                        "modes": [False, True]}})
+    assert cfg["tracking"]["output"] == "lateral_deviation" and cfg["tracking"]["modes"] == [False, True]
+    with pytest.raises(ConfigError, match="exactly one of state, output"):
+        validate_config({"tracking": {"output": "a", "state": "b", "periods": [[0, 1]], "modes": ["none", "sensor"]}})
+    with pytest.raises(ConfigError, match="distinct"):
+        validate_config({"tracking": {"output": "a", "periods": [[0, 1]], "modes": [True, True]}})

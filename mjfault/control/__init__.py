@@ -6,6 +6,7 @@ from mjfault.control.pid import PID
 from mjfault.control.uav_smc import UAV_FTC_MODES
 
 # every controller's FTC modes (the scenario's top-level ``ftc``); each controller checks its own
-FTC_MODES = tuple(dict.fromkeys((*PID_FTC_MODES, *UAV_FTC_MODES)))
+# (seed 001's lane keeping: ftc = true | false, mjfault.control.lane_keeping)
+FTC_MODES = (*dict.fromkeys((*PID_FTC_MODES, *UAV_FTC_MODES)), False, True)
 
 __all__ = ["FTC_MODES", "OpenLoop", "PID", "make_controller"]

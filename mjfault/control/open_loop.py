@@ -65,6 +65,9 @@ def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
                     output_names: tuple[str, ...] = (), ftc="none"):
     """The scenario's controller; ``ftc`` is the scenario's top-level FTC mode."""
     kind = spec.get("kind", "none")
+    if isinstance(ftc, bool) and kind != "lane_keeping":
+        raise ConfigError(f"{where}: ftc = {str(ftc).lower()}: true/false is the switch of kind "
+                          f"'lane_keeping'; kind {kind!r} takes a mode name")
     if kind == "none":
         return OpenLoop({"kind": "none"}, where, input_names)
     if kind == "open_loop":
@@ -77,4 +80,13 @@ def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
         from mjfault.control.uav_smc import UavSMC
 
         return UavSMC(spec, where, tuple(input_names), tuple(output_names), ftc=ftc)
-    raise ConfigError(f"{where}: key 'controller.kind' = {kind!r}; allowed: none, open_loop, pid, uav_smc")
+    if kind == "lane_keeping":
+        from mjfault.control.lane_keeping import LaneKeepingController
+
+        return LaneKeepingController(spec, where, tuple(input_names), tuple(output_names), ftc=ftc)
+    if kind == "car_4ws":
+        from mjfault.control.car_4ws import Car4WSController
+
+        return Car4WSController(spec, where, tuple(input_names), tuple(output_names), ftc=ftc)
+    raise ConfigError(f"{where}: key 'controller.kind' = {kind!r}; allowed: none, open_loop, pid, "
+                      "uav_smc, lane_keeping, car_4ws")

@@ -18,12 +18,15 @@ class Estimate:
     faults : fault name (as named in the scenario, e.g. ``"fa"``) -> estimate
     disturbances : disturbance name (e.g. ``"xi"``) -> estimate
     residuals : residual name -> value (unsigned evaluation signal)
+    outputs : plant output name -> estimate, for observers whose design-model
+        states are measured quantities of the plant (``output_estimates``)
     """
 
     xhat: np.ndarray
     faults: dict[str, float] = field(default_factory=dict)
     disturbances: dict[str, float] = field(default_factory=dict)
     residuals: dict[str, float] = field(default_factory=dict)
+    outputs: dict[str, float] = field(default_factory=dict)
 
 
 class Observer:
@@ -45,6 +48,8 @@ class Observer:
     fault_names: tuple[str, ...] = ()
     disturbance_names: tuple[str, ...] = ()
     residual_names: tuple[str, ...] = ()
+    # plant outputs the observer estimates (Estimate.outputs), scored against the clean outputs
+    output_estimates: tuple[str, ...] = ()
 
     def reset(self, t0: float, y0: np.ndarray) -> Estimate:  # pragma: no cover - interface
         raise NotImplementedError

@@ -26,6 +26,12 @@ disturbance observer (7)-(8) on the design model (26): ``model`` = 1 | 2
 (section 5's W, V and lambda, gamma, eta), ``decay`` (the observers' decay
 rate added to LMIs (11), (15); default 4 /s), ``fault`` / ``disturbance``
 (the scenario's names of F and d, default "F", "d").
+``kind = "car_4ws_hinf"`` — seed 002's H-infinity observer (18) of the
+front/rear steering faults, and ``kind = "car_lane_keeping"`` — seed 001's
+Takagi-Sugeno descriptor observer (20) of the psi_L / y_L sensor faults: both
+on ``bicycle_car``; their keys are documented (and checked) by their modules'
+``SPEC_KEYS`` and ``from_spec`` (``mjfault.observers.car_4ws``,
+``mjfault.observers.car_lane_keeping``).
 ``kind = "flexible_link_kf"`` — baseline augmented-state (extended) Kalman
 filter, faults as random walks: ``design`` as above, ``noise_std`` (measurement
 std it assumes, default 1e-3), ``q_fa``, ``q_fs`` (random-walk intensities,
@@ -57,6 +63,18 @@ _DESIGN_VARIANTS = {"flexible_link": ("auto", "paper", "motor"),
                     "uav_longitudinal": ("auto", "paper")}
 
 
+# kinds whose module builds (and validates) the observer itself: kind -> module with
+# SPEC_KEYS (its keys besides name/kind/enabled), from_spec(spec, where, context), design_of(spec, where)
+_DELEGATED = {"car_4ws_hinf": "mjfault.observers.car_4ws",
+              "car_lane_keeping": "mjfault.observers.car_lane_keeping"}
+
+
+def _delegate(kind: str):
+    import importlib
+
+    return importlib.import_module(_DELEGATED[kind])
+
+
 def _number(spec: dict, key: str, default: float, where: str, positive: bool = True) -> float:
     value = spec.get(key, default)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -68,12 +86,14 @@ def _number(spec: dict, key: str, default: float, where: str, positive: bool = T
 
 def _checked(spec: dict, where: str) -> str:
     kind = spec.get("kind")
-    if kind not in _KINDS:
-        raise ConfigError(f"{where}: key 'kind' = {kind!r}; allowed: {', '.join(sorted(_KINDS))}")
-    unknown = sorted(set(spec) - _KINDS[kind])
+    if kind not in _KINDS and kind not in _DELEGATED:
+        raise ConfigError(f"{where}: key 'kind' = {kind!r}; allowed: "
+                          f"{', '.join(sorted((*_KINDS, *_DELEGATED)))}")
+    allowed = _KINDS[kind] if kind in _KINDS else _COMMON | set(_delegate(kind).SPEC_KEYS)
+    unknown = sorted(set(spec) - allowed)
     if unknown:
         raise ConfigError(
-            f"{where}: unknown key {unknown[0]!r} for kind {kind!r}; allowed: {', '.join(sorted(_KINDS[kind]))}"
+            f"{where}: unknown key {unknown[0]!r} for kind {kind!r}; allowed: {', '.join(sorted(allowed))}"
         )
     name = spec.get("name")
     if not isinstance(name, str) or not name or "/" in name:
@@ -163,6 +183,12 @@ def make_observer(spec: dict, where: str, context):
     kind = _checked(spec, where)
     if not spec.get("enabled", True):
         return None
+    if kind in _DELEGATED:
+        if context.plant != "bicycle_car":
+            raise ConfigError(f"{where}: observer kind {kind!r} is for plant 'bicycle_car', not {context.plant!r}")
+        observer = _delegate(kind).from_spec(spec, where, context)
+        observer.name = spec["name"]
+        return observer
     _require_plant(context, kind, where)
     variant = _variant(spec, where, context.plant_kind)
     if kind == "uav_fdo_do":
@@ -324,8 +350,12 @@ def design_summaries(scenario: dict, plant_kind: str) -> dict:
     for i, spec in enumerate(scenario["observers"]):
         where = f"{scenario.get('_where', scenario['name'])}: observers[{i}]"
         kind = _checked(spec, where)
-        variant = _variant(spec, where, plant_kind)
-        design = _design_of(kind, spec, variant, where)
+        if kind in _DELEGATED:
+            variant = spec.get("design", "auto")
+            design = _delegate(kind).design_of(spec, where)
+        else:
+            variant = _variant(spec, where, plant_kind)
+            design = _design_of(kind, spec, variant, where)
         if design is None:
             out[spec["name"]] = {"kind": kind, "design": variant, "lmi": None}
             continue

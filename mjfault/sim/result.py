@@ -39,6 +39,8 @@ class SimResult:
     state_est: dict[str, np.ndarray] = field(default_factory=dict)
     residuals: dict[str, np.ndarray] = field(default_factory=dict)  # "<observer>/<name>" -> (n,)
     alarms: dict[str, np.ndarray] = field(default_factory=dict)  # same keys as residuals, bool (n,)
+    # "<observer>/<output>" -> (n,): estimates of plant outputs (Observer.output_estimates)
+    outputs_est: dict[str, np.ndarray] = field(default_factory=dict)
     # the controller's own signals, name -> (n,) (e.g. seed 003's sliding variable s)
     controller_signals: dict[str, np.ndarray] = field(default_factory=dict)
     physics_steps: int = 0
@@ -69,7 +71,7 @@ class SimResult:
             disturbances_true=cut(self.disturbances_true),
             faults_est=cut(self.faults_est), disturbances_est=cut(self.disturbances_est),
             state_est=cut(self.state_est), residuals=cut(self.residuals), alarms=cut(self.alarms),
-            controller_signals=cut(self.controller_signals),
+            controller_signals=cut(self.controller_signals), outputs_est=cut(self.outputs_est),
             physics_steps=self.physics_steps, control_steps=min(self.control_steps, n),
             wall_time_s=self.wall_time_s, status=self.status,
             metrics_config=self.metrics_config,

@@ -105,9 +105,12 @@ class Session:
             raise ConfigError(f"{where}: observer names must be unique, got {names}")
         self.controller.check_references(self.observers)
         tracking = scenario["metrics"].get("tracking")
-        if tracking is not None and tracking["state"] not in plant.state_names:
-            raise ConfigError(f"{where}: key 'metrics.tracking.state' = {tracking['state']!r}; "
-                              f"the plant's states: {', '.join(plant.state_names)}")
+        if tracking is not None:
+            key = "state" if "state" in tracking else "output"
+            names = plant.state_names if key == "state" else plant.output_names
+            if tracking[key] not in names:
+                raise ConfigError(f"{where}: key 'metrics.tracking.{key}' = {tracking[key]!r}; "
+                                  f"the plant's {key}s: {', '.join(names)}")
         # A disabled observer (a baseline left out) takes its residuals with it.
         self.metrics_config = dict(scenario["metrics"])
         self.metrics_config["detection"] = [
@@ -169,6 +172,8 @@ class Session:
         self.est_faults = {f"{o.name}/{f}": np.full(n, np.nan) for o in self.observers for f in o.fault_names}
         self.est_dist = {f"{o.name}/{d}": np.full(n, np.nan) for o in self.observers for d in o.disturbance_names}
         self.residuals = {f"{o.name}/{r}": np.full(n, np.nan) for o in self.observers for r in o.residual_names}
+        self.est_outputs = {f"{o.name}/{y}": np.full(n, np.nan) for o in self.observers
+                            for y in getattr(o, "output_estimates", ())}
         self.alarms = {key: np.zeros(n, dtype=bool) for key in self.thresholds}
         # a controller may publish internal signals (dict ``signals``, fixed keys)
         self._controller_signals = getattr(self.controller, "signals", {})
@@ -181,6 +186,7 @@ class Session:
         for o in self.observers:
             slots = [(self.est_faults[f"{o.name}/{f}"], "faults", f) for f in o.fault_names]
             slots += [(self.est_dist[f"{o.name}/{d}"], "disturbances", d) for d in o.disturbance_names]
+            slots += [(self.est_outputs[f"{o.name}/{y}"], "outputs", y) for y in getattr(o, "output_estimates", ())]
             residuals = [(self.residuals[f"{o.name}/{r}"], r, self.thresholds.get(f"{o.name}/{r}"),
                           self.alarms.get(f"{o.name}/{r}")) for r in o.residual_names]
             self._slots.append((o, self.est_state[o.name], slots, residuals))
@@ -308,6 +314,7 @@ class Session:
             residuals={k: v[:n].copy() for k, v in self.residuals.items()},
             alarms={k: v[:n].copy() for k, v in self.alarms.items()},
             controller_signals={k: v[:n].copy() for k, v in self.controller_signals.items()},
+            outputs_est={k: v[:n].copy() for k, v in self.est_outputs.items()},
             physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
             status=self._status, metrics_config=self.metrics_config,
         )

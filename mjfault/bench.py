@@ -476,7 +476,9 @@ def run_realtime_benchmark(name: str, out_dir: Path, duration: float | None = No
     scenario["metrics"].pop("tracking", None)
     T, physics_dt, control_dt = scenario["duration"], scenario["physics_dt"], scenario["control_dt"]
     physics_steps = int(round(T / physics_dt))
-    plant = make_plant(scenario["plant"], "mujoco", physics_dt)
+    from mjfault.config import plant_options_for
+
+    plant = make_plant(scenario["plant"], "mujoco", physics_dt, **plant_options_for(scenario, "mujoco"))
     u = plant.u_operating_point  # the keyframe's inputs: a UAV with no thrust would not fly
     _bare_plant_loop(plant, u, min(physics_steps, 1000))  # warm-up
     _pipeline(load_scenario(name, [f"duration={4 * control_dt!r}"]), "mujoco")

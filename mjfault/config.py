@@ -10,6 +10,9 @@ Top-level keys
 --------------
 name, description : str
 plant : str, one of ``mjfault.plants.PLANT_NAMES``
+plant_options : table of the plant class's keyword options (e.g. bicycle_car's
+    vehicle, speed, mu, road); sub-tables ``mujoco`` / ``nominal`` hold the
+    options of one plant kind only (``plant_options_for``)
 duration : float > 0 [s]
 physics_dt : float > 0 [s]
 control_dt : float, an integer multiple of physics_dt [s]
@@ -45,6 +48,7 @@ _TOP_LEVEL = {
     "name": str,
     "description": str,
     "plant": str,
+    "plant_options": dict,
     "duration": float,
     "physics_dt": float,
     "control_dt": float,
@@ -58,6 +62,18 @@ _TOP_LEVEL = {
     "ftc": (str, bool),
 }
 _REQUIRED = ("name", "description", "plant", "duration", "physics_dt", "control_dt")
+
+
+def plant_options_for(scenario: dict, plant_kind: str) -> dict:
+    """The keyword options of ``make_plant`` for one plant kind: the shared
+    entries of ``plant_options`` updated with its ``mujoco`` / ``nominal`` table."""
+    options = dict(scenario.get("plant_options", {}))
+    per_kind = {k: options.pop(k) for k in ("mujoco", "nominal") if k in options}
+    for kind, table in per_kind.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"key 'plant_options.{kind}' = {table!r}: expected a table of options")
+    options.update(per_kind.get(plant_kind, {}))
+    return options
 
 
 def scenario_dir() -> Path:

@@ -154,3 +154,16 @@ def test_episode_key_sets_when_a_fault_counts():
     active = result.faults_active["fs"]
     assert not active[result.t < 5.0].any() and active[result.t >= 5.0].all()
     assert result.faults_true["fs"][100] != 0.0  # the signal acts before its episode
+
+
+def test_plant_options_reach_the_plant_per_kind():
+    from mjfault.config import plant_options_for
+
+    scenario = load_scenario("uav-healthy", ["duration=0.01"])
+    scenario["plant_options"] = {"mujoco": {"xml_path": "nope.xml"}}
+    assert plant_options_for(scenario, "nominal") == {}
+    assert plant_options_for(scenario, "mujoco") == {"xml_path": "nope.xml"}
+    Session(scenario, "nominal")  # the nominal plant gets none of them
+    scenario["plant_options"] = {"colour": "red"}
+    with pytest.raises(ConfigError, match="plant_options: .*unknown option.*colour"):
+        Session(scenario, "nominal")

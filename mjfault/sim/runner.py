@@ -74,7 +74,13 @@ class Session:
         self.substeps = int(round(self.control_dt / self.physics_dt))
         self.n = int(round(scenario["duration"] / self.control_dt)) + 1
 
-        self.plant = make_plant(scenario["plant"], plant_kind, self.physics_dt)
+        from mjfault.config import plant_options_for
+
+        try:
+            self.plant = make_plant(scenario["plant"], plant_kind, self.physics_dt,
+                                    **plant_options_for(scenario, plant_kind))
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: plant_options: {exc}") from None
         plant = self.plant
         self.injector = FaultInjector(
             scenario["faults"], where, input_names=plant.input_names,

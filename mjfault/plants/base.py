@@ -432,7 +432,12 @@ class MujocoPlant(Plant):
         zd[nv:2 * nv] = d.qacc
         zd[2 * nv:] = d.act_dot
         np.take(zd, self._deriv_idx, out=fout)
-        np.take(d.sensordata, self._out_idx, out=yout)
+        self._outputs_after_forward(yout)
+
+    def _outputs_after_forward(self, yout: np.ndarray) -> None:
+        """The outputs at the state ``mj_forward`` just evaluated (``linearize``'s C, D).
+        A plant whose outputs are computed rather than MuJoCo sensors overrides it."""
+        np.take(self.data.sensordata, self._out_idx, out=yout)
 
     def linearize(self, x0=None, u0=None, eps: float = 1e-6):
         """Continuous-time (A, B, C, D) at (x0, u0), by central differences.

@@ -947,15 +947,7 @@ class BicycleCarMujoco(MujocoPlant):
             self._sensors_stale = False
         self._compute_outputs(out)
 
-    def _derivative(self, fout: np.ndarray, yout: np.ndarray) -> None:
-        m, d, zd = self.model, self.data, self._zdot
-        nv = m.nv
-        self.custom_physics()
-        mujoco.mj_forward(m, d)
-        zd[:nv] = d.qvel
-        zd[nv:2 * nv] = d.qacc
-        zd[2 * nv:] = d.act_dot
-        np.take(zd, self._deriv_idx, out=fout)
+    def _outputs_after_forward(self, yout: np.ndarray) -> None:
         if yout.shape[0] == len(self.output_names):
             self._compute_outputs(yout)
 

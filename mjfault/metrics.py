@@ -163,22 +163,11 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
     if not _is_number(band) or not (math.isfinite(float(band)) and float(band) > 0.0):
         raise ConfigError(f"{where}.band = {band!r}; expected a number > 0 (fraction of range)")
     out["band"] = float(band)
-    fw_cfg = config.get("fault_windows", {})
-    if not isinstance(fw_cfg, Mapping):
-        raise ConfigError(
-            f"{where}.fault_windows = {fw_cfg!r}; expected a table fault name -> [t0, t1]"
-        )
-    out["fault_windows"] = {
-        str(k): list(_parse_window(v, f"{where}.fault_windows.{k}")) for k, v in fw_cfg.items()
-    }
-    dw_cfg = config.get("disturbance_windows", {})
-    if not isinstance(dw_cfg, Mapping):
-        raise ConfigError(
-            f"{where}.disturbance_windows = {dw_cfg!r}; expected a table disturbance name -> [t0, t1]"
-        )
-    out["disturbance_windows"] = {
-        str(k): list(_parse_window(v, f"{where}.disturbance_windows.{k}")) for k, v in dw_cfg.items()
-    }
+    for key, what in (("fault_windows", "fault"), ("disturbance_windows", "disturbance")):
+        table = config.get(key, {})
+        if not isinstance(table, Mapping):
+            raise ConfigError(f"{where}.{key} = {table!r}; expected a table {what} name -> [t0, t1]")
+        out[key] = {str(k): list(_parse_window(v, f"{where}.{key}.{k}")) for k, v in table.items()}
     ow_cfg = config.get("output_windows", {})
     if not isinstance(ow_cfg, Mapping):
         raise ConfigError(f"{where}.output_windows = {ow_cfg!r}; expected a table output name -> "

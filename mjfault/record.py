@@ -456,6 +456,11 @@ def _check_meta(meta: Any, source: Path) -> dict:
             f"{source}: format_version = {meta.get('format_version')!r}; this mjfault "
             f"reads version {FORMAT_VERSION}"
         )
+    if not isinstance(meta.get("channels"), dict):
+        raise ConfigError(f"{source}: /meta has no channel table")
+    # groups added within version 1 (controller signals, output estimates): absent = none
+    for group in _DICT_GROUPS:
+        meta["channels"].setdefault(group, [])
     return meta
 
 

@@ -269,3 +269,24 @@ def test_write_rrd_timing_n20000(tmp_path, capsys):
               f"{size / 1e6:.2f} MB; read_rrd {dt_read * 1e3:.1f} ms")
     assert all(c == 20000 for c in rec.sample_counts.values())
     assert dt < 10.0  # generous CI bound; measured value is printed above
+
+
+def test_runs_recorded_before_the_newer_groups_still_read(tmp_path):
+    """A version-1 file from before controller signals and output estimates existed."""
+    import json
+    import zipfile
+
+    r = synthetic_result(n=20)
+    path = record.write_npz(r, tmp_path / "new.npz")
+    old = tmp_path / "old.npz"
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["meta"][()]))
+    for group in ("controller_signals", "outputs_est"):
+        del meta["channels"][group]
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(old, **arrays)
+    assert zipfile.is_zipfile(old)
+    back = record.read_npz(old)
+    assert back.controller_signals == {} and back.outputs_est == {}
+    np.testing.assert_array_equal(back.y_meas, r.y_meas)

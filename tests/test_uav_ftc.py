@@ -45,23 +45,28 @@ def test_lmis_met_and_coupled_error_converges(model):
                                      p["lambda1"])).min() > 0
     assert np.linalg.eigvalsh(-lmi15(c["P2"], c["P2"] @ g["L2"], d.W, d.V, d.B1, d.B2, p["decay"],
                                      p["lambda2"])).min() > 0
-    M20 = lmi20(c["X"], d.A, d.B1, d.B2, p["gamma"], p["eta"])
+    M20 = lmi20(c["X"], d.A, d.B1, d.B2, p["gamma"], p["eta"], p["sliding_decay"])
     assert np.linalg.eigvalsh(-0.5 * (M20 + M20.T)).min() > 0
+    assert np.linalg.eigvalsh(c["X"]).min() > 1.0 - 1e-6  # the normalisation X >= I
     # the decay we add: the fault error pole L1 B1 <= -decay (measured -7.73 / -5.33)
     assert (g["L1"] @ d.B1).item() < -p["decay"]
     # (10): the coupled (e_w, e_F) matrix is Hurwitz, slower than nothing above -decay
     eig = c["coupled_eigs"][:, 0]
     assert eig.max() < -p["decay"] + 1e-3  # measured -4.00 (both models)
-    # the sliding motion on s = 0 is stable (measured -0.297 +- 0.184j, -0.043 for Model 1)
-    assert c["sliding_eigs"][:, 0].max() < -0.04
+    # (20) with beta certifies the sliding motion's decay: measured -0.099 +- 0.155j, -0.065
+    # (Model 1), -0.087 +- 0.162j, -0.062 (Model 2)
+    assert c["sliding_eigs"][:, 0].max() < -p["sliding_decay"]
     assert d.margin > 0
 
 
 def test_paper_gains_compared():
-    """The printed L1 (magnitudes) gives L1 B1 = -1.50 with the recovered B1 in both models:
-    a 0.67 s fault time constant, which our decay rate of 4 /s replaces (see the doc)."""
-    for printed in ([0.0, 9.9370, 0.0641, 0.0], [0.0, 13.4033, 0.0187, 0.0]):
+    """The printed L1 (magnitudes; both entries taken with B1's signs) gives L1 B1 = -1.50 with
+    the recovered B1 in both models, a 0.67 s fault time constant; ours is faster by design."""
+    for model, printed in ((1, [0.0, 9.9370, 0.0641, 0.0]), (2, [0.0, 13.4033, 0.0187, 0.0])):
         assert (np.array(printed) @ PAPER_B1).item() == pytest.approx(-1.50, abs=0.01)
+        ours = uav_composite_design(model, model_parameters(model)["decay"]).gains["L1"]
+        # LMI (11) with our decay: L1 B1 < -decay (measured -7.73, -5.33), 3.5-5x the paper's pole
+        assert (ours @ PAPER_B1).item() < -model_parameters(model)["decay"] < -1.50
     # the printed L2 barely moves W: |L2 B2| = 0.038, 0.0072 (Model 1)
     L2 = np.array([[0.0, 0.9665, 0.0126, 0.0], [0.0, 0.1826, 0.0024, 0.0]])
     assert np.abs(L2 @ PAPER_B2).max() < 0.04
@@ -114,9 +119,9 @@ def test_nominal_targets(runs):
 
 
 def test_mujoco_numbers_beside_them(runs):
-    """Reported, not targets: measured F / d NRMSE 0.019 / 0.19 (Model 1), 0.18 / 0.42 (Model 2).
+    """Reported, not targets: measured F / d NRMSE 0.019 / 0.21 (Model 1), 0.14 / 0.41 (Model 2).
     Model 2's gap is the gust acting through alpha (the physics), not through B2 (doc)."""
-    measured = {"uav-model-1": (0.019, 0.19), "uav-model-2": (0.18, 0.42)}
+    measured = {"uav-model-1": (0.019, 0.206), "uav-model-2": (0.143, 0.412)}
     for name in SCENARIOS:
         _, m = runs[name, "mujoco"]
         f, d = m["faults"]["fdo/F"], m["disturbances"]["fdo/d"]
@@ -126,42 +131,44 @@ def test_mujoco_numbers_beside_them(runs):
 
 def test_states_bounded_and_sliding_variable_in_its_boundary_layer(runs):
     """|sigma| <= phi = 0.05 deg away from the fault onset transient ([2, 10) and [12, 30] s):
-    nominal measured 0.0034 / 0.0021 (Model 1), 0.0053 / 0.044 (Model 2); MuJoCo Model 1
-    0.014 / 0.011; MuJoCo Model 2 leaves it (0.083 after 12 s, reported in the doc)."""
+    nominal measured 0.0032 / 0.0021 (Model 1), 0.0032 / 0.035 (Model 2); MuJoCo Model 1
+    0.015 / 0.013; MuJoCo Model 2 leaves it (0.062 after 12 s, reported in the doc)."""
     x_trim = trim().x_paper
     for (name, kind), (r, _) in runs.items():
         sigma = r.controller_signals["sigma"]
         settled = ((r.t >= 2.0) & (r.t < 10.0)) | (r.t >= 12.0)
         # bounded: measured largest |x - x_trim| over all six runs (V m/s, alpha deg, q deg/s,
-        # theta deg) 0.217, 0.616, 2.934 (MuJoCo Model 2 at the fault onset), 1.392; + 25 %
-        assert (np.abs(r.y_clean - x_trim).max(axis=0) < [0.28, 0.77, 3.7, 1.75]).all(), (name, kind)
+        # theta deg) 0.494, 1.118 (nominal Model 2), 3.004 (MuJoCo Model 2 at the fault onset),
+        # 2.361 (nominal Model 2); + 25 %
+        assert (np.abs(r.y_clean - x_trim).max(axis=0) < [0.62, 1.4, 3.76, 2.95]).all(), (name, kind)
         if (name, kind) == ("uav-model-2", "mujoco"):
-            assert np.abs(sigma[settled]).max() < 0.11
+            assert np.abs(sigma[settled]).max() < 0.077
         else:
             assert np.abs(sigma[settled]).max() <= 0.05, (name, kind)
-        assert r.controller_signals["s"] == pytest.approx(sigma * uav_composite_design(
-            2 if "2" in name else 1, 4.0).gains["B1P3B1"][0, 0], rel=1e-12)
 
 
 def test_fault_tolerance_beats_the_smc_alone():
-    """ftc = none (the same SMC with F^ = d^ = 0): the fault pulls the pitch away by 6 deg RMS
-    over [12, 30] s on the nominal plant (measured 5.96 vs 0.17 deg)."""
+    """ftc = none (the same SMC with F^ = d^ = 0): the fault pulls the pitch away by 19 deg RMS
+    over [12, 30] s on the nominal plant (measured 19.08 vs 0.67 deg with the estimates)."""
     x_trim = trim().x_paper
     rms = {}
     for ftc in ("fault-disturbance", "none"):
         r = run_scenario(load_scenario("uav-model-1", [f"ftc={ftc}"]), "nominal")
         w = r.t >= 12.0
         rms[ftc] = float(np.sqrt(np.mean((r.y_clean[w, 3] - x_trim[3]) ** 2)))
-    assert rms["fault-disturbance"] < 0.25 < 5.0 < rms["none"]
+    assert rms["fault-disturbance"] < 0.85 < 15.0 < rms["none"]
 
 
 @pytest.mark.parametrize("kind", ["nominal", "mujoco"])
-def test_false_alarm_rate_on_held_out_healthy_seeds(kind):
-    """Threshold 0.18 = 1.25 x the largest |F^| over seeds 0-4 of uav-healthy on both plants
-    (0.0192 nominal, 0.145 MuJoCo); seeds 5 and 6 are held out."""
+@pytest.mark.parametrize("name", ["uav-healthy", "uav-model-2"])
+def test_false_alarm_rate_on_held_out_healthy_seeds(kind, name):
+    """Thresholds: 0.152 = 1.25 x the largest |F^| over [2, 30] s of uav-healthy, seeds 0-4, both
+    plants (0.0192 nominal, 0.121 MuJoCo); Model 2's 0.27 = 1.25 x its largest over the
+    fault-free [2, 10) s of uav-model-2, seeds 0-4 (0.0364, 0.215). Seeds 5 and 6 are held out."""
     for seed in (5, 6):
-        m = metrics_for(run_scenario(load_scenario("uav-healthy"), kind, seed=seed))
-        assert m["detection"]["fdo/F"]["false_alarm_rate"] <= 0.01
+        m = metrics_for(run_scenario(load_scenario(name), kind, seed=seed))
+        det = m["detection"]["fdo/F"]
+        assert det["fault_free_samples"] > 1500 and det["false_alarm_rate"] <= 0.01
 
 
 def test_fault_is_detected(runs):

@@ -35,8 +35,9 @@ What is ours (the paper leaves it open or it cannot run as printed):
   it. We work with :math:`\sigma = (B_1^T P_3 B_1)^{-1} s` (degrees of
   elevator, independent of P3's scale): :math:`\dot\sigma = -\kappa\sigma
   + \dots`, i.e. :math:`\alpha = \kappa / (B_1^T P_3 B_1)`; (23) is applied
-  as :math:`\dot{\hat\theta}_d = h \|H\| |\sigma|` (the paper's h times
-  :math:`B_1^T P_3 B_1`).
+  as :math:`\dot{\hat\theta}_d = h \|H\| |\sigma|` with h = 1 (ours, both
+  models): the printed h (1, 1e-6) belongs to the paper's P3 scale; applied to
+  sigma, 1e-6 leaves Model 2's adaptation inert.
 * **Boundary layer.** :math:`\mathrm{sgn}(s)` is replaced by
   :math:`\mathrm{sat}(\sigma/\phi)` and (23) adapts only while
   :math:`|\sigma| > \phi` (a dead zone): with sampled control and noisy
@@ -116,6 +117,7 @@ class UavSMC:
         self.kp_T = _number(thrust, "kp", where + ".thrust", 0.0, strict=False)
         self.ki_T = _number(thrust, "ki", where + ".thrust", 0.0, strict=False)
         design = uav_composite_design(model, decay)
+        self.model, self.decay = model, decay
         g = design.gains
         self.design = design
         self._G = g["G"][0]
@@ -146,6 +148,11 @@ class UavSMC:
         if obs is None:
             raise ConfigError(f"controller: observer = {self.observer!r} is not an observer of the scenario "
                               f"(ftc = {self.ftc!r}); observers: {', '.join(by_name) or 'none'}")
+        design = (getattr(obs, "model", None), getattr(obs, "decay", None))
+        if design != (self.model, self.decay):
+            raise ConfigError(f"controller: model = {self.model}, decay = {self.decay} but observer "
+                              f"{self.observer!r} was designed with model = {design[0]}, decay = {design[1]}: "
+                              "(22) must use the observers' design (P3 depends on eta)")
         if self.fault not in obs.fault_names or self.disturbance not in obs.disturbance_names:
             raise ConfigError(f"controller: observer {self.observer!r} estimates faults {obs.fault_names} and "
                               f"disturbances {obs.disturbance_names}; the controller needs "

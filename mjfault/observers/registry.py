@@ -158,7 +158,8 @@ def uav_composite_design(model: int, decay: float):
 
     m, p = design_model(model), model_parameters(model)
     return design_uav_composite(m.A, m.B1, m.B2, m.W, m.V, lambda0=p["lambda0"], lambda1=p["lambda1"],
-                                lambda2=p["lambda2"], gamma=p["gamma"], eta=p["eta"], decay=decay)
+                                lambda2=p["lambda2"], gamma=p["gamma"], eta=p["eta"], decay=decay,
+                                sliding_decay=p["sliding_decay"])
 
 
 def _uav_model(spec: dict, where: str) -> int:
@@ -214,6 +215,7 @@ def make_observer(spec: dict, where: str, context):
             nx_plant=len(context.state_names))
         observer.name = spec["name"]
         observer.design_variant = variant
+        observer.model, observer.decay = model, decay  # the controller must use the same design
         return observer
     if kind == "hydraulic_smo":
         from mjfault.observers.hydraulic_smo import HydraulicSMO

@@ -100,11 +100,17 @@ PAPER_B2 = PAPER_B2_ABS.copy()
 # Fig. 3): skew-symmetric with damping -> [0 4; -4 -0.3]; Model 2 [0 5; -5 0].
 PAPER_W = {1: np.array([[0.0, 4.0], [-4.0, -0.3]]), 2: np.array([[0.0, 5.0], [-5.0, 0.0]])}
 PAPER_V = {1: np.array([[0.5, 0.1]]), 2: np.array([[1.0, 0.0]])}
-# Section 5's design parameters per model (lambda0 is not printed: 1). ``decay`` is ours: the
-# observers' decay rate added to LMIs (11) and (15) (mjfault/synthesis/uav_composite.py).
+# Section 5's design parameters per model (lambda0 is not printed: 1), and ours
+# (mjfault/synthesis/uav_composite.py, mjfault/control/uav_smc.py): ``decay``, the observers'
+# decay rate added to LMIs (11) and (15); ``sliding_decay``, the sliding motion's in (20);
+# ``h`` of (23) in the scale-free sigma units. The printed h (1 and 1e-6) belongs to the
+# paper's P3 scale (~1e-6) and is kept as ``h_printed``: applied to sigma it would leave
+# Model 2's adaptation inert (theta_d = 1e-7 after 30 s).
 SECTION5_PARAMETERS = {
-    1: {"lambda0": 1.0, "lambda1": 1.0, "lambda2": 1.0, "gamma": 1.0, "eta": 0.1, "h": 1.0, "decay": 4.0},
-    2: {"lambda0": 1.0, "lambda1": 0.5, "lambda2": 0.5, "gamma": 1.0, "eta": 0.5, "h": 1e-6, "decay": 4.0},
+    1: {"lambda0": 1.0, "lambda1": 1.0, "lambda2": 1.0, "gamma": 1.0, "eta": 0.1, "h_printed": 1.0,
+        "h": 1.0, "decay": 4.0, "sliding_decay": 0.05},
+    2: {"lambda0": 1.0, "lambda1": 0.5, "lambda2": 0.5, "gamma": 1.0, "eta": 0.5, "h_printed": 1e-6,
+        "h": 1.0, "decay": 4.0, "sliding_decay": 0.05},
 }
 
 
@@ -333,6 +339,13 @@ class UavLongitudinalMujoco(MujocoPlant):
         """Also accepts the paper's state (airspeed [m/s], alpha, pitch_rate, pitch [deg]):
         missing entries at the trim, level position, elevator at trim, no wind."""
         if not hasattr(values, "items") or not set(values) <= set(STATE_NAMES):
+            unknown = sorted(set(values) - set(STATE_NAMES) - set(self.state_names)) \
+                if hasattr(values, "items") else []
+            if unknown or (set(values) & set(STATE_NAMES) and set(values) & set(self.state_names)):
+                raise ConfigError(
+                    f"{where}: initial_state names {unknown[0] if unknown else sorted(values)!r}; give "
+                    f"either the paper's state ({', '.join(STATE_NAMES)}) or the MuJoCo plant's "
+                    f"({', '.join(self.state_names)}), not a mix")
             return super().initial_state(values, where)
         tr = trim()
         xp = dict(zip(STATE_NAMES, tr.x_paper))

@@ -130,6 +130,17 @@ class Session:
                     f"{where}: metrics.detection residual {residual!r} is produced by no "
                     f"observer; available: {', '.join(sorted(known)) or 'none'}"
                 )
+        windows = scenario["metrics"]
+        for key, known in (("disturbance_windows", (*self.disturbances.names, *plant.disturbances())),
+                           ("output_windows", plant.output_names)):
+            for name in windows.get(key, {}):
+                if name not in known:
+                    raise ConfigError(f"{where}: key 'metrics.{key}.{name}': no such "
+                                      f"{key.split('_')[0]}; known: {', '.join(known) or 'none'}")
+        if tracking is not None:  # every mode must be one the controller takes, before the run
+            for mode in tracking["modes"]:
+                make_controller(scenario["controller"], f"{where}: metrics.tracking.modes",
+                                plant.input_names, plant.output_names, ftc=mode)
         declared = {f.get("name") for f in scenario["faults"] if isinstance(f, dict)}
         referenced = [(f"metrics.detection[{i}].fault", d["fault"])
                       for i, d in enumerate(scenario["metrics"]["detection"])]
@@ -276,7 +287,8 @@ class Session:
         values = [self.state[k], self.u_cmd[k], self.u_applied[k]]
         values += [arr[k, self._estimated[name]] for name, arr in self.est_state.items()]
         total = sum(float(np.abs(v).max()) for v in values if v.size)
-        total += sum(abs(arr[k]) for arr in self.est_faults.values())
+        estimates = {**self.est_faults, **self.est_dist, **self.est_outputs}
+        total += sum(abs(arr[k]) for arr in estimates.values())
         if total <= DIVERGENCE_BOUND:  # also False for NaN
             return
         checks = [("plant state", self.plant.state_names, self.state[k]),
@@ -284,7 +296,7 @@ class Session:
                   ("control/applied", self.plant.input_names, self.u_applied[k])]
         checks += [(f"estimate {name}", [self.plant.state_names[i] for i in self._estimated[name]],
                     arr[k, self._estimated[name]]) for name, arr in self.est_state.items()]
-        checks += [(f"estimate {key}", ("value",), arr[k:k + 1]) for key, arr in self.est_faults.items()]
+        checks += [(f"estimate {key}", ("value",), arr[k:k + 1]) for key, arr in estimates.items()]
         for label, names, vals in checks:
             bad = ~(np.abs(vals) <= DIVERGENCE_BOUND)
             if bad.any():

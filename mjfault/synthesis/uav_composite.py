@@ -30,11 +30,12 @@ One pure function, :func:`design_uav_composite`, returns a rechecked
   for the error (9), :math:`\dot e_w = (W + L_2 B_2 V) e_w - L_2 B_1 e_F`
   (:math:`R_2 B_1 = P_2 L_2 B_1`: the garbled "R 0 B 1" block);
 * the sliding-surface matrix :math:`P_3` of (19), :math:`s = B_1^T P_3 x`, from
-  (20) written for :math:`X = P_3^{-1}` (a congruence, which makes it an LMI):
+  (20) written for :math:`X = P_3^{-1}` (a congruence, which makes it an LMI),
+  with our decay rate :math:`\beta` of the sliding motion:
 
   .. math::
 
-     A X + X A^T - \gamma^{-1} B_1 B_1^T + \eta^2 B_u B_u^T < 0, \qquad
+     A X + X A^T + 2\beta X - \gamma^{-1} B_1 B_1^T + \eta^2 B_u B_u^T < 0, \qquad
      B_u = \bar B_1 \bar B_1^{+} B_2 ,
 
   with :math:`\bar B_1` an orthonormal basis of null(:math:`B_1^T`), so that
@@ -53,8 +54,16 @@ What is ours, not the paper's
   alone is :math:`0.5/|j + 1.5|`, an NRMSE near 0.2).
 * **Normalisation and objective.** :math:`P_1 \succeq I`, :math:`P_2 \succeq I`
   and the smallest Frobenius norm of :math:`R_1`, :math:`R_2` (the gains
-  multiply the measurement noise); :math:`\min \mathrm{tr}\, X`, :math:`X
-  \succeq \epsilon I` for (20). The paper prints no objective.
+  multiply the measurement noise); :math:`X \succeq I`, :math:`\min
+  \mathrm{tr}\, X` for (20). The paper prints no objective. (20) is not
+  homogeneous in X: the bound :math:`X \succeq I` fixes the scale and with it
+  the surface, and it is kept apart from the LMIs' strictness margin so that
+  the surface does not depend on a solver tolerance.
+* **The sliding motion's decay rate** :math:`\beta` (``sliding_decay``, 0.05
+  /s): with :math:`\beta = 0` the minimal-trace X is almost I and the
+  sliding motion keeps a 0.012 /s mode (slower than the design model's own
+  phugoid); (20) stays feasible up to :math:`\beta \approx 0.055` for both
+  models of section 5.
 * The sign of the :math:`\eta` term of (20) is lost in the extraction: the
   proof bounds the unmatched term by Young's inequality, so it enters with
   :math:`+\eta^{2}` (printed) and the bound with :math:`\eta^{-2}\omega_2^2`.
@@ -153,10 +162,10 @@ def unmatched_part(B1: np.ndarray, B2: np.ndarray) -> np.ndarray:
     return Bbar @ np.linalg.pinv(Bbar) @ B2
 
 
-def lmi20(X, A, B1, B2, gamma, eta) -> np.ndarray:
-    """(20) in X = P3^-1: A X + X A^T - B1 B1^T / gamma + eta^2 Bu Bu^T."""
+def lmi20(X, A, B1, B2, gamma, eta, sliding_decay=0.0) -> np.ndarray:
+    """(20) in X = P3^-1: A X + X A^T + 2 beta X - B1 B1^T / gamma + eta^2 Bu Bu^T."""
     Bu = unmatched_part(B1, B2)
-    return A @ X + X @ A.T - B1 @ B1.T / gamma + eta ** 2 * Bu @ Bu.T
+    return A @ X + X @ A.T + 2 * sliding_decay * X - B1 @ B1.T / gamma + eta ** 2 * Bu @ Bu.T
 
 
 def _pairs(eigs) -> np.ndarray:
@@ -173,7 +182,7 @@ def _positive(name: str, value) -> float:
 
 def design_uav_composite(A, B1, B2, W, V, *, lambda0: float = 1.0, lambda1: float = 1.0,
                          lambda2: float = 1.0, gamma: float = 1.0, eta: float = 0.1,
-                         decay: float = 4.0) -> CompositeDesign:
+                         decay: float = 4.0, sliding_decay: float = 0.05) -> CompositeDesign:
     """Gains of the FDO (2), the DO (7)-(8) and the sliding surface (19); see the module doc."""
     import cvxpy as cp
 
@@ -184,9 +193,10 @@ def design_uav_composite(A, B1, B2, W, V, *, lambda0: float = 1.0, lambda1: floa
     if A.shape != (n, n) or B2.shape[0] != n or W.shape != (q, q) or V.shape != (m2, q):
         raise ConfigError(f"design_uav_composite: shapes A {A.shape}, B1 {B1.shape}, B2 {B2.shape}, "
                           f"W {W.shape}, V {V.shape} do not fit (1) and (4)")
-    lambda0, lambda1, lambda2, gamma, eta, decay = (
+    lambda0, lambda1, lambda2, gamma, eta, decay, sliding_decay = (
         _positive(k, v) for k, v in (("lambda0", lambda0), ("lambda1", lambda1), ("lambda2", lambda2),
-                                     ("gamma", gamma), ("eta", eta), ("decay", decay)))
+                                     ("gamma", gamma), ("eta", eta), ("decay", decay),
+                                     ("sliding_decay", sliding_decay)))
 
     # LMI (11): the fault diagnosis observer
     P1 = cp.Variable((m1, m1), symmetric=True)
@@ -216,9 +226,10 @@ def design_uav_composite(A, B1, B2, W, V, *, lambda0: float = 1.0, lambda1: floa
 
     # (20) in X = P3^-1: the sliding surface
     X = cp.Variable((n, n), symmetric=True)
-    M20 = A @ X + X @ A.T - B1 @ B1.T / gamma + eta ** 2 * unmatched_part(B1, B2) @ unmatched_part(B1, B2).T
+    Bu = unmatched_part(B1, B2)
+    M20 = A @ X + X @ A.T + 2 * sliding_decay * X - B1 @ B1.T / gamma + eta ** 2 * Bu @ Bu.T
     _solve(cp.Problem(cp.Minimize(cp.trace(X)),
-                      [0.5 * (M20 + M20.T) << -EPS * np.eye(n), X >> EPS * np.eye(n)]),
+                      [0.5 * (M20 + M20.T) << -EPS * np.eye(n), X >> np.eye(n)]),
            "seed 003 inequality (20) (sliding surface)")
     Xv = 0.5 * (X.value + X.value.T)
     P3 = np.linalg.inv(Xv)
@@ -231,13 +242,12 @@ def design_uav_composite(A, B1, B2, W, V, *, lambda0: float = 1.0, lambda1: floa
     margins = {
         "lmi11": lmi_margin(lmi11(P1v, R1v, B1, B2, decay, lambda0, lambda1)),
         "lmi15": lmi_margin(lmi15(P2v, R2v, W, V, B1, B2, decay, lambda2)),
-        "lmi20_X": lmi_margin(lmi20(Xv, A, B1, B2, gamma, eta)),
+        "lmi20_X": lmi_margin(lmi20(Xv, A, B1, B2, gamma, eta, sliding_decay)),
         "P1": pd_margin(P1v), "P2": pd_margin(P2v), "P3": pd_margin(P3),
     }
-    Bu = unmatched_part(B1, B2)
     # (20) in P3 itself, as printed
-    margins["lmi20"] = lmi_margin(P3 @ A + A.T @ P3 - P3 @ B1 @ B1.T @ P3 / gamma
-                                  + eta ** 2 * P3 @ Bu @ Bu.T @ P3)
+    margins["lmi20"] = lmi_margin(P3 @ A + A.T @ P3 + 2 * sliding_decay * P3
+                                  - P3 @ B1 @ B1.T @ P3 / gamma + eta ** 2 * P3 @ Bu @ Bu.T @ P3)
     coupled = np.block([[W + L2 @ B2 @ V, -L2 @ B1], [-L1 @ B2 @ V, L1 @ B1]])
     sliding = (np.eye(n) - B1 @ G) @ A
     sliding_eigs = np.linalg.eigvals(sliding)
@@ -255,7 +265,7 @@ def design_uav_composite(A, B1, B2, W, V, *, lambda0: float = 1.0, lambda1: floa
         raise InfeasibleDesign(f"seed 003: the sliding motion (I - B1 G) A has eigenvalues {sliding_eigs}")
     certificate = {
         "P1": P1v, "P2": P2v, "X": Xv, "decay": decay, "lambda0": lambda0, "lambda1": lambda1,
-        "lambda2": lambda2, "gamma": gamma, "eta": eta,
+        "lambda2": lambda2, "gamma": gamma, "eta": eta, "sliding_decay": sliding_decay,
         "coupled_eigs": _pairs(np.linalg.eigvals(coupled)),
         "sliding_eigs": _pairs(sliding_eigs[order[m1:]]),
         **{f"margin_{k}": v for k, v in margins.items()},

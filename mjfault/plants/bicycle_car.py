@@ -172,7 +172,7 @@ TIRE_SCALINGS = ("similarity", "peak")
 
 
 def _vehicle(vehicle: str, where: str) -> Vehicle:
-    if vehicle not in VEHICLES:
+    if not isinstance(vehicle, str) or vehicle not in VEHICLES:
         raise ConfigError(f"{where}: vehicle = {vehicle!r}; allowed: {', '.join(map(repr, VEHICLES))}")
     return VEHICLES[vehicle]
 
@@ -180,12 +180,9 @@ def _vehicle(vehicle: str, where: str) -> Vehicle:
 def _positive(value, name: str, where: str, allow_none=True) -> float | None:
     if value is None and allow_none:
         return None
-    if isinstance(value, bool):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):  # "20" is no speed
         raise ConfigError(f"{where}: {name} = {value!r}; allowed: a finite number > 0")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{where}: {name} = {value!r}; allowed: a finite number > 0") from None
+    v = float(value)
     if not (math.isfinite(v) and v > 0.0):
         raise ConfigError(f"{where}: {name} = {value!r}; allowed: a finite number > 0")
     return v
@@ -380,11 +377,31 @@ ROADS = {"straight": straight_road, "double_lane_change": double_lane_change}
 
 
 def make_road(road, where: str) -> Road:
-    """A Road, or one by name: 'straight', 'double_lane_change' (ISO 3888-1 defaults)."""
+    """A Road, one by name ('straight', 'double_lane_change' with ISO 3888-1 defaults), or a
+    table ``{name = ..., <the builder's keyword options>}``, e.g.
+    ``{name = "double_lane_change", change = 60.0, back = 60.0}`` (scenario ``plant_options.road``)."""
+    import inspect
+
     if isinstance(road, Road):
         return road
-    if road not in ROADS:
-        raise ConfigError(f"{where}: road = {road!r}; allowed: {', '.join(map(repr, ROADS))} or a Road")
+    if isinstance(road, dict):
+        options = dict(road)
+        name = options.pop("name", None)
+        if not isinstance(name, str) or name not in ROADS:
+            raise ConfigError(f"{where}: road.name = {name!r}; allowed: {', '.join(map(repr, ROADS))}")
+        builder = ROADS[name]
+        allowed = [p for p in inspect.signature(builder).parameters if p != "name"]
+        unknown = sorted(set(options) - set(allowed))
+        if unknown:
+            raise ConfigError(f"{where}: road.{unknown[0]} is not an option of road {name!r}; "
+                              f"allowed: {', '.join(allowed)}")
+        for key, value in options.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{where}: road.{key} = {value!r}; allowed: a number [m]")
+        return builder(**options)
+    if not isinstance(road, str) or road not in ROADS:
+        raise ConfigError(f"{where}: road = {road!r}; allowed: {', '.join(map(repr, ROADS))} or a Road "
+                          "(or a table {name = ..., options})")
     return ROADS[road]()
 
 
@@ -472,19 +489,32 @@ class LaneKeepingDesignModel:
         return 4
 
 
-def design_model_lane_keeping(speed: float | None = None, vehicle: str = "seed001") -> LaneKeepingDesignModel:
+def design_model_lane_keeping(speed: float | None = None, vehicle: str = "seed001",
+                              c_yf: tuple[float, float] | None = None,
+                              c_yr: tuple[float, float] | None = None) -> LaneKeepingDesignModel:
     """Seed 001's model (13) at ``speed`` [m/s] (default Table I's 20 m/s) for ``vehicle``'s geometry.
 
-    The tyre stiffnesses are always seed 001's identified c_yf, c_yr (they
-    are the paper's; ``vehicle="seed002"`` only changes m, J, l_f, l_r).
+    The tyre stiffnesses default to seed 001's identified c_yf, c_yr (they
+    are the paper's; ``vehicle="seed002"`` only changes m, J, l_f, l_r);
+    ``c_yf``, ``c_yr`` (two rule stiffnesses per tyre [N/rad], > 0) replace
+    them, e.g. for a design-model mismatch study.
     """
     where = "design_model_lane_keeping"
     veh = _vehicle(vehicle, where)
     V = veh.speed if speed is None else _positive(speed, "speed", where, allow_none=False)
+    stiff = []
+    for key, value, default in (("c_yf", c_yf, TS_CYF), ("c_yr", c_yr, TS_CYR)):
+        if value is None:
+            stiff.append(default)
+            continue
+        if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+            raise ConfigError(f"{where}: {key} = {value!r}; allowed: two finite numbers > 0 [N/rad]")
+        stiff.append(tuple(_positive(v, key, where, allow_none=False) for v in value))
+    cyf, cyr = stiff
     m, J, lf, lr, ls, lw = veh.mass, veh.yaw_inertia, veh.a, veh.b, veh.look_ahead, veh.wind_arm
     A_rules, B_rules = np.zeros((2, 4, 4)), np.zeros((2, 4, 1))
     for i in range(2):
-        cf, cr = TS_CYF[i], TS_CYR[i]
+        cf, cr = cyf[i], cyr[i]
         A_rules[i] = [
             [-2 * (cf + cr) / (m * V), -1 + 2 * (lr * cr - lf * cf) / (m * V * V), 0, 0],
             [2 * (lr * cr - lf * cf) / J, -2 * (lf * lf * cf + lr * lr * cr) / (J * V), 0, 0],
@@ -495,30 +525,41 @@ def design_model_lane_keeping(speed: float | None = None, vehicle: str = "seed00
     Bd = np.array([[1 / (m * V), 0], [lw / J, 0], [0, -V], [0, -ls * V]])
     h1, h2 = ts_membership(0.0)
     F = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
-    return LaneKeepingDesignModel(V, m, J, lf, lr, ls, lw, TS_CYF, TS_CYR, A_rules, B_rules, Bd,
+    return LaneKeepingDesignModel(V, m, J, lf, lr, ls, lw, cyf, cyr, A_rules, B_rules, Bd,
                                   np.eye(4), F, h1 * A_rules[0] + h2 * A_rules[1],
                                   h1 * B_rules[0] + h2 * B_rules[1])
 
 
 @dataclass(frozen=True)
 class FourWheelSteeringDesignModel:
-    r"""Seed 002's (10)-(11) and the augmented system (14)-(15), x = (omega_r, beta) (the paper's order).
+    r"""Seed 002's (10)-(13) and the augmented system (14)-(15), x = (omega_r, beta) (the paper's order).
 
     .. math::
 
+        \dot x = (A + \Delta A)x + (B + \Delta B)(u + f_a) + \tilde G d + \tilde\varphi(x)
+        \quad (13), \qquad
         A = \begin{bmatrix} \frac{a^2k_1 + b^2k_2}{v_x I_z} & \frac{a k_1 - b k_2}{I_z} \\
                             \frac{a k_1 - b k_2}{m v_x^2} - 1 & \frac{k_1 + k_2}{m v_x}\end{bmatrix},\;
         B = \begin{bmatrix} -\frac{a k_1}{I_z} & \frac{b k_2}{I_z} \\
                             -\frac{k_1}{m v_x} & -\frac{k_2}{m v_x}\end{bmatrix},\;
-        \Delta A = D_1 F E_1,\ \Delta B = D_2 F E_2,\ \|F\| \le 1
+        \Delta A = D_1 F E_1,\ \Delta B = D_2 F E_2,\ F = \sigma I
 
     with k_1, k_2 < 0 (seed 002's sign), D_1 = N A-without-the-(-1),
-    D_2 = N B, E_1 = E_2 = I. Augmented (15): x_bar = (x, f_a),
+    D_2 = N B, E_1 = E_2 = I: F = sigma I is the tyre law (4), stiffness
+    k_i (1 + sigma N). Augmented (15): x_bar = (x, f_a),
     A_bar = [[A, B], [0, 0]], B_bar = [B; 0], C_bar = [C, 0] (what our
     observers measure: yaw rate and side slip) and ``C_bar_paper`` = I_4 (the
     paper's simulation, which feeds the faults as measurements). Inputs
-    (delta_1, delta_2) = (front, rear) [rad]. ``phi`` = [0.1 sin x_2, 0.8 sin x_2]
-    with Lipschitz constant ``lipschitz``; d = 0.02 sin(0.5 t).
+    (delta_1, delta_2) = (front, rear) [rad].
+
+    Section 4's numbers: ``sigma`` = 0.25 (the value the paper simulates the
+    true plant with; the design covers |sigma| <= 1), ``N`` = 0.25,
+    ``phi`` = [0.1 sin x_2, 0.8 sin x_2] with its true Lipschitz constant
+    ``lipschitz`` = sqrt(0.1^2 + 0.8^2) = 0.806 (the paper prints 0.3:
+    ``lipschitz_printed``), d = ``disturbance_amplitude`` sin(``disturbance_frequency`` t)
+    = 0.02 sin(0.5 t). ``G_tilde`` (2 x 1) is not printed: (pi/180) [1, 1]^T,
+    d read in degree units on both rows, SI states (README "Seed 002").
+    ``mu`` is recorded only: the printed matrices do not depend on it.
     """
 
     speed: float
@@ -543,8 +584,11 @@ class FourWheelSteeringDesignModel:
     D1_bar: np.ndarray  # (4, 2)
     D2_bar: np.ndarray  # (4, 2)
     E1_bar: np.ndarray  # (2, 4)
-    sigma_bound: float = 0.25
-    lipschitz: float = 0.3
+    G_tilde: np.ndarray  # (2, 1)
+    mu: float = 0.85
+    sigma: float = 0.25
+    lipschitz: float = math.hypot(0.1, 0.8)
+    lipschitz_printed: float = 0.3
     phi_gains: tuple[float, float] = (0.1, 0.8)
     disturbance_amplitude: float = 0.02
     disturbance_frequency: float = 0.5  # [rad/s]
@@ -553,30 +597,82 @@ class FourWheelSteeringDesignModel:
     output_names: tuple[str, ...] = ("yaw_rate", "side_slip")
     fault_names: tuple[str, ...] = ("f_af", "f_ar")
 
+    @property
+    def vx(self) -> float:
+        """Longitudinal speed v_x [m/s] (= ``speed``)."""
+        return self.speed
+
+    @property
+    def speed_kmh(self) -> float:
+        return self.speed * 3.6
+
+    @property
+    def G_bar(self) -> np.ndarray:
+        """G = [G~; 0] of (15), (4, 1)."""
+        return np.vstack([self.G_tilde, np.zeros((2, 1))])
+
+    def true_AB(self, sigma: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """A + D1 F E1, B + D2 F E2 with F = sigma I (default: the model's sigma)."""
+        s = self.sigma if sigma is None else float(sigma)
+        return self.A + s * self.D1, self.B + s * self.D2
+
     def phi(self, x: np.ndarray) -> np.ndarray:
         """The Lipschitz nonlinearity of section 4, x in the paper's order (x_2 = beta)."""
         s = math.sin(float(x[1]))
         return np.array([self.phi_gains[0] * s, self.phi_gains[1] * s])
 
+    def disturbance(self, t: float) -> float:
+        """d(t) = 0.02 sin(0.5 t) of section 4 (paper units; G~ maps it to SI)."""
+        return self.disturbance_amplitude * math.sin(self.disturbance_frequency * t)
+
+
+SEED002_G_TILDE = (math.pi / 180.0, math.pi / 180.0)  # G~ of (13), d read in degree units
+
 
 def design_model_4ws(speed: float | None = None, vehicle: str = "seed002", N: float = 0.25,
-                     k1: float | None = None, k2: float | None = None) -> FourWheelSteeringDesignModel:
+                     k1: float | None = None, k2: float | None = None, *, mu: float | None = None,
+                     sigma: float = 0.25, lipschitz: float | None = None, G_tilde=None,
+                     phi_gains=(0.1, 0.8), disturbance_amplitude: float = 0.02,
+                     disturbance_frequency: float = 0.5) -> FourWheelSteeringDesignModel:
     """Seed 002's model at ``speed`` [m/s] (default 120 km/h); k1, k2 default to the recovered -84800, -144000 N/rad.
 
     At 120/3.6 m/s it reproduces the printed A_bar, B_bar of section 4.1 to
     the printed 4 decimals, at 80/3.6 m/s those of section 4.2 (tests).
-    The paper's matrices do not depend on mu.
+    The paper's matrices do not depend on mu (recorded, default the
+    vehicle's). ``sigma``: |sigma| <= 1 (eq. 11's ||F|| <= 1); ``lipschitz``
+    default: the true constant of phi; ``G_tilde`` default
+    :data:`SEED002_G_TILDE`.
     """
     where = "design_model_4ws"
     veh = _vehicle(vehicle, where)
     v = veh.speed if speed is None else _positive(speed, "speed", where, allow_none=False)
+    mu = veh.mu if mu is None else _positive(mu, "mu", where, allow_none=False)
     if vehicle == "seed002":
         k1 = SEED002_K1 if k1 is None else float(k1)
         k2 = SEED002_K2 if k2 is None else float(k2)
     else:
         k1 = -veh.front.cornering_stiffness if k1 is None else float(k1)
         k2 = -veh.rear.cornering_stiffness if k2 is None else float(k2)
-    N = float(N)
+    N = _positive(N, "N", where, allow_none=False)
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not abs(sigma) <= 1.0:
+        raise ConfigError(f"{where}: sigma = {sigma!r}; allowed: a number with |sigma| <= 1 (||F|| <= 1, eq. 11)")
+    try:
+        pg = tuple(float(g) for g in phi_gains)
+    except (TypeError, ValueError):
+        pg = ()
+    if len(pg) != 2 or not all(math.isfinite(g) for g in pg):
+        raise ConfigError(f"{where}: phi_gains = {phi_gains!r}; allowed: 2 finite numbers")
+    lip = math.hypot(*pg) if lipschitz is None else _positive(lipschitz, "lipschitz", where, allow_none=False)
+    try:
+        Gt = np.array(SEED002_G_TILDE if G_tilde is None else G_tilde, dtype=float).reshape(-1, 1)
+    except (TypeError, ValueError):
+        Gt = np.zeros((0, 1))
+    if Gt.shape != (2, 1) or not np.isfinite(Gt).all():
+        raise ConfigError(f"{where}: G_tilde = {G_tilde!r}; allowed: 2 finite numbers")
+    d_amp = float(disturbance_amplitude)
+    d_om = float(disturbance_frequency)
+    if not (math.isfinite(d_amp) and math.isfinite(d_om)):
+        raise ConfigError(f"{where}: disturbance amplitude/frequency = {d_amp!r}/{d_om!r}; allowed: finite")
     m, Iz, a, b = veh.mass, veh.yaw_inertia, veh.a, veh.b
 
     def mats(q1, q2, minus_one):
@@ -592,7 +688,9 @@ def design_model_4ws(speed: float | None = None, vehicle: str = "seed002", N: fl
     B_bar = np.vstack([B, Z2])
     return FourWheelSteeringDesignModel(
         v, m, Iz, a, b, k1, k2, N, A, B, I2.copy(), D1, D2, I2.copy(), I2.copy(), A_bar, B_bar,
-        np.hstack([I2, Z2]), np.eye(4), np.vstack([D1, Z2]), np.vstack([D2, Z2]), np.hstack([I2, Z2]))
+        np.hstack([I2, Z2]), np.eye(4), np.vstack([D1, Z2]), np.vstack([D2, Z2]), np.hstack([I2, Z2]),
+        Gt, mu=mu, sigma=float(sigma), lipschitz=lip, phi_gains=pg, disturbance_amplitude=d_amp,
+        disturbance_frequency=d_om)
 
 
 def linear_bicycle(vehicle: str = "seed001", speed: float | None = None, mu: float | None = None,
@@ -1032,6 +1130,41 @@ def _nominal_rhs(x, u, c):
     ]
 
 
+NOMINAL_MODELS = ("bicycle", "paper_4ws")
+PAPER4WS_DISTURBANCE_INPUTS = ("gust_force", "d")
+
+
+def _paper4ws_coefficients(p, dm: FourWheelSteeringDesignModel, veh: Vehicle, road: Road, gust: list) -> tuple:
+    """Seed 002's (13) at sigma: linear axle stiffnesses c_i (1 + sigma N) (= A + sigma D1, B + sigma D2)."""
+    mu = float(p["mu"])
+    if not (math.isfinite(mu) and mu > 0.0):
+        raise ConfigError(f"BicycleCarNominal: mu = {mu!r}; allowed: > 0")
+    scale = 1.0 + dm.sigma * dm.N
+    front = (-dm.k1 * scale, 1.0, 1.0, 0.0)  # _axle_forces' linear kind: B C D alpha
+    rear = (-dm.k2 * scale, 1.0, 1.0, 0.0)
+    extra = (float(dm.G_tilde[0, 0]), float(dm.G_tilde[1, 0]), dm.phi_gains[0], dm.phi_gains[1])
+    return (0, dm.mass, dm.inertia, dm.a, dm.b, dm.speed, veh.look_ahead, veh.wind_arm, front, rear,
+            road, gust, extra)
+
+
+def _paper4ws_rhs(x, u, c):
+    """Seed 002 (13) in (beta, r, psi_L, y_L, s): (10) with stiffness k (1 + sigma N), + G~ d + phi~(x)."""
+    _, m, J, a, b, V, ls, lw, front, rear, road, gust, (g_r, g_b, p_r, p_b) = c
+    beta, r, psi_l = x[0], x[1], x[2]
+    Ff = front[0] * (u[0] - beta - a * r / V)
+    Fr = rear[0] * (u[1] - beta + b * r / V)
+    fv, d = gust[0], gust[1]
+    sb = math.sin(beta)
+    rho = road.curvature_at(x[4])
+    return [
+        (Ff + Fr + fv) / (m * V) - r + g_b * d + p_b * sb,
+        (a * Ff - b * Fr + lw * fv) / J + g_r * d + p_r * sb,
+        r - V * rho,
+        V * beta + ls * r + V * psi_l - ls * V * rho,
+        V,
+    ]
+
+
 class BicycleCarNominal(NominalPlant):
     r"""The bicycle + lane model (seed 001 eq. 4, rear steering as seed 002) as an ODE.
 
@@ -1048,15 +1181,32 @@ class BicycleCarNominal(NominalPlant):
     normal, yaw = heading(s) + psi_L, the steering angles are the inputs,
     speed V, roll 0. Parameters: ``mu`` (alias ``("geom", "road",
     "friction")``).
+
+    ``model="paper_4ws"`` (seed 002's paper model, :func:`_paper4ws_rhs`):
+    beta and r follow (13) of seed 002, x' = (A + sigma D1) x + (B + sigma
+    D2) u + G~ d + phi~(x) of :func:`design_model_4ws` at this speed (linear
+    tyres of stiffness k_i (1 + sigma N), ``sigma`` default 0.25 as the
+    paper simulates; the faults enter u upstream), plus the gust as above;
+    disturbance inputs ``gust_force`` [N] and ``d`` (the paper's d, through
+    G~ = (pi/180)[1, 1]^T). mu is recorded only (seed 002's matrices do not
+    depend on it). Tyre forces and lateral_accel are the linear axle forces
+    (phi~ and G~ d are not forces).
     """
 
     disturbance_inputs = DISTURBANCE_INPUTS
 
     def __init__(self, physics_dt: float | None = None, vehicle: str = "seed001", speed: float | None = None,
                  mu: float | None = None, road="straight", tire: str = "linear",
-                 tire_scaling: str = "similarity"):
+                 tire_scaling: str = "similarity", model: str = "bicycle", sigma: float | None = None):
         where = type(self).__name__
         veh = _vehicle(vehicle, where)
+        if model not in NOMINAL_MODELS:
+            raise ConfigError(f"{where}: model = {model!r}; allowed: {', '.join(map(repr, NOMINAL_MODELS))}")
+        if model == "bicycle" and sigma is not None:
+            raise ConfigError(f"{where}: sigma = {sigma!r} is an option of model = 'paper_4ws' only")
+        if model == "paper_4ws" and tire != "linear":
+            raise ConfigError(f"{where}: model = 'paper_4ws' has seed 002's linear tyres; allowed: "
+                              f"tire = 'linear' (got {tire!r})")
         V = veh.speed if speed is None else _positive(speed, "speed", where)
         mu = veh.mu if mu is None else _positive(mu, "mu", where)
         if tire not in NOMINAL_TIRES:
@@ -1069,12 +1219,23 @@ class BicycleCarNominal(NominalPlant):
                               f"{', '.join(map(repr, TIRE_SCALINGS))}")
         self.vehicle, self.speed, self.tire, self.tire_scaling = veh, V, tire, tire_scaling
         self.road = make_road(road, where)
-        self._gust = [0.0]
+        self.model_kind = model
+        self._gust = [0.0, 0.0]  # gust F_v [N], seed 002's d (paper_4ws)
         road_ = self.road
         gust = self._gust
+        if model == "paper_4ws":
+            self.design_4ws = design_model_4ws(V, vehicle, mu=mu, sigma=0.25 if sigma is None else sigma)
+            dm = self.design_4ws
+            rhs, coefficients = _paper4ws_rhs, lambda p: _paper4ws_coefficients(p, dm, veh, road_, gust)
+            dist_inputs = PAPER4WS_DISTURBANCE_INPUTS
+        else:
+            rhs = _nominal_rhs
+            coefficients = lambda p: _nominal_coefficients(p, veh, V, tire_scaling, tire, road_, gust)  # noqa: E731
+            dist_inputs = DISTURBANCE_INPUTS
         super().__init__(
-            rhs=_nominal_rhs,
-            coefficients=lambda p: _nominal_coefficients(p, veh, V, tire_scaling, tire, road_, gust),
+            rhs=rhs,
+            coefficients=coefficients,
+            disturbance_inputs=dist_inputs,
             parameters={"mu": mu},
             state_names=NOMINAL_STATE_NAMES,
             input_names=INPUT_NAMES,
@@ -1091,6 +1252,7 @@ class BicycleCarNominal(NominalPlant):
     def reset(self, x0=None) -> None:
         super().reset(x0)
         self._gust[0] = 0.0
+        self._gust[1] = 0.0
         self._u = [0.0, 0.0]
 
     def set_gust(self, force: float) -> None:
@@ -1101,7 +1263,15 @@ class BicycleCarNominal(NominalPlant):
         self._gust[0] = f
 
     def set_disturbance_inputs(self, values) -> None:
+        if len(values) != len(self.disturbance_inputs):
+            raise ConfigError(f"{type(self).__name__}.set_disturbance_inputs: {len(values)} values; "
+                              f"inputs: {', '.join(self.disturbance_inputs)}")
         self.set_gust(values[0])
+        if len(values) > 1:  # paper_4ws: seed 002's d
+            d = float(values[1])
+            if not math.isfinite(d):
+                raise ConfigError(f"{type(self).__name__}.set_disturbance_inputs: d = {d!r}; allowed: finite")
+            self._gust[1] = d
 
     def advance(self, u: np.ndarray, nsteps: int) -> None:
         super().advance(u, nsteps)

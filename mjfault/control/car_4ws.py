@@ -1,0 +1,321 @@
+r"""Seed 002's observer-based state feedback (23) for the four-wheel-steering car, with an
+optional steering reallocation when an actuator is diagnosed faulty (ours: the paper's
+stated future work).
+
+Scenario table::
+
+    ftc = "none"                 # top level: "none" | "reallocation" (CAR_4WS_FTC_MODES)
+
+    [controller]
+    kind = "car_4ws"
+    observer = "hinf"            # the car_4ws_hinf observer whose xhat and f_hat are used
+    angle_limits = [0.6, 0.2]    # |road-wheel angle| limits front, rear [rad] (the MJCF ctrlrange)
+    rate_limit = 0.8             # steering rate limit [rad/s] (the MJCF servos' user[0])
+    [controller.feedforward.steer_front]   # u_ff: one profile per input (mjfault.faults.profiles)
+    kind = "piecewise"
+    pieces = [...]
+    [controller.reallocation]
+    thresholds = [0.0032, 0.0017]   # |f_hat| above which front / rear is diagnosed faulty [rad]
+    faulty = "compensate"        # or "hold"
+    weights = [1.0, 1.0]         # yaw moment, lateral force (normalised rows of B)
+    regularization = 1e-4        # rho of the QP
+    filter_tau = 0.2             # low-pass of f_hat for the diagnosis and the QP [s]
+
+Law (23) with a feed-forward (the paper's CarSim driver is not given):
+
+.. math::
+
+    u_{nom}(t) = u_{ff}(t) - M\hat x, \qquad M = \gamma B^T Q \ (\text{Theorem 1})
+
+with :math:`\hat x = (\hat\omega_r, \hat\beta)` the observer's estimate (its
+``outputs``). ``ftc = "none"``: u = u_nom clipped to the angle limits.
+
+Reference (published as the signal ``r_ref``, and :meth:`reference` for
+``metrics.tracking`` with ``state = "yaw_rate"``): the fault-free design model in the same
+loop, :math:`\dot x_{ref} = (A - BM)x_{ref} + Bu_{ff} + \tilde\varphi(x_{ref})`, zero-order
+hold over each control period (exact for the linear part, phi held), from x_ref(0) = 0.
+``yaw_error`` = measured yaw rate - r_ref.
+
+``ftc = "reallocation"``: actuator i is diagnosed faulty while
+:math:`|\hat f_i| >` ``thresholds[i]``. Then the desired virtual control is the nominal
+one through the design model's B, :math:`v_{des} = Bu_{nom}` (row 1: yaw acceleration, the
+yaw moment / I_z; row 2: side-slip rate, the lateral force / (m v_x)), and the commands
+solve the QP (osqp, set up once at construction; q and the bounds are updated)
+
+.. math::
+
+    \min_u \|W B(u + \hat f_D) - Wv_{des}\|^2 + \rho\|u - u_{nom}\|^2 \quad
+    \text{s.t.}\ |u_i + \hat f_{D,i}| \le \bar\delta_i,\ |u_i - u_i^-| \le R\,\Delta t
+
+where :math:`\hat f_D` keeps the (low-passed, below) estimates of the diagnosed actuators only (their
+deflection is :math:`u_i + \hat f_i`), W = diag(weights / ||row of B||), u^- the previous
+command. ``faulty = "compensate"``: the faulty actuator is still commanded (without limits
+the optimum is :math:`u_i = u_{nom,i} - \hat f_i`); ``"hold"``: it is frozen at its command
+when it was diagnosed (u_i fixed, deflection u_i + f_hat_i) and the healthy actuator alone
+meets v_des in the weighted least-squares sense.
+
+Low-pass (ours): the diagnosis and the QP use :math:`\hat f` through 1/(1 + T_f s),
+T_f = ``filter_tau``. Without it the compensation is unstable on MuJoCo: the observer
+reads the servo lag as a fault, :math:`\hat f \approx f - \tau_s s\,u` (tau_s = 40 ms),
+so :math:`u = u_{nom} - \hat f` gives :math:`(1 - \tau_s s)u = u_{nom} - f`, a pole at
++1/tau_s = +25 rad/s; with the filter the pole is at -1/(T_f - tau_s), stable for
+T_f > tau_s (measured: without it, FAR 62-90 % and the yaw rate off by up to 33 deg/s).
+Signals: ``front_faulty``,
+``rear_faulty`` (0/1), ``qp_status`` (osqp status value, 0 when no QP was solved).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+from mjfault.errors import ConfigError
+
+CAR_4WS_FTC_MODES = ("none", "reallocation")
+FAULTY_MODES = ("compensate", "hold")
+_KEYS = {"kind", "observer", "feedforward", "angle_limits", "rate_limit", "reallocation"}
+_REALLOC_KEYS = {"thresholds", "faulty", "weights", "regularization", "filter_tau"}
+INPUTS = ("steer_front", "steer_rear")
+_TABLE_CHUNK = 2048  # reference-table growth [control steps]
+
+
+def _pos(value, key, where):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{where}: key {key!r} = {value!r}; allowed: a finite number > 0")
+    return float(value)
+
+
+def _pair(value, key, where):
+    if not isinstance(value, list) or len(value) != 2:
+        raise ConfigError(f"{where}: key {key!r} = {value!r}; allowed: a list of 2 numbers > 0 (front, rear)")
+    return np.array([_pos(v, key, where) for v in value])
+
+
+class Car4WSController:
+    """u = u_ff - M xhat (23) of seed 002, optionally with the QP steering reallocation."""
+
+    kind = "car_4ws"
+
+    def __init__(self, spec: dict, where: str, input_names, output_names, ftc="none"):
+        from mjfault.faults.profiles import make_profile
+
+        where = f"{where}: controller"
+        unknown = sorted(set(spec) - _KEYS)
+        if unknown:
+            raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(_KEYS))}")
+        if isinstance(ftc, bool) or ftc not in CAR_4WS_FTC_MODES:
+            raise ConfigError(f"{where}: ftc = {ftc!r}; allowed for kind 'car_4ws': {', '.join(CAR_4WS_FTC_MODES)}")
+        missing = [n for n in INPUTS if n not in input_names] + [
+            n for n in ("yaw_rate",) if n not in output_names]
+        if missing:
+            raise ConfigError(f"{where}: kind 'car_4ws' needs inputs {', '.join(INPUTS)} and output yaw_rate; "
+                              f"missing: {', '.join(missing)}")
+        self.ftc = ftc
+        self.observer = spec.get("observer", "hinf")
+        if not isinstance(self.observer, str) or not self.observer:
+            raise ConfigError(f"{where}: key 'observer' = {self.observer!r}; allowed: an observer name")
+        self.ii = np.array([input_names.index(n) for n in INPUTS], dtype=np.intp)
+        self.iy = output_names.index("yaw_rate")
+        self.nu = len(input_names)
+        ff = spec.get("feedforward", {})
+        if not isinstance(ff, dict):
+            raise ConfigError(f"{where}: key 'feedforward' = {ff!r}; allowed: a table input name -> profile")
+        bad = sorted(set(ff) - set(INPUTS))
+        if bad:
+            raise ConfigError(f"{where}: feedforward.{bad[0]}: unknown input; allowed: {', '.join(INPUTS)}")
+        self._ff = [make_profile(ff[n], f"{where}.feedforward.{n}") if n in ff else None for n in INPUTS]
+        self.limits = _pair(spec.get("angle_limits", [0.6, 0.2]), "angle_limits", where)
+        self.rate = _pos(spec.get("rate_limit", 0.8), "rate_limit", where)
+        ra = spec.get("reallocation", {})
+        if not isinstance(ra, dict):
+            raise ConfigError(f"{where}: key 'reallocation' = {ra!r}; allowed: a table with "
+                              f"{', '.join(sorted(_REALLOC_KEYS))}")
+        unknown = sorted(set(ra) - _REALLOC_KEYS)
+        if unknown:
+            raise ConfigError(f"{where}.reallocation: unknown key {unknown[0]!r}; allowed: "
+                              f"{', '.join(sorted(_REALLOC_KEYS))}")
+        if ftc == "reallocation" and "thresholds" not in ra:
+            raise ConfigError(f"{where}.reallocation: ftc = 'reallocation' needs key 'thresholds' "
+                              "(|f_hat| front, rear [rad])")
+        self.thresholds = _pair(ra.get("thresholds", [1.0, 1.0]), "thresholds", f"{where}.reallocation")
+        self.faulty = ra.get("faulty", "compensate")
+        if self.faulty not in FAULTY_MODES:
+            raise ConfigError(f"{where}.reallocation: key 'faulty' = {self.faulty!r}; allowed: "
+                              f"{', '.join(FAULTY_MODES)}")
+        self.weights = _pair(ra.get("weights", [1.0, 1.0]), "weights", f"{where}.reallocation")
+        self.rho = _pos(ra.get("regularization", 1e-4), "regularization", f"{where}.reallocation")
+        self.filter_tau = _pos(ra.get("filter_tau", 0.2), "filter_tau", f"{where}.reallocation")
+        self._ffilt = np.zeros(2)
+        self.dt = None
+        self.signals = {"r_ref": 0.0, "yaw_error": 0.0, "front_faulty": 0.0, "rear_faulty": 0.0,
+                        "qp_status": 0.0}
+        self._ready = False
+        # preallocated
+        self._xh = np.zeros(2)
+        self._unom = np.zeros(2)
+        self._u = np.zeros(2)
+        self._uprev = np.zeros(2)
+        self._fd = np.zeros(2)
+        self._hold = np.zeros(2)
+        self._diag = [False, False]
+        self._lo = np.zeros(2)
+        self._hi = np.zeros(2)
+        self._q = np.zeros(2)
+        self._tmp = np.zeros(2)
+
+    # -- wiring ------------------------------------------------------------------------------
+    def bind(self, control_dt: float) -> None:
+        self.dt = float(control_dt)
+        self._a = math.exp(-self.dt / self.filter_tau)
+
+    def check_references(self, observers) -> None:
+        """Take A, B, M and phi from the referenced observer's design; build the reference
+        model and the QP."""
+        by_name = {o.name: o for o in observers}
+        obs = by_name.get(self.observer)
+        if obs is None or getattr(obs, "design", None) is None or "M" not in obs.design.gains:
+            raise ConfigError(f"controller: observer = {self.observer!r} is not a car_4ws_hinf observer of the "
+                              f"scenario; observers: {', '.join(by_name) or 'none'}")
+        self._front_name, self._rear_name = obs.fault_names
+        self.setup(obs.design)
+
+    def setup(self, design) -> None:
+        """Reference model and QP from a :class:`~mjfault.synthesis.car_4ws.Car4WSDesign`."""
+        import osqp
+        import scipy.sparse as sp
+
+        if self.dt is None:
+            raise ConfigError("Car4WSController: bind(control_dt) before setup")
+        g = design.gains
+        A, B, M = g["Abar"][:2, :2], g["Bbar"][:2], g["M"]
+        self.A, self.B, self.M = A.copy(), B.copy(), M.copy()
+        self._phi = tuple(float(c) for c in g["phi_coeffs"])
+        # ZOH of x' = (A - BM) x + [B, I] [u_ff; phi]
+        Acl = A - B @ M
+        E = expm(np.block([[Acl, B, np.eye(2)], [np.zeros((4, 6))]]) * self.dt)
+        self._Phi, self._Gam = E[:2, :2].copy(), E[:2, 2:].copy()
+        self._table = np.zeros((0, 2))
+        self._xref = np.zeros(2)
+        self._v = np.zeros(4)
+        self._extend(_TABLE_CHUNK)
+        # QP: 0.5 u' P u + q' u, P = 2 (B' W^2 B + rho I), constant; l <= I u <= h
+        W = np.diag(self.weights / np.linalg.norm(B, axis=1))
+        WB = W @ B
+        self._H = WB.T @ WB
+        P = 2.0 * (self._H + self.rho * np.eye(2))
+        self._qp = osqp.OSQP()
+        self._qp.setup(P=sp.triu(sp.csc_matrix(P), format="csc"), q=np.zeros(2),
+                       A=sp.csc_matrix(np.eye(2)), l=-np.ones(2), u=np.ones(2), verbose=False,
+                       eps_abs=1e-10, eps_rel=1e-10, polishing=False, warm_starting=True, max_iter=10000)
+        self._ready = True
+
+    def _extend(self, n_more: int) -> None:
+        """Grow the reference table by n_more control steps (rarely: in chunks)."""
+        k0 = self._table.shape[0]
+        table = np.empty((k0 + n_more, 2))
+        table[:k0] = self._table
+        x, v = self._xref, self._v
+        c0, c1 = self._phi
+        for k in range(k0, k0 + n_more):
+            table[k] = x
+            t = k * self.dt
+            v[0] = self._ff[0](t) if self._ff[0] is not None else 0.0
+            v[1] = self._ff[1](t) if self._ff[1] is not None else 0.0
+            s = math.sin(float(x[1]))
+            v[2], v[3] = c0 * s, c1 * s
+            x = self._Phi @ x + self._Gam @ v
+        self._xref = x
+        self._table = table
+
+    def reference(self, t: float) -> float:
+        """r_ref(t) [rad/s] at a control instant (the fault-free reference model)."""
+        k = int(round(float(t) / self.dt))
+        if k < 0:
+            raise ConfigError(f"Car4WSController.reference: t = {t!r}; allowed: >= 0")
+        while k >= self._table.shape[0]:
+            self._extend(_TABLE_CHUNK)
+        return float(self._table[k, 0])
+
+    def reset(self) -> None:
+        self._uprev[:] = 0.0
+        self._ffilt[:] = 0.0
+        self._diag[0] = self._diag[1] = False
+        for key in self.signals:
+            self.signals[key] = 0.0
+
+    # -- control -----------------------------------------------------------------------------
+    def command(self, t: float, y: np.ndarray, estimates, out: np.ndarray) -> None:
+        if not self._ready:
+            raise ConfigError("Car4WSController: no design (check_references / setup not called)")
+        est = estimates[self.observer]
+        xh, un = self._xh, self._unom
+        xh[0] = est.outputs["yaw_rate"]
+        xh[1] = est.outputs["side_slip"]
+        np.dot(self.M, xh, out=un)
+        np.negative(un, out=un)
+        if self._ff[0] is not None:
+            un[0] += self._ff[0](t)
+        if self._ff[1] is not None:
+            un[1] += self._ff[1](t)
+        u, lim, sig = self._u, self.limits, self.signals
+        status = 0.0
+        if self.ftc == "reallocation":
+            ff, fr = est.faults[self._front_name], est.faults[self._rear_name]
+            status = self._reallocate(un, (ff, fr))
+        else:
+            np.clip(un, -lim, lim, out=u)
+        out[:] = 0.0
+        out[self.ii[0]] = u[0]
+        out[self.ii[1]] = u[1]
+        self._uprev[:] = u
+        k = int(round(t / self.dt))
+        if k >= self._table.shape[0]:
+            self._extend(_TABLE_CHUNK)
+        r_ref = float(self._table[k, 0])
+        sig["r_ref"] = r_ref
+        sig["yaw_error"] = float(y[self.iy]) - r_ref
+        sig["front_faulty"] = 1.0 if self._diag[0] else 0.0
+        sig["rear_faulty"] = 1.0 if self._diag[1] else 0.0
+        sig["qp_status"] = status
+
+    def _reallocate(self, un: np.ndarray, fhat) -> float:
+        u, lim, fd, lo, hi = self._u, self.limits, self._fd, self._lo, self._hi
+        any_diag = False
+        ffl, a = self._ffilt, self._a
+        for i in (0, 1):
+            ffl[i] = a * ffl[i] + (1.0 - a) * fhat[i]
+            d = abs(ffl[i]) > self.thresholds[i]
+            if d and not self._diag[i]:
+                self._hold[i] = self._uprev[i]  # "hold": frozen at the command when diagnosed
+            self._diag[i] = d
+            fd[i] = ffl[i] if d else 0.0
+            any_diag |= d
+        if not any_diag:
+            np.clip(un, -lim, lim, out=u)
+            return 0.0
+        step = self.rate * self.dt
+        for i in (0, 1):
+            la, ha = -lim[i] - fd[i], lim[i] - fd[i]  # applied angle u + f within the limits
+            if self.faulty == "hold" and self._diag[i]:
+                v = min(max(self._hold[i], la), ha)
+                lo[i] = hi[i] = v
+                continue
+            l_, h_ = max(la, self._uprev[i] - step), min(ha, self._uprev[i] + step)
+            if l_ > h_:  # the angle box moved away faster than the rate allows: angle first
+                l_ = h_ = min(max(self._uprev[i], la), ha)
+            lo[i], hi[i] = l_, h_
+        # q = 2 H (f_D - u_nom) - 2 rho u_nom
+        np.subtract(fd, un, out=self._tmp)
+        np.dot(self._H, self._tmp, out=self._q)
+        self._q *= 2.0
+        self._q -= 2.0 * self.rho * un
+        self._qp.update(q=self._q, l=lo, u=hi)
+        res = self._qp.solve(raise_error=False)
+        x = res.x
+        if res.info.status_val not in (1, 2) or x is None or not np.all(np.isfinite(x)):
+            np.clip(un, lo, hi, out=u)  # solver failure: the nominal command within the bounds
+        else:
+            np.clip(x, lo, hi, out=u)
+        return float(res.info.status_val)

@@ -1,0 +1,287 @@
+"""Seed 002 end to end: the car-4ws-* scenarios on the nominal (paper) and MuJoCo plants.
+
+Every number asserted here was measured first (``/tmp/venv1/bin/python`` runs of the
+shipped scenarios, seed 0 unless stated) and is asserted with the margin stated next to it.
+Targets (issue 4, the paper's claims): yaw-rate error <= 0.006 deg/s and side-slip error <=
+0.002 deg after the transient that follows each fault onset (``metrics.output_windows``,
+0.5 s settle), front / rear fault NRMSE <= 0.15 (RMSE over [0, 10] s / range of the fault)
+on the nominal plant; false-alarm rate <= 1 % on car-4ws-healthy, held-out seeds, both plants.
+"""
+
+import copy
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from mjfault.config import load_scenario
+from mjfault.control.car_4ws import CAR_4WS_FTC_MODES, Car4WSController
+from mjfault.errors import ConfigError
+from mjfault.metrics import metrics_for
+from mjfault.plants.bicycle_car import BicycleCarNominal, design_model_4ws
+from mjfault.sim.runner import ObserverContext, run_scenario
+
+warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+
+DEG = 180.0 / math.pi
+PLANTS = ("nominal", "mujoco")
+FAULT_SCENARIOS = ("car-4ws-faults-apart-dry", "car-4ws-faults-together-dry", "car-4ws-faults-together-wet")
+TARGET_YAW, TARGET_BETA, TARGET_NRMSE = 0.006, 0.002, 0.15
+
+# measured (seed 0): max |error| in the output windows [deg/s, deg], NRMSE front, rear
+MEASURED = {
+    ("car-4ws-faults-apart-dry", "nominal"): (9.00e-4, 9.37e-4, 0.066, 0.056),
+    ("car-4ws-faults-together-dry", "nominal"): (9.01e-4, 9.37e-4, 0.121, 0.063),
+    ("car-4ws-faults-together-wet", "nominal"): (8.97e-4, 9.35e-4, 0.099, 0.055),
+    ("car-4ws-faults-apart-dry", "mujoco"): (9.02e-4, 9.37e-4, 0.200, 0.182),
+    ("car-4ws-faults-together-dry", "mujoco"): (9.02e-4, 9.37e-4, 0.410, 0.222),
+    ("car-4ws-faults-together-wet", "mujoco"): (9.00e-4, 9.35e-4, 0.379, 0.212),
+}
+
+
+def _realloc(scenario):
+    """The scenario with ftc = "reallocation" (set after validation: the lead adds the mode
+    to mjfault.control.FTC_MODES; the controller checks it itself)."""
+    s = copy.deepcopy(scenario)
+    s["ftc"] = "reallocation"
+    return s
+
+
+def _fault_windows(r, settle=0.5):
+    w = np.zeros(r.t.shape, bool)
+    for name, a in r.faults_active.items():
+        idx = np.flatnonzero(a)
+        if name.startswith("f_") and idx.size:
+            w |= (r.t >= r.t[idx[0]]) & (r.t <= r.t[idx[-1]] + settle)
+    return w
+
+
+def yaw_tracking(r):
+    """|r - r_ref| over the fault windows (onset to clearance + 0.5 s): RMS, max [deg/s]."""
+    e = np.abs(r.y_clean[:, r.output_names.index("yaw_rate")] - r.controller_signals["r_ref"]) * DEG
+    w = _fault_windows(r)
+    return float(np.sqrt(np.mean(e[w] ** 2))), float(e[w].max())
+
+
+@pytest.fixture(scope="module")
+def scenarios():
+    return {n: load_scenario(n) for n in (*FAULT_SCENARIOS, "car-4ws-healthy")}
+
+
+@pytest.fixture(scope="module")
+def runs(scenarios):
+    out = {}
+    for n in FAULT_SCENARIOS:
+        for pk in PLANTS:
+            out[(n, pk, "none")] = run_scenario(scenarios[n], pk)
+    for pk in PLANTS:
+        n = "car-4ws-faults-apart-dry"
+        out[(n, pk, "reallocation")] = run_scenario(_realloc(scenarios[n]), pk)
+    return out
+
+
+@pytest.fixture(scope="module")
+def healthy(scenarios):
+    return {(pk, seed): run_scenario(scenarios["car-4ws-healthy"], pk, seed)
+            for pk in PLANTS for seed in range(8)}
+
+
+# ------------------------------------------------------------------------------- nominal plant
+def test_paper_model_nominal_plant_is_seed_002_eq_13():
+    """Linearised in (beta, r): A + sigma D1 + d phi/dx, B + sigma D2 (sigma = 0.25)."""
+    n = BicycleCarNominal(vehicle="seed002", speed=120 / 3.6, model="paper_4ws")
+    assert n.disturbance_inputs == ("gust_force", "d")
+    dm = design_model_4ws(120 / 3.6)
+    At, Bt = dm.true_AB()
+    A, B, _, _ = n.linearize()
+    P = np.array([[0, 1], [1, 0]])  # (beta, r) <-> (omega_r, beta)
+    np.testing.assert_allclose(P @ A[:2, :2] @ P, At + np.array([[0, 0.1], [0, 0.8]]), atol=1e-7)
+    np.testing.assert_allclose(P @ B[:2], Bt, atol=1e-7)
+    # d enters through G~ = (pi/180)[1, 1]
+    n.set_disturbance_inputs([0.0, 2.0])
+    dx = n._rhs(n._x, [0.0, 0.0, 0.0, 2.0], n._coef)
+    assert dx[0] == pytest.approx(2 * math.pi / 180) and dx[1] == pytest.approx(2 * math.pi / 180)
+    with pytest.raises(ConfigError, match="model = 'car'"):
+        BicycleCarNominal(model="car")
+    with pytest.raises(ConfigError, match="sigma"):
+        BicycleCarNominal(sigma=0.1)
+    with pytest.raises(ConfigError, match="linear"):
+        BicycleCarNominal(model="paper_4ws", tire="pacejka")
+    with pytest.raises(ConfigError, match="sigma"):
+        design_model_4ws(sigma=2.0)
+
+
+# ------------------------------------------------------------------------------- headline claims
+@pytest.mark.parametrize("name", FAULT_SCENARIOS)
+def test_nominal_meets_the_papers_claims(runs, name):
+    m = metrics_for(runs[(name, "nominal", "none")])
+    yaw = m["outputs"]["hinf/yaw_rate"]["max_abs_error"] * DEG
+    beta = m["outputs"]["hinf/side_slip"]["max_abs_error"] * DEG
+    nf, nr = m["faults"]["hinf/f_front"]["nrmse"], m["faults"]["hinf/f_rear"]["nrmse"]
+    y0, b0, nf0, nr0 = MEASURED[(name, "nominal")]
+    # noise-dominated state errors (std 5e-6 = 2.9e-4 deg): measured x 1.2, inside the claims
+    assert yaw <= 1.2 * y0 <= TARGET_YAW and beta <= 1.2 * b0 <= TARGET_BETA
+    assert nf <= nf0 + 0.01 <= TARGET_NRMSE and nr <= nr0 + 0.01 <= TARGET_NRMSE
+
+
+@pytest.mark.parametrize("name", FAULT_SCENARIOS)
+def test_mujoco_numbers_beside_them(runs, name):
+    """MuJoCo: the state errors stay within the claims (noise-dominated), the fault NRMSE
+    does not (0.18-0.41): the observer reads the servo lag (40 ms, ~0.17 deg at the
+    double lane change's steering rate) and tyre saturation as faults."""
+    m = metrics_for(runs[(name, "mujoco", "none")])
+    yaw = m["outputs"]["hinf/yaw_rate"]["max_abs_error"] * DEG
+    beta = m["outputs"]["hinf/side_slip"]["max_abs_error"] * DEG
+    nf, nr = m["faults"]["hinf/f_front"]["nrmse"], m["faults"]["hinf/f_rear"]["nrmse"]
+    y0, b0, nf0, nr0 = MEASURED[(name, "mujoco")]
+    assert yaw <= 1.2 * y0 and beta <= 1.2 * b0
+    assert nf == pytest.approx(nf0, abs=0.01) and nr == pytest.approx(nr0, abs=0.01)
+    assert nf > TARGET_NRMSE  # not met on MuJoCo (reported)
+
+
+def test_faults_are_detected_where_the_threshold_allows(runs):
+    """apart-dry: both episodes detected on both plants within 0.05 s (measured 0.01 nominal,
+    0.05 / 0.02 MuJoCo). The shared front threshold (0.263 deg, set by MuJoCo's healthy
+    servo-lag residual) sits just above f_af2 = 0.25 deg: detected only through the
+    estimate's overshoot (measured delay 0.05-0.1 s)."""
+    for pk in PLANTS:
+        d = metrics_for(runs[("car-4ws-faults-apart-dry", pk, "none")])["detection"]
+        for key in ("hinf/f_front", "hinf/f_rear"):
+            assert d[key]["episodes"] == 1 and d[key]["missed_episodes"] == 0
+            assert d[key]["detection_delay_s"] <= 0.05 + 1e-9
+
+
+# ------------------------------------------------------------------------------- false alarms
+def test_thresholds_are_1_25_x_the_healthy_maximum(healthy, scenarios):
+    thr = {d["residual"]: d["threshold"] for d in scenarios["car-4ws-healthy"]["metrics"]["detection"]}
+    for key in ("hinf/f_front", "hinf/f_rear"):
+        peak = max(float(np.max(r.residuals[key][(r.t >= 0.5)]))
+                   for (pk, seed), r in healthy.items() if seed < 5)
+        assert thr[key] == pytest.approx(1.25 * peak, rel=2e-3)
+        for n in FAULT_SCENARIOS:  # the same thresholds everywhere (detection and controller)
+            d = {x["residual"]: x["threshold"] for x in scenarios[n]["metrics"]["detection"]}
+            assert d[key] == thr[key]
+
+
+@pytest.mark.parametrize("pk", PLANTS)
+def test_false_alarm_rate_on_held_out_seeds(healthy, pk):
+    for seed in (5, 6, 7):
+        for key, d in metrics_for(healthy[(pk, seed)])["detection"].items():
+            assert d["false_alarm_rate"] <= 0.01, (pk, seed, key, d)
+    # measured healthy peaks |f_hat| [deg]: nominal 0.061 / 0.025 (stiffness uncertainty
+    # sigma N = 6.25 % of the slip angle, B^-1 G~ d), MuJoCo 0.21 / 0.105 (servo lag)
+    r = healthy[(pk, 5)]
+    peak = float(np.max(r.residuals["hinf/f_front"][r.t >= 0.5])) * DEG
+    assert peak == pytest.approx(0.061 if pk == "nominal" else 0.206, rel=0.05)
+
+
+# ------------------------------------------------------------------------------- reallocation
+def test_reallocation_improves_yaw_rate_tracking_apart(runs):
+    """RMS |r - r_ref| over the fault windows, apart-dry: measured nominal 0.480 -> 0.180,
+    MuJoCo 0.464 -> 0.261 deg/s. The maxima (onset transients) do not improve: measured
+    0.628 -> 0.630 nominal, 0.793 -> 0.911 MuJoCo (diagnosis + 0.2 s filter lag)."""
+    for pk, (rms0, rms1) in (("nominal", (0.480, 0.180)), ("mujoco", (0.464, 0.261))):
+        a = yaw_tracking(runs[("car-4ws-faults-apart-dry", pk, "none")])
+        b = yaw_tracking(runs[("car-4ws-faults-apart-dry", pk, "reallocation")])
+        assert a[0] == pytest.approx(rms0, rel=0.05) and b[0] == pytest.approx(rms1, rel=0.05)
+        assert b[0] < 0.6 * a[0]
+        # the estimates are unharmed by the compensation (NRMSE within 0.01)
+        ma = metrics_for(runs[("car-4ws-faults-apart-dry", pk, "none")])["faults"]
+        mb = metrics_for(runs[("car-4ws-faults-apart-dry", pk, "reallocation")])["faults"]
+        for k in ma:
+            assert abs(ma[k]["nrmse"] - mb[k]["nrmse"]) < 0.011
+
+
+def test_reference_model_and_signals(runs):
+    r = runs[("car-4ws-faults-apart-dry", "nominal", "reallocation")]
+    assert set(r.controller_signals) == {"r_ref", "yaw_error", "front_faulty", "rear_faulty", "qp_status"}
+    ff = r.controller_signals["front_faulty"]
+    on = r.t[ff > 0]
+    assert on.min() >= 1.0 and on.max() < 2.5  # diagnosed only around its episode
+    assert set(np.unique(r.controller_signals["qp_status"])) <= {0.0, 1.0}  # 1 = osqp solved
+    # the fault-free design loop peaks at 1.69 deg/s (measured; the feedback M of (23),
+    # closed-loop poles -4.8 .. -80 rad/s, damps the 2 deg feed-forward; the paper's Fig. 2b
+    # shows ~6 deg/s with an unknown CarSim driver)
+    assert np.abs(r.controller_signals["r_ref"]).max() * DEG == pytest.approx(1.69, rel=0.02)
+
+
+def test_paper_identity_form(scenarios):
+    """Cbar = I4: the faults measured as road-wheel angle - command. Nominal NRMSE 0.055 /
+    0.055 (the one-step lag of the measured fault), MuJoCo 0.140 / 0.142 (servo lag in
+    the 'measurement')."""
+    s = copy.deepcopy(scenarios["car-4ws-faults-apart-dry"])
+    s["observers"][0]["measured"] = "paper_identity"
+    for pk, ref in (("nominal", 0.055), ("mujoco", 0.141)):
+        f = metrics_for(run_scenario(s, pk))["faults"]
+        for k in ("hinf/f_front", "hinf/f_rear"):
+            assert f[k]["nrmse"] == pytest.approx(ref, abs=0.01)
+
+
+def test_speed_mujoco_20x_real_time(runs):
+    """Measured 0.14-0.23 s of loop for 10 s (43-70x); the benchmark target is 20x."""
+    for (n, pk, mode), r in runs.items():
+        if pk == "mujoco":
+            assert r.wall_time_s < 10.0 / 20.0, (n, mode, r.wall_time_s)
+
+
+# ------------------------------------------------------------------------------- config errors
+def _ctx(plant_kind="nominal"):
+    from mjfault.plants.bicycle_car import INPUT_NAMES, NOMINAL_STATE_NAMES, OUTPUT_NAMES
+    return ObserverContext("bicycle_car", plant_kind, 0.01, INPUT_NAMES, OUTPUT_NAMES, NOMINAL_STATE_NAMES)
+
+
+def test_config_errors(scenarios):
+    from mjfault.observers import car_4ws as mod
+    from mjfault.plants.bicycle_car import INPUT_NAMES, OUTPUT_NAMES
+
+    spec = {"name": "hinf", "kind": "car_4ws_hinf"}
+    with pytest.raises(ConfigError, match="measured"):
+        mod.from_spec({**spec, "measured": "faults"}, "here", _ctx())
+    with pytest.raises(ConfigError, match="faults"):
+        mod.from_spec({**spec, "faults": ["a", "a"]}, "here", _ctx())
+    with pytest.raises(ConfigError, match="speed_kmh"):
+        mod.from_spec({**spec, "speed_kmh": -3}, "here", _ctx())
+    with pytest.raises(ConfigError, match="unknown key 'gain'"):
+        mod.design_of({**spec, "gain": 1}, "here")
+    ctx = ObserverContext("bicycle_car", "nominal", 0.01, INPUT_NAMES, ("yaw_rate", "side_slip"), ("beta",))
+    with pytest.raises(ConfigError, match="steer_front_angle"):
+        mod.from_spec({**spec, "measured": "paper_identity"}, "here", ctx)
+    obs = mod.from_spec(spec, "here", _ctx())
+    assert obs.output_estimates == ("yaw_rate", "side_slip") and obs.estimated_states == (1, 0)
+    ctrl = scenarios["car-4ws-faults-apart-dry"]["controller"]
+    assert CAR_4WS_FTC_MODES == ("none", "reallocation")
+    with pytest.raises(ConfigError, match="ftc = 'fast'"):
+        Car4WSController(ctrl, "here", INPUT_NAMES, OUTPUT_NAMES, ftc="fast")
+    with pytest.raises(ConfigError, match="unknown key 'gain'"):
+        Car4WSController({**ctrl, "gain": 1}, "here", INPUT_NAMES, OUTPUT_NAMES)
+    with pytest.raises(ConfigError, match="needs key 'thresholds'"):
+        Car4WSController({**ctrl, "reallocation": {}}, "here", INPUT_NAMES, OUTPUT_NAMES, ftc="reallocation")
+    with pytest.raises(ConfigError, match="faulty"):
+        Car4WSController({**ctrl, "reallocation": {"thresholds": [1, 1], "faulty": "drop"}}, "here",
+                         INPUT_NAMES, OUTPUT_NAMES)
+    with pytest.raises(ConfigError, match="angle_limits"):
+        Car4WSController({**ctrl, "angle_limits": [0.6]}, "here", INPUT_NAMES, OUTPUT_NAMES)
+    with pytest.raises(ConfigError, match="feedforward.steer_middle"):
+        Car4WSController({**ctrl, "feedforward": {"steer_middle": {}}}, "here", INPUT_NAMES, OUTPUT_NAMES)
+    c = Car4WSController(ctrl, "here", INPUT_NAMES, OUTPUT_NAMES)
+    c.bind(0.01)
+    with pytest.raises(ConfigError, match="not a car_4ws_hinf observer"):
+        c.check_references([])
+
+
+def test_hold_mode_runs_and_holds(scenarios):
+    """faulty = "hold": the diagnosed actuator is frozen at its command; measured nominal RMS
+    0.48 -> 2.08 deg/s: frozen mid-manoeuvre, the front wheel stops following the lane change
+    and the rear alone cannot meet both yaw moment and lateral force. Hence "compensate"
+    is the default."""
+    s = _realloc(scenarios["car-4ws-faults-apart-dry"])
+    s["controller"]["reallocation"]["faulty"] = "hold"
+    r = run_scenario(s, "nominal")
+    on = r.controller_signals["front_faulty"] > 0
+    u = r.u_cmd[:, 0]
+    k = np.flatnonzero(on)
+    run = k[: np.argmax(np.diff(k) > 1)] if np.any(np.diff(k) > 1) else k
+    assert np.ptp(u[run[1:]]) < 1e-12  # frozen while diagnosed
+    rms, _ = yaw_tracking(r)
+    assert rms == pytest.approx(2.08, rel=0.05)

@@ -1,0 +1,367 @@
+r"""Runtime descriptor observer of seed 001 (sensor faults on psi_L and y_L).
+
+Built from :func:`mjfault.synthesis.car_lane_keeping.design_lane_keeping_observer`;
+no cvxpy at run time (the design is solved once per process, :func:`lane_keeping_design`).
+
+Scenario table (``kind = "car_lane_keeping"``, plant ``bicycle_car``)::
+
+    [[observers]]
+    name = "lk"
+    kind = "car_lane_keeping"
+    vehicle = "seed001"          # design model's vehicle (plant module VEHICLES); default seed001
+    speed = 20.0                 # design speed V [m/s]; default the vehicle's (Table I: 20)
+    discount = 1.0               # [1/s] of the discounted LMI (34) (0 = as printed: infeasible)
+    x_channel = "plant"          # "plant" (P2 block of (37)) | "exogenous"
+    faults = ["f_psiL", "f_yL"]  # names of the estimated psi_L and y_L sensor faults
+    schedule = "measured"        # premise |alpha_f| from measured beta, r | "estimated" (x-hat)
+    residual_tau = 0.05          # [s] low-pass of the |f-hat| and sensor residuals
+    initial = "measured"         # x-hat(t0) = the first measurement | "operating_point" (0)
+
+Plant channels used (by name): input ``steer_front`` [rad] (the commanded
+steering: the observer does not know the servo), outputs ``side_slip`` (beta),
+``yaw_rate``, ``psi_L``, ``y_L`` (the possibly faulty vision outputs) and
+``road_curvature`` (rho_ref at the CG: the path plan's, fault free).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from mjfault.errors import ConfigError
+from mjfault.observers.base import Estimate, Observer
+from mjfault.observers.descriptor_smo import zoh
+from mjfault.plants.bicycle_car import VEHICLES, ts_membership
+
+SCHEDULES = ("measured", "estimated")
+X_CHANNELS = ("plant", "exogenous")
+INITIALS = ("measured", "operating_point")
+SPEC_KEYS = frozenset({"vehicle", "speed", "discount", "x_channel", "faults", "schedule",
+                       "residual_tau", "initial"})
+# the design model's outputs (beta, r, psi_L, y_L) and rho_ref as the plant names them
+PLANT_OUTPUTS = ("side_slip", "yaw_rate", "psi_L", "y_L", "road_curvature")
+PLANT_INPUT = "steer_front"
+# design-model state -> plant output it is an estimate of (Estimate.outputs)
+OUTPUT_OF_STATE = {"beta": "side_slip", "yaw_rate": "yaw_rate", "psi_L": "psi_L", "y_L": "y_L"}
+
+
+@lru_cache(maxsize=16)
+def lane_keeping_design(vehicle: str = "seed001", speed: float | None = None, discount: float = 1.0,
+                        x_channel: str = "plant"):
+    """The LMI design (34) of seed 001, solved once per process for each argument set."""
+    import warnings
+
+    from mjfault.synthesis.car_lane_keeping import design_lane_keeping_observer, paper_lane_keeping_model
+
+    with warnings.catch_warnings():  # cvxpy's reshape-order notice, not a design problem
+        warnings.simplefilter("ignore", FutureWarning)
+        return design_lane_keeping_observer(paper_lane_keeping_model(speed=speed, vehicle=vehicle),
+                                            discount=discount, x_channel=x_channel)
+
+
+def _spec_design_args(spec: dict, where: str) -> tuple:
+    vehicle = spec.get("vehicle", "seed001")
+    if vehicle not in VEHICLES:
+        raise ConfigError(f"{where}: key 'vehicle' = {vehicle!r}; allowed: {', '.join(map(repr, VEHICLES))}")
+    speed = spec.get("speed")
+    if speed is not None and (isinstance(speed, bool) or not isinstance(speed, (int, float))
+                              or not math.isfinite(speed) or speed <= 0):
+        raise ConfigError(f"{where}: key 'speed' = {speed!r}; allowed: a number > 0 [m/s] "
+                          "(default the vehicle's)")
+    discount = spec.get("discount", 1.0)
+    if isinstance(discount, bool) or not isinstance(discount, (int, float)) or not math.isfinite(discount) \
+            or discount < 0:
+        raise ConfigError(f"{where}: key 'discount' = {discount!r}; allowed: a number >= 0 [1/s]")
+    x_channel = spec.get("x_channel", "plant")
+    if x_channel not in X_CHANNELS:
+        raise ConfigError(f"{where}: key 'x_channel' = {x_channel!r}; allowed: {', '.join(map(repr, X_CHANNELS))}")
+    return vehicle, None if speed is None else float(speed), float(discount), x_channel
+
+
+def design_of(spec: dict, where: str):
+    """The Design behind a scenario's observer table (``mjfault design``)."""
+    return lane_keeping_design(*_spec_design_args(spec, where))
+
+
+def from_spec(spec: dict, where: str, context) -> "LaneKeepingObserver":
+    """Build the observer of a ``[[observers]]`` table (keys: :data:`SPEC_KEYS`)."""
+    args = _spec_design_args(spec, where)
+    faults = spec.get("faults", ["f_psiL", "f_yL"])
+    if (not isinstance(faults, list) or len(faults) != 2 or len(set(faults)) != 2
+            or not all(isinstance(f, str) and f and "/" not in f for f in faults)):
+        raise ConfigError(f"{where}: key 'faults' = {faults!r}; allowed: two distinct names without '/' "
+                          "(the psi_L and the y_L sensor fault)")
+    schedule = spec.get("schedule", "measured")
+    if schedule not in SCHEDULES:
+        raise ConfigError(f"{where}: key 'schedule' = {schedule!r}; allowed: {', '.join(map(repr, SCHEDULES))}")
+    initial = spec.get("initial", "measured")
+    if initial not in INITIALS:
+        raise ConfigError(f"{where}: key 'initial' = {initial!r}; allowed: {', '.join(map(repr, INITIALS))}")
+    tau = spec.get("residual_tau", 0.05)
+    if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not math.isfinite(tau) or tau < 0:
+        raise ConfigError(f"{where}: key 'residual_tau' = {tau!r}; allowed: a number >= 0 [s]")
+    missing = [n for n in PLANT_OUTPUTS if n not in context.output_names]
+    if missing or PLANT_INPUT not in context.input_names:
+        raise ConfigError(f"{where}: seed 001's observer needs input {PLANT_INPUT!r} and outputs "
+                          f"{', '.join(PLANT_OUTPUTS)}; the plant lacks "
+                          f"{', '.join(missing + ([PLANT_INPUT] if PLANT_INPUT not in context.input_names else []))}")
+    design = lane_keeping_design(*args)
+    return LaneKeepingObserver(
+        design, context.control_dt, input_index=context.input_names.index(PLANT_INPUT),
+        fault_names=tuple(faults), schedule=schedule, residual_tau=float(tau), initial=initial,
+        output_index=[context.output_names.index(n) for n in PLANT_OUTPUTS],
+        plant_state_names=tuple(context.state_names))
+
+
+class LaneKeepingObserver(Observer):
+    r"""TS descriptor observer (20) of seed ``001_c599f710974b27ab.txt`` with (27), (31).
+
+    .. math::
+
+        \bar E\dot z = \sum_{j=1}^2 h_j(|\alpha_f|)(S_j z + \bar B_j \bar u),\qquad
+        \hat{\bar x} = z + L y,\qquad \hat f = (F^TF)^{-1}F^T\hat{\bar f}\ \ (19)
+
+    Implemented in the coordinates w = T z, T = [[I, 0], [C, I]] (module docstring of
+    the synthesis: T S~_j T^-1 = [[A_j, Theta R^-1], [0, -R^-1]], T B~_j = [B_j; 0]),
+    which is the same observer, exactly:
+
+    .. math::
+
+        \dot{\hat x} = \sum_j h_j (A_j\hat x + B_j\bar u) + \Theta R^{-1}\varepsilon,\qquad
+        \dot\varepsilon = -R^{-1}\varepsilon,\qquad
+        \hat{\bar f} = y - C\hat x + \varepsilon
+
+    with eps = C x-hat + f-bar-hat - y (= -(y - C-bar x-bar-hat), the output error).
+    Discretisation at the control period dt: exact zero-order hold of [x-hat; eps]
+    per rule (matrices Ad_j, Bd_j computed once), blended with h_j; the steering
+    input u_{k-1} is held as on the plant, the curvature enters as the mean of its
+    values at t_{k-1} and t_k (exact for a ramp). The memberships (11)-(12) are
+    evaluated at run time at |alpha_f| = |delta_f - beta - l_f r / V| (7):
+    ``schedule="measured"`` uses the mean of the measured (fault-free) beta and yaw
+    rate at t_{k-1}, t_k (C = I_4 measures them); ``"estimated"`` uses x-hat at
+    t_{k-1} (the paper's "unmeasurable premise" reading; needed when C lacks them).
+
+    Inputs the observer needs (SI): ``u[input_index]`` = front steering angle
+    delta_f [rad] as commanded (held over the step); ``y`` = the model's outputs
+    in ``design.model.output_names`` order (default beta [rad], yaw_rate [rad/s],
+    psi_L [rad], y_L [m], the last two possibly faulty) followed by the road
+    curvature rho_ref [1/m] at the vehicle (known: path plan / camera; fault free),
+    or, with ``output_index``, the plant's whole output vector from which those
+    five are taken (positions ``output_index``).
+
+    Estimate: ``xhat`` (beta, yaw_rate, psi_L, y_L), or with ``plant_state_names``
+    a vector in that order holding the design states whose names it contains
+    (``estimated_states``: their positions) and NaN elsewhere; ``outputs``: the
+    fault-free output estimates C x-hat under the plant's names (side_slip,
+    yaw_rate, psi_L, y_L; ``output_estimates``); ``faults`` {f_psiL [rad],
+    f_yL [m]} (names configurable), residuals:
+
+    * ``"output"``: ||eps|| = ||y - C-bar x-bar-hat||, eq. (21) with W = I. It obeys
+      the autonomous eps' = -R^-1 eps, so it decays whatever the faults: it cannot
+      detect them (structural, see the synthesis module).
+    * ``"sensor"``: ||y - C x-hat|| (the fault-free output estimate), and one
+      entry per fault name: |f-hat_i|; both low-pass filtered with time constant
+      ``residual_tau`` (exact first order at dt; 0 = unfiltered).
+    """
+
+    name = "seed001_descriptor"
+    disturbance_names = ()
+
+    def __init__(self, design, dt: float, *, input_index: int = 0,
+                 fault_names: tuple[str, ...] = ("f_psiL", "f_yL"), schedule: str = "measured",
+                 residual_tau: float = 0.05, output_index=None, plant_state_names=None,
+                 initial: str = "measured"):
+        where = "LaneKeepingObserver"
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
+            raise ConfigError(f"{where}: dt = {dt!r}; allowed: finite > 0 [s]")
+        if schedule not in SCHEDULES:
+            raise ConfigError(f"{where}: schedule = {schedule!r}; allowed: {', '.join(SCHEDULES)}")
+        if initial not in INITIALS:
+            raise ConfigError(f"{where}: initial = {initial!r}; allowed: {', '.join(INITIALS)}")
+        self.initial = initial
+        if not (isinstance(input_index, (int, np.integer)) and input_index >= 0):
+            raise ConfigError(f"{where}: input_index = {input_index!r}; allowed: int >= 0")
+        if not (isinstance(residual_tau, (int, float)) and math.isfinite(residual_tau)
+                and residual_tau >= 0):
+            raise ConfigError(f"{where}: residual_tau = {residual_tau!r}; allowed: >= 0 [s]")
+        model = design.model
+        A, B, C, F = model.A, model.B, model.C, model.F
+        r, n, _ = A.shape
+        p = C.shape[0]
+        q = F.shape[1]
+        fault_names = tuple(fault_names)
+        if len(fault_names) != q or len(set(fault_names)) != q or not all(
+                isinstance(f, str) and f for f in fault_names):
+            raise ConfigError(f"{where}: fault_names = {fault_names!r}; allowed: {q} distinct names "
+                              f"(the columns of F: {model.fault_names})")
+        if schedule == "measured" and not {"beta", "yaw_rate"} <= set(model.output_names):
+            raise ConfigError(f"{where}: schedule = 'measured' needs beta and yaw_rate among the "
+                              f"outputs {model.output_names}; use schedule = 'estimated'")
+        self.model = model
+        self.design = design
+        self.dt = float(dt)
+        self.n, self.p, self.q, self.r = n, p, q, r
+        self.iu = int(input_index)
+        self.schedule = schedule
+        self.fault_names = fault_names
+        self.residual_names = ("output", "sensor") + fault_names
+        self.lf_over_V = model.lf / model.V
+        K1 = design.gains["K1"]
+        Rinv = np.linalg.inv(design.gains["R"])
+        nb = n + p
+        Ad = np.zeros((r, nb, nb))
+        Bd = np.zeros((r, nb, B.shape[2]))
+        for j in range(r):
+            Aa = np.block([[A[j], K1], [np.zeros((p, n)), -Rinv]])
+            Ba = np.vstack([B[j], np.zeros((p, B.shape[2]))])
+            Ad[j], Bd[j] = zoh(Aa, Ba, self.dt)
+        self.Ad, self.Bd = Ad, Bd
+        if r != 2:
+            raise ConfigError(f"{where}: the design has {r} rules; this observer blends 2 (eq. 8, nl = 1)")
+        self._dAd, self._dBd = Ad[0] - Ad[1], Bd[0] - Bd[1]
+        self.C = C.copy()
+        self.Cpinv = np.linalg.pinv(C)
+        self.Fpinv = np.linalg.solve(F.T @ F, F.T)  # (F^T F)^-1 F^T of (19)
+        self.iy_beta = model.output_names.index("beta") if "beta" in model.output_names else None
+        self.iy_r = model.output_names.index("yaw_rate") if "yaw_rate" in model.output_names else None
+        self.lpf = 1.0 - math.exp(-self.dt / residual_tau) if residual_tau > 0 else 1.0
+        # preallocated state and buffers
+        self.xe = np.zeros(nb)  # [x-hat; eps]
+        self._t1 = np.zeros(nb)
+        self._t2 = np.zeros(nb)
+        self._w = np.zeros(B.shape[2])  # [steer, rho]
+        self._Ah = np.zeros((nb, nb))
+        self._Bh = np.zeros((nb, B.shape[2]))
+        self.xhat = np.zeros(n)
+        self.fbar = np.zeros(p)
+        self.fhat = np.zeros(q)
+        self._es = np.zeros(p)
+        self.y_prev = np.zeros(p + 1)
+        self.h = np.zeros(r)
+        if output_index is None:
+            self._iy = None
+        else:
+            self._iy = np.asarray(output_index, dtype=int).reshape(-1)
+            if self._iy.shape != (p + 1,) or (self._iy < 0).any():
+                raise ConfigError(f"{where}: output_index = {output_index!r}; allowed: {p + 1} positions "
+                                  f"of {model.output_names} + ('rho_ref',) in the plant's outputs")
+        self._ysel = np.zeros(p + 1)
+        # fault-free output estimates C x-hat under the plant's output names
+        self.output_estimates = tuple(OUTPUT_OF_STATE[o] for o in model.output_names)
+        self._out_rows = tuple(model.state_names.index(o) for o in model.output_names)
+        if plant_state_names is None:
+            self._xplant = self.xhat
+            self._map = ()
+            self.estimated_states = tuple(range(n))
+        else:
+            names = tuple(plant_state_names)
+            self._map = tuple((names.index(s), i) for i, s in enumerate(model.state_names) if s in names)
+            self.estimated_states = tuple(j for j, _ in self._map)
+            self._xplant = np.full(len(names), np.nan)
+        self.est = Estimate(xhat=self._xplant, faults={f: 0.0 for f in fault_names},
+                            residuals={k: 0.0 for k in self.residual_names},
+                            outputs={o: 0.0 for o in self.output_estimates})
+
+    def _select(self, y) -> np.ndarray:
+        """The observer's (p + 1) measurements out of ``y`` (the plant's outputs with output_index)."""
+        if self._iy is None:
+            return self._check_y(y)
+        y = np.asarray(y, float)
+        if y.ndim != 1 or y.shape[0] <= self._iy.max():
+            raise ConfigError(f"LaneKeepingObserver: y has shape {y.shape}; allowed: the plant's outputs "
+                              f"(positions {self._iy.tolist()} are read)")
+        np.take(y, self._iy, out=self._ysel)
+        return self._ysel
+
+    def _check_y(self, y) -> np.ndarray:
+        y = np.asarray(y, float)
+        if y.shape != (self.p + 1,):
+            raise ConfigError(f"LaneKeepingObserver: y has shape {y.shape}; allowed: ({self.p + 1},) "
+                              f"= {self.model.output_names} + ('rho_ref',)")
+        return y
+
+    def _post(self, y: np.ndarray, first: bool) -> Estimate:
+        n, p = self.n, self.p
+        self.xhat[:] = self.xe[:n]
+        np.dot(self.C, self.xhat, out=self._es)
+        np.subtract(y[:p], self._es, out=self._es)  # y - C x-hat
+        np.add(self._es, self.xe[n:], out=self.fbar)  # f-bar-hat = y - C x-hat + eps
+        np.dot(self.Fpinv, self.fbar, out=self.fhat)
+        est = self.est
+        for j, i in self._map:
+            self._xplant[j] = self.xhat[i]
+        outs = est.outputs
+        for o, i in zip(self.output_estimates, self._out_rows):
+            outs[o] = self.xhat.item(i)
+        res = est.residuals
+        a = 1.0 if first else self.lpf
+        res["output"] = math.sqrt(float(self.xe[n:] @ self.xe[n:]))
+        es = math.sqrt(float(self._es @ self._es))
+        res["sensor"] += a * (es - res["sensor"])
+        for i, f in enumerate(self.fault_names):
+            v = float(self.fhat[i])
+            est.faults[f] = v
+            res[f] += a * (abs(v) - res[f])
+        self.y_prev[:] = y
+        return est
+
+    def reset(self, t0: float, y0, xhat0=None) -> Estimate:
+        """x-hat(t0) = xhat0, by default C^+ y0 (``initial="measured"``: no fault at t0;
+        f-bar-hat(t0) = 0, eps(t0) = C x-hat(t0) - y0, 0 for C = I) or 0
+        (``"operating_point"``: straight on the lane centre; then f-bar-hat(t0) =
+        y0 - C x-hat(t0), the first readings' offsets, so eps(t0) = 0: an eps(t0)
+        would reach x-hat through Theta R^-1 and stay in the integrators).
+
+        The psi_L, y_L estimates are open-loop integrators (module docstring of the
+        synthesis): an error in x-hat(t0) is never corrected, and one of psi_L makes
+        y_L drift at V times it. With "measured" the first sample's noise is that
+        error (1e-3 rad of psi_L noise: 0.02 m/s of y_L drift at 20 m/s)."""
+        y0 = self._select(y0)
+        n, p = self.n, self.p
+        if xhat0 is None:
+            if self.initial == "measured":
+                self.xe[:n] = self.Cpinv @ y0[:p]
+            else:
+                self.xe[:n] = 0.0
+        else:
+            x0 = np.asarray(xhat0, float)
+            if x0.shape != (n,):
+                raise ConfigError(f"LaneKeepingObserver.reset: xhat0 has shape {x0.shape}; allowed: ({n},)")
+            self.xe[:n] = x0
+        self.xe[n:] = 0.0 if (xhat0 is None and self.initial == "operating_point") else \
+            self.C @ self.xe[:n] - y0[:p]
+        for k in self.est.residuals:
+            self.est.residuals[k] = 0.0
+        return self._post(y0, first=True)
+
+    def memberships_at(self, y: np.ndarray, steer: float) -> np.ndarray:
+        """h_j for the step ending at y (written into self.h)."""
+        if self.schedule == "measured":
+            beta = 0.5 * (self.y_prev[self.iy_beta] + y[self.iy_beta])
+            rate = 0.5 * (self.y_prev[self.iy_r] + y[self.iy_r])
+        else:
+            beta, rate = self.xe[0], self.xe[1]
+        self.h[0], self.h[1] = ts_membership(abs(steer - beta - self.lf_over_V * rate))
+        return self.h
+
+    def update(self, t: float, u, y) -> Estimate:
+        if self._iy is not None:
+            np.take(y, self._iy, out=self._ysel)
+            y = self._ysel
+        elif y.shape != self.y_prev.shape:
+            self._check_y(y)
+        steer = float(u[self.iu])
+        h = self.memberships_at(y, steer)
+        self._w[0] = steer
+        self._w[1] = 0.5 * (self.y_prev[self.p] + y[self.p])
+        # h1 M1 + h2 M2 = M2 + h1 (M1 - M2), no temporaries (h1 + h2 = 1)
+        np.multiply(self._dAd, h[0], out=self._Ah)
+        self._Ah += self.Ad[1]
+        np.multiply(self._dBd, h[0], out=self._Bh)
+        self._Bh += self.Bd[1]
+        np.dot(self._Ah, self.xe, out=self._t1)
+        np.dot(self._Bh, self._w, out=self._t2)
+        np.add(self._t1, self._t2, out=self.xe)
+        return self._post(y, first=False)

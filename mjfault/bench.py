@@ -49,7 +49,9 @@ PEER_SCENARIOS = ("flexible-link-paper",)
 # Scenarios measured against real time only (their issues' targets, simulated s per wall s).
 # scenario -> real-time factor the full pipeline must reach on MuJoCo (issues 3 and 5)
 REALTIME_TARGETS = {"hydraulic-slider-combined": 10.0, "uav-model-1": 20.0, "uav-model-2": 20.0,
-                    "uav-healthy": 20.0}
+                    "uav-healthy": 20.0, "car-lane-keeping-sensor-faults": 20.0, "car-healthy": 20.0,
+                    "car-4ws-faults-apart-dry": 20.0, "car-4ws-faults-together-dry": 20.0,
+                    "car-4ws-faults-together-wet": 20.0, "car-4ws-healthy": 20.0}
 TARGETS = {"pipeline_over_bare_step_rate": 0.25, "pipeline_mujoco_over_peer_realtime": 1.0}
 # The bare loop's constant input (V): mid-range, inside the MJCF's +-30 V ctrlrange.
 BARE_CTRL = 0.5

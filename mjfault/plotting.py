@@ -6,7 +6,8 @@ against every observer's estimate: seed 004 Fig. 3), ``<stem>.states.png``
 ``<stem>.residuals.png`` (residuals against their thresholds, alarms shaded),
 ``<stem>.control.png`` (each measured output, each input as commanded and as
 applied, and the controller's own signals such as seed 003's sliding
-variable: seed 003 Figs. 4-6, 9-15).
+variable: seed 003 Figs. 4-6, 9-15), and for a plant with ``x`` and ``y``
+outputs ``<stem>.path.png`` (the path in the plane, seed 001 Fig. 7).
 """
 
 from __future__ import annotations
@@ -129,6 +130,21 @@ def _control_figure(result, path: Path) -> Path:
     return _save(fig, path)
 
 
+def _path_figure(result, path: Path) -> Path | None:
+    names = result.output_names
+    if "x" not in names or "y" not in names:
+        return None
+    x, y = result.y_clean[:, names.index("x")], result.y_clean[:, names.index("y")]
+    fig, ax = plt.subplots(figsize=(9, 3))
+    ax.plot(x, y, "k", lw=1.2, label="path of the CG")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=7)
+    fig.suptitle(f"{result.scenario} [{result.plant}]: path in the plane")
+    return _save(fig, path)
+
+
 def _save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
@@ -151,4 +167,7 @@ def plot_runs(npz_files, out_dir: Path) -> list[Path]:
         if residuals is not None:
             written.append(residuals)
         written.append(_control_figure(result, out_dir / f"{stem}.control.png"))
+        planar = _path_figure(result, out_dir / f"{stem}.path.png")
+        if planar is not None:
+            written.append(planar)
     return written

@@ -50,7 +50,7 @@ def _faults_figure(result, path: Path) -> Path:
                            _estimates_of(result.faults_est, name)))
     observers = list(dict.fromkeys(o for _, _, est in panels for o in est))  # scenario order
     rows, cols = max(len(panels), 1), max(len(observers), 1)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, 2.3 * rows), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(max(8.0, 5.5 * cols), 2.3 * rows), sharex=True, squeeze=False)
     for r, (title, true, estimates) in enumerate(panels):
         for c, observer in enumerate(observers):
             ax = axes[r, c]

@@ -13,7 +13,8 @@
   longitudinal speed hold and the wind gust F_v are applied once per physics step through
   xfrc_applied of `car` by BicycleCarMujoco.custom_physics() (mjfault/plants/bicycle_car.py).
   The steering servos are first-order lags with a rate limit: custom_physics() feeds each
-  filterexact servo the command clamped to act +- rate_limit * tau.
+  filterexact servo the target act + clamp(cmd - act, +- R h / (1 - exp(-h / tau))), which
+  moves the angle by exactly R h per step of length h while the limit R binds.
 
   The numbers are seed 001's vehicle (vehicle="seed001"); vehicle="seed002" rewrites masses,
   inertias, axle sites and tyre numerics after compiling. Every number is derived in
@@ -89,8 +90,8 @@
     <general name="steer_front" joint="yaw" gainprm="0" biastype="none" ctrlrange="-0.6 0.6"/>
     <general name="steer_rear" joint="yaw" gainprm="0" biastype="none" ctrlrange="-0.2 0.2"/>
     <!-- Steering servos: act = road-wheel angle [rad], act' = (c - act) / 0.04 s with
-         c = act + clamp(cmd - act, +- rate_limit * tau) set by custom_physics(), so
-         |act'| <= user[0] = 0.8 rad/s. Zero gain: the tyre forces come from custom_physics(). -->
+         c = act + clamp(cmd - act, +- R h / (1 - exp(-h / tau))) set by custom_physics()
+         (R = user[0] = 0.8 rad/s, h the physics step), so the angle moves by at most R h per step. Zero gain: the tyre forces come from custom_physics(). -->
     <general name="front_servo" joint="yaw" dyntype="filterexact" dynprm="0.04" gainprm="0"
              biastype="none" ctrlrange="-0.6 0.6" actlimited="true" actrange="-0.6 0.6" user="0.8"/>
     <general name="rear_servo" joint="yaw" dyntype="filterexact" dynprm="0.04" gainprm="0"

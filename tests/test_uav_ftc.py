@@ -130,7 +130,8 @@ def test_mujoco_numbers_beside_them(runs):
 
 
 def test_states_bounded_and_sliding_variable_in_its_boundary_layer(runs):
-    """|sigma| <= phi = 0.05 deg away from the fault onset transient ([2, 10) and [12, 30] s):
+    """|sigma| <= phi = 0.05 deg away from the fault onset transient ([2, 10) and [12, 30] s), largest
+    over seeds 0-4 (this test runs seed 0):
     nominal measured 0.0032 / 0.0021 (Model 1), 0.0032 / 0.035 (Model 2); MuJoCo Model 1
     0.015 / 0.013; MuJoCo Model 2 leaves it (0.062 after 12 s, reported in the doc)."""
     x_trim = trim().x_paper

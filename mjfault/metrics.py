@@ -198,16 +198,34 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
             raise ConfigError(f"{ewhere}.residual = {res_key!r}; expected '<observer>/<residual>'")
         if not isinstance(fault, str):
             raise ConfigError(f"{ewhere}.fault = {fault!r}; expected a fault name")
-        if not _is_number(thr) or not math.isfinite(float(thr)):
-            raise ConfigError(f"{ewhere}.threshold = {thr!r}; expected a finite number")
+        if isinstance(thr, Mapping):  # one per plant kind; the run resolves it (per_plant_value)
+            if set(thr) != set(PLANT_KINDS) or not all(_is_number(v) and math.isfinite(float(v))
+                                                        for v in thr.values()):
+                raise ConfigError(f"{ewhere}.threshold = {thr!r}; expected a finite number or a table "
+                                  f"with a finite number for each of {', '.join(PLANT_KINDS)}")
+            thr = {k: float(v) for k, v in thr.items()}
+        elif not _is_number(thr) or not math.isfinite(float(thr)):
+            raise ConfigError(f"{ewhere}.threshold = {thr!r}; expected a finite number or a table "
+                              f"{{{' = ..., '.join(PLANT_KINDS)} = ...}}")
+        else:
+            thr = float(thr)
         if res_key in seen:
             raise ConfigError(f"{ewhere}.residual = {res_key!r} is listed twice")
         seen.add(res_key)
-        detection.append({"residual": res_key, "fault": fault, "threshold": float(thr)})
+        detection.append({"residual": res_key, "fault": fault, "threshold": thr})
     out["detection"] = detection
     if "tracking" in config:
         out["tracking"] = _validate_tracking(config["tracking"], f"{where}.tracking")
     return out
+
+
+PLANT_KINDS = ("mujoco", "nominal")
+
+
+def per_plant_value(value, plant_kind: str):
+    """A scenario value given once, or as a table {mujoco = ..., nominal = ...} (a detection
+    threshold set by each plant's own healthy runs): the value for ``plant_kind``."""
+    return value[plant_kind] if isinstance(value, Mapping) else value
 
 
 def _validate_tracking(spec: Any, where: str) -> dict:

@@ -231,11 +231,21 @@ def test_printed_27_is_infeasible_on_the_augmented_system(models):
     """The fault states are uncontrollable modes at 0 of (Abar, Bbar): v = [0, 0, w]
     has v^T Abar = 0 and v^T Bbar = 0, so no Q makes (27) negative along Q^-1 v. The
     design therefore solves (27) on (A, B) (see the synthesis docstring)."""
-    aug = augmented_4ws(models[120.0])
+    m = models[120.0]
+    aug = augmented_4ws(m)
+    a = (1.0, 1.0, 1.0, 0.25, 3.0, 3.0, 0.25, 1.0, 2.0)  # the design's default alphas
+    gamma = 0.01
+    c = gamma * (2.0 - a[3] - a[6] - 1.0 / a[8])
+    const = (np.eye(4) / a[4] + aug.D1bar @ aug.D1bar.T / a[5]
+             + gamma * (1.0 / a[6] + 1.0 / a[7]) * aug.D2bar @ aug.D2bar.T)
     for w in (np.array([1.0, 0.0]), np.array([0.0, 1.0])):
         v = np.r_[0.0, 0.0, w]
         assert np.abs(v @ aug.Abar).max() == 0.0
         assert np.abs(v @ aug.Bbar).max() == 0.0
+        # so v^T (Abar Y + Y Abar^T - c Bbar Bbar^T + const) v = v^T const v >= 1/alpha5 > 0 for
+        # every Y: [v; 0]^T (27) [v; 0] > 0 (the remaining terms, e.g. 2 G G^T / lambda^2, are
+        # positive semidefinite), so (27) in Y = Q^-1 has no solution on the augmented system
+        assert v @ const @ v >= 1.0 / a[4]
 
 
 # ---------------------------------------------------------------- LMIs

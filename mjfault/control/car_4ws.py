@@ -15,7 +15,8 @@ Scenario table::
     kind = "piecewise"
     pieces = [...]
     [controller.reallocation]
-    thresholds = [0.0032, 0.0017]   # |f_hat| above which front / rear is diagnosed faulty [rad]
+    thresholds = [0.0032, 0.0017]   # |f_hat| above which front / rear is diagnosed faulty [rad],
+                                    # or {nominal = [..], mujoco = [..]} (each plant's healthy runs)
     faulty = "compensate"        # or "hold"
     weights = [1.0, 1.0]         # yaw moment, lateral force (normalised rows of B)
     regularization = 1e-4        # rho of the QP
@@ -45,12 +46,15 @@ solve the QP (osqp, set up once at construction; q and the bounds are updated)
 .. math::
 
     \min_u \|W B(u + \hat f_D) - Wv_{des}\|^2 + \rho\|u - u_{nom}\|^2 \quad
-    \text{s.t.}\ |u_i + \hat f_{D,i}| \le \bar\delta_i,\ |u_i - u_i^-| \le R\,\Delta t
+    \text{s.t.}\ |u_i + \hat f_{D,i}| \le \bar\delta_i,\ |u_i| \le \bar\delta_i,\
+    |u_i - u_i^-| \le R\,\Delta t
 
 where :math:`\hat f_D` keeps the (low-passed, below) estimates of the diagnosed actuators only (their
 deflection is :math:`u_i + \hat f_i`), W = diag(weights / ||row of B||), u^- the previous
-command. ``faulty = "compensate"``: the faulty actuator is still commanded (without limits
-the optimum is :math:`u_i = u_{nom,i} - \hat f_i`); ``"hold"``: it is frozen at its command
+command. ``faulty = "compensate"``: the faulty actuator is still commanded; B is square and
+invertible, so without active limits the optimum is plain compensation, :math:`u_i =
+u_{nom,i} - \hat f_i`, and the QP only matters when an angle or rate limit binds (then it
+trades yaw moment against lateral force by the weights); ``"hold"``: it is frozen at its command
 when it was diagnosed (u_i fixed, deflection u_i + f_hat_i) and the healthy actuator alone
 meets v_des in the weighted least-squares sense.
 
@@ -98,7 +102,8 @@ class Car4WSController:
 
     kind = "car_4ws"
 
-    def __init__(self, spec: dict, where: str, input_names, output_names, ftc="none"):
+    def __init__(self, spec: dict, where: str, input_names, output_names, ftc="none",
+                 plant_kind: str = "mujoco"):
         from mjfault.faults.profiles import make_profile
 
         where = f"{where}: controller"
@@ -139,7 +144,13 @@ class Car4WSController:
         if ftc == "reallocation" and "thresholds" not in ra:
             raise ConfigError(f"{where}.reallocation: ftc = 'reallocation' needs key 'thresholds' "
                               "(|f_hat| front, rear [rad])")
-        self.thresholds = _pair(ra.get("thresholds", [1.0, 1.0]), "thresholds", f"{where}.reallocation")
+        from mjfault.metrics import PLANT_KINDS, per_plant_value
+
+        thresholds = ra.get("thresholds", [1.0, 1.0])
+        if isinstance(thresholds, dict) and set(thresholds) != set(PLANT_KINDS):
+            raise ConfigError(f"{where}.reallocation: key 'thresholds' = {thresholds!r}; allowed: "
+                              f"[front, rear] or a table with [front, rear] for each of {', '.join(PLANT_KINDS)}")
+        self.thresholds = _pair(per_plant_value(thresholds, plant_kind), "thresholds", f"{where}.reallocation")
         self.faulty = ra.get("faulty", "compensate")
         if self.faulty not in FAULTY_MODES:
             raise ConfigError(f"{where}.reallocation: key 'faulty' = {self.faulty!r}; allowed: "
@@ -297,7 +308,8 @@ class Car4WSController:
             return 0.0
         step = self.rate * self.dt
         for i in (0, 1):
-            la, ha = -lim[i] - fd[i], lim[i] - fd[i]  # applied angle u + f within the limits
+            # the applied angle u + f and the command u itself within the limits
+            la, ha = max(-lim[i] - fd[i], -lim[i]), min(lim[i] - fd[i], lim[i])
             if self.faulty == "hold" and self._diag[i]:
                 v = min(max(self._hold[i], la), ha)
                 lo[i] = hi[i] = v
@@ -315,7 +327,8 @@ class Car4WSController:
         res = self._qp.solve(raise_error=False)
         x = res.x
         if res.info.status_val not in (1, 2) or x is None or not np.all(np.isfinite(x)):
-            np.clip(un, lo, hi, out=u)  # solver failure: the nominal command within the bounds
+            np.subtract(un, fd, out=u)  # solver failure: plain compensation within the bounds
+            np.clip(u, lo, hi, out=u)
         else:
             np.clip(x, lo, hi, out=u)
         return float(res.info.status_val)

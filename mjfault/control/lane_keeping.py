@@ -54,23 +54,11 @@ import math
 
 import numpy as np
 
+from mjfault.control.pid import _number, pid_gains
 from mjfault.errors import ConfigError
 
 _KEYS = {"kind", "input", "psi_output", "y_output", "sigma", "kp", "ki", "kd", "derivative_tau",
          "limits", "estimates"}
-
-
-def _number(spec, key, where, default=None, minimum=None):
-    if key not in spec:
-        if default is None:
-            raise ConfigError(f"{where}: missing key {key!r}")
-        return float(default)
-    v = spec[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(f"{where}: key {key!r} = {v!r}: expected a finite number")
-    if minimum is not None and v < minimum:
-        raise ConfigError(f"{where}: key {key!r} = {v!r}: must be >= {minimum}")
-    return float(v)
 
 
 def _ref(text, where):
@@ -126,16 +114,9 @@ class LaneKeepingController:
         self.ipsi = channel("psi_output", "psi_L", output_names, "outputs")
         self.iy = channel("y_output", "y_L", output_names, "outputs")
         self.sigma = _number(spec, "sigma", where)
-        self.kp = _number(spec, "kp", where)
-        self.ki = _number(spec, "ki", where, 0.0)
-        self.kd = _number(spec, "kd", where, 0.0)
-        self.tau = _number(spec, "derivative_tau", where, 0.0, minimum=0.0)
-        limits = spec.get("limits", [-math.inf, math.inf])
-        if (not isinstance(limits, list) or len(limits) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in limits)
-                or not limits[0] < limits[1]):
-            raise ConfigError(f"{where}: key 'limits' = {limits!r}: expected [low, high], low < high")
-        self.lo, self.hi = float(limits[0]), float(limits[1])
+        if not self.sigma > 0:  # eps = y_L + sigma psi_L (17): the look-ahead weighting of the heading
+            raise ConfigError(f"{where}: key 'sigma' = {self.sigma!r}: must be > 0 [m/rad]")
+        self.kp, self.ki, self.kd, self.tau, self.lo, self.hi = pid_gains(spec, where)
         self.ftc = ftc_flag(ftc, where)
         self.estimates = None
         if self.ftc:

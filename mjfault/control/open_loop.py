@@ -62,8 +62,9 @@ class OpenLoop:
 
 
 def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
-                    output_names: tuple[str, ...] = (), ftc="none"):
-    """The scenario's controller; ``ftc`` is the scenario's top-level FTC mode."""
+                    output_names: tuple[str, ...] = (), ftc="none", plant_kind: str = "mujoco"):
+    """The scenario's controller; ``ftc`` is the scenario's top-level FTC mode; ``plant_kind``
+    resolves values given per plant kind (kind 'car_4ws': its diagnosis thresholds)."""
     kind = spec.get("kind", "none")
     if isinstance(ftc, bool) and kind != "lane_keeping":
         raise ConfigError(f"{where}: ftc = {str(ftc).lower()}: true/false is the switch of kind "
@@ -87,6 +88,7 @@ def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
     if kind == "car_4ws":
         from mjfault.control.car_4ws import Car4WSController
 
-        return Car4WSController(spec, where, tuple(input_names), tuple(output_names), ftc=ftc)
+        return Car4WSController(spec, where, tuple(input_names), tuple(output_names), ftc=ftc,
+                                plant_kind=plant_kind)
     raise ConfigError(f"{where}: key 'controller.kind' = {kind!r}; allowed: none, open_loop, pid, "
                       "uav_smc, lane_keeping, car_4ws")

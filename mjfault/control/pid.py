@@ -48,6 +48,21 @@ _PID_KEYS = {"kind", "input", "output", "reference", "kp", "ki", "kd", "derivati
              "derivative_output", "limits", "compensation"}
 
 
+def pid_gains(spec: dict, where: str) -> tuple[float, float, float, float, float, float]:
+    """kp (required), ki, kd, derivative_tau (default 0) and limits = [low, high] (default
+    unbounded) of a PID table, checked: what every PID-like controller reads."""
+    kp = _number(spec, "kp", where)
+    ki = _number(spec, "ki", where, 0.0)
+    kd = _number(spec, "kd", where, 0.0)
+    tau = _number(spec, "derivative_tau", where, 0.0, minimum=0.0)
+    limits = spec.get("limits", [-math.inf, math.inf])
+    if (not isinstance(limits, list) or len(limits) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in limits)
+            or not limits[0] < limits[1]):
+        raise ConfigError(f"{where}: key 'limits' = {limits!r}: expected [low, high] with low < high")
+    return kp, ki, kd, tau, float(limits[0]), float(limits[1])
+
+
 def _number(spec: dict, key: str, where: str, default: float | None = None, minimum: float | None = None):
     if key not in spec:
         if default is None:
@@ -152,16 +167,7 @@ class PID:
         if "reference" not in spec:
             raise ConfigError(f"{where}: missing key 'reference' (a profile table)")
         self.reference = make_profile(spec["reference"], f"{where}.reference")
-        self.kp = _number(spec, "kp", where)
-        self.ki = _number(spec, "ki", where, 0.0)
-        self.kd = _number(spec, "kd", where, 0.0)
-        self.tau = _number(spec, "derivative_tau", where, 0.0, minimum=0.0)
-        limits = spec.get("limits", [-math.inf, math.inf])
-        if (not isinstance(limits, list) or len(limits) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in limits)
-                or not limits[0] < limits[1]):
-            raise ConfigError(f"{where}: key 'limits' = {limits!r}: expected [low, high] with low < high")
-        self.lo, self.hi = float(limits[0]), float(limits[1])
+        self.kp, self.ki, self.kd, self.tau, self.lo, self.hi = pid_gains(spec, where)
         self.ftc = ftc
         self.sensor = self.actuator = None
         comp = spec.get("compensation", {})

@@ -135,7 +135,9 @@ class LaneKeepingObserver(Observer):
 
     with eps = C x-hat + f-bar-hat - y (= -(y - C-bar x-bar-hat), the output error).
     Discretisation at the control period dt: exact zero-order hold of [x-hat; eps]
-    per rule (matrices Ad_j, Bd_j computed once), blended with h_j; the steering
+    per rule (matrices Ad_j, Bd_j computed once), blended with h_j (the blend of the
+    rules' discretisations, exact for each rule alone; for a blend it differs from the
+    discretised blended system by O(dt^2) terms of [A_1, A_2]); the steering
     input u_{k-1} is held as on the plant, the curvature enters as the mean of its
     values at t_{k-1} and t_k (exact for a ramp). The memberships (11)-(12) are
     evaluated at run time at |alpha_f| = |delta_f - beta - l_f r / V| (7):

@@ -44,7 +44,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from mjfault.errors import ConfigError
+from mjfault.errors import ConfigError, InfeasibleDesign
 from mjfault.observers.base import Estimate
 
 _COMMON = {"name", "kind", "enabled"}
@@ -180,7 +180,15 @@ def _require_plant(context, kind: str, where: str) -> None:
 
 
 def make_observer(spec: dict, where: str, context):
-    """Build one observer, or return None when ``enabled = false``."""
+    """Build one observer, or return None when ``enabled = false``. A design that fails
+    (InfeasibleDesign) is reported with the scenario key that asked for it."""
+    try:
+        return _make_observer(spec, where, context)
+    except InfeasibleDesign as exc:
+        raise InfeasibleDesign(f"{where} (kind {spec.get('kind')!r}): {exc}", residual=exc.residual) from None
+
+
+def _make_observer(spec: dict, where: str, context):
     kind = _checked(spec, where)
     if not spec.get("enabled", True):
         return None

@@ -92,7 +92,8 @@ class Session:
             raise ConfigError(f"{where}: disturbance name(s) {sorted(clash)} are taken by the plant's own "
                               f"disturbances ({', '.join(plant.disturbances())})")
         self.controller = make_controller(scenario["controller"], where, plant.input_names,
-                                          plant.output_names, ftc=scenario.get("ftc", "none"))
+                                          plant.output_names, ftc=scenario.get("ftc", "none"),
+                                          plant_kind=plant_kind)
         self.controller.bind(self.control_dt)
         context = ObserverContext(
             scenario["plant"], plant_kind, self.control_dt, plant.input_names,
@@ -119,8 +120,11 @@ class Session:
                                   f"the plant's {key}s: {', '.join(names)}")
         # A disabled observer (a baseline left out) takes its residuals with it.
         self.metrics_config = dict(scenario["metrics"])
+        from mjfault.metrics import per_plant_value
+
         self.metrics_config["detection"] = [
-            d for d in scenario["metrics"]["detection"] if d["residual"].split("/", 1)[0] not in disabled
+            dict(d, threshold=per_plant_value(d["threshold"], plant_kind))
+            for d in scenario["metrics"]["detection"] if d["residual"].split("/", 1)[0] not in disabled
         ]
         self.thresholds = {d["residual"]: d["threshold"] for d in self.metrics_config["detection"]}
         known = {f"{o.name}/{r}" for o in self.observers for r in o.residual_names}
@@ -140,7 +144,7 @@ class Session:
         if tracking is not None:  # every mode must be one the controller takes, before the run
             for mode in tracking["modes"]:
                 make_controller(scenario["controller"], f"{where}: metrics.tracking.modes",
-                                plant.input_names, plant.output_names, ftc=mode)
+                                plant.input_names, plant.output_names, ftc=mode, plant_kind=plant_kind)
         declared = {f.get("name") for f in scenario["faults"] if isinstance(f, dict)}
         referenced = [(f"metrics.detection[{i}].fault", d["fault"])
                       for i, d in enumerate(scenario["metrics"]["detection"])]

@@ -110,7 +110,6 @@ from mjfault.synthesis.common import (
     spectral_abscissa,
 )
 
-DEG = math.pi / 180.0
 
 # --- as printed in section 4 (rows: omega_r, beta, f_af, f_ar) ---
 PAPER_ABAR_DRY = np.array([[-8.6449, 91.1170, 56.5705, -147.6875],

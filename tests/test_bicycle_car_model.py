@@ -52,20 +52,9 @@ def state_of(plant):
 
 # --- the MJCF itself --------------------------------------------------------------------------
 def test_compiles_and_everything_is_named(model):
-    kinds = {
-        mujoco.mjtObj.mjOBJ_BODY: range(1, model.nbody),
-        mujoco.mjtObj.mjOBJ_JOINT: range(model.njnt),
-        mujoco.mjtObj.mjOBJ_GEOM: range(model.ngeom),
-        mujoco.mjtObj.mjOBJ_SITE: range(model.nsite),
-        mujoco.mjtObj.mjOBJ_ACTUATOR: range(model.nu),
-        mujoco.mjtObj.mjOBJ_SENSOR: range(model.nsensor),
-        mujoco.mjtObj.mjOBJ_KEY: range(model.nkey),
-        mujoco.mjtObj.mjOBJ_LIGHT: range(model.nlight),
-        mujoco.mjtObj.mjOBJ_NUMERIC: range(model.nnumeric),
-    }
-    for objtype, ids in kinds.items():
-        for i in ids:
-            assert mujoco.mj_id2name(model, objtype, i), f"unnamed {objtype.name} {i}"
+    from mjfault.models import unnamed_elements
+
+    assert unnamed_elements(model) == []
     assert (model.nq, model.nv, model.na, model.nu) == (4, 4, 2, 4)
 
 

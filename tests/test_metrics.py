@@ -284,3 +284,16 @@ def test_tracking_on_an_output_with_boolean_modes():
         validate_config({"tracking": {"output": "a", "state": "b", "periods": [[0, 1]], "modes": ["none", "sensor"]}})
     with pytest.raises(ConfigError, match="distinct"):
         validate_config({"tracking": {"output": "a", "periods": [[0, 1]], "modes": [True, True]}})
+
+
+def test_detection_threshold_per_plant_kind():
+    from mjfault.metrics import per_plant_value, validate_config
+
+    cfg = validate_config({"detection": [{"residual": "o/r", "fault": "f",
+                                          "threshold": {"nominal": 0.1, "mujoco": 0.4}}]})
+    thr = cfg["detection"][0]["threshold"]
+    assert per_plant_value(thr, "nominal") == 0.1 and per_plant_value(thr, "mujoco") == 0.4
+    assert per_plant_value(0.2, "mujoco") == 0.2
+    for bad in ({"nominal": 0.1}, {"nominal": 0.1, "mujoco": "x"}, {"nominal": 0.1, "mujoco": 1, "real": 2}):
+        with pytest.raises(ConfigError, match="threshold"):
+            validate_config({"detection": [{"residual": "o/r", "fault": "f", "threshold": bad}]})

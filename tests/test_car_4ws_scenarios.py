@@ -128,8 +128,9 @@ def test_nominal_meets_the_papers_claims(runs, name):
 @pytest.mark.parametrize("name", FAULT_SCENARIOS)
 def test_mujoco_numbers_beside_them(runs, name):
     """MuJoCo: the state errors stay within the claims (noise-dominated), the fault NRMSE
-    does not (0.18-0.41): the observer reads the servo lag (40 ms, ~0.17 deg at the
-    double lane change's steering rate) and tyre saturation as faults."""
+    does not (0.18-0.41): mostly the paper's phi~ in the observer, which the car does not
+    have (the linear-bicycle nominal plant gives the same numbers), then the servo lag
+    (docs/reproductions/bicycle_car.md, "The MuJoCo gap, measured")."""
     m = metrics_for(runs[(name, "mujoco", "none")])
     yaw = m["outputs"]["hinf/yaw_rate"]["max_abs_error"] * DEG
     beta = m["outputs"]["hinf/side_slip"]["max_abs_error"] * DEG
@@ -158,7 +159,7 @@ def test_faults_are_detected(runs):
 # ------------------------------------------------------------------------------- false alarms
 def test_thresholds_are_1_25_x_the_healthy_maximum(healthy, scenarios):
     """Per plant: the nominal detector would be blind to the 0.25 deg front fault of 4.1.2 /
-    4.2 under MuJoCo's threshold (0.263 deg, set by the servo lag)."""
+    4.2 under MuJoCo's threshold (0.263 deg, set by phi~ and the servo lag)."""
     thr = {d["residual"]: d["threshold"] for d in scenarios["car-4ws-healthy"]["metrics"]["detection"]}
     realloc = scenarios["car-4ws-healthy"]["controller"]["reallocation"]["thresholds"]
     for j, key in enumerate(("hinf/f_front", "hinf/f_rear")):
@@ -179,7 +180,7 @@ def test_false_alarm_rate_on_held_out_seeds(healthy, pk):
         for key, d in metrics_for(healthy[(pk, seed)])["detection"].items():
             assert d["false_alarm_rate"] <= 0.01, (pk, seed, key, d)
     # measured healthy peaks |f_hat| [deg]: nominal 0.061 / 0.025 (stiffness uncertainty
-    # sigma N = 6.25 % of the slip angle, B^-1 G~ d), MuJoCo 0.21 / 0.105 (servo lag)
+    # sigma N = 6.25 % of the slip angle, B^-1 G~ d), MuJoCo 0.21 / 0.105 (phi~ + servo lag)
     r = healthy[(pk, 5)]
     peak = float(np.max(r.residuals["hinf/f_front"][r.t >= 0.5])) * DEG
     assert peak == pytest.approx(0.061 if pk == "nominal" else 0.206, rel=0.05)

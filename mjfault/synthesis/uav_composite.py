@@ -62,7 +62,7 @@ What is ours, not the paper's
 * **The sliding motion's decay rate** :math:`\beta` (``sliding_decay``, 0.05
   /s): with :math:`\beta = 0` the minimal-trace X is almost I and the
   sliding motion keeps a 0.012 /s mode (slower than the design model's own
-  phugoid); (20) stays feasible up to :math:`\beta \approx 0.055` for both
+  phugoid); (20) stays feasible up to :math:`\beta \approx 0.056` for both
   models of section 5.
 * The sign of the :math:`\eta` term of (20) is lost in the extraction: the
   proof bounds the unmatched term by Young's inequality, so it enters with

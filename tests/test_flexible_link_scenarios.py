@@ -5,12 +5,15 @@ Measured values (seed 0, t in [1, 20] s; `mjfault run flexible-link-paper --plan
 =================  =========  =========  ========  ========
 run                smo/fa     smo/fs     kf/fa     kf/fs
 =================  =========  =========  ========  ========
-nominal (paper E)  0.0329     0.548      0.0590    0.167
-mujoco (motor E)   0.153      0.727      0.0205    0.0659
+nominal (paper E)  0.0477     0.520      0.0590    0.167
+mujoco (motor E)   0.205      1.739      0.0205    0.0659
 =================  =========  =========  ========  ========
 
-The runs are deterministic for a seed; the +-5 % bands leave room for libm
-differences between machines and catch regressions. The paper's target
+The runs are deterministic for a seed; the +-5 % bands leave room for libm and
+solver differences between machines (tests/test_design_portability.py re-solves the
+designs with other solvers and tolerances) and catch regressions. The SMO figures
+moved with issue 9's well-posed design (0.0329 / 0.548 / 0.153 / 0.727 before; the old
+gains were a point of a flat optimal face that each solver left elsewhere). The paper's target
 NRMSE(fs) <= 0.10 is not met by the paper's observer; the strict xfail keeps
 that visible (docs/reproductions/flexible_link.md gives the evidence).
 """
@@ -49,13 +52,13 @@ def nrmse(runs, key, estimate):
 
 
 def test_nominal_actuator_fault_meets_the_target(runs):
-    # target 0.10; measured 0.0329
-    assert nrmse(runs, ("paper", "nominal"), "smo/fa") == pytest.approx(0.0329, rel=0.05)
+    # target 0.10; measured 0.0477
+    assert nrmse(runs, ("paper", "nominal"), "smo/fa") == pytest.approx(0.0477, rel=0.05)
 
 
 def test_nominal_sensor_fault_shortfall_is_what_was_measured(runs):
-    # measured 0.548 (the paper's observer), 0.167 and 0.0590 (EKF baseline)
-    assert nrmse(runs, ("paper", "nominal"), "smo/fs") == pytest.approx(0.548, rel=0.05)
+    # measured 0.520 (the paper's observer), 0.167 and 0.0590 (EKF baseline)
+    assert nrmse(runs, ("paper", "nominal"), "smo/fs") == pytest.approx(0.520, rel=0.05)
     assert nrmse(runs, ("paper", "nominal"), "kf/fs") == pytest.approx(0.167, rel=0.05)
     assert nrmse(runs, ("paper", "nominal"), "kf/fa") == pytest.approx(0.0590, rel=0.05)
 
@@ -68,7 +71,7 @@ def test_nominal_sensor_fault_meets_the_paper_target(runs):
 
 
 def test_mujoco_numbers(runs):
-    for estimate, measured in (("smo/fa", 0.153), ("smo/fs", 0.727), ("kf/fa", 0.0205),
+    for estimate, measured in (("smo/fa", 0.205), ("smo/fs", 1.739), ("kf/fa", 0.0205),
                                ("kf/fs", 0.0659)):
         assert nrmse(runs, ("paper", "mujoco"), estimate) == pytest.approx(measured, rel=0.05)
 
@@ -77,7 +80,7 @@ def test_mujoco_numbers(runs):
 def test_sensor_fault_detection_from_its_episode(runs, kind, kf_delay):
     """fs counts as a fault from t = 5 s (the paper: before that "no sensor
     fault"). The EKF's |f̂s| crosses its threshold within a quarter second; the
-    SMO's healthy bias forces a threshold (6.7) its estimate never reaches."""
+    SMO's healthy bias forces a threshold (13.9) its estimate never reaches."""
     detection = runs["paper", kind]["detection"]
     assert detection["kf/fs"]["episodes"] == 1 and detection["kf/fs"]["missed_episodes"] == 0
     assert detection["kf/fs"]["detection_delay_s"] == pytest.approx(kf_delay, abs=0.02)

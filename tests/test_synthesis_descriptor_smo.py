@@ -141,3 +141,11 @@ def test_design_bad_parameters():
         design_descriptor_smo(m, sliding_columns=(0,))
     with pytest.raises(InfeasibleDesign):
         design_descriptor_smo(m, decay=4.0)
+
+
+def test_a_margin_below_the_solvers_accuracy_is_refused():
+    """Issue 9: P >= I with no margin in the problem (the bound is active at the optimum)
+    rechecks only to the sign of round-off. With a margin far below the solver's accuracy
+    the recheck has no room, and the design is refused on every machine."""
+    with pytest.raises(InfeasibleDesign, match="no room"):
+        design_descriptor_smo.uncached(design_model("motor"), margin=1e-12)

@@ -247,6 +247,7 @@ class FlexibleLinkObserver(Observer):
             raise ConfigError(f"FlexibleLinkObserver: residual_tau = {residual_tau!r}; allowed: > 0")
         kw = dict(DEFAULT_SMO_KWARGS)
         kw.update(smo_kwargs or {})
+        self.design = design
         self.smo = DescriptorSMO(design, dt, phi=phi, **kw)
         ts = design.ts
         self.sto = SuperTwistingObserver(ts.A1, ts.A2, ts.B1, ts.E1, ts.C11, dt,

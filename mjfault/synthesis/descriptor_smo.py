@@ -35,14 +35,17 @@ import numpy as np
 from mjfault.errors import ConfigError, InfeasibleDesign
 from mjfault.synthesis.common import (
     Design,
+    LMIProblem,
+    Recheck,
+    lmi_design,
     lmi_margin,
     pbh_detectable,
-    pd_margin,
-    require_margin,
     require_small,
-    require_status,
     residual_norm,
+    scale_of,
+    solve_lmi,
     spectral_abscissa,
+    sym,
 )
 
 _RANK_TOL = 1e-9
@@ -350,14 +353,15 @@ def lipschitz_certificate(P, AL, PSib, lip, n_grid: int = 200) -> tuple[bool, fl
     return best > 0, best_eps
 
 
+@lmi_design
 def design_descriptor_smo(
     model,
     delta: float = 0.5,
     L1_scale: float = 0.5,
     decay: float = 0.45,
-    p_max: float = 1000.0,
-    w_max: float = 1e4,
-    lmi_eps: float = 1e-6,
+    p_weight: float = 0.1,
+    w_weight: float = 0.01,
+    margin: float = 0.05,
     k_factor: float = 1.5,
     k: float | None = None,
     nonlinear_columns: tuple[int, ...] = (1,),
@@ -367,38 +371,48 @@ def design_descriptor_smo(
 ) -> DescriptorSMODesign:
     """Gains of the adaptive descriptor SMO of seed 004 (Theorem 1, Remark 4).
 
-    Solves, with cvxpy + Clarabel, over P, Q, W = P S^-1 L2, M, N, rho1, rho2:
+    Solves, with cvxpy + Clarabel, over P, W = P S^-1 L2, M, N, rho1, rho2
+    (``margin`` = eps below):
 
     .. math::
 
-        \\min\\ \\rho_1 + \\rho_2 \\quad \\text{s.t.}\\quad
-        I \\preceq P \\preceq p_{max} I,\\quad Q \\succeq 2\\,\\mathrm{decay}\\,P,
+        \\min\\ \\rho_1 + \\rho_2 + w_P\\,\\mathrm{tr}\\,P + w_W \\|W\\|_F
+        \\quad \\text{s.t.}\\quad P \\succeq (1 + \\epsilon) I,
 
-        P S^{-1}\\bar A_4 + \\bar A_4^T S^{-T} P - W \\bar C - \\bar C^T W^T + Q \\preceq 0
-        \\quad (16),
+        P S^{-1}\\bar A_4 + \\bar A_4^T S^{-T} P - W \\bar C - \\bar C^T W^T
+        + 2\\,\\mathrm{decay}\\,P \\preceq -2\\,\\mathrm{decay}\\,\\epsilon P
+        \\quad (16)\\ \\text{with}\\ Q \\succeq 2\\,\\mathrm{decay}\\,P,
 
         \\begin{bmatrix}-\\rho_1 I & (b^T S^{-T}P - M\\bar C)^T \\\\ \\cdot & -I\\end{bmatrix}
-        \\prec 0,\\quad
+        \\preceq -\\epsilon I,\\quad
         \\begin{bmatrix}-\\rho_2 I & (\\bar\\Gamma^T S^{-T}P - N\\bar C)^T \\\\ \\cdot & -I
-        \\end{bmatrix} \\prec 0 \\quad (20),
-
-        \\begin{bmatrix} w_{max} I & W \\\\ W^T & w_{max} I\\end{bmatrix} \\succeq 0,
+        \\end{bmatrix} \\preceq -\\epsilon I \\quad (20),
 
     with b the columns of B2bar listed in ``nonlinear_columns`` (only they
-    carry phi(xhat) - phi(x) != 0). The bounds on P and W are ours: (20) is
-    homogeneous in P, and without them the minimiser drives cond(P) and L2 to
-    10^4-10^6 (measured). ``L2 = S P^-1 W``; k follows eq. (17) times
-    ``k_factor``. Everything is rechecked with numpy (Hurwitz, the margin of
-    (16), residuals of (15)); InfeasibleDesign is raised if the solve fails
-    or the recheck does not hold.
-    """
-    import cvxpy as cp  # design time only
+    carry phi(xhat) - phi(x) != 0), the rows ``sliding_columns`` of (15b) imposed
+    exactly and Q of (16) the largest the solution certifies,
+    Q = -(P AL + AL^T P), AL = S^-1 (A4bar - L2 Cbar).
 
-    for name, v in (("decay", decay), ("p_max", p_max), ("w_max", w_max), ("k_factor", k_factor)):
+    The weights w_P (``p_weight``) and w_W (``w_weight``) are ours. (20) alone is
+    not a well-posed problem: rho1 keeps decreasing as cond(P) grows, and W does not
+    enter the objective at all, so the minimiser is a point of a flat, unbounded
+    optimal face that each solver (and each machine's floating-point path) leaves
+    at another place: with hard bounds P <= 1000 I, ||W|| <= 1e4 instead, SCS and
+    Clarabel returned gains 27 % apart and a 1e-9 perturbation of the data moved
+    them by 4 % (measured). The trace and norm terms make the optimum unique and
+    interior. Every inequality carries the margin eps, so that the numpy recheck,
+    which accepts down to that margin minus the solver's accuracy at the matrix's
+    scale, has room (:mod:`mjfault.synthesis.common`). ``L2 = S P^-1 W``; k follows
+    eq. (17) times ``k_factor``. Rechecked with numpy: every inequality above, the
+    exact (15b) on the sliding columns, the decay rate.
+    """
+    for name, v in (("decay", decay), ("p_weight", p_weight), ("w_weight", w_weight),
+                    ("k_factor", k_factor), ("margin", margin)):
         if not (np.isfinite(v) and v > 0):
             raise ConfigError(f"design_descriptor_smo: {name} = {v!r}; allowed: finite > 0")
-    if p_max <= 1.0:
-        raise ConfigError(f"design_descriptor_smo: p_max = {p_max!r}; allowed: > 1 (P >= I)")
+    if margin >= 0.1:
+        raise ConfigError(f"design_descriptor_smo: margin = {margin!r}; allowed: < 0.1")
+    where = "design_descriptor_smo"
     ts = transform_system(model, delta, state_rows, output_rows)
     ds = descriptor_form(ts, delta, L1_scale)
     nphi = ds.B2bar.shape[1]
@@ -415,17 +429,6 @@ def design_descriptor_smo(
     b = ds.B2bar[:, list(cols)]
     nb = b.shape[1]
     In = np.eye(Nn)
-
-    P = cp.Variable((Nn, Nn), symmetric=True)
-    Q = cp.Variable((Nn, Nn), symmetric=True)
-    W = cp.Variable((Nn, q))
-    M = cp.Variable((nb, q))
-    Nv = cp.Variable((ng, q))
-    rho1 = cp.Variable(nonneg=True)
-    rho2 = cp.Variable(nonneg=True)
-    X = P @ Si @ A4b - W @ C
-    lmi16 = X + X.T + Q  # symmetric by construction (P, Q symmetric)
-    X1 = b.T @ Si.T @ P - M @ C
     # Columns of Gammabar that the sliding term can match: (15b) for a column
     # set J needs rank(Cbar S^-1 Gammabar_J) = |J| (relative degree one). For
     # the flexible link the xi column has Cbar S^-1 Gammabar_xi = 0, so only
@@ -447,47 +450,64 @@ def design_descriptor_smo(
     if not sl:
         raise InfeasibleDesign("design_descriptor_smo: no column of Gammabar can be matched (15b)")
     rl = [j for j in range(ng) if j not in sl]
-    X2 = ds.Gammabar.T @ Si.T @ P - Nv @ C
-    cons = [
-        P >> In,
-        P << p_max * In,
-        Q >> 2.0 * decay * P,
-        lmi16 << -lmi_eps * In,
-        cp.bmat([[w_max * In, W], [W.T, w_max * np.eye(q)]]) >> 0,
-        cp.bmat([[-rho1 * In, X1.T], [X1, -np.eye(nb)]]) << -lmi_eps * np.eye(Nn + nb),
-        X2[sl, :] == 0,
-    ]
-    if rl:
-        X2r = X2[rl, :]
-        cons.append(cp.bmat([[-rho2 * In, X2r.T], [X2r, -np.eye(len(rl))]])
-                    << -lmi_eps * np.eye(Nn + len(rl)))
-        cons.append(Nv[rl, :] == 0)
-    else:
-        cons.append(rho2 == 0)
-    prob = cp.Problem(cp.Minimize(rho1 + rho2), cons)
-    prob.solve(solver="CLARABEL")
-    require_status(prob.status, "design_descriptor_smo (16)+(20)")
 
-    Pv = 0.5 * (P.value + P.value.T)
-    Qv = 0.5 * (Q.value + Q.value.T)
-    Wv, Mv, Nval = W.value, M.value, Nv.value
+    def build(cp):
+        P = cp.Variable((Nn, Nn), symmetric=True)
+        W = cp.Variable((Nn, q))
+        M = cp.Variable((nb, q))
+        Nv = cp.Variable((ng, q))
+        rho1 = cp.Variable(nonneg=True)
+        rho2 = cp.Variable(nonneg=True)
+        X = P @ Si @ A4b - W @ C
+        lmi16 = X + X.T + 2.0 * decay * P  # symmetric by construction (P symmetric)
+        X1 = b.T @ Si.T @ P - M @ C
+        X2 = ds.Gammabar.T @ Si.T @ P - Nv @ C
+        cons = [
+            P >> (1.0 + margin) * In,
+            lmi16 << -2.0 * decay * margin * P,
+            cp.bmat([[-rho1 * In, X1.T], [X1, -np.eye(nb)]]) << -margin * np.eye(Nn + nb),
+            X2[sl, :] == 0,
+        ]
+        if rl:
+            X2r = X2[rl, :]
+            cons.append(cp.bmat([[-rho2 * In, X2r.T], [X2r, -np.eye(len(rl))]])
+                        << -margin * np.eye(Nn + len(rl)))
+            cons.append(Nv[rl, :] == 0)
+        else:
+            cons.append(rho2 == 0)
+        objective = rho1 + rho2 + p_weight * cp.trace(P) + w_weight * cp.norm(W, "fro")
+        return LMIProblem(objective, cons,
+                          {"P": P, "W": W, "M": M, "N": Nv, "rho1": rho1, "rho2": rho2})
+
+    sol = solve_lmi(where, "(16)+(20)", build)
+    Pv = sym(sol["P"])
+    Wv, Mv, Nval = sol["W"], sol["M"], sol["N"].copy()
+    rho1v, rho2v = float(sol["rho1"]), float(sol["rho2"])
     L2 = ds.S @ np.linalg.solve(Pv, Wv)
-    # --- numpy recheck on the recovered gains ---
+    # --- numpy recheck on the recovered values ---
+    rc = Recheck(where, sol)
     AL = Si @ (A4b - L2 @ C)
+    He = Pv @ AL + AL.T @ Pv
+    # Q of (16): the largest the solution certifies, P AL + AL^T P + Q = 0
+    Qv = -sym(He)
+    rc.pos("P >= I", Pv, margin, bound=1.0)
+    # (16) with Q >= 2 decay P: imposed with the margin 2 decay eps P >= 2 decay eps (1 + eps) I
+    rc.neg("LMI (16), Q >= 2 decay P", He + 2.0 * decay * Pv, 2.0 * decay * margin * (1.0 + margin))
+    X1v = b.T @ Si.T @ Pv - Mv @ C
+    rc.neg("(20) rho1", np.block([[-rho1v * In, X1v.T], [X1v, -np.eye(nb)]]), margin)
+    X2v = ds.Gammabar.T @ Si.T @ Pv - Nval @ C
+    if rl:
+        X2r = X2v[rl, :]
+        rc.neg("(20) rho2", np.block([[-rho2v * In, X2r.T], [X2r, -np.eye(len(rl))]]), margin)
+    r2_sl = residual_norm(X2v[sl], np.zeros_like(X2v[sl]))
+    rc.equal("(15b) on the sliding columns", r2_sl, scale_of(ds.Gammabar.T @ Si.T @ Pv))
     absc = spectral_abscissa(AL)
-    require_margin(-absc, 1e-6, "S^-1 (A4bar - L2 Cbar) Hurwitz")
-    m16 = lmi_margin(Pv @ AL + AL.T @ Pv + Qv)
-    require_margin(m16, -1e-7 * max(1.0, np.abs(Pv).max()), "LMI (16)")
-    mP = pd_margin(Pv - In)
-    require_margin(mP, -1e-7, "P >= I")
+    # (16) with Q >= 2 decay P gives V' <= -2 decay V: every eigenvalue left of -decay
+    rc.fact("S^-1 (A4bar - L2 Cbar) decay rate", -absc, decay, decay)
     lam_q = float(np.linalg.eigvalsh(Qv).min())
-    require_margin(lam_q, 1e-9, "Q > 0")
     r1 = residual_norm(b.T @ Si.T @ Pv, Mv @ C)
-    Nval = Nval.copy()
     Nval[rl, :] = 0.0
     r2 = residual_norm((ds.Gammabar.T @ Si.T @ Pv)[rl], (Nval @ C)[rl]) if rl else 0.0
-    r2_sl = residual_norm((ds.Gammabar.T @ Si.T @ Pv)[sl], (Nval @ C)[sl])
-    require_small(r2_sl, 1e-6 * max(1.0, np.abs(Pv).max()), "(15b) on the sliding columns")
     lip = ts.lipschitz
     k_min = lip**2 / (2.0 * lam_q)
     holds, _ = k_condition(lam_q, lip, r1)
@@ -501,19 +521,20 @@ def design_descriptor_smo(
     k = float(k)
     Ak = Si @ (A4b - L2 @ C - k * ds.B2bar @ Mfull_of(Mv, nphi, cols) @ C)
     absc_k = spectral_abscissa(Ak)
-    require_margin(-absc_k, 1e-6, f"S^-1 (A4bar - L2 Cbar - k B2bar M Cbar) Hurwitz at k = {k}")
+    rc.fact(f"S^-1 (A4bar - L2 Cbar - k B2bar M Cbar) Hurwitz at k = {k}", -absc_k, 1e-6)
     lip_ok, lip_eps = lipschitz_certificate(Pv, AL, Pv @ Si @ b, lip)
     Mfull = Mfull_of(Mv, nphi, cols)
     return DescriptorSMODesign(
         gains={"L1": ds.L1, "L2": L2, "M": Mfull, "N": Nval, "k": np.array([k])},
         certificate={
-            "P": Pv, "Q": Qv, "rho1": float(rho1.value), "rho2": float(rho2.value),
+            "P": Pv, "Q": Qv, "rho1": rho1v, "rho2": rho2v,
             "lambda_min_Q": lam_q, "k_min_17": k_min, "R1": r1, "R2": r2,
             "theorem1_holds": float(holds), "spectral_abscissa": absc, "lipschitz": lip,
             "spectral_abscissa_with_k": absc_k, "lipschitz_certified": float(lip_ok),
             "lipschitz_eps": lip_eps,
         },
-        solver_status=prob.status,
+        solver_status=sol.record.status,
+        checks=rc.checks,
         # (16) itself is met with equality up to Q (Q is a free variable); the
         # meaningful margin is that of the Lyapunov inequality P AL + AL^T P < 0.
         margin=lmi_margin(Pv @ AL + AL.T @ Pv),

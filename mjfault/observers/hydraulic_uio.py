@@ -55,6 +55,7 @@ class HydraulicUIO(Observer):
                  fault_names: tuple[str, ...] = ("fs_position", "fs_velocity")):
         if not (np.isfinite(dt) and dt > 0):
             raise ConfigError(f"HydraulicUIO: dt = {dt!r}; allowed: finite > 0")
+        self.design = design
         n, s = design.n, design.s
         if len(fault_names) != s or len(set(fault_names)) != s:
             raise ConfigError(f"HydraulicUIO: fault_names = {fault_names!r}; allowed: {s} "

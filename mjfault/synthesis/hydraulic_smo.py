@@ -69,13 +69,14 @@ from scipy.linalg import null_space
 from mjfault.errors import ConfigError, InfeasibleDesign
 from mjfault.synthesis.common import (
     Design,
-    lmi_margin,
+    LMIProblem,
+    Recheck,
+    lmi_design,
     pbh_detectable,
     pd_margin,
-    require_margin,
-    require_small,
-    require_status,
+    solve_lmi,
     spectral_abscissa,
+    sym,
 )
 
 
@@ -119,6 +120,7 @@ class HydraulicSMODesign(Design):
     r: int
 
 
+@lmi_design
 def design_hydraulic_smo(
     Phi,
     Theta,
@@ -130,6 +132,7 @@ def design_hydraulic_smo(
     decay: float = 1.0,
     phi0_max: float = 1000.0,
     lmi_eps: float = 1e-3,
+    margin: float = 0.01,
     eq25: str = "exact",
     rho_a: float = 0.05,
     eta: float | None = None,
@@ -143,7 +146,11 @@ def design_hydraulic_smo(
     lipschitz : lambda of Assumption 3 (paper: 0.5).
     alpha0 : fixed S-procedure scalar of (26) (paper: 0.2); alpha1 and mu are decision variables.
     decay, phi0_max : bounds on the eigenvalues of Phi0 (ours, see the module docstring).
-    lmi_eps : strictness margin of (26) (real margin instead of a strict inequality).
+    lmi_eps : strictness margin of (26) and the lower bound of U0, U11 (real margins
+        instead of strict inequalities).
+    margin : relative margin of the decay and disk bounds on Phi0 (He(Q) <= -2 decay
+        (1 + margin) U0; the disk of radius (1 - margin) phi0_max), so that their numpy
+        rechecks have room above the solver's accuracy.
     eq25 : ``"exact"`` imposes (25) U11 F1 + U12 F2 = 0 as an equality (what the paper's
         U11 = Z G1, U12 = Z G2 parametrisation does); ``"lmi38"`` minimises mu38 of (38)
         instead (the paper's stated route) with weight 1e3 against mu.
@@ -156,8 +163,6 @@ def design_hydraulic_smo(
     conditions (rank(YF) = rank(F), detectability) fail, the solve fails, or the
     numpy recheck does not hold.
     """
-    import cvxpy as cp  # design time only
-
     Phi = _as2d("Phi", Phi)
     n = Phi.shape[0]
     if Phi.shape != (n, n):
@@ -207,61 +212,70 @@ def design_hydraulic_smo(
 
     # --- LMI (26)/(37) and (38) ---
     Ip, Im = np.eye(p), np.eye(m)
-    U0 = cp.Variable((p, p), symmetric=True)
-    Q = cp.Variable((p, p))
-    mu = cp.Variable(nonneg=True)
-    HeQ = Q + Q.T
-    cons = [U0 >> lmi_eps * Ip,
-            HeQ << -2.0 * decay * U0,
-            cp.bmat([[phi0_max * U0, Q], [Q.T, phi0_max * U0]]) >> 0]
     Zpp = np.zeros((p, p))
-    obj = mu
-    mu38 = None
-    if m > 0:
-        U11 = cp.Variable((m, m), symmetric=True)
-        U12 = cp.Variable((m, p))
-        alpha1 = cp.Variable(nonneg=True)
+    where = "design_hydraulic_smo"
+
+    def blocks(U11, U12, U0, Q, mu, alpha1, Z, He):
+        """The block rows of (26)/(37) (cvxpy expressions or numpy arrays)."""
+        if m == 0:
+            return [[He(Q) + Ip, U0, U0], [U0, -mu * Ip, Zpp], [U0, Zpp, -alpha0 * Ip]]
         X11 = U11 @ Ph11 + U12 @ Ph21
-        phi11 = X11 + X11.T + ((alpha0 + alpha1) * lipschitz**2 + 1.0) * Im
-        Zmp, Zpm, Zmm = np.zeros((m, p)), np.zeros((p, m)), np.zeros((m, m))
+        phi11 = He(X11) + ((alpha0 + alpha1) * lipschitz**2 + 1.0) * Im
+        Zmp, Zpm, Zmm = Z((m, p)), Z((p, m)), Z((m, m))
         A21 = U0 @ Ph21
-        rows = [
+        return [
             [phi11, A21.T, U12, U11, U12, U11, Zmp],
-            [A21, HeQ + Ip, U0, Zpm, Zpp, Zpm, U0],
+            [A21, He(Q) + Ip, U0, Zpm, Zpp, Zpm, U0],
             [U12.T, U0, -mu * Ip, Zpm, Zpp, Zpm, Zpp],
             [U11, Zmp, Zmp, -alpha1 * Im, Zmp, Zmm, Zmp],
             [U12.T, Zpp, Zpp, Zpm, -alpha1 * Ip, Zpm, Zpp],
             [U11, Zmp, Zmp, Zmm, Zmp, -mu * Im, Zmp],
             [Zpm, U0, Zpp, Zpm, Zpp, Zpm, -alpha0 * Ip],
         ]
-        cons.append(U11 >> lmi_eps * Im)
-        E25 = U11 @ F1n + U12 @ F2n
-        if eq25 == "exact":
-            cons.append(E25 == 0)
-        else:
-            mu38 = cp.Variable(nonneg=True)
-            cons.append(cp.bmat([[mu38 * Im, E25], [E25.T, mu38 * np.eye(r)]]) >> 0)
-            obj = mu + 1e3 * mu38
-    else:
-        rows = [[HeQ + Ip, U0, U0], [U0, -mu * Ip, Zpp], [U0, Zpp, -alpha0 * Ip]]
-    L26 = cp.bmat(rows)
-    N26 = L26.shape[0]
-    cons.append(L26 << -lmi_eps * np.eye(N26))
-    prob = cp.Problem(cp.Minimize(obj), cons)
-    try:
-        prob.solve(solver="CLARABEL")
-    except cp.error.SolverError as exc:
-        raise InfeasibleDesign(f"design_hydraulic_smo: solver failed ({exc})") from None
-    require_status(prob.status, "design_hydraulic_smo LMI (26)/(38)")
+
+    def He(X):
+        return X + X.T
+
+    def build(cp):
+        U0 = cp.Variable((p, p), symmetric=True)
+        Q = cp.Variable((p, p))
+        mu = cp.Variable(nonneg=True)
+        U11 = cp.Variable((m, m), symmetric=True) if m else None
+        U12 = cp.Variable((m, p)) if m else None
+        alpha1 = cp.Variable(nonneg=True) if m else None
+        cons = [U0 >> lmi_eps * Ip,
+                He(Q) << -2.0 * decay * (1.0 + margin) * U0,
+                cp.bmat([[phi0_max * U0, Q], [Q.T, phi0_max * U0]]) >> margin * phi0_max * U0_block(cp, U0)]
+        L26 = cp.bmat(blocks(U11, U12, U0, Q, mu, alpha1, np.zeros, He))
+        cons.append(L26 << -lmi_eps * np.eye(L26.shape[0]))
+        objective = mu
+        variables = {"U0": U0, "Q": Q, "mu": mu}
+        if m > 0:
+            cons.append(U11 >> lmi_eps * Im)
+            E25 = U11 @ F1n + U12 @ F2n
+            if eq25 == "exact":
+                cons.append(E25 == 0)
+            else:
+                mu38 = cp.Variable(nonneg=True)
+                cons.append(cp.bmat([[mu38 * Im, E25], [E25.T, mu38 * np.eye(r)]]) >> 0)
+                objective = objective + 1e3 * mu38
+                variables["mu38"] = mu38
+            variables.update(U11=U11, U12=U12, alpha1=alpha1)
+        return LMIProblem(objective, cons, variables)
+
+    def U0_block(cp, U0):
+        return cp.bmat([[U0, np.zeros((p, p))], [np.zeros((p, p)), U0]])
+
+    sol = solve_lmi(where, "(26)/(38)", build)
 
     # --- numpy recheck on the recovered values ---
-    U0v = 0.5 * (U0.value + U0.value.T)
-    Qv = Q.value
-    muv = float(mu.value)
+    U0v = sym(sol["U0"])
+    Qv = sol["Q"]
+    muv = float(sol["mu"])
     if m > 0:
-        U11v = 0.5 * (U11.value + U11.value.T)
-        U12v = U12.value
-        a1 = float(alpha1.value)
+        U11v = sym(sol["U11"])
+        U12v = sol["U12"]
+        a1 = float(sol["alpha1"])
         K = np.linalg.solve(U11v, U12v)
     else:
         U11v = np.zeros((0, 0))
@@ -269,31 +283,19 @@ def design_hydraulic_smo(
         a1 = 0.0
         K = np.zeros((0, p))
     Phi0 = np.linalg.solve(U0v, Qv)
-    # rebuild (26) numerically
+    rc = Recheck(where, sol)
+    M26 = np.block(blocks(U11v, U12v, U0v, Qv, muv, a1, np.zeros, He))
+    margin26 = rc.neg("LMI (26)", M26, lmi_eps)
+    rc.pos("U0 > 0", U0v, lmi_eps)
+    # He(Q) <= -2 decay (1 + margin) U0 and the disk: eig(Phi0) in the ring they define
+    rc.neg("He(Q) <= -2 decay U0", He(Qv) + 2.0 * decay * U0v, 2.0 * decay * margin * pd_margin(U0v))
+    rc.pos("|eig(Phi0)| <= phi0_max", np.block([[phi0_max * U0v, Qv], [Qv.T, phi0_max * U0v]]),
+           margin * phi0_max * pd_margin(U0v))
     if m > 0:
-        X11 = U11v @ Ph11 + U12v @ Ph21
-        phi11 = X11 + X11.T + ((alpha0 + a1) * lipschitz**2 + 1.0) * Im
-        A21 = U0v @ Ph21
-        Zmp, Zpm, Zmm = np.zeros((m, p)), np.zeros((p, m)), np.zeros((m, m))
-        M26 = np.block([
-            [phi11, A21.T, U12v, U11v, U12v, U11v, Zmp],
-            [A21, Qv + Qv.T + Ip, U0v, Zpm, Zpp, Zpm, U0v],
-            [U12v.T, U0v, -muv * Ip, Zpm, Zpp, Zpm, Zpp],
-            [U11v, Zmp, Zmp, -a1 * Im, Zmp, Zmm, Zmp],
-            [U12v.T, Zpp, Zpp, Zpm, -a1 * Ip, Zpm, Zpp],
-            [U11v, Zmp, Zmp, Zmm, Zmp, -muv * Im, Zmp],
-            [Zpm, U0v, Zpp, Zpm, Zpp, Zpm, -alpha0 * Ip],
-        ])
-    else:
-        M26 = np.block([[Qv + Qv.T + Ip, U0v, U0v], [U0v, -muv * Ip, Zpp],
-                        [U0v, Zpp, -alpha0 * Ip]])
-    margin26 = lmi_margin(M26)
-    require_margin(margin26, 0.5 * lmi_eps, "LMI (26)")
-    require_margin(pd_margin(U0v), 0.5 * lmi_eps, "U0 > 0")
-    if m > 0:
-        require_margin(pd_margin(U11v), 0.5 * lmi_eps, "U11 > 0")
+        rc.pos("U11 > 0", U11v, lmi_eps)
     e25 = float(np.linalg.norm(U11v @ F1n + U12v @ F2n)) / max(1e-300, np.linalg.norm(U11v, 2)) \
         if m > 0 else 0.0
+    mu38v = float(sol["mu38"]) if "mu38" in sol.values else None
 
     # --- (15) and the blocks of (16)-(17) ---
     T = np.block([[Im, K], [np.zeros((p, m)), Ip]])
@@ -303,14 +305,16 @@ def design_hydraulic_smo(
     Thz = Tc @ Theta
     Fz = Tc @ F
     fz1 = float(np.linalg.norm(Fz[:m])) / float(np.linalg.norm(F)) if m > 0 else 0.0
-    require_small(e25 if eq25 == "exact" else fz1, 1e-6 if eq25 == "exact" else 1e-2,
-                  "eq. (25) U11 F1 + U12 F2 = 0")
+    if eq25 == "exact":
+        rc.equal("eq. (25) U11 F1 + U12 F2 = 0", e25, 1.0)
+    else:
+        rc.fact("eq. (38): F_z1 small", -fz1, -1e-2)
     Phi11b = Pz[:m, :m]
     absc11 = spectral_abscissa(Phi11b) if m > 0 else -np.inf
     if m > 0:
-        require_margin(-absc11, 1e-9, "Phi11bar = Phi11 + U11^-1 U12 Phi21 Hurwitz (Lemma 1)")
+        rc.fact("Phi11bar = Phi11 + U11^-1 U12 Phi21 Hurwitz (Lemma 1)", -absc11, 1e-9)
     absc0 = spectral_abscissa(Phi0)
-    require_margin(-absc0, 1e-9, "Phi0 Hurwitz")
+    rc.fact("Phi0 decay rate", -absc0, decay, decay)
     F2 = Fz[m:]
     F2pinv = np.linalg.solve(F2.T @ F2, F2.T)
     nF2 = float(np.linalg.norm(F2, 2))
@@ -327,11 +331,12 @@ def design_hydraulic_smo(
                "Tcinv": Tci},
         certificate={"U11": U11v, "U12": U12v, "U0": U0v, "Q": Qv, "alpha0": float(alpha0),
                      "alpha1": a1, "mu": muv,
-                     "mu38": float(mu38.value) if mu38 is not None else e25,
+                     "mu38": mu38v if mu38v is not None else e25,
                      "U": Uchi, "lambda": float(lipschitz), "Phi11b_abscissa": absc11,
                      "Phi0_abscissa": absc0, "margin26": margin26},
-        solver_status=prob.status,
+        solver_status=sol.record.status,
         margin=margin26,
+        checks=rc.checks,
         residuals={"eq25": e25, "Fz1": fz1},
         TY=TY, T=T, n=n, p=p, r=r,
     )

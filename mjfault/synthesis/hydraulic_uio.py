@@ -67,11 +67,13 @@ import numpy as np
 from mjfault.errors import ConfigError, InfeasibleDesign
 from mjfault.synthesis.common import (
     Design,
-    lmi_margin,
+    LMIProblem,
+    Recheck,
+    lmi_design,
     pd_margin,
-    require_margin,
-    require_status,
+    solve_lmi,
     spectral_abscissa,
+    sym,
 )
 
 
@@ -116,6 +118,7 @@ def augmented_descriptor(Phi, Theta, Psi, Y, S=None):
             np.hstack([Y, S]))
 
 
+@lmi_design
 def design_hydraulic_uio(
     Phi,
     Theta,
@@ -128,7 +131,10 @@ def design_hydraulic_uio(
     alpha_s: float = -1000.0,
     rho_s: float = 999.9,
     eps_s: float = 0.1,
-    lmi_eps: float = 1e-6,
+    lmi_eps: float = 1e-3,
+    margin: float = 0.01,
+    region_margin: float = 1e-4,
+    gain_weight: float = 1e-2,
     k_max: float = 1e5,
 ) -> HydraulicUIODesign:
     """Steps 1-5 of seed 000 section 4: LMIs (70) and (71), then K, H, G, N and L (65).
@@ -142,10 +148,16 @@ def design_hydraulic_uio(
     alpha_s, rho_s : centre and radius of the D-region of Lemma 3 / (71). Must contain
         eig(Phi) (see the module docstring); default: the disk through -0.1 and -1999.9.
     eps_s : the fixed fs-attenuation scalar of (70) (paper: 0.1).
-    k_max : bound on ||Qs|| relative to ||P|| via [[k_max P... ]] (ours; keeps K bounded).
+    k_max : bound on ||Qs|| (ours; keeps K bounded).
+    lmi_eps : strictness of (70) and the lower bound of P.
+    gain_weight : weight of ||Qs||_F / k_max + tr P added to gamma_s (ours): gamma_s alone
+        leaves K on a flat optimal face (8 % apart between Clarabel tolerances, measured).
+    margin : relative margin of P <= I and of the bound on Qs, so that their numpy
+        rechecks have room above the solver's accuracy.
+    region_margin : (71) is solved for the disk of radius rho_s (1 - region_margin) and
+        rechecked for rho_s. Small: eig(Phi) are eigenvalues of Ae for every K, and the
+        paper's slow mode -0.379 lies only 0.28 inside the default disk (2.8e-4 of rho_s).
     """
-    import cvxpy as cp  # design time only
-
     Phi = _mat("Phi", Phi)
     n = Phi.shape[0]
     if Phi.shape != (n, n):
@@ -195,71 +207,80 @@ def design_hydraulic_uio(
     nfw = Bf.shape[1]
     d = Psibar.shape[1]
 
-    P = cp.Variable((nb, nb), symmetric=True)
-    Qs = cp.Variable((nb, p))
-    gam = cp.Variable(nonneg=True)
-    phis = cp.Variable(nonneg=True)
-    X = P @ GPhi - Qs @ Ybar
-    th11 = X + X.T + phis * (delta_bar.T @ delta_bar)
     Z = np.zeros
-    PGB, PGPsi, PGS = P @ G @ Bf, P @ G @ Psibar, P @ G @ Sbar
-    L70 = cp.bmat([
-        [th11, PGB, PGPsi, PGS, Ybar.T, Ybar.T],
-        [PGB.T, -phis * np.eye(nfw), Z((nfw, d)), Z((nfw, s)), Z((nfw, p)), Z((nfw, p))],
-        [PGPsi.T, Z((d, nfw)), -gam * np.eye(d), Z((d, s)), Z((d, p)), Z((d, p))],
-        [PGS.T, Z((s, nfw)), Z((s, d)), -eps_s * np.eye(s), Z((s, p)), Z((s, p))],
-        [Ybar, Z((p, nfw)), Z((p, d)), Z((p, s)), -gam * np.eye(p), Z((p, p))],
-        [Ybar, Z((p, nfw)), Z((p, d)), Z((p, s)), Z((p, p)), -eps_s * np.eye(p)],
-    ])
-    X71 = X - alpha_s * P
-    L71 = cp.bmat([[-P, X71], [X71.T, -rho_s**2 * P]])
     Ib = np.eye(nb)
-    cons = [P >> lmi_eps * Ib, P << Ib,
-            L70 << -lmi_eps * np.eye(L70.shape[0]),
-            L71 << -lmi_eps * np.eye(2 * nb),
-            cp.bmat([[k_max * Ib, Qs], [Qs.T, k_max * np.eye(p)]]) >> 0]
-    prob = cp.Problem(cp.Minimize(gam), cons)
+    where = "design_hydraulic_uio"
+
+    def m70(P, X, gam, phis, bmat):
+        """The matrix of (70) with X = P G Phibar - Qs Ybar (cvxpy or numpy)."""
+        th11 = X + X.T + phis * (delta_bar.T @ delta_bar)
+        PGB, PGPsi, PGS = P @ G @ Bf, P @ G @ Psibar, P @ G @ Sbar
+        return bmat([
+            [th11, PGB, PGPsi, PGS, Ybar.T, Ybar.T],
+            [PGB.T, -phis * np.eye(nfw), Z((nfw, d)), Z((nfw, s)), Z((nfw, p)), Z((nfw, p))],
+            [PGPsi.T, Z((d, nfw)), -gam * np.eye(d), Z((d, s)), Z((d, p)), Z((d, p))],
+            [PGS.T, Z((s, nfw)), Z((s, d)), -eps_s * np.eye(s), Z((s, p)), Z((s, p))],
+            [Ybar, Z((p, nfw)), Z((p, d)), Z((p, s)), -gam * np.eye(p), Z((p, p))],
+            [Ybar, Z((p, nfw)), Z((p, d)), Z((p, s)), Z((p, p)), -eps_s * np.eye(p)],
+        ])
+
+    # (71) on the disk of radius rho_in = rho_s (1 - region_margin), in the congruent
+    # form [[-P, X71 / rho], [*, -P]] (the printed [[-P, X71], [*, -rho^2 P]] mixes
+    # blocks 1e6 apart, which no solver meets to a useful accuracy)
+    rho_in = rho_s * (1.0 - region_margin)
+
+    def m71(P, X, bmat, rho):
+        X71 = (X - alpha_s * P) / rho
+        return bmat([[-P, X71], [X71.T, -P]])
+
+    def build(cp):
+        P = cp.Variable((nb, nb), symmetric=True)
+        Qs = cp.Variable((nb, p))
+        gam = cp.Variable(nonneg=True)
+        phis = cp.Variable(nonneg=True)
+        X = P @ GPhi - Qs @ Ybar
+        L70 = m70(P, X, gam, phis, cp.bmat)
+        L71 = m71(P, X, cp.bmat, rho_in)
+        cons = [P >> lmi_eps * Ib, P << (1.0 - margin) * Ib,
+                L70 << -lmi_eps * np.eye(L70.shape[0]),
+                L71 << 0,
+                cp.bmat([[k_max * Ib, Qs], [Qs.T, k_max * np.eye(p)]]) >> margin * k_max * np.eye(nb + p)]
+        # gamma alone leaves K = P^-1 Qs free on a flat optimal face (measured: 8 %
+        # between Clarabel's tolerances); the gain-norm term (ours) makes it unique
+        objective = gam + gain_weight * cp.norm(Qs, "fro") / k_max + gain_weight * cp.trace(P)
+        return LMIProblem(objective, cons, {"P": P, "Qs": Qs, "gam": gam, "phis": phis})
+
     eigs = np.linalg.eigvals(Phi)
     outside = [complex(e) for e in eigs if abs(e - alpha_s) >= rho_s]
     why = (f"; eig(Phi) {outside} lie outside D({alpha_s}, {rho_s}) and are eigenvalues of"
            " G Phibar - K Ybar for every K") if outside else ""
     try:
-        prob.solve(solver="CLARABEL")
-    except cp.error.SolverError as exc:
-        raise InfeasibleDesign(f"design_hydraulic_uio (70)/(71): solver failed ({exc}){why}"
-                               ) from None
-    if prob.status != "optimal":
-        raise InfeasibleDesign(f"design_hydraulic_uio (70)/(71): status {prob.status!r}{why}")
-    require_status(prob.status, "design_hydraulic_uio (70)/(71)")
-    Pv = 0.5 * (P.value + P.value.T)
-    Qv = Qs.value
+        sol = solve_lmi(where, "(70)/(71)", build)
+    except InfeasibleDesign as exc:
+        raise InfeasibleDesign(f"{exc}{why}", residual=exc.residual) from None
+    Pv = sym(sol["P"])
+    Qv = sol["Qs"]
     K = np.linalg.solve(Pv, Qv)
     Ae = GPhi - K @ Ybar
     # numpy recheck
-    gv, pv = float(gam.value), float(phis.value)
-    X = Pv @ Ae
-    th11 = X + X.T + pv * delta_bar.T @ delta_bar
-    PGB, PGPsi, PGS = Pv @ G @ Bf, Pv @ G @ Psibar, Pv @ G @ Sbar
-    M70 = np.block([
-        [th11, PGB, PGPsi, PGS, Ybar.T, Ybar.T],
-        [PGB.T, -pv * np.eye(nfw), Z((nfw, d)), Z((nfw, s)), Z((nfw, p)), Z((nfw, p))],
-        [PGPsi.T, Z((d, nfw)), -gv * np.eye(d), Z((d, s)), Z((d, p)), Z((d, p))],
-        [PGS.T, Z((s, nfw)), Z((s, d)), -eps_s * np.eye(s), Z((s, p)), Z((s, p))],
-        [Ybar, Z((p, nfw)), Z((p, d)), Z((p, s)), -gv * np.eye(p), Z((p, p))],
-        [Ybar, Z((p, nfw)), Z((p, d)), Z((p, s)), Z((p, p)), -eps_s * np.eye(p)],
-    ])
-    X71 = Pv @ (Ae - alpha_s * Ib)
-    M71 = np.block([[-Pv, X71], [X71.T, -rho_s**2 * Pv]])
-    m70, m71 = lmi_margin(M70), lmi_margin(M71)
-    scale = 1e-7 * max(1.0, np.abs(M70).max())
-    require_margin(m70, -scale, "LMI (70)")
-    require_margin(m71, -1e-7 * max(1.0, np.abs(M71).max()), "LMI (71)")
-    require_margin(pd_margin(Pv), 0.5 * lmi_eps, "P > 0")
+    gv, pv = float(sol["gam"]), float(sol["phis"])
+    rc = Recheck(where, sol)
+    M70 = m70(Pv, Pv @ Ae, gv, pv, np.block)
+    m70v = rc.neg("LMI (70)", M70, lmi_eps)
+    # (71) says ||P^1/2 (Ae - alpha I) P^-1/2|| <= rho_in: rechecked in that form, which
+    # has the radius margin rho_s - rho_in at the scale rho_s
+    w, V = np.linalg.eigh(Pv)
+    Ph, Phi_ = (V * np.sqrt(w)) @ V.T, (V / np.sqrt(w)) @ V.T
+    smax = float(np.linalg.norm(Ph @ (Ae - alpha_s * Ib) @ Phi_, 2))
+    m71v = rc.scalar("LMI (71), the D-region of radius rho_s", rho_s - smax, rho_s - rho_in, rho_s)
+    rc.pos("P > 0", Pv, lmi_eps)
+    rc.below("P <= I", Pv, 1.0, margin)
+    rc.pos("||Qs|| <= k_max", np.block([[k_max * Ib, Qv], [Qv.T, k_max * np.eye(p)]]),
+           margin * k_max)
     eig = np.linalg.eigvals(Ae)
     absc = spectral_abscissa(Ae)
-    require_margin(-absc, 1e-9, "G Phibar - K Ybar Hurwitz")
-    if np.abs(eig - alpha_s).max() > rho_s * (1 + 1e-9):
-        raise InfeasibleDesign("design_hydraulic_uio: eig(Ae) outside the D-region after solve")
+    rc.fact("G Phibar - K Ybar Hurwitz", -absc, 1e-9)
+    rc.fact("eig(Ae) inside the D-region", rho_s - float(np.abs(eig - alpha_s).max()), 0.0, rho_s)
     Ky = Ae @ H + K
     L65 = K @ (np.eye(p) + Ybar @ H) - GPhi @ H
     return HydraulicUIODesign(
@@ -267,10 +288,11 @@ def design_hydraulic_uio(
                "L65": L65, "Ybar": Ybar},
         certificate={"P": Pv, "Qs": Qv, "gamma_s": gv, "phi_s": pv, "eps_s": float(eps_s),
                      "delta_s": float(delta_s), "alpha_s": float(alpha_s), "rho_s": float(rho_s),
-                     "Us": Us, "Vs": Vs, "spectral_abscissa": absc, "margin70": m70,
-                     "margin71": m71, "eig_Ae": eig},
-        solver_status=prob.status,
-        margin=min(m70, m71),
+                     "Us": Us, "Vs": Vs, "spectral_abscissa": absc, "margin70": m70v,
+                     "margin71": m71v, "eig_Ae": eig},
+        solver_status=sol.record.status,
+        margin=min(m70v, m71v),
+        checks=rc.checks,
         residuals={"GE_plus_HY": float(chk), "GSbar": float(np.abs(G @ Sbar).max())},
         n=n, s=s,
     )

@@ -58,6 +58,7 @@ class CompositeObserver(Observer):
     def __init__(self, design, control_dt: float, x_trim, u_trim: float, output_indices,
                  input_index: int, fault_name: str = "F", disturbance_name: str = "d",
                  nx_plant: int = 4):
+        self.design = design
         if not control_dt > 0:
             raise ConfigError(f"CompositeObserver: control_dt = {control_dt!r}; must be > 0")
         A, B1, B2, W, V = design.A, design.B1, design.B2, design.W, design.V

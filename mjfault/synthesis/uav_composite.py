@@ -95,19 +95,17 @@ import scipy.linalg
 from mjfault.errors import ConfigError, InfeasibleDesign
 from mjfault.synthesis.common import (
     Design,
+    LMIProblem,
+    Recheck,
+    lmi_design,
     lmi_margin,
     pd_margin,
-    require_margin,
-    require_status,
+    solve_lmi,
     spectral_abscissa,
+    sym,
 )
 
 __all__ = ["CompositeDesign", "design_uav_composite", "lmi11", "lmi15", "lmi20"]
-
-# Strictness of the solved LMIs (<= -EPS I) and the smallest accepted rechecked margin.
-EPS = 1e-6
-MIN_MARGIN = 1e-9
-
 
 @dataclass(frozen=True)
 class CompositeDesign(Design):
@@ -125,16 +123,6 @@ class CompositeDesign(Design):
     B2: np.ndarray | None = None
     W: np.ndarray | None = None
     V: np.ndarray | None = None
-
-
-def _solve(problem, what: str) -> None:
-    import cvxpy as cp
-
-    try:
-        problem.solve(solver=cp.CLARABEL)
-    except cp.error.SolverError as exc:
-        raise InfeasibleDesign(f"{what}: solver failed: {exc}") from None
-    require_status(problem.status, what)
 
 
 def lmi11(P1, R1, B1, B2, decay, lambda0, lambda1) -> np.ndarray:
@@ -180,11 +168,17 @@ def _positive(name: str, value) -> float:
     return float(value)
 
 
+@lmi_design
 def design_uav_composite(A, B1, B2, W, V, *, lambda0: float = 1.0, lambda1: float = 1.0,
                          lambda2: float = 1.0, gamma: float = 1.0, eta: float = 0.1,
-                         decay: float = 4.0, sliding_decay: float = 0.05) -> CompositeDesign:
-    """Gains of the FDO (2), the DO (7)-(8) and the sliding surface (19); see the module doc."""
-    import cvxpy as cp
+                         decay: float = 4.0, sliding_decay: float = 0.05, margin: float = 1e-2,
+                         tie_weight: float = 1e-3) -> CompositeDesign:
+    """Gains of the FDO (2), the DO (7)-(8) and the sliding surface (19); see the module doc.
+
+    ``margin``: every inequality is imposed with it (P1, P2, X >= (1 + margin) I, (11),
+    (15), (20) <= -margin I) so that the numpy rechecks have room above the solver's
+    accuracy. ``tie_weight``: weight of tr P1, tr P2 next to ||R1||, ||R2||.
+    """
 
     A, B1, B2, W, V = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B1, B2, W, V))
     n, m1 = B1.shape
@@ -198,40 +192,52 @@ def design_uav_composite(A, B1, B2, W, V, *, lambda0: float = 1.0, lambda1: floa
                                      ("gamma", gamma), ("eta", eta), ("decay", decay),
                                      ("sliding_decay", sliding_decay)))
 
-    # LMI (11): the fault diagnosis observer
-    P1 = cp.Variable((m1, m1), symmetric=True)
-    R1 = cp.Variable((m1, n))
-    RB1 = R1 @ B1
-    M11 = cp.bmat([
-        [RB1 + RB1.T + 2 * decay * P1, P1, R1 @ B2],
-        [P1, -lambda0 ** 2 * np.eye(m1), np.zeros((m1, m2))],
-        [(R1 @ B2).T, np.zeros((m2, m1)), -lambda1 ** 2 * np.eye(m2)],
-    ])
-    _solve(cp.Problem(cp.Minimize(cp.norm(R1, "fro")),
-                      [0.5 * (M11 + M11.T) << -EPS * np.eye(2 * m1 + m2), P1 >> np.eye(m1)]),
-           "seed 003 LMI (11) (fault diagnosis observer)")
-    P1v, R1v = P1.value, R1.value
+    where = "seed 003"
+    Im1, Iq, In = np.eye(m1), np.eye(q), np.eye(n)
+
+    # LMI (11): the fault diagnosis observer. Objective (ours): the smallest ||R1||_F
+    # (the gain multiplies the measurement noise) plus tr P1, which fixes P1 where
+    # ||R1|| alone would leave it free.
+    def build11(cp):
+        P1 = cp.Variable((m1, m1), symmetric=True)
+        R1 = cp.Variable((m1, n))
+        M11 = cp.bmat([
+            [R1 @ B1 + (R1 @ B1).T + 2 * decay * P1, P1, R1 @ B2],
+            [P1, -lambda0 ** 2 * Im1, np.zeros((m1, m2))],
+            [(R1 @ B2).T, np.zeros((m2, m1)), -lambda1 ** 2 * np.eye(m2)],
+        ])
+        cons = [0.5 * (M11 + M11.T) << -margin * np.eye(2 * m1 + m2),
+                P1 >> (1.0 + margin) * Im1]
+        return LMIProblem(cp.norm(R1, "fro") + tie_weight * cp.trace(P1), cons, {"P1": P1, "R1": R1})
+
+    s11 = solve_lmi(where, "LMI (11)", build11)
+    P1v, R1v = sym(s11["P1"]), s11["R1"]
     L1 = np.linalg.solve(P1v, R1v)
 
-    # LMI (15): the disturbance observer
-    P2 = cp.Variable((q, q), symmetric=True)
-    R2 = cp.Variable((q, n))
-    S = P2 @ W + R2 @ B2 @ V
-    M15 = cp.bmat([[S + S.T + 2 * decay * P2, R2 @ B1], [(R2 @ B1).T, -lambda2 ** 2 * np.eye(m1)]])
-    _solve(cp.Problem(cp.Minimize(cp.norm(R2, "fro")),
-                      [0.5 * (M15 + M15.T) << -EPS * np.eye(q + m1), P2 >> np.eye(q)]),
-           "seed 003 LMI (15) (disturbance observer)")
-    P2v, R2v = P2.value, R2.value
+    # LMI (15): the disturbance observer (same objective)
+    def build15(cp):
+        P2 = cp.Variable((q, q), symmetric=True)
+        R2 = cp.Variable((q, n))
+        S = P2 @ W + R2 @ B2 @ V
+        M15 = cp.bmat([[S + S.T + 2 * decay * P2, R2 @ B1], [(R2 @ B1).T, -lambda2 ** 2 * Im1]])
+        cons = [0.5 * (M15 + M15.T) << -margin * np.eye(q + m1), P2 >> (1.0 + margin) * Iq]
+        return LMIProblem(cp.norm(R2, "fro") + tie_weight * cp.trace(P2), cons, {"P2": P2, "R2": R2})
+
+    s15 = solve_lmi(where, "LMI (15)", build15)
+    P2v, R2v = sym(s15["P2"]), s15["R2"]
     L2 = np.linalg.solve(P2v, R2v)
 
     # (20) in X = P3^-1: the sliding surface
-    X = cp.Variable((n, n), symmetric=True)
     Bu = unmatched_part(B1, B2)
-    M20 = A @ X + X @ A.T + 2 * sliding_decay * X - B1 @ B1.T / gamma + eta ** 2 * Bu @ Bu.T
-    _solve(cp.Problem(cp.Minimize(cp.trace(X)),
-                      [0.5 * (M20 + M20.T) << -EPS * np.eye(n), X >> np.eye(n)]),
-           "seed 003 inequality (20) (sliding surface)")
-    Xv = 0.5 * (X.value + X.value.T)
+
+    def build20(cp):
+        X = cp.Variable((n, n), symmetric=True)
+        M20 = A @ X + X @ A.T + 2 * sliding_decay * X - B1 @ B1.T / gamma + eta ** 2 * Bu @ Bu.T
+        cons = [0.5 * (M20 + M20.T) << -margin * In, X >> (1.0 + margin) * In]
+        return LMIProblem(cp.trace(X), cons, {"X": X})
+
+    s20 = solve_lmi(where, "inequality (20)", build20)
+    Xv = sym(s20["X"])
     P3 = np.linalg.inv(Xv)
     P3 = 0.5 * (P3 + P3.T)
     B1P3B1 = B1.T @ P3 @ B1
@@ -239,30 +245,32 @@ def design_uav_composite(A, B1, B2, W, V, *, lambda0: float = 1.0, lambda1: floa
     H = G @ B2
 
     # numpy rechecks
+    rc = Recheck(where, s11, s15, s20)
     margins = {
-        "lmi11": lmi_margin(lmi11(P1v, R1v, B1, B2, decay, lambda0, lambda1)),
-        "lmi15": lmi_margin(lmi15(P2v, R2v, W, V, B1, B2, decay, lambda2)),
-        "lmi20_X": lmi_margin(lmi20(Xv, A, B1, B2, gamma, eta, sliding_decay)),
-        "P1": pd_margin(P1v), "P2": pd_margin(P2v), "P3": pd_margin(P3),
+        "lmi11": rc.neg("LMI (11)", lmi11(P1v, R1v, B1, B2, decay, lambda0, lambda1), margin),
+        "lmi15": rc.neg("LMI (15)", lmi15(P2v, R2v, W, V, B1, B2, decay, lambda2), margin),
+        "lmi20_X": rc.neg("(20) in X = P3^-1", lmi20(Xv, A, B1, B2, gamma, eta, sliding_decay),
+                          margin),
+        "P1": rc.pos("P1 >= I", P1v, margin, bound=1.0),
+        "P2": rc.pos("P2 >= I", P2v, margin, bound=1.0),
+        "X": rc.pos("X >= I", Xv, margin, bound=1.0),
+        "P3": pd_margin(P3),
     }
-    # (20) in P3 itself, as printed
+    # (20) in P3 itself, as printed (a congruence of the X form: same sign, P3's scale)
     margins["lmi20"] = lmi_margin(P3 @ A + A.T @ P3 + 2 * sliding_decay * P3
                                   - P3 @ B1 @ B1.T @ P3 / gamma + eta ** 2 * P3 @ Bu @ Bu.T @ P3)
+    rc.fact("(20) in P3 = X^-1 (a congruence of the X form)", margins["lmi20"], 0.0)
     coupled = np.block([[W + L2 @ B2 @ V, -L2 @ B1], [-L1 @ B2 @ V, L1 @ B1]])
     sliding = (np.eye(n) - B1 @ G) @ A
     sliding_eigs = np.linalg.eigvals(sliding)
-    for name, value in margins.items():
-        if name != "lmi20":  # (20) in P3 is (20) in X up to a congruence; its scale is P3's
-            require_margin(value, MIN_MARGIN, f"seed 003 recheck {name}")
     abscissa = spectral_abscissa(coupled)
-    if abscissa >= 0:
-        raise InfeasibleDesign(f"seed 003: the coupled error matrix (10) has an eigenvalue with real "
-                               f"part {abscissa:.3g} >= 0", residual=abscissa)
+    rc.fact("the coupled error matrix (10) Hurwitz", -abscissa, 1e-9)
     # the sliding motion: n - m1 eigenvalues < 0 and m1 structural zeros (along B1)
     order = np.argsort(np.abs(sliding_eigs))
-    if np.abs(sliding_eigs[order[:m1]]).max() > 1e-6 * max(1.0, np.abs(A).max()) or \
-            sliding_eigs[order[m1:]].real.max() >= 0:
-        raise InfeasibleDesign(f"seed 003: the sliding motion (I - B1 G) A has eigenvalues {sliding_eigs}")
+    rc.fact("(I - B1 G) A: m1 structural zeros along B1",
+            -float(np.abs(sliding_eigs[order[:m1]]).max()), -1e-6 * max(1.0, np.abs(A).max()))
+    rc.fact("(I - B1 G) A: the sliding motion is stable", -float(sliding_eigs[order[m1:]].real.max()),
+            1e-9)
     certificate = {
         "P1": P1v, "P2": P2v, "X": Xv, "decay": decay, "lambda0": lambda0, "lambda1": lambda1,
         "lambda2": lambda2, "gamma": gamma, "eta": eta, "sliding_decay": sliding_decay,
@@ -272,8 +280,9 @@ def design_uav_composite(A, B1, B2, W, V, *, lambda0: float = 1.0, lambda1: floa
     }
     return CompositeDesign(
         gains={"L1": L1, "L2": L2, "P3": P3, "G": G, "H": H, "B1P3B1": B1P3B1},
-        certificate=certificate, solver_status="optimal",
+        certificate=certificate, solver_status=s20.record.status,
         margin=min(v for k, v in margins.items() if k != "lmi20"),
+        checks=rc.checks,
         residuals={"lmi20_in_P3": margins["lmi20"]},
         A=A, B1=B1, B2=B2, W=W, V=V,
     )

@@ -194,11 +194,16 @@ def test_paper_lmi_is_infeasible(model):
 def test_design_rechecked(model, design):
     c = design.certificate
     assert design.solver_status == "optimal"
-    assert design.margin > 0  # measured 9.8e-7 (lmi_eps = 1e-6)
+    assert design.margin > 0  # imposed lmi_eps = 1e-2, rechecked with numpy
+    assert all(check.passed for check in design.checks.values())
     assert all(v < 1e-8 for v in design.residuals.values()), design.residuals
-    # discounted attenuation levels (discount 1/s): lambda 915.9, gamma 0.0713 /N
-    assert c["lambda"] == pytest.approx(915.9, rel=0.03)
-    assert c["gamma"] == pytest.approx(0.0713, rel=0.1)
+    assert [r.stage for r in design.solves] == ["(34), discount 1.0"]  # one solve, no fallback
+    assert design.solves[0].fallback is None
+    # discounted attenuation levels (discount 1/s): lambda is the optimal value (measured
+    # 920.5, 915.9 before the margins of issue 9); gamma is not what the objective
+    # minimises first, so only its bound is asserted (measured 0.0717 /N)
+    assert c["lambda"] == pytest.approx(920.5, rel=0.03)
+    assert 0 < c["gamma"] <= 0.08
     # output-error poles: -R^-1 left of -r_inv_min = -1
     assert c["eig_R_inv_real"].min() >= 1.0 - 1e-6
     # structural fact: eig(S~_j) = eig(A_j) U eig(-R^-1)
@@ -211,13 +216,13 @@ def test_design_rechecked(model, design):
 
 def test_lambda_decreases_with_discount(model):
     """The paper's lambda = 4.23 is only reached for a large discount (measured:
-    lambda(1) = 915.9, lambda(2) = 152.4, lambda(5) = 27.4, lambda(15) = 6.24)."""
+    lambda(1) = 920.5, lambda(2) = 153.2, lambda(5) = 27.4, lambda(15) = 6.34)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         lam = [design_lane_keeping_observer(model, discount=a).certificate["lambda"]
                for a in (2.0, 5.0, 15.0)]
     assert lam[0] > lam[1] > lam[2] > 4.23
-    assert lam == pytest.approx([152.4, 27.4, 6.24], rel=0.05)
+    assert lam == pytest.approx([153.2, 27.4, 6.34], rel=0.05)
 
 
 def test_fault_cancellation_any_theta_r(model):

@@ -26,7 +26,6 @@ steering: the observer does not know the servo), outputs ``side_slip`` (beta),
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numpy as np
 
@@ -47,18 +46,13 @@ PLANT_INPUT = "steer_front"
 OUTPUT_OF_STATE = {"beta": "side_slip", "yaw_rate": "yaw_rate", "psi_L": "psi_L", "y_L": "y_L"}
 
 
-@lru_cache(maxsize=16)
 def lane_keeping_design(vehicle: str = "seed001", speed: float | None = None, discount: float = 1.0,
                         x_channel: str = "plant"):
-    """The LMI design (34) of seed 001, solved once per process for each argument set."""
-    import warnings
-
+    """The LMI design (34) of seed 001 (memoised and cached by ``synthesis.common.lmi_design``)."""
     from mjfault.synthesis.car_lane_keeping import design_lane_keeping_observer, paper_lane_keeping_model
 
-    with warnings.catch_warnings():  # cvxpy's reshape-order notice, not a design problem
-        warnings.simplefilter("ignore", FutureWarning)
-        return design_lane_keeping_observer(paper_lane_keeping_model(speed=speed, vehicle=vehicle),
-                                            discount=discount, x_channel=x_channel)
+    return design_lane_keeping_observer(paper_lane_keeping_model(speed=speed, vehicle=vehicle),
+                                        discount=discount, x_channel=x_channel)
 
 
 def _spec_design_args(spec: dict, where: str) -> tuple:

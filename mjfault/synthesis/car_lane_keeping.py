@@ -117,12 +117,11 @@ import numpy as np
 from mjfault.errors import ConfigError, InfeasibleDesign
 from mjfault.synthesis.common import (
     Design,
-    lmi_margin,
-    pd_margin,
-    require_margin,
-    require_small,
-    require_status,
+    LMIProblem,
+    Recheck,
+    lmi_design,
     residual_norm,
+    solve_lmi,
     spectral_abscissa,
     sym,
 )
@@ -348,6 +347,7 @@ def _mij_numpy(Stj, Atij, Btij, Bdt, A_i, B_i, Bd, P1, P2, lam2, gam2, WC0, a, x
     ])
 
 
+@lmi_design
 def design_lane_keeping_observer(
     model: LaneKeepingModel,
     *,
@@ -355,11 +355,13 @@ def design_lane_keeping_observer(
     x_channel: str = "plant",
     disturbance_scale: float = 1e3,
     W: np.ndarray | None = None,
-    lmi_eps: float = 1e-6,
+    lmi_eps: float = 1e-2,
     gain_max: float = 1e3,
     r_inv_min: float = 1.0,
-    gamma_weight: float = 1.0,
-    margin_tol: float = 1e-7,
+    gamma_weight: float = 1e-2,
+    input_scale: float = 10.0,
+    tie_weight: float = 1.0,
+    lyapunov_scales: tuple[float, float] = (1e3, 1e4),
 ) -> LaneKeepingObserverDesign:
     r"""Gains E-bar, S_j, L of (20), (27) from the LMIs (34) of Theorem 1 (discounted).
 
@@ -369,7 +371,8 @@ def design_lane_keeping_observer(
 
     .. math::
 
-        \min\ \lambda^2 + w_\gamma\gamma^2 \ \text{s.t.}\
+        \min\ \lambda^2 + w_\gamma\gamma^2 + w_t(\|N_1\|_F + \|N_2\|_F)
+        \ \text{s.t.}\
         \mathfrak M_{ij} =
         \begin{bmatrix}
         \Delta_{j} & * & * & * & *\\
@@ -393,12 +396,23 @@ def design_lane_keeping_observer(
     the output-error pole fast): ||N1||, ||N2|| <= gain_max via Schur blocks and N2 + N2^T >= 2 r_inv_min P12 - the eigenvalues of -R^-1 then
     lie left of -r_inv_min (a Lyapunov bound on the eps-dynamics eps' = -R^-1 eps).
 
+    One solve. The objective's tie term (ours, ``tie_weight``) fixes the gains, which
+    lambda^2 + w gamma^2 alone leaves on a flat face (Theta, R do not change the
+    attenuation levels, see the module docstring); it takes Theta to 0. (An earlier version solved a second stage, min gamma^2 with lambda^2 within
+    1 %, and kept stage 1 when stage 2 raised a SolverError: machines disagreed on
+    whether it did, and gamma came out 0.044 or 0.071.) Every inequality is imposed
+    with ``lmi_eps`` and rechecked with numpy to that margin less the solver's accuracy
+    at the matrix's scale; u is scaled by ``input_scale`` (u / 10) and d by
+    ``disturbance_scale`` (kN) so that lambda^2 and gamma^2 are not 1e6 apart in the
+    solve (``gamma_weight`` 1e-2 on the scaled gamma^2 is the weight 1 of lambda^2 +
+    gamma^2 in rad and kN, the earlier objective). The scaling is kept mild on purpose:
+    the margin ``lmi_eps`` of the -lambda^2 I block bounds lambda below by
+    input_scale sqrt(lmi_eps) = 1.
+
     ``discount = 0`` is the paper's literal LMI: infeasible (module docstring); the
     function then raises InfeasibleDesign naming the zero eigenvalues of A_j.
     Everything is rechecked with numpy (margins of every M_ij, P > 0, (28), (31-a)).
     """
-    import cvxpy as cp  # design time only
-
     where = "design_lane_keeping_observer"
     if not isinstance(model, LaneKeepingModel):
         raise ConfigError(f"{where}: model must be a LaneKeepingModel (paper_lane_keeping_model())")
@@ -408,14 +422,16 @@ def design_lane_keeping_observer(
             or not math.isfinite(discount) or discount < 0:
         raise ConfigError(f"{where}: discount = {discount!r}; allowed: finite >= 0 [1/s]")
     for name, v in (("lmi_eps", lmi_eps), ("gain_max", gain_max), ("gamma_weight", gamma_weight),
-                    ("margin_tol", margin_tol)):
+                    ("input_scale", input_scale), ("tie_weight", tie_weight)):
         _positive(name, v, where)
     if not (isinstance(r_inv_min, (int, float)) and math.isfinite(r_inv_min) and r_inv_min >= 0):
         raise ConfigError(f"{where}: r_inv_min = {r_inv_min!r}; allowed: finite >= 0")
     a = float(discount)
     _positive("disturbance_scale", disturbance_scale, where)
-    # d in units of disturbance_scale (kN by default): the same LMI, better conditioned
-    A, B, C = model.A, model.B, model.C
+    # d in units of disturbance_scale (kN by default), u in 1/input_scale of its unit
+    # (mrad, 1/km): the same LMI with lambda, gamma of order one
+    A, C = model.A, model.C
+    B = model.B / input_scale
     Bd = model.Bd * disturbance_scale
     r, n, _ = A.shape
     p = C.shape[0]
@@ -428,81 +444,80 @@ def design_lane_keeping_observer(
     Z, I = np.zeros, np.eye
     WC0 = W @ np.hstack([C, Z((p, p))])
 
-    P11 = cp.Variable((n, n), symmetric=True)
-    P12 = cp.Variable((p, p), symmetric=True)
-    N1 = cp.Variable((n, p))
-    N2 = cp.Variable((p, p))
-    lam2 = cp.Variable(nonneg=True)
-    gam2 = cp.Variable(nonneg=True)
-    P2 = cp.Variable((n, n), symmetric=True) if x_channel == "plant" else None
-    cons = [P11 >> lmi_eps * I(n), P12 >> lmi_eps * I(p),
-            cp.bmat([[gain_max * I(n), N1], [N1.T, gain_max * I(p)]]) >> 0,
-            cp.bmat([[gain_max * I(p), N2], [N2.T, gain_max * I(p)]]) >> 0,
-            N2 + N2.T >> 2 * r_inv_min * P12]
-    if P2 is not None:
-        cons += [P2 >> lmi_eps * I(n)]
-    for i in range(r):
-        for j in range(r):
-            dA, dB = A[i] - A[j], B[i] - B[j]
-            # P1 S~_j blocks in (P11, P12, N1, N2), eq. (31-b) with (42)
-            T11 = P11 @ (A[j] - a * I(n)) + N1 @ C
-            T12 = N1
-            T21 = -P12 @ C @ A[j] - N2 @ C
-            T22 = -N2 - a * P12
-            D11 = T11 + T11.T + I(n)
-            D21 = T21 + T12.T
-            D22 = T22 + T22.T + I(p)
-            PA = cp.vstack([P11 @ dA, -P12 @ C @ dA])  # P1 A~_ij
-            PB = cp.vstack([P11 @ dB, -P12 @ C @ dB])  # P1 B~_ij
-            PD = cp.vstack([P11 @ Bd, -P12 @ C @ Bd])  # P1 B~_d
-            if P2 is not None:
-                X22 = P2 @ (A[i] - a * I(n))
-                H22 = X22 + X22.T
-                X2u, X2d = P2 @ B[i], P2 @ Bd
-            else:
-                H22 = -lam2 * I(n)
-                X2u, X2d = Z((n, nu)), Z((n, nd))
-            D = cp.bmat([[D11, D21.T], [D21, D22]])
-            M = cp.bmat([
-                [D, PA, PB, PD, WC0.T],
-                [PA.T, H22, X2u, X2d, Z((n, pw))],
-                [PB.T, X2u.T, -lam2 * I(nu), Z((nu, nd)), Z((nu, pw))],
-                [PD.T, X2d.T, Z((nd, nu)), -gam2 * I(nd), Z((nd, pw))],
-                [WC0, Z((pw, n)), Z((pw, nu)), Z((pw, nd)), -I(pw)],
-            ])
-            size = M.shape[0]
-            cons.append(0.5 * (M + M.T) << -lmi_eps * I(size))
-    # stage 1: min lambda^2 (+ w gamma^2); stage 2: min gamma^2 with lambda^2 within 1 %
-    prob = cp.Problem(cp.Minimize(lam2 + gamma_weight * gam2), cons)
+    s11, s2 = lyapunov_scales
+
+    def build(cp):
+        # P11 = s11 P11t, P2 = s2 P2t: solver variables of order one (a change of variables;
+        # the solution has |P11| ~ 1e3, |P2| ~ 1e4, and residuals scale with the variables)
+        P11t = cp.Variable((n, n), symmetric=True)
+        P11 = s11 * P11t
+        P12 = cp.Variable((p, p), symmetric=True)
+        N1 = cp.Variable((n, p))
+        N2 = cp.Variable((p, p))
+        lam2 = cp.Variable(nonneg=True)
+        gam2 = cp.Variable(nonneg=True)
+        P2t = cp.Variable((n, n), symmetric=True) if x_channel == "plant" else None
+        P2 = s2 * P2t if P2t is not None else None
+        cons = [P11 >> lmi_eps * I(n), P12 >> lmi_eps * I(p),
+                cp.bmat([[gain_max * I(n), N1], [N1.T, gain_max * I(p)]]) >> lmi_eps * I(n + p),
+                cp.bmat([[gain_max * I(p), N2], [N2.T, gain_max * I(p)]]) >> lmi_eps * I(2 * p),
+                N2 + N2.T >> 2 * r_inv_min * P12 + lmi_eps * I(p)]
+        if P2 is not None:
+            cons += [P2 >> lmi_eps * I(n)]
+        for i in range(r):
+            for j in range(r):
+                dA, dB = A[i] - A[j], B[i] - B[j]
+                # P1 S~_j blocks in (P11, P12, N1, N2), eq. (31-b) with (42)
+                T11 = P11 @ (A[j] - a * I(n)) + N1 @ C
+                T12 = N1
+                T21 = -P12 @ C @ A[j] - N2 @ C
+                T22 = -N2 - a * P12
+                D11 = T11 + T11.T + I(n)
+                D21 = T21 + T12.T
+                D22 = T22 + T22.T + I(p)
+                PA = cp.vstack([P11 @ dA, -P12 @ C @ dA])  # P1 A~_ij
+                PB = cp.vstack([P11 @ dB, -P12 @ C @ dB])  # P1 B~_ij
+                PD = cp.vstack([P11 @ Bd, -P12 @ C @ Bd])  # P1 B~_d
+                if P2 is not None:
+                    X22 = P2 @ (A[i] - a * I(n))
+                    H22 = X22 + X22.T
+                    X2u, X2d = P2 @ B[i], P2 @ Bd
+                else:
+                    H22 = -lam2 * I(n)
+                    X2u, X2d = Z((n, nu)), Z((n, nd))
+                D = cp.bmat([[D11, D21.T], [D21, D22]])
+                M = cp.bmat([
+                    [D, PA, PB, PD, WC0.T],
+                    [PA.T, H22, X2u, X2d, Z((n, pw))],
+                    [PB.T, X2u.T, -lam2 * I(nu), Z((nu, nd)), Z((nu, pw))],
+                    [PD.T, X2d.T, Z((nd, nu)), -gam2 * I(nd), Z((nd, pw))],
+                    [WC0, Z((pw, n)), Z((pw, nu)), Z((pw, nd)), -I(pw)],
+                ])
+                cons.append(0.5 * (M + M.T) << -lmi_eps * I(M.shape[0]))
+        # lambda^2 + w gamma^2 alone leaves the gains N1, N2 (Theta, R) and P on a flat face:
+        # the norm terms (ours, weight tie_weight) fix them
+        tie = cp.norm(N1, "fro") + cp.norm(N2, "fro")
+        variables = {"P11t": P11t, "P12": P12, "N1": N1, "N2": N2, "lam2": lam2, "gam2": gam2}
+        if P2 is not None:
+            variables["P2t"] = P2t
+        return LMIProblem(lam2 + gamma_weight * gam2 + tie_weight * tie, cons, variables)
+
     bad_modes = sorted({complex(np.round(e, 9)) for j in range(r) for e in np.linalg.eigvals(A[j])
                         if e.real >= a - 1e-12}, key=lambda e: e.real)
     why = (f"; eig(A_j) {bad_modes} are eigenvalues of E-bar^-1 S_j for every Theta, R "
            f"(and of the plant block H(P2 A_i)) and are not left of the discount {a}"
            ) if bad_modes else ""
     try:
-        prob.solve(solver="CLARABEL")
-    except cp.error.SolverError as exc:
-        raise InfeasibleDesign(f"{where} (34): solver failed ({exc}){why}") from None
-    if prob.status != "optimal":
-        raise InfeasibleDesign(f"{where} (34), discount {a}: status {prob.status!r}{why}")
-    require_status(prob.status, f"{where} (34)")
-    lam2_opt = float(lam2.value)
-    prob2 = cp.Problem(cp.Minimize(gam2), cons + [lam2 <= 1.01 * lam2_opt])
-    try:
-        prob2.solve(solver="CLARABEL")
-    except cp.error.SolverError:
-        pass
-    if prob2.status == "optimal":
-        prob = prob2
-    else:  # keep stage 1 (re-solve to restore its values)
-        prob.solve(solver="CLARABEL")
-        require_status(prob.status, f"{where} (34)")
+        sol = solve_lmi(where, f"(34), discount {a}", build)
+    except InfeasibleDesign as exc:
+        raise InfeasibleDesign(f"{exc}{why}", residual=exc.residual) from None
 
     # --- recover the gains and recheck with numpy --------------------------------------------
-    P11v, P12v = sym(P11.value), sym(P12.value)
-    N1v, N2v = N1.value, N2.value
-    lam2v, gam2v = float(lam2.value), float(gam2.value)
-    P2v = sym(P2.value) if P2 is not None else np.zeros((0, 0))
+    P11v, P12v = s11 * sym(sol["P11t"]), sym(sol["P12"])
+    N1v, N2v = sol["N1"], sol["N2"]
+    lam2v, gam2v = float(sol["lam2"]), float(sol["gam2"])
+    has_p2 = x_channel == "plant"
+    P2v = s2 * sym(sol["P2t"]) if has_p2 else np.zeros((0, 0))
     K1 = np.linalg.solve(P11v, N1v)  # Theta R^-1
     K2 = np.linalg.solve(P12v, N2v)  # R^-1 + C Theta R^-1
     Rinv = K2 - C @ K1
@@ -511,24 +526,26 @@ def design_lane_keeping_observer(
                                f"(cond {np.linalg.cond(Rinv):.2e})")
     Rv = np.linalg.inv(Rinv)
     Theta = K1 @ Rv
-    dm_s = descriptor_matrices(dataclasses.replace(model, Bd=Bd), Theta, Rv)  # scaled d
+    dm_s = descriptor_matrices(dataclasses.replace(model, B=B, Bd=Bd), Theta, Rv)  # scaled u, d
     dm = descriptor_matrices(model, Theta, Rv)
     P1v = np.block([[P11v, Z((n, p))], [Z((p, n)), P12v]])
+    rc = Recheck(where, sol)
     margins = {}
     for i in range(r):
         for j in range(r):
             Atij = dm.Ebar_inv @ np.vstack([A[i] - A[j], Z((p, n))])
             Btij = dm.Ebar_inv @ np.vstack([B[i] - B[j], Z((p, nu))])
             M = _mij_numpy(dm.Stilde[j], Atij, Btij, dm_s.Bdtilde, A[i], B[i], Bd, P1v,
-                           P2v if P2 is not None else None, lam2v, gam2v, WC0, a, x_channel)
-            margins[(i + 1, j + 1)] = lmi_margin(M)
+                           P2v if has_p2 else None, lam2v, gam2v, WC0, a, x_channel)
+            margins[(i + 1, j + 1)] = rc.neg(f"LMI (34) M_{i + 1}{j + 1}", M, lmi_eps)
     margin = min(margins.values())
-    scale = max(1.0, gain_max)
-    require_margin(margin, -margin_tol * scale, f"{where}: LMI (34) M_ij rechecked")
-    require_margin(pd_margin(P11v), 0.5 * lmi_eps, f"{where}: P11 > 0")
-    require_margin(pd_margin(P12v), 0.5 * lmi_eps, f"{where}: P12 > 0")
-    if P2 is not None:
-        require_margin(pd_margin(P2v), 0.5 * lmi_eps, f"{where}: P2 > 0")
+    rc.pos("P11 > 0", P11v, lmi_eps)
+    rc.pos("P12 > 0", P12v, lmi_eps)
+    if has_p2:
+        rc.pos("P2 > 0", P2v, lmi_eps)
+    rc.pos("||N1|| <= gain_max", np.block([[gain_max * I(n), N1v], [N1v.T, gain_max * I(p)]]), lmi_eps)
+    rc.pos("||N2|| <= gain_max", np.block([[gain_max * I(p), N2v], [N2v.T, gain_max * I(p)]]), lmi_eps)
+    rc.pos("N2 + N2^T >= 2 r_inv_min P12", N2v + N2v.T - 2 * r_inv_min * P12v, lmi_eps)
     # the algebra of (28), (31-a)
     ECbar = dm.Ebar @ dm.L @ dm.Cbar
     res = {
@@ -542,25 +559,28 @@ def design_lane_keeping_observer(
         "N2_eq_P12_K2_42": residual_norm(N2v, P12v @ (Rinv + C @ Theta @ Rinv)),
     }
     for key, value in res.items():
-        require_small(value, 1e-8 * max(1.0, np.abs(dm.Ebar).max(), gain_max), f"{where}: {key}")
+        rc.equal(f"{key}", value, max(1.0, np.abs(dm.Ebar).max(), gain_max))
     eigS = np.stack([np.linalg.eigvals(dm.Stilde[j]) for j in range(r)])
     eigR = np.linalg.eigvals(Rinv)
     absc = max(spectral_abscissa(dm.Stilde[j]) for j in range(r))
-    require_margin(a - absc, -1e-9, f"{where}: eig(S~_j) left of the discount")
+    rc.fact("eig(S~_j) left of the discount", a - absc, -1e-9)
     return LaneKeepingObserverDesign(
         gains={"Theta": Theta, "R": Rv, "K1": K1, "K2": K2, "Ebar": dm.Ebar,
                "Ebar_inv": dm.Ebar_inv, "L": dm.L, "S": dm.S, "Stilde": dm.Stilde,
                "Btilde": dm.Btilde, "Bdtilde": dm.Bdtilde, "W": W},
         certificate={"P11": P11v, "P12": P12v, "P2": P2v, "N1": N1v, "N2": N2v,
-                     "lambda": math.sqrt(lam2v), "gamma": math.sqrt(gam2v) / disturbance_scale,
+                     "lambda": math.sqrt(lam2v) * input_scale,
+                     "gamma": math.sqrt(gam2v) / disturbance_scale,
                      "gamma_scaled": math.sqrt(gam2v), "disturbance_scale": float(disturbance_scale),
+                     "input_scale": float(input_scale),
                      "discount": a,
                      "margins": margins, "eig_Stilde_real": eigS.real, "eig_Stilde_imag": eigS.imag,
                      "spectral_abscissa": absc, "eig_R_inv_real": eigR.real,
                      "eig_R_inv_imag": eigR.imag},
-        solver_status=prob.status,
+        solver_status=sol.record.status,
         margin=float(margin),
         residuals=res,
+        checks=rc.checks,
         model=model,
         matrices=dm,
         x_channel=x_channel,

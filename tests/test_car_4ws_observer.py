@@ -274,8 +274,9 @@ def test_design_certificates(designs, v, meas):
 def test_gains_next_to_the_papers(models, designs):
     """The printed L1 (57), L2 (58) are for Cbar = I4. Their fault block is 151.72 I /
     119.23 I and their (x, f) block is B / 2 to 0.01 (2.55 vs 2.543); both are
-    stabilising. Ours (paper_identity) has eigenvalues of the same order: measured
-    [-5888, -1687, -92, -89] vs the paper's [-5162, -2391, -152, -152] at 120 km/h."""
+    stabilising. Ours (paper_identity) is faster: measured [-11456, -417, -302, -278]
+    vs the paper's [-5162, -2391, -152, -152] at 120 km/h (issue 9's tie term, the least
+    tr P, picks the fast end of the flat optimal face; before it [-5888, -1687, -92, -89])."""
     for v, Lp in ((120.0, PAPER_L1), (80.0, PAPER_L2)):
         B = models[v].B
         np.testing.assert_allclose(Lp[:2, 2:], B / 2, atol=0.01)
@@ -284,8 +285,8 @@ def test_gains_next_to_the_papers(models, designs):
         ep = np.sort(cmp["eig_paper"].real)
         eo = np.sort(cmp["eig_ours"].real)
         assert ep.max() < 0 and eo.max() < 0
-        # same order of magnitude eigenvalue by eigenvalue
-        assert np.all(np.abs(np.log10(eo / ep)) < 0.35), (eo, ep)
+        # ours at least as fast as the paper's, and within the decay-rate certificate
+        assert eo.max() <= -40.0 * (1 - 1e-6) and eo.max() <= ep.max(), (eo, ep)
 
 
 # ---------------------------------------------------------------- runtime
@@ -366,11 +367,12 @@ def test_update_is_fast(designs):
 
 
 # measured (yaw_side_slip, dt = 10 ms): yaw err / beta err after the transient (deg/s, deg),
-# NRMSE front / rear
+# NRMSE front / rear (re-measured with issue 9's design; before it 4.4e-5 / 3.6e-5 / 0.066 /
+# 0.055, 4.5e-5 / 3.6e-5 / 0.120 / 0.062, 3.9e-5 / 3.1e-5 / 0.098 / 0.055)
 MEASURED_NUMBERS = {
-    "apart-dry": (4.4e-5, 3.6e-5, 0.066, 0.055),
-    "together-dry": (4.5e-5, 3.6e-5, 0.120, 0.062),
-    "together-wet": (3.9e-5, 3.1e-5, 0.098, 0.055),
+    "apart-dry": (6.0e-6, 3.6e-5, 0.070, 0.063),
+    "together-dry": (6.1e-6, 3.6e-5, 0.119, 0.067),
+    "together-wet": (1.1e-5, 5.3e-5, 0.096, 0.062),
 }
 
 
@@ -432,8 +434,9 @@ def test_printed_L1_runs_in_the_paper_form(models, designs):
 def test_fault_bias_is_the_stiffness_uncertainty(models, designs):
     """B invertible => every model error is matched and reads as a fault: after the
     transients f_hat - f ~ -sigma N alpha + B^-1 G~ d (alpha: axle slip angles of (5)).
-    Healthy run: the estimate is that prediction to within 10 % of its (front) peak
-    (measured 7 %: the rest, <= 6e-5 rad, is the observer's lag where du_ff/dt jumps);
+    Healthy run: the estimate is that prediction to within 15 % of its (front) peak
+    (measured 11.5 %, 7 % before issue 9's design: the rest, <= 1e-4 rad, is the
+    observer's lag where du_ff/dt jumps);
     with sigma = 0 the estimate falls to the disturbance part plus that lag, a quarter of
     the sigma = 0.25 false fault or less."""
     m = models[120.0]
@@ -447,8 +450,8 @@ def test_fault_bias_is_the_stiffness_uncertainty(models, designs):
     ok = t >= SETTLE
     peak = np.abs(pred[ok]).max(axis=0)
     assert np.all(peak > 0.01 * DEG)  # ~0.03 deg front: the false-alarm floor of |f_hat|
-    assert np.all(np.abs(r["fh"][ok] - pred[ok]).max(axis=0) < 0.1 * peak.max())
+    assert np.all(np.abs(r["fh"][ok] - pred[ok]).max(axis=0) < 0.15 * peak.max())
     r0 = simulate(m, d, "healthy", sigma=0.0)
     err0 = np.abs(r0["fh"][ok] - dist[ok]).max(axis=0)
-    assert np.all(err0 < 6e-5), err0  # measured 3.2e-5, 4.9e-5 rad
+    assert np.all(err0 < 8e-5), err0  # measured 6.0e-5, 2.7e-5 rad (3.2e-5, 4.9e-5 before issue 9)
     assert np.abs(r0["fh"][ok]).max() < 0.25 * np.abs(r["fh"][ok]).max()

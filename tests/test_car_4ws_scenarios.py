@@ -31,12 +31,12 @@ TARGET_YAW, TARGET_BETA, TARGET_NRMSE = 0.006, 0.002, 0.15
 
 # measured (seed 0): max |error| in the output windows [deg/s, deg], NRMSE front, rear
 MEASURED = {
-    ("car-4ws-faults-apart-dry", "nominal"): (9.00e-4, 9.37e-4, 0.066, 0.056),
-    ("car-4ws-faults-together-dry", "nominal"): (9.01e-4, 9.37e-4, 0.121, 0.063),
-    ("car-4ws-faults-together-wet", "nominal"): (8.97e-4, 9.35e-4, 0.099, 0.055),
-    ("car-4ws-faults-apart-dry", "mujoco"): (9.02e-4, 9.37e-4, 0.200, 0.182),
-    ("car-4ws-faults-together-dry", "mujoco"): (9.02e-4, 9.37e-4, 0.410, 0.222),
-    ("car-4ws-faults-together-wet", "mujoco"): (9.00e-4, 9.35e-4, 0.379, 0.212),
+    ("car-4ws-faults-apart-dry", "nominal"): (8.9e-4, 9.3e-4, 0.070, 0.063),
+    ("car-4ws-faults-together-dry", "nominal"): (8.9e-4, 9.3e-4, 0.120, 0.067),
+    ("car-4ws-faults-together-wet", "nominal"): (8.9e-4, 9.3e-4, 0.097, 0.062),
+    ("car-4ws-faults-apart-dry", "mujoco"): (8.9e-4, 9.3e-4, 0.204, 0.185),
+    ("car-4ws-faults-together-dry", "mujoco"): (8.9e-4, 9.3e-4, 0.406, 0.227),
+    ("car-4ws-faults-together-wet", "mujoco"): (8.9e-4, 9.3e-4, 0.376, 0.219),
 }
 
 
@@ -143,17 +143,17 @@ def test_mujoco_numbers_beside_them(runs, name):
 
 def test_faults_are_detected(runs):
     """Every episode detected on both plants; measured delays [s] front / rear: nominal 0.01 /
-    0.01 (apart), 0.02 / 0.01 (together); MuJoCo 0.05 / 0.02 (apart), 0.05 / 0.03 (together
-    dry), 0.10 / 0.03 (together wet). On MuJoCo f_af2 = 0.25 deg is below the 0.263 deg
-    threshold (its servo lag) and crosses it only through the estimate's overshoot."""
+    0.01; MuJoCo 0.06 / 0.03 (apart), 0.04 / 0.03 (together dry), 0.07 / 0.04 (together
+    wet). On MuJoCo f_af2 = 0.25 deg is below the 0.258 deg threshold (its servo lag) and
+    crosses it only through the estimate's overshoot."""
     for n in FAULT_SCENARIOS:
         for pk in PLANTS:
             d = metrics_for(runs[(n, pk, "none")])["detection"]
             for key in ("hinf/f_front", "hinf/f_rear"):
                 assert d[key]["episodes"] == 1 and d[key]["missed_episodes"] == 0, (n, pk, key)
-                bound = 0.025 if pk == "nominal" else (0.11 if key.endswith("front") else 0.035)
+                bound = 0.025 if pk == "nominal" else (0.11 if key.endswith("front") else 0.05)
                 assert d[key]["detection_delay_s"] <= bound + 1e-9, (n, pk, key, d[key])
-                assert d[key]["false_alarm_rate"] <= 0.02  # measured <= 0.0046 nominal, 0.017 MuJoCo
+                assert d[key]["false_alarm_rate"] <= 0.02  # measured <= 0.0077 nominal, 0.014 MuJoCo
 
 
 # ------------------------------------------------------------------------------- false alarms
@@ -179,19 +179,19 @@ def test_false_alarm_rate_on_held_out_seeds(healthy, pk):
     for seed in (5, 6, 7):
         for key, d in metrics_for(healthy[(pk, seed)])["detection"].items():
             assert d["false_alarm_rate"] <= 0.01, (pk, seed, key, d)
-    # measured healthy peaks |f_hat| [deg]: nominal 0.061 / 0.025 (stiffness uncertainty
-    # sigma N = 6.25 % of the slip angle, B^-1 G~ d), MuJoCo 0.21 / 0.105 (phi~ + servo lag)
+    # measured healthy peaks |f_hat| [deg]: nominal 0.060 / 0.022 (stiffness uncertainty
+    # sigma N = 6.25 % of the slip angle, B^-1 G~ d), MuJoCo 0.21 / 0.104 (phi~ + servo lag)
     r = healthy[(pk, 5)]
     peak = float(np.max(r.residuals["hinf/f_front"][r.t >= 0.5])) * DEG
-    assert peak == pytest.approx(0.061 if pk == "nominal" else 0.206, rel=0.05)
+    assert peak == pytest.approx(0.060 if pk == "nominal" else 0.206, rel=0.05)
 
 
 # ------------------------------------------------------------------------------- reallocation
 def test_reallocation_improves_yaw_rate_tracking_apart(runs):
-    """RMS |r - r_ref| over the fault windows, apart-dry: measured nominal 0.480 -> 0.171,
-    MuJoCo 0.464 -> 0.261 deg/s. The maxima (onset transients) do not improve: measured
-    0.628 -> 0.630 nominal, 0.793 -> 0.911 MuJoCo (diagnosis + 0.2 s filter lag)."""
-    for pk, (rms0, rms1) in (("nominal", (0.480, 0.171)), ("mujoco", (0.464, 0.261))):
+    """RMS |r - r_ref| over the fault windows, apart-dry: measured nominal 0.473 -> 0.179,
+    MuJoCo 0.456 -> 0.266 deg/s. The maxima (onset transients) do not improve: measured
+    0.620 -> 0.622 nominal, 0.784 -> 0.923 MuJoCo (diagnosis + 0.2 s filter lag)."""
+    for pk, (rms0, rms1) in (("nominal", (0.473, 0.179)), ("mujoco", (0.456, 0.266))):
         a = yaw_tracking(runs[("car-4ws-faults-apart-dry", pk, "none")])
         b = yaw_tracking(runs[("car-4ws-faults-apart-dry", pk, "reallocation")])
         assert a[0] == pytest.approx(rms0, rel=0.05) and b[0] == pytest.approx(rms1, rel=0.05)
@@ -205,21 +205,25 @@ def test_reallocation_improves_yaw_rate_tracking_apart(runs):
 
 def test_reallocation_together(runs):
     """4.1.2 / 4.2: with its own plant's threshold the nominal diagnosis holds the front fault
-    95 % of [3, 5) s and the rear 98 %: RMS |r - r_ref| 0.178 -> 0.066 (dry), 0.228 -> 0.079
-    deg/s (wet). On MuJoCo the front is diagnosed only 18-20 % of the episode (f_af2 below
-    the servo-lag threshold) and reallocating the rear alone does not help: 0.168 -> 0.183,
-    0.215 -> 0.217 (measured)."""
-    expected = {("car-4ws-faults-together-dry", "nominal"): (0.178, 0.066),
-                ("car-4ws-faults-together-wet", "nominal"): (0.228, 0.079),
-                ("car-4ws-faults-together-dry", "mujoco"): (0.168, 0.183),
+    95 % of [3, 5) s: RMS |r - r_ref| 0.172 -> 0.070 (dry), 0.227 -> 0.087 deg/s (wet). On
+    MuJoCo f_af2 = 0.25 deg sits at the servo-lag threshold (0.258 deg): the dry front is
+    diagnosed 84 % of the episode and reallocation helps (0.162 -> 0.098), the wet one 20 %
+    and reallocating the rear alone does not (0.215 -> 0.217) (measured; with the thresholds
+    before issue 9, 0.263 deg, the dry case was diagnosed 18 % and got worse, 0.168 -> 0.183)."""
+    expected = {("car-4ws-faults-together-dry", "nominal"): (0.172, 0.070),
+                ("car-4ws-faults-together-wet", "nominal"): (0.227, 0.087),
+                ("car-4ws-faults-together-dry", "mujoco"): (0.162, 0.098),
                 ("car-4ws-faults-together-wet", "mujoco"): (0.215, 0.217)}
+    diagnosed = {"nominal": (0.9, 1.0), "car-4ws-faults-together-dry": (0.75, 0.95),
+                 "car-4ws-faults-together-wet": (0.1, 0.3)}  # measured 0.95, 0.84, 0.20
     for (n, pk), (rms0, rms1) in expected.items():
         a, b = yaw_tracking(runs[(n, pk, "none")]), yaw_tracking(runs[(n, pk, "reallocation")])
         assert a[0] == pytest.approx(rms0, rel=0.05) and b[0] == pytest.approx(rms1, rel=0.05), (n, pk)
         r = runs[(n, pk, "reallocation")]
         episode = (r.t >= 3.0) & (r.t < 5.0)
         front = float(np.mean(r.controller_signals["front_faulty"][episode] > 0))
-        assert (front > 0.9) if pk == "nominal" else (front < 0.3), (n, pk, front)
+        lo, hi = diagnosed["nominal" if pk == "nominal" else n]
+        assert lo < front <= hi, (n, pk, front)
 
 
 def test_reference_model_and_signals(runs):

@@ -32,7 +32,6 @@ residuals) and ``output`` = ||z - Cbar xbar_hat||.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import expm
@@ -293,16 +292,12 @@ def _design_args(spec: dict, where: str) -> tuple:
             _spec_number(spec, "gamma", where))
 
 
-@lru_cache(maxsize=16)
 def _cached_design(speed_kmh, mu, measured, decay_rate, gain_bound, gamma):
-    import warnings
-
+    """The LMI design (memoised and cached by ``synthesis.common.lmi_design``)."""
     from mjfault.synthesis.car_4ws import design_4ws_observer, paper_4ws_model
 
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-        return design_4ws_observer(paper_4ws_model(speed_kmh, mu), measured=measured,
-                                   decay_rate=decay_rate, gain_bound=gain_bound, gamma=gamma)
+    return design_4ws_observer(paper_4ws_model(speed_kmh, mu), measured=measured,
+                               decay_rate=decay_rate, gain_bound=gain_bound, gamma=gamma)
 
 
 def design_of(spec: dict, where: str):

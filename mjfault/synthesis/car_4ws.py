@@ -102,12 +102,15 @@ from mjfault.errors import ConfigError, InfeasibleDesign
 from mjfault.plants.bicycle_car import FourWheelSteeringDesignModel, design_model_4ws
 from mjfault.synthesis.common import (
     Design,
+    LMIProblem,
+    Recheck,
+    lmi_design,
     lmi_margin,
     pbh_detectable,
     pd_margin,
-    require_margin,
-    require_status,
+    solve_lmi,
     spectral_abscissa,
+    sym,
 )
 
 
@@ -236,6 +239,7 @@ def _ctrl_parts(model, gamma, al):
     return c, const, W
 
 
+@lmi_design
 def design_4ws_observer(
     model: FourWheelSteeringDesignModel,
     *,
@@ -247,7 +251,10 @@ def design_4ws_observer(
     gain_bound: float = 2.0e4,
     p_min: float | None = None,
     y_min: float = 1e-9,
-    lmi_eps: float = 1e-6,
+    margin: float = 1e-2,
+    margin26: float = 1e-2,
+    tie_weight: float = 1e-3,
+    disturbance_scale: float = 100.0,
 ) -> Car4WSDesign:
     """LMIs (27) then (26) of seed 002 (Theorem 1), reconstructed as in the module docstring.
 
@@ -271,13 +278,21 @@ def design_4ws_observer(
         (the minimum-lambda solution has a closed-loop pole near -1e3 rad/s, unstable when
         sampled at 10 ms). The attained lambda_ctrl is reported.
     y_min : lower bound on t.
-    lmi_eps : strictness margin.
+    margin, margin26 : every inequality is imposed with a margin ((27) <= -margin I,
+        (26) <= -margin26 I, P >= (1 + margin) p_min I, ||X|| <= (1 - margin) gain_bound),
+        so that the numpy rechecks have room above the solver's accuracy at the scale of
+        each matrix ((26)'s is ~6e2).
+    tie_weight : weight of tr Y in (27) and of tr P / p_min + ||X||_F / gain_bound in (26)
+        (ours): the objectives max t and min lambda_obs alone do not fix Y, P, X. Even so
+        (26) stays ill-conditioned (gains of 1e6 beside P entries of 1e-3): L agrees to
+        ~5 % across Clarabel's tolerances and 1e-9 perturbations (measured), which moves
+        the scenario metrics by less than their tolerances (tests/test_design_portability.py).
+    disturbance_scale : d enters (26) in units of 1/disturbance_scale (lambda_obs^2 of
+        order one in the solve); lambda_obs is reported per unit of d.
 
     Returns a :class:`Car4WSDesign`; raises ConfigError on bad input and InfeasibleDesign
     (with the residual) when a solve fails or a numpy recheck does not hold.
     """
-    import cvxpy as cp  # design time only
-
     if not isinstance(model, FourWheelSteeringDesignModel):
         raise ConfigError(f"design_4ws_observer: model is {type(model).__name__}; allowed: "
                           "FourWheelSteeringDesignModel (mjfault.plants.bicycle_car.design_model_4ws)")
@@ -291,7 +306,10 @@ def design_4ws_observer(
         p_min = 1e-3 if measured == "yaw_side_slip" else 1.0
     p_min = _pos("p_min", p_min)
     y_min = _pos("y_min", y_min)
-    lmi_eps = _pos("lmi_eps", lmi_eps)
+    margin = _pos("margin", margin)
+    margin26 = _pos("margin26", margin26)
+    tie_weight = _pos("tie_weight", tie_weight)
+    disturbance_scale = _pos("disturbance_scale", disturbance_scale)
     al = tuple(float(a) for a in np.ravel(alphas))
     if len(al) != 9 or not all(math.isfinite(a) and a > 0 for a in al):
         raise ConfigError(f"design_4ws_observer: alphas = {alphas!r}; allowed: 9 finite > 0")
@@ -319,21 +337,29 @@ def design_4ws_observer(
     # congruence of (54) restricted to x), Schur on Y W Y. Objective (ours): the smallest
     # feedback gain, max t with Y >= t I (||M|| <= gamma ||B|| / t), at lambda = lambda_max;
     # the attained lambda_ctrl is computed in closed form afterwards.
-    Yv = cp.Variable((2, 2), symmetric=True)
-    tv = cp.Variable()
-    top = A @ Yv + Yv @ A.T - c * (B @ B.T) + const + (2.0 / lambda_max**2) * (Gt @ Gt.T)
-    L27 = cp.bmat([[top, Yv @ Wh.T], [Wh @ Yv, -np.eye(2)]])
-    L27 = 0.5 * (L27 + L27.T)
-    prob = cp.Problem(cp.Maximize(tv), [Yv >> tv * np.eye(2), tv >= y_min,
-                                        L27 << -lmi_eps * np.eye(4)])
+    where = "design_4ws_observer"
+    rc = Recheck(where)
+
+    def l27(Y, bmat):
+        top = A @ Y + Y @ A.T - c * (B @ B.T) + const + (2.0 / lambda_max**2) * (Gt @ Gt.T)
+        return bmat([[top, Y @ Wh.T], [Wh @ Y, -np.eye(2)]])
+
+    def build27(cp):
+        Yv = cp.Variable((2, 2), symmetric=True)
+        tv = cp.Variable()
+        L27 = l27(Yv, cp.bmat)
+        cons = [Yv >> tv * np.eye(2), tv >= y_min, 0.5 * (L27 + L27.T) << -margin * np.eye(4)]
+        # max t fixes the smallest eigenvalue of Y only; the trace term (ours) fixes Y
+        return LMIProblem(-tv - tie_weight * cp.trace(Yv), cons, {"Y": Yv, "t": tv})
+
     try:
-        prob.solve(solver="CLARABEL")
-    except cp.error.SolverError as exc:
-        raise InfeasibleDesign(f"design_4ws_observer (27): solver failed ({exc})") from None
-    if prob.status != "optimal":
-        raise InfeasibleDesign(f"design_4ws_observer (27): status {prob.status!r} (gamma "
-                               f"{gamma}, alphas {al})")
-    Yx = 0.5 * (Yv.value + Yv.value.T)
+        s27 = solve_lmi(where, "(27)", build27)
+    except InfeasibleDesign as exc:
+        raise InfeasibleDesign(f"{exc} (gamma {gamma}, alphas {al})", residual=exc.residual) from None
+    rc.include(s27)
+    Yx = sym(s27["Y"])
+    rc.neg("LMI (27) (Schur form, solved)", l27(Yx, np.block), margin)
+    rc.fact("Y >= y_min I", pd_margin(Yx), y_min * (1.0 - 1e-6), y_min)
     Qx = np.linalg.inv(Yx)
     Qx = 0.5 * (Qx + Qx.T)
     M = gamma * B.T @ Qx
@@ -350,10 +376,10 @@ def design_4ws_observer(
     # smallest lambda with Om6_0 + (2 / lambda^2) QG QG^T < 0 (Om6_0 < 0 checked below)
     tcv = 2.0 * float((QG.T @ np.linalg.solve(-Om6_0, QG))[0, 0]) if lmi_margin(Om6_0) > 0 else math.inf
     lam_c = math.sqrt(tcv) * (1.0 + 1e-6)
-    Om6 = Om6_0 + 2.0 / lam_c**2 * QG @ QG.T
     m27 = lmi_margin(Om6_0 + 2.0 / lambda_max**2 * QG @ QG.T)
-    require_margin(m27, -1e-7 * max(1.0, np.abs(Om6).max()), "design_4ws_observer LMI (27)")
-    require_margin(pd_margin(Qx), 0.0, "design_4ws_observer Q > 0")
+    # the Schur form's margin implies this one is positive (congruence by Q)
+    rc.fact("LMI (27) as Omega_6 (54) in Q", m27, 0.0)
+    rc.fact("Q > 0", pd_margin(Qx), 0.0)
     eig_ctrl = np.linalg.eigvals(A - B @ M)
 
     # ---- (26) for P, X given Qbar = diag(Qx, 0) ----
@@ -365,55 +391,68 @@ def design_4ws_observer(
     Pi_x = np.diag([1.0, 1.0, 0.0, 0.0])
     D1b, D2b = aug.D1bar, aug.D2bar
     nd1, nd2, ng = D1b.shape[1], D2b.shape[1], G.shape[1]
-    P = cp.Variable((n, n), symmetric=True)
-    X = cp.Variable((n, p))
-    v1 = cp.Variable(nonneg=True)  # alpha_1
-    v2 = cp.Variable(nonneg=True)  # alpha_2
-    to = cp.Variable(nonneg=True)  # lambda_obs^2
-    PA = P @ Abar - X @ Cbar
-    Om1 = PA + PA.T + 2 * decay_rate * P + v1 * eps**2 * Pi_x + (v2 + a8) * KQ + a9 * KB
     I = np.eye
-    blocks = [
-        [Om1, P, P @ D2b, P @ D2b, P @ D1b, P @ G],
-        [P, -v1 * I(n), Z((n, nd2)), Z((n, nd2)), Z((n, nd1)), Z((n, ng))],
-        [(P @ D2b).T, Z((nd2, n)), -(v2 / gamma) * I(nd2), Z((nd2, nd2)), Z((nd2, nd1)),
-         Z((nd2, ng))],
-        [(P @ D2b).T, Z((nd2, n)), Z((nd2, nd2)), -(a4 / gamma) * I(nd2), Z((nd2, nd1)),
-         Z((nd2, ng))],
-        [(P @ D1b).T, Z((nd1, n)), Z((nd1, nd2)), Z((nd1, nd2)), -a3 * I(nd1), Z((nd1, ng))],
-        [(P @ G).T, Z((ng, n)), Z((ng, nd2)), Z((ng, nd2)), Z((ng, nd1)), -0.5 * to * I(ng)],
-    ]
-    L26 = cp.bmat(blocks)
-    L26 = 0.5 * (L26 + L26.T)
-    nl = L26.shape[0]
-    cons = [P >> p_min * I(n), L26 << -lmi_eps * I(nl),
-            cp.bmat([[gain_bound * I(n), X], [X.T, gain_bound * I(p)]]) >> 0]
-    prob2 = cp.Problem(cp.Minimize(to), cons)
+    # d in units of 1/disturbance_scale: lambda_obs^2 of order one in the solve (else the
+    # margin of its -lambda^2/2 block would bound lambda_obs from below)
+    Gs = G * disturbance_scale
+
+    def l26(P, X, v1, v2, to, bmat):
+        PA = P @ Abar - X @ Cbar
+        Om1 = PA + PA.T + 2 * decay_rate * P + v1 * eps**2 * Pi_x + (v2 + a8) * KQ + a9 * KB
+        return bmat([
+            [Om1, P, P @ D2b, P @ D2b, P @ D1b, P @ Gs],
+            [P, -v1 * I(n), Z((n, nd2)), Z((n, nd2)), Z((n, nd1)), Z((n, ng))],
+            [(P @ D2b).T, Z((nd2, n)), -(v2 / gamma) * I(nd2), Z((nd2, nd2)), Z((nd2, nd1)),
+             Z((nd2, ng))],
+            [(P @ D2b).T, Z((nd2, n)), Z((nd2, nd2)), -(a4 / gamma) * I(nd2), Z((nd2, nd1)),
+             Z((nd2, ng))],
+            [(P @ D1b).T, Z((nd1, n)), Z((nd1, nd2)), Z((nd1, nd2)), -a3 * I(nd1), Z((nd1, ng))],
+            [(P @ Gs).T, Z((ng, n)), Z((ng, nd2)), Z((ng, nd2)), Z((ng, nd1)), -0.5 * to * I(ng)],
+        ])
+
+    def build26(cp):
+        # variables of order one: P = p_min Pt, X = gain_bound Xt (a change of variables;
+        # a solver's residuals are relative to its variables' size)
+        Pt = cp.Variable((n, n), symmetric=True)
+        Xt = cp.Variable((n, p))
+        v1 = cp.Variable(nonneg=True)  # alpha_1
+        v2 = cp.Variable(nonneg=True)  # alpha_2
+        to = cp.Variable(nonneg=True)  # lambda_obs^2
+        P, X = p_min * Pt, gain_bound * Xt
+        L26 = l26(P, X, v1, v2, to, cp.bmat)
+        L26 = 0.5 * (L26 + L26.T)
+        nl = L26.shape[0]
+        cons = [Pt >> (1.0 + margin) * I(n), L26 << -margin26 * I(nl),
+                cp.bmat([[I(n), Xt], [Xt.T, I(p)]]) >> margin * I(n + p)]
+        # lambda_obs^2 alone leaves P and X (so L = P^-1 X) on a flat face; the trace and
+        # norm terms (ours) fix them
+        objective = to + tie_weight * (cp.trace(Pt) + cp.norm(Xt, "fro"))
+        return LMIProblem(objective, cons, {"Pt": Pt, "Xt": Xt, "v1": v1, "v2": v2, "to": to})
+
     try:
-        prob2.solve(solver="CLARABEL")
-    except cp.error.SolverError as exc:
-        raise InfeasibleDesign(f"design_4ws_observer (26): solver failed ({exc})") from None
-    if prob2.status != "optimal":
-        raise InfeasibleDesign(f"design_4ws_observer (26): status {prob2.status!r} (decay_rate "
-                               f"{decay_rate}, gain_bound {gain_bound})")
-    require_status(prob2.status, "design_4ws_observer (26)")
-    Pv = 0.5 * (P.value + P.value.T)
-    Xv = X.value
+        s26 = solve_lmi(where, "(26)", build26)
+    except InfeasibleDesign as exc:
+        raise InfeasibleDesign(f"{exc} (decay_rate {decay_rate}, gain_bound {gain_bound})",
+                               residual=exc.residual) from None
+    rc.include(s26)
+    Pv = p_min * sym(s26["Pt"])
+    Xv = gain_bound * s26["Xt"]
     L = np.linalg.solve(Pv, Xv)
-    v1v, v2v, tov = float(v1.value), float(v2.value), float(to.value)
+    v1v, v2v, tov = float(s26["v1"]), float(s26["v2"]), float(s26["to"])
+    rc.neg("LMI (26) (Schur form, solved)", l26(Pv, Xv, v1v, v2v, tov, np.block), margin26)
+    rc.pos("P >= p_min I", Pv / p_min, margin, bound=1.0)
+    Xt = Xv / gain_bound
+    rc.pos("||X|| <= gain_bound", np.block([[I(n), Xt], [Xt.T, I(p)]]), margin)
     # recheck (26) as Omega_5 (53) with the decay term, no Schur complement
     Ae = Abar - L @ Cbar
     Om5 = (Pv @ Ae + Ae.T @ Pv + 2 * decay_rate * Pv + v1v * eps**2 * Pi_x + Pv @ Pv / v1v
            + (v2v + a8) * KQ + a9 * KB + gamma * (1 / v2v + 1 / a4) * Pv @ D2b @ D2b.T @ Pv
-           + Pv @ D1b @ D1b.T @ Pv / a3 + 2.0 / tov * Pv @ G @ G.T @ Pv)
-    m26 = lmi_margin(Om5)
-    require_margin(m26, -1e-7 * max(1.0, np.abs(Om5).max()), "design_4ws_observer LMI (26)")
-    require_margin(pd_margin(Pv), 0.5 * p_min, "design_4ws_observer P > 0")
+           + Pv @ D1b @ D1b.T @ Pv / a3 + 2.0 / tov * Pv @ Gs @ Gs.T @ Pv)
+    m26 = rc.fact("LMI (26) as Omega_5 (53)", lmi_margin(Om5), 0.0)
     eig_obs = np.linalg.eigvals(Ae)
     absc = spectral_abscissa(Ae)
-    require_margin(-absc - decay_rate, -1e-6 * decay_rate,
-                   "design_4ws_observer: decay rate of Abar - L Cbar")
-    lam_o = math.sqrt(tov)
+    rc.fact("decay rate of Abar - L Cbar", -absc, decay_rate, decay_rate)
+    lam_o = math.sqrt(tov) / disturbance_scale
     Mbar = np.hstack([M, np.zeros((2, 2))])
     alphas_out = np.array([v1v, v2v, a3, a4, a5, a6, a7, a8, a9])
     return Car4WSDesign(
@@ -424,8 +463,9 @@ def design_4ws_observer(
                      "decay_rate": decay_rate, "lipschitz": float(eps), "margin26": m26,
                      "margin27": m27, "eig_obs": eig_obs, "eig_ctrl": eig_ctrl,
                      "observability_rank": float(orank), "spectral_abscissa": absc},
-        solver_status=prob2.status,
+        solver_status=s26.record.status,
         margin=min(m26, m27),
+        checks=rc.checks,
         residuals={"L_solve": float(np.linalg.norm(Pv @ L - Xv) / max(1.0, np.linalg.norm(Xv))),
                    "det_B": det_B},
         measured=measured, p=p, speed_kmh=model.speed_kmh, mu=model.mu,

@@ -20,16 +20,24 @@ from mjfault.sim.result import SimResult
 from mjfault.sim.runner import Session
 
 
-def versions() -> dict[str, str]:
-    import rerun
+# Every package whose numerics can change a run's numbers (the solvers through the designs).
+NUMERICAL_PACKAGES = ("mujoco", "numpy", "scipy", "cvxpy", "clarabel", "scs", "osqp", "rerun-sdk")
 
-    return {
-        "mjfault": mjfault.__version__,
-        "mujoco": mujoco.__version__,
-        "numpy": np.__version__,
-        "rerun_sdk": rerun.__version__,
-        "python": platform.python_version(),
-    }
+
+def versions() -> dict[str, str]:
+    """Installed versions of mjfault, Python and every numerical dependency (read from the
+    package metadata: no solver is imported for it)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"mjfault": mjfault.__version__, "python": platform.python_version()}
+    for name in NUMERICAL_PACKAGES:
+        try:
+            out[name.replace("-", "_")] = version(name)
+        except PackageNotFoundError:
+            out[name.replace("-", "_")] = "not installed"
+    out["mujoco"] = mujoco.__version__  # the loaded library, which is what ran
+    out["numpy"] = np.__version__
+    return out
 
 
 def run_document(result: SimResult) -> dict:
@@ -48,6 +56,7 @@ def run_document(result: SimResult) -> dict:
         "physics_dt": result.physics_dt,
         "control_dt": result.control_dt,
         "versions": versions(),
+        "designs": result.designs,
     }
     doc.update(metrics_for(result))
     return doc

@@ -69,7 +69,13 @@ def test_run_both_plants_then_inspect_recomputes_the_metrics(tmp_path):
         assert doc["physics_steps"] == 60000 and doc["control_steps"] == 6001
         # the fs episode starts at 5 s: the EKF detects it, so the comparison below is of numbers
         assert doc["detection"]["kf/fs"]["detection_delay_s"] > 0
-        assert set(doc["versions"]) >= {"mjfault", "mujoco", "numpy", "rerun_sdk"}
+        # every numerical dependency (issue 9) and the hash of the run's design
+        assert set(doc["versions"]) >= {"mjfault", "python", "mujoco", "numpy", "scipy", "cvxpy",
+                                        "clarabel", "scs", "osqp", "rerun_sdk"}
+        assert all(v[0].isdigit() for k, v in doc["versions"].items())
+        smo = doc["designs"]["smo"]
+        assert len(smo["design_hash"]) == 16 and smo["solves"][0]["solver"] == "CLARABEL"
+        assert "kf" not in doc["designs"]  # the EKF has no LMI design
         assert set(doc["faults"]) >= {"smo/fa", "smo/fs", "kf/fa", "kf/fs"}
         for entry in doc["detection"].values():
             assert {"threshold", "detection_delay_s", "false_alarm_rate", "missed_episodes",
@@ -98,3 +104,9 @@ def test_design_prints_every_lmi_certificate_as_strict_json(name, plant, lmis):
         entry = summaries[observer]
         assert entry["solver_status"] == "optimal" and entry["margin"] > 0
         assert entry["gains"] and entry["certificate"]
+        # issue 9: how the design was obtained, and every rechecked margin with its room
+        assert len(entry["design_hash"]) == 16 and entry["fallback"] is None
+        for solve in entry["solves"]:
+            assert solve["solver"] == "CLARABEL" and solve["solver_version"][0].isdigit()
+            assert solve["status"] == "optimal" and solve["stage"]
+        assert entry["checks"] and all(c["value"] >= c["required"] for c in entry["checks"].values())

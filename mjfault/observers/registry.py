@@ -40,7 +40,6 @@ default 1e2: the EKF of seed 004 tracks fa best there), ``residual_tau``.
 
 from __future__ import annotations
 
-from functools import lru_cache
 
 import numpy as np
 
@@ -124,16 +123,14 @@ def _variant(spec: dict, where: str, plant_kind: str) -> str:
     return "paper" if plant_kind == "nominal" else "motor"
 
 
-@lru_cache(maxsize=16)
 def flexible_link_smo_design(variant: str, delta: float):
-    """The LMI design is a pure function of its inputs: solve it once per process."""
+    """The LMI design (memoised and cached by ``synthesis.common.lmi_design``)."""
     from mjfault.plants.flexible_link import design_model
     from mjfault.synthesis import design_descriptor_smo
 
     return design_descriptor_smo(design_model(variant), delta=delta)
 
 
-@lru_cache(maxsize=16)
 def hydraulic_smo_design(variant: str, rho_a: float):
     from mjfault.plants.hydraulic_slider import design_model
     from mjfault.synthesis import design_hydraulic_smo
@@ -142,7 +139,6 @@ def hydraulic_smo_design(variant: str, rho_a: float):
     return design_hydraulic_smo(m.Phi, m.Theta, m.F, m.Y, lipschitz=m.lipschitz, rho_a=rho_a)
 
 
-@lru_cache(maxsize=16)
 def hydraulic_uio_design(variant: str):
     from mjfault.plants.hydraulic_slider import design_model
     from mjfault.synthesis import design_hydraulic_uio
@@ -151,7 +147,6 @@ def hydraulic_uio_design(variant: str):
     return design_hydraulic_uio(m.Phi, m.Theta, m.Psi, m.Y, m.S, delta_s=m.lipschitz_uio)
 
 
-@lru_cache(maxsize=16)
 def uav_composite_design(model: int, decay: float):
     from mjfault.plants.uav_longitudinal import design_model, model_parameters
     from mjfault.synthesis.uav_composite import design_uav_composite
@@ -301,6 +296,7 @@ class _Selecting:
         self._y = np.zeros(len(self.outputs))
         self._xhat = np.full(nx, np.nan)  # states the design model does not have stay NaN
         self.est = None
+        self.design = observer.design
 
     def _widen(self, inner):
         """Our own Estimate over the plant's states; the fault and residual dicts
@@ -369,10 +365,16 @@ def design_summaries(scenario: dict, plant_kind: str) -> dict:
         if design is None:
             out[spec["name"]] = {"kind": kind, "design": variant, "lmi": None}
             continue
+        summary = design.summary()
         out[spec["name"]] = {
             "kind": kind,
             "design": variant,
+            "design_hash": summary["design_hash"],
             "solver_status": design.solver_status,
+            "solves": [{k: plain(v) if isinstance(v, float) else v for k, v in r.items()}
+                       for r in summary["solves"]],
+            "fallback": summary["fallback"],
+            "checks": {k: {f: plain(v) for f, v in c.items()} for k, c in summary["checks"].items()},
             "margin": plain(design.margin),
             "residuals": {k: plain(v) for k, v in design.residuals.items()},
             "gains": {k: plain(v) for k, v in design.gains.items()},

@@ -49,6 +49,8 @@ class SimResult:
     status: str = "ok"  # "ok" or the divergence message
     # the scenario's [metrics] table (windows, bands, thresholds, residual -> fault)
     metrics_config: dict[str, Any] = field(default_factory=dict)
+    # observer name -> how its LMI design was obtained (hash, solver, version, status, stages)
+    designs: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -74,5 +76,5 @@ class SimResult:
             controller_signals=cut(self.controller_signals), outputs_est=cut(self.outputs_est),
             physics_steps=self.physics_steps, control_steps=min(self.control_steps, n),
             wall_time_s=self.wall_time_s, status=self.status,
-            metrics_config=self.metrics_config,
+            metrics_config=self.metrics_config, designs=self.designs,
         )

@@ -339,6 +339,7 @@ class Session:
             outputs_est={k: v[:n].copy() for k, v in self.est_outputs.items()},
             physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
             status=self._status, metrics_config=self.metrics_config,
+            designs=design_records(self.observers),
         )
 
     def stop(self, reason: str) -> SimResult:
@@ -351,6 +352,24 @@ class Session:
         while self.step():
             pass
         return self.result()
+
+
+def design_records(observers) -> dict:
+    """Observer name -> how its LMI design was obtained: the run JSON's ``designs``."""
+    out = {}
+    for observer in observers:
+        design = getattr(observer, "design", None)
+        solves = getattr(design, "solves", ())
+        if not solves:
+            continue
+        out[observer.name] = {
+            "design_hash": design.design_hash,
+            "solver_status": design.solver_status,
+            "solves": [{"stage": r.stage, "solver": r.solver, "solver_version": r.solver_version,
+                        "variant": r.variant, "status": r.status, "cached": r.cached,
+                        "fallback": r.fallback} for r in solves],
+        }
+    return out
 
 
 def run_scenario(scenario: dict, plant_kind: str = "mujoco", seed: int | None = None) -> SimResult:

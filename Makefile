@@ -1,14 +1,17 @@
 # Everything a new machine needs: `make demo` and `make test` install into .venv first.
+# The install takes the exact versions of requirements.lock (the tested set); `make lock`
+# refreshes it from the ranges in pyproject.toml (which stay open for library users).
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
+LOCK := requirements.lock
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test bench lock clean
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet --constraint $(LOCK) pip
+	$(PY) -m pip install --quiet --constraint $(LOCK) -e '.[test]'
 	touch $@
 
 install: $(VENV)/.installed
@@ -21,6 +24,17 @@ test: install
 
 bench: install
 	$(VENV)/bin/mjfault bench flexible-link-paper --out benchmarks/results
+
+# Resolve the newest versions pyproject.toml allows in a throwaway venv and pin them.
+lock:
+	rm -rf build/lock-venv
+	$(PYTHON) -m venv build/lock-venv
+	build/lock-venv/bin/python -m pip install --quiet --upgrade pip
+	build/lock-venv/bin/python -m pip install --quiet '.[test]'
+	{ echo "# The tested set: exact versions for make install. Refresh: make lock"; \
+	  echo "pip==$$(build/lock-venv/bin/python -m pip --version | cut -d' ' -f2)"; \
+	  build/lock-venv/bin/python -m pip freeze --exclude mjfault; } > $(LOCK)
+	rm -rf build/lock-venv
 
 clean:
 	rm -rf runs build dist *.egg-info

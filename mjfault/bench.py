@@ -331,11 +331,10 @@ def run_benchmark(name: str = "flexible-link-paper", out_dir: Path = Path("bench
     if name not in PEER_SCENARIOS:
         raise ConfigError(f"bench: no benchmark for scenario {name!r}; allowed: "
                           f"{', '.join(PEER_SCENARIOS + tuple(REALTIME_TARGETS))}")
-    overrides = [] if duration is None else [f"duration={float(duration)!r}"]
-    raw = load_scenario(name, overrides)
-    overrides += [f"observers.{i}.enabled=false" for i, spec in enumerate(raw["observers"])
-                  if spec["kind"] in BASELINE_KINDS]
-    scenario = load_scenario(name, overrides)
+    raw = load_scenario(name, duration=duration)
+    overrides = [f"observers.{i}.enabled=false" for i, spec in enumerate(raw["observers"])
+                 if spec["kind"] in BASELINE_KINDS]
+    scenario = load_scenario(name, overrides, duration=duration)
     T, physics_dt, control_dt = scenario["duration"], scenario["physics_dt"], scenario["control_dt"]
     substeps = int(round(control_dt / physics_dt))
     n_control = int(round(T / control_dt)) + 1
@@ -352,7 +351,7 @@ def run_benchmark(name: str = "flexible-link-paper", out_dir: Path = Path("bench
     design = flexible_link_smo_design("paper", delta)
     flexible_link_smo_design("motor", delta)
     constants = observer_constants(design, control_dt)
-    warm = load_scenario(name, overrides + [f"duration={4 * control_dt!r}"])
+    warm = load_scenario(name, overrides, duration=4 * control_dt)
     for kind in ("mujoco", "nominal"):
         _pipeline(warm, kind)
     with tempfile.TemporaryDirectory(prefix="mjfault-bench-") as tmp:
@@ -473,8 +472,7 @@ def run_realtime_benchmark(name: str, out_dir: Path, duration: float | None = No
     from mjfault.pipeline import versions
     from mjfault.plants import make_plant
 
-    overrides = [] if duration is None else [f"duration={float(duration)!r}"]
-    scenario = load_scenario(name, overrides)
+    scenario = load_scenario(name, duration=duration)
     scenario["metrics"].pop("tracking", None)
     T, physics_dt, control_dt = scenario["duration"], scenario["physics_dt"], scenario["control_dt"]
     physics_steps = int(round(T / physics_dt))
@@ -483,7 +481,7 @@ def run_realtime_benchmark(name: str, out_dir: Path, duration: float | None = No
     plant = make_plant(scenario["plant"], "mujoco", physics_dt, **plant_options_for(scenario, "mujoco"))
     u = plant.u_operating_point  # the keyframe's inputs: a UAV with no thrust would not fly
     _bare_plant_loop(plant, u, min(physics_steps, 1000))  # warm-up
-    _pipeline(load_scenario(name, [f"duration={4 * control_dt!r}"]), "mujoco")
+    _pipeline(load_scenario(name, duration=4 * control_dt), "mujoco")
     measurements = ("bare_plant_step", "pipeline_mujoco", "pipeline_nominal")
     times = {m: [] for m in measurements}
     for rnd in range(repeats):

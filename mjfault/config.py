@@ -36,12 +36,15 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import tomllib
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
 from mjfault.errors import ConfigError
+from mjfault.limits import (MAX_CONTROL_STEPS, MAX_PHYSICS_STEPS, MAX_SEED, MAX_TOML_BYTES,
+                            MAX_TOML_DEPTH)
 from mjfault.metrics import validate_config as validate_metrics_config
 
 _TOP_LEVEL = {
@@ -62,6 +65,8 @@ _TOP_LEVEL = {
     "ftc": (str, bool),
 }
 _REQUIRED = ("name", "description", "plant", "duration", "physics_dt", "control_dt")
+_NAME_MAX = 100
+_NAME = re.compile(rf"[A-Za-z0-9][A-Za-z0-9_.-]{{0,{_NAME_MAX - 1}}}")
 
 
 def plant_options_for(scenario: dict, plant_kind: str) -> dict:
@@ -98,23 +103,132 @@ def scenario_path(name: str) -> Path:
     return path
 
 
-def load_scenario(name: str, overrides: list[str] = ()) -> dict[str, Any]:
-    """Read, override (``KEY=VALUE`` dotted TOML paths) and validate a scenario."""
-    path = scenario_path(name)
+def _parse_toml(text: str, where: str) -> dict:
+    """tomllib with the project's limits: size and nesting are checked first (deeply nested
+    input makes tomllib recurse until RecursionError)."""
+    if len(text) > MAX_TOML_BYTES:
+        raise ConfigError(f"{where}: {len(text)} characters; allowed: at most {MAX_TOML_BYTES}")
+    depth = best = 0
+    in_string, in_comment = None, False
+    for ch in text:  # brackets outside strings and comments bound the nesting depth
+        if in_comment:
+            in_comment = ch != "\n"
+        elif in_string:
+            if ch == in_string or ch == "\n":
+                in_string = None
+        elif ch in "\"'":
+            in_string = ch
+        elif ch == "#":
+            in_comment = True
+        elif ch in "[{":
+            depth += 1
+            best = max(best, depth)
+        elif ch in "]}":
+            depth = max(depth - 1, 0)
+    if best > MAX_TOML_DEPTH:
+        raise ConfigError(f"{where}: arrays or tables nested {best} deep; allowed: at most "
+                          f"{MAX_TOML_DEPTH}")
     try:
-        raw = tomllib.loads(path.read_text())
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        raise ConfigError(f"{where}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{where}: nested too deeply; allowed: at most {MAX_TOML_DEPTH} levels") from None
+    # dotted keys and headers ([a.a.a...]) nest without brackets: measure the result too
+    # (deeply nested data makes every later deepcopy or walk recurse until RecursionError)
+    stack = [(data, 0)]
+    while stack:
+        value, level = stack.pop()
+        if level > MAX_TOML_DEPTH:
+            raise ConfigError(f"{where}: tables or arrays nested more than {MAX_TOML_DEPTH} deep; "
+                              f"allowed: at most {MAX_TOML_DEPTH}")
+        children = value.values() if isinstance(value, dict) else value if isinstance(value, list) else ()
+        stack.extend((child, level + 1) for child in children)
+    return data
+
+
+def read_toml(path: Path) -> dict:
+    """A user's TOML file: UTF-8 (as TOML requires), within the limits, or one ConfigError."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if len(data) > MAX_TOML_BYTES:
+        raise ConfigError(f"{path}: {len(data)} bytes; allowed: at most {MAX_TOML_BYTES}")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 (byte {exc.start}: {data[exc.start:exc.start + 1]!r}); "
+                          "TOML files are UTF-8") from None
+    return _parse_toml(text, str(path))
+
+
+def load_scenario(name: str, overrides: list[str] = (), *, duration: float | None = None
+                  ) -> dict[str, Any]:
+    """Read, override (``KEY=VALUE`` dotted TOML paths) and validate a scenario.
+
+    ``duration`` (benchmarks, quick looks): run that long and clip every metrics window
+    and tracking period to it (dropping those that fall outside). An override
+    ``duration=...`` does not clip: a window outside the run is an error.
+    """
+    path = scenario_path(name)
+    raw = read_toml(path)
     for item in overrides:
-        apply_override(raw, item, where=f"{path.name} (--set {item})")
+        shown = item if len(item) <= 80 else item[:77] + "..."
+        apply_override(raw, item, where=f"{path.name} (--set {shown})")
+    if duration is not None:
+        if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (
+                math.isfinite(duration) and duration > 0):
+            raise ConfigError(f"{path.name}: duration = {duration!r}; allowed: a finite number > 0 [s]")
+        raw["duration"] = float(duration)
+        _clip_windows(raw, float(duration))
     return validate_scenario(raw, where=path.name)
 
 
-def parse_override_value(text: str) -> Any:
+def _clip_windows(raw: dict, duration: float) -> None:
+    """Every [t0, t1] of the raw [metrics] table clipped to [0, duration]."""
+    metrics = raw.get("metrics")
+    if not isinstance(metrics, dict):
+        return
+
+    def clip(w):
+        if isinstance(w, list) and len(w) == 2 and all(isinstance(v, (int, float)) for v in w):
+            t0, t1 = max(0.0, float(w[0])), min(duration, float(w[1]))
+            return [t0, t1] if t0 <= t1 else None
+        return w
+
+    def clip_all(ws):
+        return [c for c in map(clip, ws) if c is not None]
+
+    if "window" in metrics:
+        metrics["window"] = clip(metrics["window"]) or [0.0, duration]
+    for key in ("fault_windows", "disturbance_windows"):
+        table = metrics.get(key)
+        if isinstance(table, dict):
+            metrics[key] = {k: c for k, v in table.items() if (c := clip(v)) is not None}
+    table = metrics.get("output_windows")
+    if isinstance(table, dict):
+        out = {}
+        for k, v in table.items():
+            many = isinstance(v, list) and v and all(isinstance(x, list) for x in v)
+            kept = clip_all(v if many else [v])
+            if kept:
+                out[k] = kept
+        metrics["output_windows"] = out
+    tracking = metrics.get("tracking")
+    if isinstance(tracking, dict) and isinstance(tracking.get("periods"), list):
+        tracking["periods"] = clip_all(tracking["periods"])
+        if not tracking["periods"]:
+            metrics.pop("tracking")
+
+
+def parse_override_value(text: str, where: str = "--set") -> Any:
     """A ``--set`` value is a TOML value; a bare word is taken as a string."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+        return _parse_toml(f"v = {text}", where)["v"]
+    except ConfigError as exc:
+        if "nested" in str(exc) or "characters" in str(exc):
+            raise
         return text
 
 
@@ -127,7 +241,7 @@ def apply_override(raw: dict, item: str, where: str) -> None:
     for depth, part in enumerate(parts[:-1]):
         node = _child(node, part, ".".join(parts[: depth + 1]), where)
     last = parts[-1]
-    value = parse_override_value(text.strip())
+    value = parse_override_value(text.strip(), where)
     if isinstance(node, list):
         index = _index(node, last, key, where)
         node[index] = value
@@ -189,6 +303,10 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
     for key, expected in _TOP_LEVEL.items():
         if key in scenario:
             scenario[key] = _check_type(scenario[key], expected, key, where)
+    name = scenario["name"]
+    if not _NAME.fullmatch(name):
+        raise ConfigError(f"{where}: key 'name' = {name!r}; allowed: 1-{_NAME_MAX} letters, digits, "
+                          "'_', '-', '.', starting with a letter or digit (it names the output files)")
     if scenario["plant"] not in PLANT_NAMES:
         raise ConfigError(
             f"{where}: key 'plant' = {scenario['plant']!r}; allowed: {', '.join(PLANT_NAMES)}"
@@ -203,6 +321,15 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
             f"multiple (>= 1) of physics_dt = {scenario['physics_dt']!r}"
         )
     steps = scenario["duration"] / scenario["control_dt"]
+    if not steps <= MAX_CONTROL_STEPS:
+        raise ConfigError(
+            f"{where}: key 'duration' = {scenario['duration']!r}: {steps:.3g} control steps of "
+            f"{scenario['control_dt']!r} s; allowed: at most {MAX_CONTROL_STEPS:.0e}")
+    physics = scenario["duration"] / scenario["physics_dt"]
+    if not physics <= MAX_PHYSICS_STEPS:
+        raise ConfigError(
+            f"{where}: key 'physics_dt' = {scenario['physics_dt']!r}: {physics:.3g} physics steps "
+            f"over duration {scenario['duration']!r} s; allowed: at most {MAX_PHYSICS_STEPS:.0e}")
     if round(steps) < 1 or abs(steps - round(steps)) > 1e-9 * steps:
         raise ConfigError(
             f"{where}: key 'duration' = {scenario['duration']!r}: must be a positive integer "
@@ -214,8 +341,8 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
         if scenario["ftc"] not in FTC_MODES:
             raise ConfigError(f"{where}: key 'ftc' = {scenario['ftc']!r}; allowed: "
                               f"{', '.join(str(m).lower() if isinstance(m, bool) else m for m in FTC_MODES)}")
-    if scenario.get("seed", 0) < 0:
-        raise ConfigError(f"{where}: key 'seed' = {scenario['seed']!r}: must be >= 0")
+    if not 0 <= scenario.get("seed", 0) <= MAX_SEED:
+        raise ConfigError(f"{where}: key 'seed' = {scenario['seed']!r}; allowed: 0..2**63-1")
     scenario.setdefault("seed", 0)
     scenario.setdefault("controller", {"kind": "none"})
     scenario.setdefault("observers", [])

@@ -119,7 +119,7 @@ def _opt(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _parse_window(value: Any, where: str) -> tuple[float, float]:
+def _parse_window(value: Any, where: str, duration: float | None = None) -> tuple[float, float]:
     if (
         not isinstance(value, Sequence)
         or isinstance(value, str)
@@ -133,6 +133,9 @@ def _parse_window(value: Any, where: str) -> tuple[float, float]:
     t0, t1 = float(value[0]), float(value[1])
     if not t0 <= t1:
         raise ConfigError(f"{where} = {value!r} has t0 > t1; expected t0 <= t1")
+    if duration is not None and not (0.0 <= t0 and t1 <= duration * (1 + 1e-12)):
+        raise ConfigError(f"{where} = {value!r} is not inside the run; allowed: 0 <= t0 <= t1 <= "
+                          f"duration = {duration!r} s")
     return t0, t1
 
 
@@ -156,7 +159,7 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
         )
     out: dict[str, Any] = {}
     if "window" in config:
-        out["window"] = list(_parse_window(config["window"], f"{where}.window"))
+        out["window"] = list(_parse_window(config["window"], f"{where}.window", duration))
     elif duration is not None:
         out["window"] = [0.0, float(duration)]
     band = config.get("band", DEFAULT_BAND)
@@ -167,7 +170,8 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
         table = config.get(key, {})
         if not isinstance(table, Mapping):
             raise ConfigError(f"{where}.{key} = {table!r}; expected a table {what} name -> [t0, t1]")
-        out[key] = {str(k): list(_parse_window(v, f"{where}.{key}.{k}")) for k, v in table.items()}
+        out[key] = {str(k): list(_parse_window(v, f"{where}.{key}.{k}", duration))
+                    for k, v in table.items()}
     ow_cfg = config.get("output_windows", {})
     if not isinstance(ow_cfg, Mapping):
         raise ConfigError(f"{where}.output_windows = {ow_cfg!r}; expected a table output name -> "
@@ -176,7 +180,8 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
     for k, v in ow_cfg.items():
         many = isinstance(v, Sequence) and v and all(isinstance(x, Sequence) and not isinstance(x, str) for x in v)
         windows = v if many else [v]
-        out["output_windows"][str(k)] = [list(_parse_window(w, f"{where}.output_windows.{k}[{i}]"))
+        out["output_windows"][str(k)] = [list(_parse_window(w, f"{where}.output_windows.{k}[{i}]",
+                                                            duration))
                                          for i, w in enumerate(windows)]
     det_cfg = config.get("detection", [])
     if not isinstance(det_cfg, Sequence) or isinstance(det_cfg, str):
@@ -200,12 +205,12 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
             raise ConfigError(f"{ewhere}.fault = {fault!r}; expected a fault name")
         if isinstance(thr, Mapping):  # one per plant kind; the run resolves it (per_plant_value)
             if set(thr) != set(PLANT_KINDS) or not all(_is_number(v) and math.isfinite(float(v))
-                                                        for v in thr.values()):
-                raise ConfigError(f"{ewhere}.threshold = {thr!r}; expected a finite number or a table "
-                                  f"with a finite number for each of {', '.join(PLANT_KINDS)}")
+                                                        and float(v) > 0 for v in thr.values()):
+                raise ConfigError(f"{ewhere}.threshold = {thr!r}; expected a finite number > 0 or a "
+                                  f"table with one for each of {', '.join(PLANT_KINDS)}")
             thr = {k: float(v) for k, v in thr.items()}
-        elif not _is_number(thr) or not math.isfinite(float(thr)):
-            raise ConfigError(f"{ewhere}.threshold = {thr!r}; expected a finite number or a table "
+        elif not _is_number(thr) or not math.isfinite(float(thr)) or not float(thr) > 0:
+            raise ConfigError(f"{ewhere}.threshold = {thr!r}; expected a finite number > 0 or a table "
                               f"{{{' = ..., '.join(PLANT_KINDS)} = ...}}")
         else:
             thr = float(thr)
@@ -215,7 +220,7 @@ def validate_config(config: Any, where: str = "metrics", duration: float | None 
         detection.append({"residual": res_key, "fault": fault, "threshold": thr})
     out["detection"] = detection
     if "tracking" in config:
-        out["tracking"] = _validate_tracking(config["tracking"], f"{where}.tracking")
+        out["tracking"] = _validate_tracking(config["tracking"], f"{where}.tracking", duration)
     return out
 
 
@@ -228,7 +233,7 @@ def per_plant_value(value, plant_kind: str):
     return value[plant_kind] if isinstance(value, Mapping) else value
 
 
-def _validate_tracking(spec: Any, where: str) -> dict:
+def _validate_tracking(spec: Any, where: str, duration: float | None = None) -> dict:
     """``tracking = {state | output, periods, modes}``: the comparison of FTC modes.
 
     ``state`` is the plant state that tracks the controller's reference
@@ -264,7 +269,8 @@ def _validate_tracking(spec: Any, where: str) -> dict:
         raise ConfigError(f"{where}.modes: {bad[0]!r} is not an FTC mode; allowed: "
                           f"{', '.join(mode_label(m) for m in FTC_MODES)}")
     return {key: spec[key],
-            "periods": [list(_parse_window(p, f"{where}.periods[{i}]")) for i, p in enumerate(periods)],
+            "periods": [list(_parse_window(p, f"{where}.periods[{i}]", duration))
+                        for i, p in enumerate(periods)],
             "modes": list(modes)}
 
 

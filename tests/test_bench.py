@@ -87,7 +87,7 @@ def test_peer_uses_the_pipelines_faults_and_agrees_with_its_estimates(short_run)
 
 
 def test_peer_time_series_match_the_pipeline_on_the_nominal_plant():
-    scenario = load_scenario("flexible-link-paper", ["observers.1.enabled=false", f"duration={SHORT}"])
+    scenario = load_scenario("flexible-link-paper", ["observers.1.enabled=false"], duration=SHORT)
     design = flexible_link_smo_design("paper", 0.5)
     constants = bench.observer_constants(design, scenario["control_dt"])
     result, _doc, _paths, error = run_and_write(scenario, "nominal", Path("."), record=False)

@@ -126,7 +126,7 @@ def test_state_estimates_reach_the_result_through_the_runner():
     from mjfault.sim import run_scenario
 
     for kind in ("nominal", "mujoco"):
-        result = run_scenario(load_scenario("hydraulic-slider-healthy", ["duration=4.0"]), kind)
+        result = run_scenario(load_scenario("hydraulic-slider-healthy", duration=4.0), kind)
         position = result.state_names.index("position")
         late = result.t >= 1.0
         for observer in ("smo", "uio"):

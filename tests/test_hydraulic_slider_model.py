@@ -433,8 +433,8 @@ def test_leakage_growth_as_a_scenario_parameter_fault_acts_on_the_plant():
     from mjfault.config import load_scenario
     from mjfault.sim import Session
 
-    healthy = load_scenario("hydraulic-slider-healthy", ["duration=2.0"])
-    leaky = load_scenario("hydraulic-slider-healthy", ["duration=2.0"])
+    healthy = load_scenario("hydraulic-slider-healthy", duration=2.0)
+    leaky = load_scenario("hydraulic-slider-healthy", duration=2.0)
     leaky["faults"].append({"name": "leakage", "port": "parameter", "kind": "scale",
                             "element": "hydraulic", "target": "circuit", "field": "leakage",
                             "start": 0.5, "end": 1.5, "factor": 20.0})

@@ -9,7 +9,13 @@ from mjfault.sim import Session, run_scenario
 
 
 def short(name="flexible-link-paper", *extra):
-    return load_scenario(name, ["duration=1.0", *extra])
+    """The scenario cut to 1 s (or to the duration=... among ``extra``), windows clipped."""
+    duration = 1.0
+    rest = [e for e in extra if not e.startswith("duration=")]
+    for e in extra:
+        if e.startswith("duration="):
+            duration = float(e.split("=", 1)[1])
+    return load_scenario(name, rest, duration=duration)
 
 
 def test_same_seed_same_result_bit_for_bit():
@@ -79,19 +85,20 @@ def test_zero_order_hold_between_control_instants():
 
 
 def test_divergence_keeps_the_partial_result():
-    # a link damping of -500 N m s/rad from t = 0.05 s makes the link unstable
-    # (growth rate 500/Jl = 5400 1/s): MuJoCo flags the accelerations, the run
-    # stops naming time and channel, and returns what was simulated so far
+    # a link spring of 1e9 N m/rad from t = 0.05 s (a physical value: a negative damping is
+    # refused since issue 10) rings at sqrt(1e9 / Jl) ~ 1e5 rad/s, far past what the 1e-4 s
+    # step integrates stably (~2e4 rad/s): MuJoCo flags the accelerations within a step or
+    # two, the run stops naming time and channel, and returns what was simulated so far
     scenario = short("flexible-link-healthy")
-    scenario["faults"].append({"name": "negative_damping", "port": "parameter", "kind": "set",
-                               "element": "dof", "target": "link", "field": "damping",
-                               "start": 0.05, "value": -500.0})
+    scenario["faults"].append({"name": "stiff_link", "port": "parameter", "kind": "set",
+                               "element": "joint", "target": "link", "field": "stiffness",
+                               "start": 0.05, "value": 1e9})
     with pytest.raises(SimulationDiverged) as info:
         run_scenario(scenario, "mujoco")
     error, partial = info.value, info.value.partial
     assert error.channel == "mjWARN_BADQACC"
-    assert 0.05 < error.time < 0.06 and "t = 0.05" in str(error)
-    assert partial.n == 53 and np.isfinite(partial.state).all()
+    assert 0.05 <= error.time < 0.06 and "t = 0.05" in str(error)
+    assert partial.n == 51 and np.isfinite(partial.state).all()
     assert partial.status == str(error)
 
 
@@ -159,7 +166,7 @@ def test_episode_key_sets_when_a_fault_counts():
 def test_plant_options_reach_the_plant_per_kind():
     from mjfault.config import plant_options_for
 
-    scenario = load_scenario("uav-healthy", ["duration=0.01"])
+    scenario = load_scenario("uav-healthy", duration=0.01)
     scenario["plant_options"] = {"mujoco": {"xml_path": "nope.xml"}}
     assert plant_options_for(scenario, "nominal") == {}
     assert plant_options_for(scenario, "mujoco") == {"xml_path": "nope.xml"}

@@ -65,11 +65,21 @@ def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
                     output_names: tuple[str, ...] = (), ftc="none", plant_kind: str = "mujoco"):
     """The scenario's controller; ``ftc`` is the scenario's top-level FTC mode; ``plant_kind``
     resolves values given per plant kind (kind 'car_4ws': its diagnosis thresholds)."""
-    kind = spec.get("kind", "none")
+    kinds = "none, open_loop, pid, uav_smc, lane_keeping, car_4ws"
+    if "kind" not in spec:
+        raise ConfigError(f"{where}: key 'controller.kind' is missing; allowed: {kinds}")
+    kind = spec["kind"]
     if isinstance(ftc, bool) and kind != "lane_keeping":
         raise ConfigError(f"{where}: ftc = {str(ftc).lower()}: true/false is the switch of kind "
                           f"'lane_keeping'; kind {kind!r} takes a mode name")
+    if kind in ("none", "open_loop") and ftc != "none":
+        raise ConfigError(f"{where}: key 'ftc' = {ftc!r}: controller kind {kind!r} has no FTC modes; "
+                          "allowed: 'none' (or a controller that takes the mode)")
     if kind == "none":
+        unknown = sorted(set(spec) - {"kind"})
+        if unknown:
+            raise ConfigError(f"{where}: unknown key 'controller.{unknown[0]}' for kind 'none'; "
+                              "allowed: kind")
         return OpenLoop({"kind": "none"}, where, input_names)
     if kind == "open_loop":
         return OpenLoop(spec, where, input_names)
@@ -90,5 +100,4 @@ def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
 
         return Car4WSController(spec, where, tuple(input_names), tuple(output_names), ftc=ftc,
                                 plant_kind=plant_kind)
-    raise ConfigError(f"{where}: key 'controller.kind' = {kind!r}; allowed: none, open_loop, pid, "
-                      "uav_smc, lane_keeping, car_4ws")
+    raise ConfigError(f"{where}: key 'controller.kind' = {kind!r}; allowed: {kinds}")

@@ -172,7 +172,10 @@ class PID:
         self.sensor = self.actuator = None
         comp = spec.get("compensation", {})
         if not isinstance(comp, dict) or sorted(set(comp) - {"actuator", "sensor"}):
-            raise ConfigError(f"{where}.compensation: expected a table with 'actuator' and/or 'sensor'")
+            extra = sorted(set(comp) - {"actuator", "sensor"}) if isinstance(comp, dict) else []
+            found = f"unknown key {extra[0]!r}" if extra else f"got {comp!r}"
+            raise ConfigError(f"{where}.compensation: {found}; expected a table with 'actuator' "
+                              "and/or 'sensor'")
         if ftc != "none":
             if "sensor" not in comp:
                 raise ConfigError(f"{where}.compensation: ftc = {ftc!r} needs a 'sensor' table")

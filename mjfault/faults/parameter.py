@@ -109,8 +109,15 @@ class ParameterFault(Fault):
         return self.amount.reshape(original.shape)
 
     def bind(self, plant: ParameterAccess) -> None:
-        """Check element/target/field and the value's size against the plant."""
-        self._new_value(self._read(plant))
+        """Check element/target/field, the value's size and its physical range against the
+        plant, before any run: a mass scaled by -1 is refused here, not mid-run."""
+        new = self._new_value(self._read(plant))
+        check = getattr(plant, "check_parameter", None)
+        if check is not None:
+            try:
+                check(self.element, self.target, self.field, new)
+            except ConfigError as e:
+                raise ConfigError(f"{self.where}: {e}") from None
         self._plant = plant
 
     def apply(self, t: float) -> None:

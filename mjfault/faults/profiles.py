@@ -48,6 +48,7 @@ from bisect import bisect_right
 from typing import Any, Callable
 
 from mjfault.errors import ConfigError
+from mjfault.limits import MAX_EXPRESSION_DEPTH, MAX_EXPRESSION_LENGTH, MAX_EXPRESSION_OPERATORS
 
 __all__ = ["Profile", "make_profile", "compile_expression", "PROFILE_KINDS"]
 
@@ -239,16 +240,42 @@ class _Rewrite(ast.NodeTransformer):
         raise _reject(self.where, self.src, node, "attribute access")
 
 
+# Limits on a formula, checked before Python's parser sees it (deeply nested input makes
+# the parser and the compiler recurse until RecursionError).
+
+
+def _bracket_depth(src: str) -> int:
+    depth = best = 0
+    for ch in src:
+        if ch in "([":
+            depth += 1
+            best = max(best, depth)
+        elif ch in ")]":
+            depth -= 1
+    return best
+
+
 def compile_expression(expr: Any, where: str) -> Callable[[float], float]:
     """Validate ``expr`` (a formula in t) and compile it to ``f(t) -> float``.
 
     Raises ConfigError naming the offending token for anything outside the
-    whitelist. The returned function raises ConfigError (naming the formula
-    and t) if it cannot be evaluated, e.g. ``log(t)`` at t = 0.
+    whitelist, and for formulas longer than ``MAX_EXPRESSION_LENGTH`` characters,
+    with brackets nested deeper than ``MAX_EXPRESSION_DEPTH`` or with more than
+    ``MAX_EXPRESSION_OPERATORS`` operators. The
+    returned function raises ConfigError (naming the formula and t) if it cannot
+    be evaluated, e.g. ``log(t)`` at t = 0.
     """
     if not isinstance(expr, str) or not expr.strip():
         raise ConfigError(f"{where}: key 'expr' = {expr!r} must be a non-empty string (a formula in t)")
     src = expr.strip()
+    if len(src) > MAX_EXPRESSION_LENGTH:
+        raise ConfigError(f"{where}: key 'expr' has {len(src)} characters; allowed: at most "
+                          f"{MAX_EXPRESSION_LENGTH}")
+    operators = sum(src.count(op) for op in "+-*/")
+    if _bracket_depth(src) > MAX_EXPRESSION_DEPTH or operators > MAX_EXPRESSION_OPERATORS:
+        raise ConfigError(f"{where}: key 'expr' {src[:30]!r}... nests brackets {_bracket_depth(src)} deep "
+                          f"with {operators} operators; allowed: at most {MAX_EXPRESSION_DEPTH} and "
+                          f"{MAX_EXPRESSION_OPERATORS} (split it into a piecewise profile)")
     try:
         tree = ast.parse(src, mode="eval")
     except SyntaxError as e:

@@ -181,6 +181,10 @@ def make_observer(spec: dict, where: str, context):
         return _make_observer(spec, where, context)
     except InfeasibleDesign as exc:
         raise InfeasibleDesign(f"{where} (kind {spec.get('kind')!r}): {exc}", residual=exc.residual) from None
+    except ConfigError as exc:  # an observer class's own check: name the scenario key too
+        if str(exc).startswith(where):
+            raise
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 def _make_observer(spec: dict, where: str, context):

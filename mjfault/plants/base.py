@@ -191,7 +191,14 @@ class MujocoPlant(Plant):
 
     def __init__(self, xml_path: str | PathLike, physics_dt: float | None = None):
         where = type(self).__name__
-        self.model = model = mujoco.MjModel.from_xml_path(str(xml_path))
+        if not isinstance(xml_path, (str, PathLike)) or not str(xml_path):
+            raise ConfigError(f"{where}: key 'xml_path' = {xml_path!r}; allowed: the path of an MJCF file")
+        try:
+            self.model = model = mujoco.MjModel.from_xml_path(str(xml_path))
+        except ValueError as exc:  # MuJoCo's XML errors span several lines: keep the first two
+            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()][:2]
+            raise ConfigError(f"{where}: key 'xml_path' = {str(xml_path)!r}: not a loadable MJCF "
+                              f"model ({'; '.join(lines)})") from None
         if physics_dt is not None:
             model.opt.timestep = check_physics_dt(physics_dt, where)
         self.physics_dt = float(model.opt.timestep)
@@ -551,6 +558,30 @@ class MujocoPlant(Plant):
         value = getattr(owner, key) if element == "option" else owner[key]
         return np.array(value, copy=True).reshape(-1)
 
+    # Physical ranges of the fields a parameter fault may write (issue 10): a mass or an
+    # inertia that was positive stays positive, friction, damping, stiffness and the like
+    # stay >= 0. Fields not listed (positions, gears, solver parameters) take any finite value.
+    _POSITIVE_FIELDS = frozenset({"mass", "inertia", "timestep"})
+    _NONNEGATIVE_FIELDS = frozenset({"friction", "damping", "frictionloss", "armature", "stiffness",
+                                     "density", "viscosity"})
+
+    @classmethod
+    def _check_range(cls, here: str, field: str, new: np.ndarray, current: np.ndarray) -> None:
+        if field in cls._POSITIVE_FIELDS and np.any((new <= 0) & (current > 0)):
+            raise ConfigError(f"{here}: value {new.tolist()}; allowed: > 0 (a physical {field})")
+        if field in cls._NONNEGATIVE_FIELDS and np.any(new < 0):
+            raise ConfigError(f"{here}: value {new.tolist()}; allowed: >= 0 (a physical {field})")
+
+    def check_parameter(self, element: str, target: str | None, field: str, value) -> None:
+        """Raise ConfigError if ``set_parameter`` would refuse ``value`` (nothing is written)."""
+        owner, key = self._parameter_slot(element, target, field)
+        here = f"{type(self).__name__}: parameter element={element!r} target={target!r} field={field!r}"
+        current = np.asarray(getattr(owner, key) if element == "option" else owner[key], float)
+        new = np.asarray(value, float).reshape(-1)
+        if not np.all(np.isfinite(new)):
+            raise ConfigError(f"{here}: value {new.tolist()} is not finite")
+        self._check_range(here, field, new, current.reshape(-1))
+
     def set_parameter(self, element: str, target: str | None, field: str, value) -> None:
         """Write a model field of a named element; ``value`` has the size ``get_parameter`` returns.
 
@@ -572,6 +603,7 @@ class MujocoPlant(Plant):
                               f"{current.size} (now {current.reshape(-1).tolist()})")
         if not np.all(np.isfinite(new)):
             raise ConfigError(f"{here}: value {new.tolist()} is not finite")
+        self._check_range(here, field, new, current.reshape(-1))
         if element == "option":
             if current.ndim == 0:
                 setattr(owner, key, float(new[0]))

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.limits import MAX_ROAD_SAMPLES
 
 DEG = 180.0 / math.pi  # degrees per radian
 GRAVITY = 9.81  # MuJoCo's gravity [m/s^2] (seed 002 uses 9.8 for its normal loads)
@@ -229,6 +230,12 @@ class Road:
         ds = _positive(ds, "ds", where, allow_none=False)
         if not x1 > x0:
             raise ConfigError(f"{where}: x1 = {x1!r} must be > x0 = {x0!r}")
+        # the fine grid is 20 samples per ds: refuse a table that would not fit in memory
+        n_est = (x1 - x0) / ds * 20.0
+        if not n_est <= MAX_ROAD_SAMPLES:
+            raise ConfigError(f"{where}: key 'ds' = {ds!r} over {x1 - x0:g} m needs {n_est:.3g} "
+                              f"samples; allowed: at most {MAX_ROAD_SAMPLES:.0e} (ds >= "
+                              f"{(x1 - x0) * 20.0 / MAX_ROAD_SAMPLES:.3g} m)")
         self.name = name
         # arc length of the graph on a fine grid (trapezoid of sqrt(1 + f'^2), dx = ds / 20)
         n_fine = int(math.ceil((x1 - x0) / (ds / 20.0))) + 1

@@ -370,6 +370,16 @@ class HydraulicSliderMujoco(MujocoPlant):
         attrs = self._hydraulic_slot(target, field)[0]
         return np.array([getattr(self, a) for a in attrs], dtype=float)
 
+    def check_parameter(self, element: str, target: str | None, field: str, value) -> None:
+        if element != "hydraulic":
+            return super().check_parameter(element, target, field, value)
+        attrs, unit, lower = self._hydraulic_slot(target, field)
+        new = np.asarray(value, float).reshape(-1)
+        if (lower is not None and np.any(new < lower)) or (lower is None and np.any(new <= 0)):
+            bound = f">= {lower}" if lower is not None else "> 0"
+            raise ConfigError(f"{type(self).__name__}: parameter element='hydraulic' target={target!r} "
+                              f"field={field!r}: value {new.tolist()}; allowed: {bound} [{unit}]")
+
     def set_parameter(self, element: str, target: str | None, field: str, value) -> None:
         if element != "hydraulic":
             before = super().get_parameter(element, target, field)

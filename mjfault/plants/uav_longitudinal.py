@@ -350,6 +350,8 @@ class UavLongitudinalMujoco(MujocoPlant):
         tr = trim()
         xp = dict(zip(STATE_NAMES, tr.x_paper))
         xp.update({k: float(v) for k, v in values.items()})
+        if not xp["airspeed"] > 0:  # the paper's model divides by V; V <= 0 is not flight
+            raise ConfigError(f"{where}: key 'initial_state.airspeed' = {xp['airspeed']!r}; allowed: > 0 [m/s]")
         theta, alpha = xp["pitch"] / DEG, xp["alpha"] / DEG
         gam = theta - alpha
         x = np.array([0.0, 0.0, theta, xp["airspeed"] * math.cos(gam), xp["airspeed"] * math.sin(gam),

@@ -28,6 +28,7 @@ from mjfault.control import make_controller
 from mjfault.disturbances import Disturbances
 from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.faults.injector import FaultInjector
+from mjfault.limits import MAX_RUN_BYTES, MAX_SEED
 from mjfault.plants import make_plant
 from mjfault.sim.result import SimResult
 
@@ -67,8 +68,8 @@ class Session:
         self.scenario = scenario
         self.plant_kind = plant_kind
         self.seed = scenario["seed"] if seed is None else int(seed)
-        if self.seed < 0:
-            raise ConfigError(f"seed = {self.seed}: must be >= 0")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ConfigError(f"seed = {self.seed}; allowed: 0..2**63-1")
         self.control_dt = scenario["control_dt"]
         self.physics_dt = scenario["physics_dt"]
         self.substeps = int(round(self.control_dt / self.physics_dt))
@@ -110,7 +111,10 @@ class Session:
         names = [o.name for o in self.observers]
         if len(set(names)) != len(names):
             raise ConfigError(f"{where}: observer names must be unique, got {names}")
-        self.controller.check_references(self.observers)
+        try:
+            self.controller.check_references(self.observers)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
         tracking = scenario["metrics"].get("tracking")
         if tracking is not None:
             key = "state" if "state" in tracking else "output"
@@ -167,6 +171,23 @@ class Session:
             )
         self._x0 = None if x0 is None else np.array(x0, dtype=float)
         self.k = 0
+        self._check_size(where)
+
+    def _check_size(self, where: str) -> None:
+        """Refuse a run whose arrays would not fit, before anything is allocated: each control
+        instant holds every channel once in the session and once more in the result."""
+        plant = self.plant
+        nx, ny, nu = len(plant.state_names), len(plant.output_names), len(plant.input_names)
+        per_observer = sum(nx + len(o.fault_names) + len(o.disturbance_names) + len(o.residual_names)
+                           + len(getattr(o, "output_estimates", ())) for o in self.observers)
+        channels = (nx + 2 * ny + 2 * nu + 2 * len(self.injector.names) + len(self.disturbances.names)
+                    + len(plant.disturbances()) + per_observer + len(self.thresholds) + 8)
+        need = 2 * 8 * self.n * channels
+        if need > MAX_RUN_BYTES:
+            raise ConfigError(
+                f"{where}: key 'duration' = {self.scenario['duration']!r}: {self.n} control instants x "
+                f"{channels} channels need {need / 2**30:.1f} GiB; allowed: at most "
+                f"{MAX_RUN_BYTES / 2**30:.0f} GiB (shorten the run or raise control_dt)")
 
     # -- lifecycle ---------------------------------------------------------------------------
     def reset(self) -> None:

@@ -40,11 +40,21 @@ def versions() -> dict[str, str]:
     return out
 
 
+def run_id(scenario: dict, plant_kind: str, seed: int) -> str:
+    """What identifies a run's result: the resolved scenario, the plant kind, the seed and the
+    versions of everything numerical (the three files of a run carry it)."""
+    from mjfault.synthesis.common import fingerprint
+
+    resolved = {k: v for k, v in scenario.items() if k != "_where"}
+    return fingerprint(resolved, plant_kind, int(seed), versions())[:16]
+
+
 def run_document(result: SimResult) -> dict:
     """The metrics JSON of a run: identification, cost, and metrics computed from the run."""
     from mjfault.metrics import metrics_for
 
     doc = {
+        "run_id": result.run_id,
         "scenario": result.scenario,
         "plant": result.plant,
         "seed": result.seed,
@@ -97,6 +107,16 @@ def compare_modes(scenario: dict, plant_kind: str, seed, session: Session, resul
     return table
 
 
+def check_every_plant_kind(scenario: dict, seed: int | None = None) -> None:
+    """Build the scenario's session on every plant kind without running it: every key of
+    every section (both kinds' plant options, faults, observers, controller, metrics) is
+    validated before any run starts, so a bad key never costs a finished run."""
+    from mjfault.sim.runner import PLANT_KINDS
+
+    for kind in PLANT_KINDS:
+        Session(scenario, kind, seed)
+
+
 def output_stem(scenario_name: str, plant_kind: str) -> str:
     return f"{scenario_name}.{plant_kind}"
 
@@ -127,6 +147,7 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
         if session.k == 0:
             raise
         result, error = session.stop(f"stopped after t = {session.t[session.k - 1]:.6g} s: {exc}"), exc
+    result.run_id = run_id(scenario, plant_kind, result.seed)
     doc = run_document(result)
     tracking = scenario["metrics"].get("tracking")
     if tracking is not None and error is None:

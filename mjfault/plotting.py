@@ -20,6 +20,7 @@ matplotlib.use("Agg")  # headless: no display on CI or servers
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mjfault.errors import ConfigError  # noqa: E402
 from mjfault.record import read_npz  # noqa: E402
 
 
@@ -158,8 +159,13 @@ def _save(fig, path: Path) -> Path:
 def plot_runs(npz_files, out_dir: Path) -> list[Path]:
     """Write the figures of every run; return the paths written."""
     written = []
-    for npz in npz_files:
+    results = []
+    for npz in npz_files:  # every file is read and checked before any figure is written
         result = read_npz(npz)
+        if result.n < 2:
+            raise ConfigError(f"{npz}: {result.n} sample(s); a figure needs at least 2")
+        results.append((npz, result))
+    for npz, result in results:
         stem = Path(npz).name.removesuffix(".npz")
         written.append(_faults_figure(result, out_dir / f"{stem}.faults.png"))
         written.append(_states_figure(result, out_dir / f"{stem}.states.png"))

@@ -60,6 +60,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from mjfault.errors import ConfigError, MjfaultError
+from mjfault.limits import MAX_CHANNELS, MAX_NAME_LENGTH, MAX_RECORDED_STEPS, MAX_SEED
 from mjfault.metrics import compute_metrics
 from mjfault.sim.result import SimResult
 
@@ -140,6 +141,7 @@ def run_meta(result: SimResult) -> dict:
         "input_names": list(result.input_names),
         # the keys of every dict-valued signal group, e.g. channels["faults_est"] = ["sto/fa"]
         "channels": {g: list(getattr(result, g)) for g in _DICT_GROUPS},
+        "run_id": result.run_id,
     }
 
 
@@ -388,16 +390,72 @@ def write_json(metrics_doc: Any, path: str | os.PathLike) -> Path:
     return _atomic(Path(path), lambda p: _write_json_raw(metrics_doc, p))
 
 
+def _journal(out_dir: Path, stem: str) -> Path:
+    return out_dir / f".{stem}.commit"
+
+
+def recover(out_dir: str | os.PathLike, stem: str) -> bool:
+    """Finish or undo an interrupted :func:`write_run` of ``stem`` in ``out_dir``.
+
+    A commit journal means the new set was complete on disk when the writer was killed:
+    its remaining renames are done (roll forward). Without one, any temporary file of
+    ``stem`` is a set that never got that far and is removed: the old set stands.
+    Returns True if a commit was completed.
+    """
+    out_dir = Path(out_dir)
+    journal = _journal(out_dir, stem)
+    completed = False
+    if journal.exists():
+        try:
+            moves = json.loads(journal.read_text())["moves"]
+            for tmp, final in moves:
+                if "/" in tmp or "/" in final or not tmp.startswith(f".{stem}."):
+                    raise ValueError(f"journal entry {tmp!r} -> {final!r}")
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ConfigError(f"{journal}: a damaged commit journal ({exc}); remove it and rerun") from None
+        for tmp, final in moves:
+            if (out_dir / tmp).exists():
+                os.replace(out_dir / tmp, out_dir / final)
+        journal.unlink()
+        completed = True
+    for ext in ("rrd", "npz", "json", "commit"):  # exactly this stem's temporaries
+        for stale in out_dir.glob(f".{glob_escape(stem)}.{ext}.*.tmp"):
+            stale.unlink(missing_ok=True)
+    return completed
+
+
+def glob_escape(text: str) -> str:
+    """``text`` as a literal in a glob pattern."""
+    import glob
+
+    return glob.escape(text)
+
+
+def recover_for(path: str | os.PathLike) -> None:
+    """Before reading one file of a run: complete an interrupted commit of its set."""
+    path = Path(path)
+    stem = path.name.rsplit(".", 1)[0]
+    if _journal(path.parent, stem).exists():
+        try:
+            recover(path.parent, stem)
+        except OSError as exc:
+            raise ConfigError(f"{path}: its set was being written when the writer stopped and "
+                              f"cannot be completed here ({exc.strerror or exc})") from None
+
+
 def write_run(result: SimResult, metrics: dict, out_dir: str | os.PathLike,
               stem: str) -> dict[str, Path]:
-    """Write ``<stem>.rrd``, ``<stem>.npz`` and ``<stem>.json`` into ``out_dir``.
+    """Write ``<stem>.rrd``, ``<stem>.npz`` and ``<stem>.json`` into ``out_dir`` as one set.
 
     ``metrics`` is the JSON document written as is (the caller decides what
-    identification goes with the metrics).
+    identification goes with the metrics; ``result.run_id`` goes into all three).
 
-    All three are written to temporaries first and renamed only when all three
-    are complete: an exception leaves none of them under its final name (and
-    removes the temporaries). Returns ``{"rrd": path, "npz": path, "json": path}``.
+    The three are written to temporaries; a commit journal naming the renames is then
+    written atomically, the temporaries are renamed and the journal removed. A kill
+    before the journal leaves the old set (its temporaries are removed by the next
+    :func:`recover`); a kill after it is completed by the next :func:`recover`, which
+    this function, ``inspect`` and ``plot`` run first. So the folder always holds one
+    whole set, never a mix. Returns ``{"rrd": path, "npz": path, "json": path}``.
     """
     if not isinstance(stem, str) or not stem or stem in (".", "..") or any(
         c in stem for c in "/\\\0"
@@ -405,6 +463,7 @@ def write_run(result: SimResult, metrics: dict, out_dir: str | os.PathLike,
         raise ConfigError(f"record: stem {stem!r} is not a file name (no '/', '\\', empty)")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    recover(out_dir, stem)
     finals = {ext: out_dir / f"{stem}.{ext}" for ext in ("rrd", "npz", "json")}
     writers = {
         "rrd": lambda p: _write_rrd_raw(result, p, stem),
@@ -412,16 +471,22 @@ def write_run(result: SimResult, metrics: dict, out_dir: str | os.PathLike,
         "json": lambda p: _write_json_raw(metrics, p),
     }
     temps: dict[str, Path] = {}
+    journal = _journal(out_dir, stem)
     try:
         for ext, final in finals.items():
             temps[ext] = _temp_for(final)
             writers[ext](temps[ext])
-        for ext, final in finals.items():
-            os.replace(temps[ext], final)
+        moves = [[temps[ext].name, final.name] for ext, final in finals.items()]
+        pending = _temp_for(journal)
+        pending.write_text(json.dumps({"run_id": result.run_id, "moves": moves}))
+        os.replace(pending, journal)  # the commit point
     except BaseException:
         for tmp in temps.values():
             tmp.unlink(missing_ok=True)
         raise
+    for ext, final in finals.items():
+        os.replace(temps[ext], final)
+    journal.unlink()
     return finals
 
 
@@ -444,11 +509,28 @@ def _result_from(meta: dict, t: np.ndarray, arrays: dict[str, Any]) -> SimResult
         outputs_est=arrays.get("outputs_est", {}),
         physics_steps=int(meta["physics_steps"]), control_steps=int(meta["control_steps"]),
         wall_time_s=float(meta["wall_time_s"]), status=meta["status"],
-        metrics_config=meta["metrics_config"],
+        metrics_config=meta["metrics_config"], run_id=meta.get("run_id", ""),
     )
 
 
+def _meta_error(source: Path, key: str, value: Any, allowed: str) -> ConfigError:
+    shown = repr(value)
+    if len(shown) > 60:
+        shown = shown[:57] + "..."
+    return ConfigError(f"{source}: meta key {key!r} = {shown}; allowed: {allowed}")
+
+
+def _meta_names(meta: dict, key: str, source: Path, value=None) -> list[str]:
+    value = meta.get(key) if value is None else value
+    if (not isinstance(value, list) or len(value) > MAX_CHANNELS
+            or not all(isinstance(v, str) and 0 < len(v) <= MAX_NAME_LENGTH for v in value)
+            or len(set(value)) != len(value)):
+        raise _meta_error(source, key, value, f"a list of at most {MAX_CHANNELS} distinct names")
+    return value
+
+
 def _check_meta(meta: Any, source: Path) -> dict:
+    """Every key of a recording's run description, with its type and range."""
     if not isinstance(meta, dict) or meta.get("format") != "mjfault-run":
         raise ConfigError(f"{source}: /meta is not an mjfault run description")
     if meta.get("format_version") != FORMAT_VERSION:
@@ -456,33 +538,120 @@ def _check_meta(meta: Any, source: Path) -> dict:
             f"{source}: format_version = {meta.get('format_version')!r}; this mjfault "
             f"reads version {FORMAT_VERSION}"
         )
-    if not isinstance(meta.get("channels"), dict):
-        raise ConfigError(f"{source}: /meta has no channel table")
+    for key in ("scenario", "plant", "status"):
+        if not isinstance(meta.get(key), str) or len(meta[key]) > 10_000:
+            raise _meta_error(source, key, meta.get(key), "a string")
+    for key, lo, hi in (("n", 0, MAX_RECORDED_STEPS), ("seed", 0, MAX_SEED),
+                        ("physics_steps", 0, 10**12), ("control_steps", 0, MAX_RECORDED_STEPS)):
+        v = meta.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise _meta_error(source, key, v, f"an integer in [{lo}, {hi}]")
+    for key in ("physics_dt", "control_dt"):
+        v = meta.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise _meta_error(source, key, v, "a finite number > 0 [s]")
+    v = meta.get("wall_time_s")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise _meta_error(source, "wall_time_s", v, "a finite number [s]")
+    if not isinstance(meta.get("metrics_config"), dict):
+        raise _meta_error(source, "metrics_config", meta.get("metrics_config"), "a table")
+    if not isinstance(meta.get("run_id", ""), str) or len(meta.get("run_id", "")) > 100:
+        raise _meta_error(source, "run_id", meta.get("run_id"), "a string")
+    for key in ("state_names", "output_names", "input_names"):
+        _meta_names(meta, key, source)
+    channels = meta.get("channels")
+    if not isinstance(channels, dict) or set(channels) - set(_DICT_GROUPS):
+        raise _meta_error(source, "channels", channels, f"a table of {', '.join(_DICT_GROUPS)}")
     # groups added within version 1 (controller signals, output estimates): absent = none
     for group in _DICT_GROUPS:
-        meta["channels"].setdefault(group, [])
+        channels.setdefault(group, [])
+        _meta_names(meta, f"channels.{group}", source, channels[group])
+    for group, _, kind, _ in _GROUPS:
+        if kind in ("observer_dict", "observer_matrix"):
+            for key in channels[group]:
+                if kind == "observer_dict" and "/" not in key:
+                    raise _meta_error(source, f"channels.{group}", key, "'<observer>/<name>' keys")
     return meta
 
 
+def _untrusted(reader):
+    """Wrap a reader of an untrusted file: every failure is one ConfigError naming the file."""
+    import functools
+
+    @functools.wraps(reader)
+    def read(path):
+        path = Path(path)
+        try:
+            return reader(path)
+        except ConfigError:
+            raise
+        except RecursionError:
+            raise ConfigError(f"{path}: nested too deeply to be an mjfault file") from None
+        except MemoryError:
+            raise ConfigError(f"{path}: declares more data than fits in memory") from None
+        except Exception as exc:  # whatever a damaged or forged file makes a library raise
+            detail = (str(exc).splitlines() or [""])[0][:200]
+            raise ConfigError(f"{path}: not a readable mjfault file ({type(exc).__name__}"
+                              f"{': ' + detail if detail else ''})") from None
+
+    return read
+
+
+def _npz_array(z, key: str, shape: tuple, path: Path, dtype=None) -> np.ndarray:
+    """One member of a run's .npz, checked against the shape its meta declares."""
+    if key not in z.files:
+        raise ConfigError(f"{path}: member {key!r} is missing")
+    try:
+        a = z[key]
+    except Exception as exc:  # zlib / zipfile / format errors of a damaged member
+        raise ConfigError(f"{path}: member {key!r} is damaged ({type(exc).__name__}: "
+                          f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+    if a.dtype == object or a.shape != shape or (dtype is not None and a.dtype.kind not in dtype):
+        raise ConfigError(f"{path}: member {key!r} has shape {a.shape} and dtype {a.dtype}; "
+                          f"its meta says {shape} of {'/'.join(dtype or 'numbers')}")
+    return a
+
+
+@_untrusted
 def read_npz(path: str | os.PathLike) -> SimResult:
-    """Read a .npz written by :func:`write_npz` back into a SimResult (exact arrays)."""
+    """Read a .npz written by :func:`write_npz` back into a SimResult (exact arrays).
+
+    The file is untrusted: its meta is checked key by key (:func:`_check_meta`) and every
+    array against the shape the meta declares; any failure is one ConfigError naming the
+    file and what is wrong with it.
+    """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such file")
     if not zipfile.is_zipfile(path):
         raise ConfigError(f"{path}: not an mjfault .npz (written by `mjfault run`)")
-    with np.load(path, allow_pickle=False) as z:
+    try:
+        z = np.load(path, allow_pickle=False)
+    except Exception as exc:
+        raise ConfigError(f"{path}: not a readable .npz ({type(exc).__name__})") from None
+    with z:
         if "meta" not in z.files:
             raise ConfigError(f"{path}: no 'meta' entry; not an mjfault .npz")
-        meta = _check_meta(json.loads(str(z["meta"][()])), path)
+        raw = _npz_array(z, "meta", (), path, dtype="U")
+        try:
+            meta = json.loads(str(raw[()]))
+        except ValueError as exc:
+            raise ConfigError(f"{path}: member 'meta' is not JSON ({exc})") from None
+        meta = _check_meta(meta, path)
+        n = meta["n"]
         names = {**meta, **meta["channels"]}
         arrays: dict[str, Any] = {}
-        for group, _, kind, _ in _GROUPS:
+        for group, _, kind, name_list in _GROUPS:
+            bools = "b" if group in _BOOL_GROUPS else "fiu"
             if kind == "matrix":
-                arrays[group] = z[group]
+                arrays[group] = _npz_array(z, group, (n, len(names[name_list])), path, "fiu")
+            elif kind == "observer_matrix":
+                arrays[group] = {key: _npz_array(z, f"{group}/{key}", (n, len(meta["state_names"])),
+                                                 path, "fiu") for key in names[group]}
             else:
-                arrays[group] = {key: z[f"{group}/{key}"] for key in names[group]}
-        t = z["t"]
+                arrays[group] = {key: _npz_array(z, f"{group}/{key}", (n,), path, bools + "fiu")
+                                 for key in names[group]}
+        t = _npz_array(z, "t", (n,), path, "f")
     return _result_from(meta, t, arrays)
 
 
@@ -512,6 +681,12 @@ class RecordedRun:
     def metrics(self) -> dict:
         """The run's metrics recomputed from the recording alone."""
         r = self.result
+        try:
+            return self._metrics(r)
+        except ConfigError as exc:
+            raise ConfigError(f"{self.path}: the recorded metrics configuration: {exc}") from None
+
+    def _metrics(self, r) -> dict:
         return compute_metrics(
             r.t, r.faults_true, r.faults_active, r.faults_est, r.residuals, r.alarms,
             self.meta["metrics_config"], state=r.state, state_est=r.state_est,
@@ -559,11 +734,13 @@ def _one_per_row(col, what: str) -> np.ndarray:
     return col.flatten().to_numpy(zero_copy_only=False)
 
 
+@_untrusted
 def read_rrd(path: str | os.PathLike) -> RecordedRun:
     """Read a .rrd written by :func:`write_rrd` with rerun's own file reader.
 
     Reads the file directly (``rerun.chunk.RrdReader``): no viewer, no server,
-    no network.
+    no network. The file is untrusted: the meta is checked key by key, and any
+    failure is one ConfigError naming the file.
     """
     path = Path(path)
     if not path.is_file():
@@ -587,7 +764,11 @@ def read_rrd(path: str | os.PathLike) -> RecordedRun:
             if ep == META_ENTITY:
                 col = _column(chunk.to_record_batch(), _TEXT)
                 if col is not None:
-                    meta = json.loads(col.flatten()[-1].as_py())
+                    text = col.flatten()[-1].as_py()
+                    try:
+                        meta = json.loads(text) if isinstance(text, str) else None
+                    except ValueError as exc:
+                        raise ConfigError(f"{path}: {META_ENTITY} is not JSON ({exc})") from None
             continue
         rb = chunk.to_record_batch()
         col = _column(rb, _SCALARS)

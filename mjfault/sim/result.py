@@ -51,6 +51,8 @@ class SimResult:
     metrics_config: dict[str, Any] = field(default_factory=dict)
     # observer name -> how its LMI design was obtained (hash, solver, version, status, stages)
     designs: dict[str, Any] = field(default_factory=dict)
+    # hash of the resolved scenario, plant kind, seed and versions: the three files of a run carry it
+    run_id: str = ""
 
     @property
     def n(self) -> int:
@@ -76,5 +78,5 @@ class SimResult:
             controller_signals=cut(self.controller_signals), outputs_est=cut(self.outputs_est),
             physics_steps=self.physics_steps, control_steps=min(self.control_steps, n),
             wall_time_s=self.wall_time_s, status=self.status,
-            metrics_config=self.metrics_config, designs=self.designs,
+            metrics_config=self.metrics_config, designs=self.designs, run_id=self.run_id,
         )

@@ -1,7 +1,9 @@
 """``mjfault list | run | inspect | design | plot | bench``.
 
-Bad arguments exit with status 2 and one line on stderr; a run that diverged
-exits with status 1 after writing what it simulated.
+Exit status (README, "Exit status"): 0 ok; 1 a run diverged (its partial result was
+written); 2 bad input (one line on stderr naming the file, key or value); 3 an
+internal error (one line on stderr saying where the traceback was written). No
+traceback ever reaches stderr.
 """
 
 from __future__ import annotations
@@ -10,6 +12,9 @@ import argparse
 import json
 import os
 import sys
+import tempfile
+import time
+import traceback
 import warnings
 from pathlib import Path
 
@@ -49,6 +54,22 @@ def metrics_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
+def _out_dir(text: str) -> Path:
+    """``--out``: a folder that exists or can be made, checked before anything runs (a bad
+    one would otherwise cost a finished run). Nothing is created here."""
+    if not text:
+        raise MjfaultError("--out = '': allowed: a folder (made if missing)")
+    path = Path(text)
+    probe = path
+    while not probe.exists() and probe.parent != probe:  # the nearest existing ancestor
+        probe = probe.parent
+    if not probe.is_dir():
+        raise MjfaultError(f"--out = {text!r}: {probe} is not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise MjfaultError(f"--out = {text!r}: {probe} is not writable")
+    return path
+
+
 def _cmd_list(args) -> int:
     from mjfault.config import load_scenario, scenario_names
 
@@ -59,13 +80,15 @@ def _cmd_list(args) -> int:
 
 def _cmd_run(args) -> int:
     from mjfault.config import load_scenario
-    from mjfault.pipeline import run_and_write
+    from mjfault.pipeline import check_every_plant_kind, run_and_write
 
+    out = _out_dir(args.out)
     scenario = load_scenario(args.name, args.set or [])
+    check_every_plant_kind(scenario, args.seed)
     kinds = ("mujoco", "nominal") if args.plant == "both" else (args.plant,)
     status = 0
     for kind in kinds:
-        _, doc, paths, error = run_and_write(scenario, kind, Path(args.out), args.seed)
+        _, doc, paths, error = run_and_write(scenario, kind, out, args.seed)
         print(metrics_table(doc))
         for path in paths.values():
             print(f"  wrote {path}")
@@ -76,9 +99,10 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_inspect(args) -> int:
-    from mjfault.record import read_rrd
+    from mjfault.record import read_rrd, recover_for
 
     path = Path(args.file)
+    recover_for(path)
     if not path.is_file():
         raise MjfaultError(f"no such recording: {path}")
     run = read_rrd(path)
@@ -108,8 +132,10 @@ def _cmd_inspect(args) -> int:
 def _cmd_design(args) -> int:
     from mjfault.config import load_scenario
     from mjfault.observers.registry import design_summaries
+    from mjfault.pipeline import check_every_plant_kind
 
     scenario = load_scenario(args.name, args.set or [])
+    check_every_plant_kind(scenario)
     summaries = design_summaries(scenario, args.plant)
     print(json.dumps(summaries, indent=2, allow_nan=False))
     return 0
@@ -117,8 +143,12 @@ def _cmd_design(args) -> int:
 
 def _cmd_plot(args) -> int:
     from mjfault.plotting import plot_runs
+    from mjfault.record import recover_for
 
-    for path in plot_runs([Path(f) for f in args.files], Path(args.out)):
+    out = _out_dir(args.out)
+    for f in args.files:
+        recover_for(f)
+    for path in plot_runs([Path(f) for f in args.files], out):
         print(f"wrote {path}")
     return 0
 
@@ -126,7 +156,7 @@ def _cmd_plot(args) -> int:
 def _cmd_bench(args) -> int:
     from mjfault.bench import run_benchmark
 
-    doc, path = run_benchmark(args.name, Path(args.out), duration=args.duration)
+    doc, path = run_benchmark(args.name, _out_dir(args.out), duration=args.duration)
     print(json.dumps(doc["ratios"], indent=2))
     print(f"wrote {path}")
     return 0
@@ -170,6 +200,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+
+
+def _one_line(text: str) -> str:
+    """A message as one line (MuJoCo's XML errors and some library errors span several)."""
+    return " | ".join(part.strip() for part in str(text).splitlines() if part.strip())
+
+
+def _write_traceback(args) -> Path | None:
+    """The full traceback of an internal error, under the run's --out folder if it has one."""
+    folder = Path(getattr(args, "out", None) or tempfile.gettempdir())
+    name = f"mjfault-internal-error-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.txt"
+    for candidate in (folder, Path(tempfile.gettempdir())):
+        try:
+            candidate.mkdir(parents=True, exist_ok=True)
+            path = candidate / name
+            path.write_text(f"mjfault {' '.join(sys.argv[1:])}\n\n{traceback.format_exc()}")
+            return path
+        except OSError:
+            continue
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     # The one-line contract: overflow in a diverging run and reader warnings are
@@ -180,10 +233,19 @@ def main(argv: list[str] | None = None) -> int:
             return args.func(args)
     except BrokenPipeError:  # `mjfault inspect ... | head`
         sys.stderr = open(os.devnull, "w")
-        return 0
-    except (MjfaultError, OSError, ValueError) as exc:
-        print(f"mjfault: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_OK
+    except KeyboardInterrupt:
+        print("mjfault: interrupted", file=sys.stderr)
+        return 130
+    except (MjfaultError, OSError) as exc:
+        print(f"mjfault: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # a bug: one line, the traceback in a file
+        where = _write_traceback(args)
+        saved = f"; traceback in {where}" if where else ""
+        print(f"mjfault: internal error: {type(exc).__name__}: {_one_line(exc)[:300]}{saved}",
+              file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

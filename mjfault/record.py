@@ -47,6 +47,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import tempfile
 import uuid
 import zipfile
@@ -62,6 +63,7 @@ import rerun.blueprint as rrb
 from mjfault.errors import ConfigError, MjfaultError
 from mjfault.limits import MAX_CHANNELS, MAX_NAME_LENGTH, MAX_RECORDED_STEPS, MAX_SEED
 from mjfault.metrics import compute_metrics
+from mjfault.metrics import validate_config as validate_metrics_config
 from mjfault.sim.result import SimResult
 
 APPLICATION_ID = "mjfault"
@@ -555,6 +557,7 @@ def _check_meta(meta: Any, source: Path) -> dict:
         raise _meta_error(source, "wall_time_s", v, "a finite number [s]")
     if not isinstance(meta.get("metrics_config"), dict):
         raise _meta_error(source, "metrics_config", meta.get("metrics_config"), "a table")
+    validate_metrics_config(meta["metrics_config"], f"{source}: meta key 'metrics_config'")
     if not isinstance(meta.get("run_id", ""), str) or len(meta.get("run_id", "")) > 100:
         raise _meta_error(source, "run_id", meta.get("run_id"), "a string")
     for key in ("state_names", "output_names", "input_names"):
@@ -569,7 +572,8 @@ def _check_meta(meta: Any, source: Path) -> dict:
     for group, _, kind, _ in _GROUPS:
         if kind in ("observer_dict", "observer_matrix"):
             for key in channels[group]:
-                if kind == "observer_dict" and "/" not in key:
+                observer, sep, name = key.partition("/")
+                if kind == "observer_dict" and not (sep and observer and name):
                     raise _meta_error(source, f"channels.{group}", key, "'<observer>/<name>' keys")
     return meta
 
@@ -583,8 +587,10 @@ def _untrusted(reader):
         path = Path(path)
         try:
             return reader(path)
-        except ConfigError:
-            raise
+        except ConfigError as exc:
+            if str(path) in str(exc):
+                raise
+            raise ConfigError(f"{path}: {exc}") from None
         except RecursionError:
             raise ConfigError(f"{path}: nested too deeply to be an mjfault file") from None
         except MemoryError:
@@ -734,19 +740,10 @@ def _one_per_row(col, what: str) -> np.ndarray:
     return col.flatten().to_numpy(zero_copy_only=False)
 
 
-@_untrusted
-def read_rrd(path: str | os.PathLike) -> RecordedRun:
-    """Read a .rrd written by :func:`write_rrd` with rerun's own file reader.
-
-    Reads the file directly (``rerun.chunk.RrdReader``): no viewer, no server,
-    no network. The file is untrusted: the meta is checked key by key, and any
-    failure is one ConfigError naming the file.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"read_rrd: {path} does not exist")
+def _decode(path: Path) -> dict:
+    """Everything read_rrd takes from a recording, as plain values: what rerun decodes."""
     reader, store, stream = _iter_chunks(path)
-    meta = None
+    meta_text = None
     name = None
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     ranges: dict[str, list[float]] = {}
@@ -764,11 +761,7 @@ def read_rrd(path: str | os.PathLike) -> RecordedRun:
             if ep == META_ENTITY:
                 col = _column(chunk.to_record_batch(), _TEXT)
                 if col is not None:
-                    text = col.flatten()[-1].as_py()
-                    try:
-                        meta = json.loads(text) if isinstance(text, str) else None
-                    except ValueError as exc:
-                        raise ConfigError(f"{path}: {META_ENTITY} is not JSON ({exc})") from None
+                    meta_text = col.flatten()[-1].as_py()
             continue
         rb = chunk.to_record_batch()
         col = _column(rb, _SCALARS)
@@ -786,6 +779,149 @@ def read_rrd(path: str | os.PathLike) -> RecordedRun:
                 lo_hi = ranges.setdefault(tl, [math.inf, -math.inf])
                 lo_hi[0] = min(lo_hi[0], float(arr.min()))
                 lo_hi[1] = max(lo_hi[1], float(arr.max()))
+    return {"application_id": store.application_id, "recording_id": store.recording_id,
+            "name": name, "has_blueprint": bool(reader.blueprints()), "meta_text": meta_text,
+            "parts": parts, "ranges": ranges, "entities": sorted(entities)}
+
+
+def _pack(decoded: dict, out: str) -> dict:
+    """The worker's reply: a JSON header, the samples of every entity in an .npz."""
+    series = sorted(decoded["parts"])
+    arrays = {}
+    for i, ep in enumerate(series):
+        chunks = decoded["parts"][ep]
+        arrays[f"k{i}"] = np.concatenate([k for k, _ in chunks])
+        arrays[f"v{i}"] = np.concatenate([v for _, v in chunks])
+    with open(out, "wb") as f:
+        np.savez(f, **arrays)
+    header = {k: v for k, v in decoded.items() if k != "parts"}
+    return {"status": "ok", **header, "series": series}
+
+
+def _unpack(reply: dict, out: str) -> dict:
+    with np.load(out, allow_pickle=False) as z:
+        parts = {ep: [(z[f"k{i}"], z[f"v{i}"])] for i, ep in enumerate(reply["series"])}
+    return {**{k: v for k, v in reply.items() if k not in ("status", "series")}, "parts": parts}
+
+
+def _serve() -> None:
+    """``python -m mjfault.record --decode-worker``: decode the .rrd files named on stdin,
+    one JSON request a line, one JSON reply a line (the protocol has stdout to itself)."""
+    replies = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)  # whatever else prints goes to the log, not into the protocol
+    for line in sys.stdin:
+        request = json.loads(line)
+        try:
+            reply = _pack(_decode(Path(request["path"])), request["out"])
+        except ConfigError as exc:
+            reply = {"status": "error", "message": str(exc)}
+        except BaseException as exc:  # noqa: BLE001 - reported by the parent as one line
+            detail = (str(exc).splitlines() or [""])[0][:200]
+            reply = {"status": "error", "message": f"{request['path']}: not a readable mjfault file "
+                                                   f"({type(exc).__name__}{': ' + detail if detail else ''})"}
+        replies.write(json.dumps(reply) + "\n")
+        replies.flush()
+
+
+class _Decoder:
+    """The .rrd decoder of :func:`read_rrd`: rerun's reader in a worker process of its own.
+
+    rerun 0.41 aborts the whole process on some damaged files (a Rust panic in arrow-ipc,
+    "the offset of the new Buffer cannot exceed the existing length", built with
+    panic = abort) instead of raising; in the worker, that costs the worker, which is
+    reported as one line naming the file and started afresh for the next file. A plain
+    subprocess (not multiprocessing): nothing of the caller's ``__main__`` is run again,
+    nothing is forked from a process whose rerun threads could hold a lock, and no pickle
+    crosses (JSON and an .npz). The worker ends when this process closes its stdin or dies.
+    """
+
+    def __init__(self):
+        import threading
+
+        self._proc = None
+        self._lock = threading.Lock()
+
+    def _start(self) -> None:
+        import subprocess
+
+        import mjfault
+
+        env = dict(os.environ)
+        root = str(Path(mjfault.__file__).resolve().parents[1])
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        if self._proc is None and not getattr(self, "_registered", False):
+            import atexit
+
+            atexit.register(self._stop)
+            self._registered = True
+        self._log = tempfile.TemporaryFile()
+        self._proc = subprocess.Popen([sys.executable, "-m", "mjfault.record", "--decode-worker"],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,
+                                      env=env)
+
+    def _stop(self) -> None:
+        if self._proc is not None and self._proc.poll() is None:
+            self._proc.stdin.close()  # the worker's loop ends on EOF
+            self._proc.wait(timeout=10)
+
+    def _died(self, path: Path) -> ConfigError:
+        self._proc.wait()
+        code, self._proc = self._proc.returncode, None
+        self._log.seek(self._mark)
+        log = self._log.read().decode("utf-8", "replace").splitlines()
+        self._log.close()
+        reason = next((log[i + 1].strip() for i, ln in enumerate(log[:-1]) if "panicked at" in ln), "")
+        return ConfigError(f"{path}: rerun's reader died on this file (exit code {code}"
+                           f"{': ' + reason[:160] if reason else ''}); a damaged recording")
+
+    def decode(self, path: Path) -> dict:
+        with self._lock:
+            if self._proc is None or self._proc.poll() is not None:
+                self._start()
+            self._log.seek(0, os.SEEK_END)
+            self._mark = self._log.tell()
+            fd, out = tempfile.mkstemp(prefix="mjfault-rrd-", suffix=".npz")
+            os.close(fd)
+            try:
+                try:
+                    self._proc.stdin.write((json.dumps({"path": str(path), "out": out}) + "\n").encode())
+                    self._proc.stdin.flush()
+                    line = self._proc.stdout.readline()
+                except (BrokenPipeError, OSError):
+                    line = b""
+                if not line:
+                    raise self._died(path)
+                reply = json.loads(line)
+                if reply["status"] != "ok":
+                    raise ConfigError(reply["message"])
+                return _unpack(reply, out)
+            finally:
+                os.unlink(out)
+
+
+_DECODER = _Decoder()
+
+
+@_untrusted
+def read_rrd(path: str | os.PathLike) -> RecordedRun:
+    """Read a .rrd written by :func:`write_rrd` with rerun's own file reader.
+
+    Reads the file directly (``rerun.chunk.RrdReader``, in a worker process: see
+    :class:`_Decoder`): no viewer, no server, no network. The file is untrusted:
+    the meta is checked key by key, and any failure is one ConfigError naming the file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"read_rrd: {path} does not exist")
+    decoded = _DECODER.decode(path)
+    parts, ranges, entities, name = (decoded["parts"], decoded["ranges"], decoded["entities"],
+                                     decoded["name"])
+    meta = None
+    if isinstance(decoded["meta_text"], str):
+        try:
+            meta = json.loads(decoded["meta_text"])
+        except ValueError as exc:
+            raise ConfigError(f"{path}: {META_ENTITY} is not JSON ({exc})") from None
     if meta is None:
         raise ConfigError(f"{path}: no {META_ENTITY} entity; not an mjfault recording")
     meta = _check_meta(meta, path)
@@ -830,9 +966,13 @@ def read_rrd(path: str | os.PathLike) -> RecordedRun:
     t = np.arange(n, dtype=np.float64) * float(meta["control_dt"])
 
     return RecordedRun(
-        path=path, application_id=store.application_id, recording_id=store.recording_id,
-        recording_name=name, has_blueprint=bool(reader.blueprints()), meta=meta,
-        entity_paths=sorted(entities), sample_counts=counts,
+        path=path, application_id=decoded["application_id"], recording_id=decoded["recording_id"],
+        recording_name=name, has_blueprint=decoded["has_blueprint"], meta=meta,
+        entity_paths=entities, sample_counts=counts,
         time_range={tl: (lo, hi) for tl, (lo, hi) in ranges.items()},
         series=series, result=_result_from(meta, t, arrays),
     )
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--decode-worker"]:
+    _serve()

@@ -57,7 +57,7 @@ def lane_keeping_design(vehicle: str = "seed001", speed: float | None = None, di
 
 def _spec_design_args(spec: dict, where: str) -> tuple:
     vehicle = spec.get("vehicle", "seed001")
-    if vehicle not in VEHICLES:
+    if not isinstance(vehicle, str) or vehicle not in VEHICLES:
         raise ConfigError(f"{where}: key 'vehicle' = {vehicle!r}; allowed: {', '.join(map(repr, VEHICLES))}")
     speed = spec.get("speed")
     if speed is not None and (isinstance(speed, bool) or not isinstance(speed, (int, float))
@@ -83,8 +83,9 @@ def from_spec(spec: dict, where: str, context) -> "LaneKeepingObserver":
     """Build the observer of a ``[[observers]]`` table (keys: :data:`SPEC_KEYS`)."""
     args = _spec_design_args(spec, where)
     faults = spec.get("faults", ["f_psiL", "f_yL"])
-    if (not isinstance(faults, list) or len(faults) != 2 or len(set(faults)) != 2
-            or not all(isinstance(f, str) and f and "/" not in f for f in faults)):
+    if (not isinstance(faults, list) or len(faults) != 2
+            or not all(isinstance(f, str) and f and "/" not in f for f in faults)
+            or len(set(faults)) != 2):
         raise ConfigError(f"{where}: key 'faults' = {faults!r}; allowed: two distinct names without '/' "
                           "(the psi_L and the y_L sensor fault)")
     schedule = spec.get("schedule", "measured")

@@ -85,7 +85,7 @@ def _number(spec: dict, key: str, default: float, where: str, positive: bool = T
 
 def _checked(spec: dict, where: str) -> str:
     kind = spec.get("kind")
-    if kind not in _KINDS and kind not in _DELEGATED:
+    if not isinstance(kind, str) or (kind not in _KINDS and kind not in _DELEGATED):
         raise ConfigError(f"{where}: key 'kind' = {kind!r}; allowed: "
                           f"{', '.join(sorted((*_KINDS, *_DELEGATED)))}")
     allowed = _KINDS[kind] if kind in _KINDS else _COMMON | set(_delegate(kind).SPEC_KEYS)

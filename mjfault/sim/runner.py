@@ -149,7 +149,9 @@ class Session:
             for mode in tracking["modes"]:
                 make_controller(scenario["controller"], f"{where}: metrics.tracking.modes",
                                 plant.input_names, plant.output_names, ftc=mode, plant_kind=plant_kind)
-        declared = {f.get("name") for f in scenario["faults"] if isinstance(f, dict)}
+        # (a fault of the other plant kind only is checked in full by that kind's session)
+        declared = {f.get("name") for f in scenario["faults"]
+                    if isinstance(f, dict) and isinstance(f.get("name"), str)}
         referenced = [(f"metrics.detection[{i}].fault", d["fault"])
                       for i, d in enumerate(scenario["metrics"]["detection"])]
         referenced += [(f"metrics.fault_windows.{name}", name) for name in scenario["metrics"]["fault_windows"]]

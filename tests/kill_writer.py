@@ -25,13 +25,19 @@ from mjfault.sim.runner import Session
 STEM = "flexible-link-healthy.nominal"
 
 
-def main(folder: Path, rounds: int, seed: int) -> None:
-    scenario = load_scenario("flexible-link-healthy", duration=0.2)
+def two_runs(duration: float) -> list:
+    """(result, metrics document) of one short run with seeds 0 and 5, as write_run takes them."""
+    scenario = load_scenario("flexible-link-healthy", duration=duration)
     sets = []
     for s in (0, 5):
         result = Session(scenario, "nominal", s).run()
         result.run_id = run_id(scenario, "nominal", s)
         sets.append((result, run_document(result)))
+    return sets
+
+
+def main(folder: Path, rounds: int, seed: int) -> None:
+    sets = two_runs(0.2)
     run = folder / "run"
 
     def write_in_child(which: int) -> int:

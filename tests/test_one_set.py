@@ -52,17 +52,9 @@ class _Killed(BaseException):
 
 
 def _runs():
-    from mjfault.config import load_scenario
-    from mjfault.pipeline import run_document, run_id
-    from mjfault.sim.runner import Session
+    from kill_writer import two_runs  # tests/ is on sys.path (pytest's rootdir import)
 
-    scenario = load_scenario("flexible-link-healthy", duration=0.05)
-    out = []
-    for seed in (0, 5):
-        result = Session(scenario, "nominal", seed).run()
-        result.run_id = run_id(scenario, "nominal", seed)
-        out.append((result, run_document(result)))
-    return out
+    return two_runs(0.05)
 
 
 def _ids(folder):

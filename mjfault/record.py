@@ -420,8 +420,9 @@ def recover(out_dir: str | os.PathLike, stem: str) -> bool:
                 os.replace(out_dir / tmp, out_dir / final)
         journal.unlink()
         completed = True
-    for ext in ("rrd", "npz", "json", "commit"):  # exactly this stem's temporaries
-        for stale in out_dir.glob(f".{glob_escape(stem)}.{ext}.*.tmp"):
+    # exactly this stem's temporaries: _temp_for(X) is ".{X.name}.*.tmp" (the journal's, "..")
+    for final in [f"{stem}.{ext}" for ext in ("rrd", "npz", "json")] + [journal.name]:
+        for stale in out_dir.glob(f".{glob_escape(final)}.*.tmp"):
             stale.unlink(missing_ok=True)
     return completed
 

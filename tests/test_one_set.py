@@ -109,7 +109,8 @@ def test_a_kill_before_the_commit_point_leaves_the_old_set(tmp_path, monkeypatch
     except _Killed:
         pass
     monkeypatch.undo()
-    assert len([p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]) == 3
+    record._temp_for(tmp_path / f".{STEM}.commit")  # as if killed while writing the journal
+    assert len([p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]) == 4
     assert _ids(tmp_path) == {old[0].run_id}
     record.write_run(*new, tmp_path, STEM)  # the next run removes them
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"{STEM}.{e}" for e in ("json", "npz", "rrd")]

@@ -45,7 +45,7 @@ from typing import Any
 from mjfault.errors import ConfigError
 from mjfault.limits import (MAX_CONTROL_STEPS, MAX_PHYSICS_STEPS, MAX_SEED, MAX_TOML_BYTES,
                             MAX_TOML_DEPTH)
-from mjfault.metrics import validate_config as validate_metrics_config
+from mjfault.metrics_config import validate_config as validate_metrics_config
 
 _TOP_LEVEL = {
     "name": str,
@@ -337,10 +337,11 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
         )
     if "ftc" in scenario:
         from mjfault.control import FTC_MODES
+        from mjfault.kinds import mode_label
 
         if scenario["ftc"] not in FTC_MODES:
             raise ConfigError(f"{where}: key 'ftc' = {scenario['ftc']!r}; allowed: "
-                              f"{', '.join(str(m).lower() if isinstance(m, bool) else m for m in FTC_MODES)}")
+                              f"{', '.join(mode_label(m) for m in FTC_MODES)}")
     if not 0 <= scenario.get("seed", 0) <= MAX_SEED:
         raise ConfigError(f"{where}: key 'seed' = {scenario['seed']!r}; allowed: 0..2**63-1")
     scenario.setdefault("seed", 0)
@@ -354,6 +355,16 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
     scenario["metrics"] = validate_metrics_config(
         scenario.get("metrics", {}), f"{where}: metrics", duration=scenario["duration"]
     )
+    if "tracking" in scenario["metrics"]:  # modes the controllers take (a recording is not rerun)
+        from mjfault.control import FTC_MODES
+        from mjfault.kinds import mode_label
+
+        modes = scenario["metrics"]["tracking"]["modes"]
+        bad = [m for m in modes if m not in FTC_MODES or (isinstance(m, bool) and not any(
+            x is m for x in FTC_MODES))]
+        if bad:
+            raise ConfigError(f"{where}: metrics.tracking.modes: {bad[0]!r} is not an FTC mode; "
+                              f"allowed: {', '.join(mode_label(m) for m in FTC_MODES)}")
     if isinstance(scenario.get("initial_state"), dict):
         for k, v in scenario["initial_state"].items():
             scenario["initial_state"][k] = _check_type(v, float, f"initial_state.{k}", where)

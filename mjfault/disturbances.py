@@ -38,12 +38,12 @@ import numpy as np
 import scipy.linalg
 
 from mjfault.errors import ConfigError
+from mjfault.kinds import PLANT_KINDS
 from mjfault.faults.profiles import check_keys, make_profile
 
 __all__ = ["Disturbances", "validate_disturbances"]
 
 _KEYS = frozenset({"name", "W", "V", "w0", "profile", "start", "end", "acts_on"})
-_PLANT_KINDS = ("mujoco", "nominal")
 
 
 def _matrix(value: Any, key: str, where: str) -> np.ndarray:
@@ -98,11 +98,11 @@ class _Signal:
         acts_on = spec["acts_on"]
         if not isinstance(acts_on, dict) or not acts_on:
             raise ConfigError(f"{where}: key 'acts_on' = {acts_on!r}: expected a table "
-                              f"plant kind ({', '.join(_PLANT_KINDS)}) -> {{input = gain}}")
+                              f"plant kind ({', '.join(PLANT_KINDS)}) -> {{input = gain}}")
         self.acts_on: dict[str, dict[str, float]] = {}
         for kind, channels in acts_on.items():
-            if kind not in _PLANT_KINDS:
-                raise ConfigError(f"{where}: key 'acts_on.{kind}': allowed plant kinds: {', '.join(_PLANT_KINDS)}")
+            if kind not in PLANT_KINDS:
+                raise ConfigError(f"{where}: key 'acts_on.{kind}': allowed plant kinds: {', '.join(PLANT_KINDS)}")
             if not isinstance(channels, dict) or not channels:
                 raise ConfigError(f"{where}: key 'acts_on.{kind}' = {channels!r}: expected a table "
                                   "disturbance input -> gain")

@@ -78,7 +78,8 @@ def compare_modes(scenario: dict, plant_kind: str, seed, session: Session, resul
     nothing recorded) and tabulate the tracking errors: seed 000 Table 2 (a
     state against the controller's reference) or seed 001 Fig. 7 (a clean
     output that should stay at 0, e.g. the lateral deviation from the path)."""
-    from mjfault.metrics import mode_label, tracking_table
+    from mjfault.kinds import mode_label
+    from mjfault.metrics import tracking_table
 
     if "state" in tracking:
         name, names, signal = tracking["state"], result.state_names, "state"
@@ -111,7 +112,7 @@ def check_every_plant_kind(scenario: dict, seed: int | None = None) -> None:
     """Build the scenario's session on every plant kind without running it: every key of
     every section (both kinds' plant options, faults, observers, controller, metrics) is
     validated before any run starts, so a bad key never costs a finished run."""
-    from mjfault.sim.runner import PLANT_KINDS
+    from mjfault.kinds import PLANT_KINDS
 
     for kind in PLANT_KINDS:
         Session(scenario, kind, seed)

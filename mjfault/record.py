@@ -63,7 +63,7 @@ import rerun.blueprint as rrb
 from mjfault.errors import ConfigError, MjfaultError
 from mjfault.limits import MAX_CHANNELS, MAX_NAME_LENGTH, MAX_RECORDED_STEPS, MAX_SEED
 from mjfault.metrics import compute_metrics
-from mjfault.metrics import validate_config as validate_metrics_config
+from mjfault.metrics_config import validate_config as validate_metrics_config
 from mjfault.sim.result import SimResult
 
 APPLICATION_ID = "mjfault"

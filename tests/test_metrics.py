@@ -275,7 +275,7 @@ def test_disturbance_and_output_estimates_hand_computed():
 
 
 def test_tracking_on_an_output_with_boolean_modes():
-    from mjfault.metrics import validate_config
+    from mjfault.metrics_config import validate_config
 
     cfg = validate_config({"tracking": {"output": "lateral_deviation", "periods": [[0, 1]],
                                         "modes": [False, True]}})
@@ -287,7 +287,8 @@ def test_tracking_on_an_output_with_boolean_modes():
 
 
 def test_detection_threshold_per_plant_kind():
-    from mjfault.metrics import per_plant_value, validate_config
+    from mjfault.kinds import per_plant_value
+    from mjfault.metrics_config import validate_config
 
     cfg = validate_config({"detection": [{"residual": "o/r", "fault": "f",
                                           "threshold": {"nominal": 0.1, "mujoco": 0.4}}]})

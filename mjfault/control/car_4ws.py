@@ -144,7 +144,7 @@ class Car4WSController:
         if ftc == "reallocation" and "thresholds" not in ra:
             raise ConfigError(f"{where}.reallocation: ftc = 'reallocation' needs key 'thresholds' "
                               "(|f_hat| front, rear [rad])")
-        from mjfault.metrics import PLANT_KINDS, per_plant_value
+        from mjfault.kinds import PLANT_KINDS, per_plant_value
 
         thresholds = ra.get("thresholds", [1.0, 1.0])
         if isinstance(thresholds, dict) and set(thresholds) != set(PLANT_KINDS):

@@ -38,6 +38,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.kinds import PLANT_KINDS
 
 from .actuator import ACTUATOR_KINDS, ChannelFault, Fault, FaultCommon
 from .parameter import PARAMETER_KINDS, ParameterAccess, ParameterFault
@@ -51,7 +52,6 @@ PORTS: dict[str, dict[str, type[Fault]]] = {
     "sensor": SENSOR_KINDS,
     "parameter": PARAMETER_KINDS,
 }
-PLANT_KINDS = ("mujoco", "nominal")
 _COMMON_KEYS = frozenset({"name", "port", "kind", "start", "end", "plants", "episode"})
 
 

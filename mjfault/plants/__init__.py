@@ -12,6 +12,7 @@ import importlib
 import inspect
 
 from mjfault.errors import ConfigError
+from mjfault.kinds import PLANT_KINDS
 
 from .base import Plant
 
@@ -26,7 +27,6 @@ _REGISTRY: dict[str, tuple[str, dict[str, str]]] = {
     "bicycle_car": ("mjfault.plants.bicycle_car", {"mujoco": "BicycleCarMujoco", "nominal": "BicycleCarNominal"}),
 }
 PLANT_NAMES = tuple(_REGISTRY)
-PLANT_KINDS = ("mujoco", "nominal")
 
 
 def plant_class(plant_name: str, kind: str) -> type[Plant]:

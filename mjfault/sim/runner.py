@@ -28,11 +28,11 @@ from mjfault.control import make_controller
 from mjfault.disturbances import Disturbances
 from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.faults.injector import FaultInjector
+from mjfault.kinds import PLANT_KINDS, per_plant_value
 from mjfault.limits import MAX_RUN_BYTES, MAX_SEED
 from mjfault.plants import make_plant
 from mjfault.sim.result import SimResult
 
-PLANT_KINDS = ("mujoco", "nominal")
 # MuJoCo flags |qacc|, |qvel| above 1e10 as a divergence; the nominal plant and
 # the estimates are held to the same bound.
 DIVERGENCE_BOUND = 1e10
@@ -124,8 +124,6 @@ class Session:
                                   f"the plant's {key}s: {', '.join(names)}")
         # A disabled observer (a baseline left out) takes its residuals with it.
         self.metrics_config = dict(scenario["metrics"])
-        from mjfault.metrics import per_plant_value
-
         self.metrics_config["detection"] = [
             dict(d, threshold=per_plant_value(d["threshold"], plant_kind))
             for d in scenario["metrics"]["detection"] if d["residual"].split("/", 1)[0] not in disabled

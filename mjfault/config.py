@@ -336,12 +336,13 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
             f"multiple of control_dt = {scenario['control_dt']!r}"
         )
     if "ftc" in scenario:
-        from mjfault.control import FTC_MODES
+        from mjfault.control import ftc_modes
         from mjfault.kinds import mode_label
 
-        if scenario["ftc"] not in FTC_MODES:
+        allowed_modes = ftc_modes()
+        if scenario["ftc"] not in allowed_modes:
             raise ConfigError(f"{where}: key 'ftc' = {scenario['ftc']!r}; allowed: "
-                              f"{', '.join(mode_label(m) for m in FTC_MODES)}")
+                              f"{', '.join(mode_label(m) for m in allowed_modes)}")
     if not 0 <= scenario.get("seed", 0) <= MAX_SEED:
         raise ConfigError(f"{where}: key 'seed' = {scenario['seed']!r}; allowed: 0..2**63-1")
     scenario.setdefault("seed", 0)
@@ -356,15 +357,16 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
         scenario.get("metrics", {}), f"{where}: metrics", duration=scenario["duration"]
     )
     if "tracking" in scenario["metrics"]:  # modes the controllers take (a recording is not rerun)
-        from mjfault.control import FTC_MODES
+        from mjfault.control import ftc_modes
         from mjfault.kinds import mode_label
 
+        allowed_modes = ftc_modes()
         modes = scenario["metrics"]["tracking"]["modes"]
-        bad = [m for m in modes if m not in FTC_MODES or (isinstance(m, bool) and not any(
-            x is m for x in FTC_MODES))]
+        bad = [m for m in modes if m not in allowed_modes or (isinstance(m, bool) and not any(
+            x is m for x in allowed_modes))]
         if bad:
             raise ConfigError(f"{where}: metrics.tracking.modes: {bad[0]!r} is not an FTC mode; "
-                              f"allowed: {', '.join(mode_label(m) for m in FTC_MODES)}")
+                              f"allowed: {', '.join(mode_label(m) for m in allowed_modes)}")
     if isinstance(scenario.get("initial_state"), dict):
         for k, v in scenario["initial_state"].items():
             scenario["initial_state"][k] = _check_type(v, float, f"initial_state.{k}", where)

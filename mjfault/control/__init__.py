@@ -1,13 +1,18 @@
-"""Controllers: what the plant's inputs are commanded to, from measurements and estimates."""
+"""Controllers: what the plant's inputs are commanded to, from measurements and estimates.
 
-from mjfault.control.car_4ws import CAR_4WS_FTC_MODES
-from mjfault.control.open_loop import OpenLoop, make_controller
-from mjfault.control.pid import FTC_MODES as PID_FTC_MODES
+Each kind registers itself in its module (:mod:`mjfault.control.base`); importing this
+package imports the built-in ones, in the order their names are listed in errors.
+"""
+
+from mjfault.control import open_loop, pid, uav_smc, lane_keeping, car_4ws  # noqa: F401 (register)
+from mjfault.control.base import (CONTROLLERS, Controller, ftc_modes, make_controller,
+                                  register_controller)
+from mjfault.control.open_loop import OpenLoop
 from mjfault.control.pid import PID
-from mjfault.control.uav_smc import UAV_FTC_MODES
 
 # every controller's FTC modes (the scenario's top-level ``ftc``); each controller checks its own
-# (seed 001's lane keeping: ftc = true | false, mjfault.control.lane_keeping)
-FTC_MODES = (*dict.fromkeys((*PID_FTC_MODES, *UAV_FTC_MODES, *CAR_4WS_FTC_MODES)), False, True)
+# (the built-in ones; ftc_modes() also has those of kinds registered later)
+FTC_MODES = ftc_modes()
 
-__all__ = ["FTC_MODES", "OpenLoop", "PID", "make_controller"]
+__all__ = ["CONTROLLERS", "Controller", "FTC_MODES", "OpenLoop", "PID", "ftc_modes",
+           "make_controller", "register_controller"]

@@ -75,6 +75,7 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
+from mjfault.control.base import Controller, register_controller
 from mjfault.errors import ConfigError
 
 CAR_4WS_FTC_MODES = ("none", "reallocation")
@@ -97,7 +98,7 @@ def _pair(value, key, where):
     return np.array([_pos(v, key, where) for v in value])
 
 
-class Car4WSController:
+class Car4WSController(Controller):
     """u = u_ff - M xhat (23) of seed 002, optionally with the QP steering reallocation."""
 
     kind = "car_4ws"
@@ -332,3 +333,9 @@ class Car4WSController:
         else:
             np.clip(x, lo, hi, out=u)
         return float(res.info.status_val)
+
+
+@register_controller("car_4ws", ftc_modes=CAR_4WS_FTC_MODES)
+def _car_4ws(spec, where, input_names, output_names, ftc, plant_kind):
+    return Car4WSController(spec, where, input_names, output_names, ftc=ftc,
+                            plant_kind=plant_kind)

@@ -54,6 +54,7 @@ import math
 
 import numpy as np
 
+from mjfault.control.base import Controller, register_controller
 from mjfault.control.pid import _number, pid_gains
 from mjfault.errors import ConfigError
 
@@ -92,7 +93,7 @@ class _PIDState:
         self.prev = None
 
 
-class LaneKeepingController:
+class LaneKeepingController(Controller):
     """PID (17) on eps = y_L + sigma psi_L with the FTC input (16), (18)-(19), switchable."""
 
     def __init__(self, spec: dict, where: str, input_names, output_names, ftc=False):
@@ -195,3 +196,8 @@ class LaneKeepingController:
                 self._fault.integral += f_eps * self.dt
         out[:] = 0.0
         out[self.iu] = min(max(total, self.lo), self.hi)
+
+
+@register_controller("lane_keeping", ftc_modes=(False, True))
+def _lane_keeping(spec, where, input_names, output_names, ftc, plant_kind):
+    return LaneKeepingController(spec, where, input_names, output_names, ftc=ftc)

@@ -41,6 +41,7 @@ import math
 
 import numpy as np
 
+from mjfault.control.base import Controller, register_controller
 from mjfault.errors import ConfigError
 
 FTC_MODES = ("none", "sensor", "actuator-sensor")
@@ -145,7 +146,7 @@ def _lookup(estimates, observer: str, group: str, name: str, where: str) -> floa
         ) from None
 
 
-class PID:
+class PID(Controller):
     """Discrete PID with output saturation, conditional-integration anti-windup
     and the optional fault compensation of seed 000 (eqs. 81-83)."""
 
@@ -268,3 +269,8 @@ class PID:
                 u -= self.ka * _lookup(estimates, observer, "faults", name, self.where)
         out[:] = 0.0
         out[self.iu] = min(max(u, self.lo), self.hi)
+
+
+@register_controller("pid", ftc_modes=FTC_MODES)
+def _pid(spec, where, input_names, output_names, ftc, plant_kind):
+    return PID(spec, where, input_names, output_names, ftc=ftc)

@@ -59,6 +59,7 @@ import math
 
 import numpy as np
 
+from mjfault.control.base import Controller, register_controller
 from mjfault.errors import ConfigError
 
 UAV_FTC_MODES = ("none", "fault-disturbance")
@@ -75,7 +76,7 @@ def _number(spec, key, where, default, minimum=0.0, strict=True):
     return float(value)
 
 
-class UavSMC:
+class UavSMC(Controller):
     """Adaptive sliding-mode control (22)-(23) of seed 003 for ``uav_longitudinal``."""
 
     kind = "uav_smc"
@@ -195,3 +196,8 @@ class UavSMC:
         sig["s"] = sigma * self._B1P3B1
         sig["sigma"] = sigma
         sig["theta_d"] = self.theta
+
+
+@register_controller("uav_smc", ftc_modes=UAV_FTC_MODES)
+def _uav_smc(spec, where, input_names, output_names, ftc, plant_kind):
+    return UavSMC(spec, where, input_names, output_names, ftc=ftc)

@@ -49,9 +49,12 @@ def main(folder: Path, rounds: int, seed: int) -> None:
                 os._exit(0)
         return pid
 
-    t0 = time.perf_counter()
-    os.waitpid(write_in_child(0), 0)
-    write_s = time.perf_counter() - t0
+    durations = []
+    for _ in range(3):  # the old set, written three times: the median is a write's length
+        t0 = time.perf_counter()
+        os.waitpid(write_in_child(0), 0)
+        durations.append(time.perf_counter() - t0)
+    write_s = sorted(durations)[1]
     rng = random.Random(seed)
     current, counts = 0, {"old": 0, "new": 0, "rolled_forward": 0, "temporaries_left": 0}
     for r in range(rounds):

@@ -103,6 +103,10 @@ def scenario_path(name: str) -> Path:
     return path
 
 
+class _NotToml(ConfigError):
+    """Text that is not TOML at all (a ``--set`` value then is a bare word)."""
+
+
 def _parse_toml(text: str, where: str) -> dict:
     """tomllib with the project's limits: size and nesting are checked first (deeply nested
     input makes tomllib recurse until RecursionError)."""
@@ -131,7 +135,7 @@ def _parse_toml(text: str, where: str) -> dict:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{where}: not valid TOML: {exc}") from None
+        raise _NotToml(f"{where}: not valid TOML: {exc}") from None
     except RecursionError:
         raise ConfigError(f"{where}: nested too deeply; allowed: at most {MAX_TOML_DEPTH} levels") from None
     # dotted keys and headers ([a.a.a...]) nest without brackets: measure the result too
@@ -226,9 +230,7 @@ def parse_override_value(text: str, where: str = "--set") -> Any:
     """A ``--set`` value is a TOML value; a bare word is taken as a string."""
     try:
         return _parse_toml(f"v = {text}", where)["v"]
-    except ConfigError as exc:
-        if "nested" in str(exc) or "characters" in str(exc):
-            raise
+    except _NotToml:  # (a value beyond the limits is still an error)
         return text
 
 
@@ -288,6 +290,18 @@ def _check_type(value: Any, expected, key: str, where: str) -> Any:
     return value
 
 
+def _not_ftc_modes(modes: list) -> tuple[list, str]:
+    """The entries of ``modes`` that no registered controller takes (true/false only as
+    booleans, not 1/0), and the allowed modes as a message lists them."""
+    from mjfault.control import ftc_modes
+    from mjfault.kinds import mode_label
+
+    allowed = ftc_modes()
+    bad = [m for m in modes if m not in allowed
+           or (isinstance(m, bool) and not any(x is m for x in allowed))]
+    return bad, ", ".join(mode_label(m) for m in allowed)
+
+
 def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
     from mjfault.plants import PLANT_NAMES
 
@@ -336,13 +350,9 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
             f"multiple of control_dt = {scenario['control_dt']!r}"
         )
     if "ftc" in scenario:
-        from mjfault.control import ftc_modes
-        from mjfault.kinds import mode_label
-
-        allowed_modes = ftc_modes()
-        if scenario["ftc"] not in allowed_modes:
-            raise ConfigError(f"{where}: key 'ftc' = {scenario['ftc']!r}; allowed: "
-                              f"{', '.join(mode_label(m) for m in allowed_modes)}")
+        bad, allowed = _not_ftc_modes([scenario["ftc"]])
+        if bad:
+            raise ConfigError(f"{where}: key 'ftc' = {scenario['ftc']!r}; allowed: {allowed}")
     if not 0 <= scenario.get("seed", 0) <= MAX_SEED:
         raise ConfigError(f"{where}: key 'seed' = {scenario['seed']!r}; allowed: 0..2**63-1")
     scenario.setdefault("seed", 0)
@@ -357,16 +367,10 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
         scenario.get("metrics", {}), f"{where}: metrics", duration=scenario["duration"]
     )
     if "tracking" in scenario["metrics"]:  # modes the controllers take (a recording is not rerun)
-        from mjfault.control import ftc_modes
-        from mjfault.kinds import mode_label
-
-        allowed_modes = ftc_modes()
-        modes = scenario["metrics"]["tracking"]["modes"]
-        bad = [m for m in modes if m not in allowed_modes or (isinstance(m, bool) and not any(
-            x is m for x in allowed_modes))]
+        bad, allowed = _not_ftc_modes(scenario["metrics"]["tracking"]["modes"])
         if bad:
             raise ConfigError(f"{where}: metrics.tracking.modes: {bad[0]!r} is not an FTC mode; "
-                              f"allowed: {', '.join(mode_label(m) for m in allowed_modes)}")
+                              f"allowed: {allowed}")
     if isinstance(scenario.get("initial_state"), dict):
         for k, v in scenario["initial_state"].items():
             scenario["initial_state"][k] = _check_type(v, float, f"initial_state.{k}", where)

@@ -103,6 +103,7 @@ import numpy as np
 from mjfault.errors import ConfigError
 from mjfault.metrics_config import validate_config
 
+
 def _opt(x: float) -> float | None:
     """A finite float, or None (JSON has no NaN)."""
     x = float(x)

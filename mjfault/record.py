@@ -44,6 +44,7 @@ temporaries are complete.
 
 from __future__ import annotations
 
+import glob
 import json
 import math
 import os
@@ -422,16 +423,9 @@ def recover(out_dir: str | os.PathLike, stem: str) -> bool:
         completed = True
     # exactly this stem's temporaries: _temp_for(X) is ".{X.name}.*.tmp" (the journal's, "..")
     for final in [f"{stem}.{ext}" for ext in ("rrd", "npz", "json")] + [journal.name]:
-        for stale in out_dir.glob(f".{glob_escape(final)}.*.tmp"):
+        for stale in out_dir.glob(f".{glob.escape(final)}.*.tmp"):
             stale.unlink(missing_ok=True)
     return completed
-
-
-def glob_escape(text: str) -> str:
-    """``text`` as a literal in a glob pattern."""
-    import glob
-
-    return glob.escape(text)
 
 
 def recover_for(path: str | os.PathLike) -> None:
@@ -579,6 +573,12 @@ def _check_meta(meta: Any, source: Path) -> dict:
     return meta
 
 
+def _unreadable(path, exc: BaseException) -> str:
+    """One line for a file that made a library raise: the type and the first line of it."""
+    detail = (str(exc).splitlines() or [""])[0][:200]
+    return f"{path}: not a readable mjfault file ({type(exc).__name__}{': ' + detail if detail else ''})"
+
+
 def _untrusted(reader):
     """Wrap a reader of an untrusted file: every failure is one ConfigError naming the file."""
     import functools
@@ -597,9 +597,7 @@ def _untrusted(reader):
         except MemoryError:
             raise ConfigError(f"{path}: declares more data than fits in memory") from None
         except Exception as exc:  # whatever a damaged or forged file makes a library raise
-            detail = (str(exc).splitlines() or [""])[0][:200]
-            raise ConfigError(f"{path}: not a readable mjfault file ({type(exc).__name__}"
-                              f"{': ' + detail if detail else ''})") from None
+            raise ConfigError(_unreadable(path, exc)) from None
 
     return read
 
@@ -817,9 +815,7 @@ def _serve() -> None:
         except ConfigError as exc:
             reply = {"status": "error", "message": str(exc)}
         except BaseException as exc:  # noqa: BLE001 - reported by the parent as one line
-            detail = (str(exc).splitlines() or [""])[0][:200]
-            reply = {"status": "error", "message": f"{request['path']}: not a readable mjfault file "
-                                                   f"({type(exc).__name__}{': ' + detail if detail else ''})"}
+            reply = {"status": "error", "message": _unreadable(request["path"], exc)}
         replies.write(json.dumps(reply) + "\n")
         replies.flush()
 
@@ -837,10 +833,12 @@ class _Decoder:
     """
 
     def __init__(self):
+        import atexit
         import threading
 
         self._proc = None
         self._lock = threading.Lock()
+        atexit.register(self._stop)
 
     def _start(self) -> None:
         import subprocess
@@ -850,11 +848,6 @@ class _Decoder:
         env = dict(os.environ)
         root = str(Path(mjfault.__file__).resolve().parents[1])
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-        if self._proc is None and not getattr(self, "_registered", False):
-            import atexit
-
-            atexit.register(self._stop)
-            self._registered = True
         self._log = tempfile.TemporaryFile()
         self._proc = subprocess.Popen([sys.executable, "-m", "mjfault.record", "--decode-worker"],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,

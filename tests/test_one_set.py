@@ -32,9 +32,7 @@ def test_fifty_kills_leave_one_whole_set(tmp_path):
     assert len(snapshots) == KILLS
     for snap in snapshots:
         assert sorted(p.name for p in snap.iterdir()) == [f"{STEM}.{e}" for e in ("json", "npz", "rrd")]
-        ids = {json.loads((snap / f"{STEM}.json").read_text())["run_id"],
-               read_npz(snap / f"{STEM}.npz").run_id,
-               read_rrd(snap / f"{STEM}.rrd").meta["run_id"]}
+        ids = _ids(snap)
         assert len(ids) == 1 and ids <= {old_id, new_id}, (snap.name, ids)
         seed = read_npz(snap / f"{STEM}.npz").seed
         assert np.isfinite(read_rrd(snap / f"{STEM}.rrd").result.state).all() and seed in (0, 5)

@@ -240,11 +240,9 @@ class _Rewrite(ast.NodeTransformer):
         raise _reject(self.where, self.src, node, "attribute access")
 
 
-# Limits on a formula, checked before Python's parser sees it (deeply nested input makes
-# the parser and the compiler recurse until RecursionError).
-
-
 def _bracket_depth(src: str) -> int:
+    """How deep the brackets of a formula nest: checked before Python's parser sees it
+    (deeply nested input makes the parser and the compiler recurse until RecursionError)."""
     depth = best = 0
     for ch in src:
         if ch in "([":
@@ -271,9 +269,9 @@ def compile_expression(expr: Any, where: str) -> Callable[[float], float]:
     if len(src) > MAX_EXPRESSION_LENGTH:
         raise ConfigError(f"{where}: key 'expr' has {len(src)} characters; allowed: at most "
                           f"{MAX_EXPRESSION_LENGTH}")
-    operators = sum(src.count(op) for op in "+-*/")
-    if _bracket_depth(src) > MAX_EXPRESSION_DEPTH or operators > MAX_EXPRESSION_OPERATORS:
-        raise ConfigError(f"{where}: key 'expr' {src[:30]!r}... nests brackets {_bracket_depth(src)} deep "
+    operators, depth = sum(src.count(op) for op in "+-*/"), _bracket_depth(src)
+    if depth > MAX_EXPRESSION_DEPTH or operators > MAX_EXPRESSION_OPERATORS:
+        raise ConfigError(f"{where}: key 'expr' {src[:30]!r}... nests brackets {depth} deep "
                           f"with {operators} operators; allowed: at most {MAX_EXPRESSION_DEPTH} and "
                           f"{MAX_EXPRESSION_OPERATORS} (split it into a piecewise profile)")
     try:

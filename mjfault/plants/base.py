@@ -574,13 +574,7 @@ class MujocoPlant(Plant):
 
     def check_parameter(self, element: str, target: str | None, field: str, value) -> None:
         """Raise ConfigError if ``set_parameter`` would refuse ``value`` (nothing is written)."""
-        owner, key = self._parameter_slot(element, target, field)
-        here = f"{type(self).__name__}: parameter element={element!r} target={target!r} field={field!r}"
-        current = np.asarray(getattr(owner, key) if element == "option" else owner[key], float)
-        new = np.asarray(value, float).reshape(-1)
-        if not np.all(np.isfinite(new)):
-            raise ConfigError(f"{here}: value {new.tolist()} is not finite")
-        self._check_range(here, field, new, current.reshape(-1))
+        self._checked_parameter(element, target, field, value)
 
     def set_parameter(self, element: str, target: str | None, field: str, value) -> None:
         """Write a model field of a named element; ``value`` has the size ``get_parameter`` returns.
@@ -589,6 +583,19 @@ class MujocoPlant(Plant):
         compile time (``mj_setConst``: subtree masses, ``*_invweight0``,
         ``actuator_length0``) are not recomputed.
         """
+        owner, key, current, new = self._checked_parameter(element, target, field, value)
+        if element == "option":
+            if current.ndim == 0:
+                setattr(owner, key, float(new[0]))
+            else:
+                getattr(owner, key)[:] = new.reshape(current.shape)
+        else:
+            owner[key] = new.reshape(current.shape)
+        self._sensors_stale = True
+
+    def _checked_parameter(self, element: str, target: str | None, field: str, value):
+        """(owner, key, current, new): the slot of a model field and ``value`` as it would be
+        written, or ConfigError naming what is wrong (dtype, size, finiteness, range)."""
         owner, key = self._parameter_slot(element, target, field)
         here = f"{type(self).__name__}: parameter element={element!r} target={target!r} field={field!r}"
         current = np.asarray(getattr(owner, key) if element == "option" else owner[key])
@@ -604,11 +611,4 @@ class MujocoPlant(Plant):
         if not np.all(np.isfinite(new)):
             raise ConfigError(f"{here}: value {new.tolist()} is not finite")
         self._check_range(here, field, new, current.reshape(-1))
-        if element == "option":
-            if current.ndim == 0:
-                setattr(owner, key, float(new[0]))
-            else:
-                getattr(owner, key)[:] = new.reshape(current.shape)
-        else:
-            owner[key] = new.reshape(current.shape)
-        self._sensors_stale = True
+        return owner, key, current, new

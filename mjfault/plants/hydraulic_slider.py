@@ -373,12 +373,7 @@ class HydraulicSliderMujoco(MujocoPlant):
     def check_parameter(self, element: str, target: str | None, field: str, value) -> None:
         if element != "hydraulic":
             return super().check_parameter(element, target, field, value)
-        attrs, unit, lower = self._hydraulic_slot(target, field)
-        new = np.asarray(value, float).reshape(-1)
-        if (lower is not None and np.any(new < lower)) or (lower is None and np.any(new <= 0)):
-            bound = f">= {lower}" if lower is not None else "> 0"
-            raise ConfigError(f"{type(self).__name__}: parameter element='hydraulic' target={target!r} "
-                              f"field={field!r}: value {new.tolist()}; allowed: {bound} [{unit}]")
+        self._checked_hydraulic(target, field, value)
 
     def set_parameter(self, element: str, target: str | None, field: str, value) -> None:
         if element != "hydraulic":
@@ -392,6 +387,16 @@ class HydraulicSliderMujoco(MujocoPlant):
                     raise
             self._refresh()
             return
+        attrs, new = self._checked_hydraulic(target, field, value)
+        for a, val in zip(attrs, new.tolist()):
+            setattr(self, a, val)
+        if field == "friction":  # frictionloss is the breakaway N_c + N_s
+            self.model.dof_frictionloss[self._dof] = self._nc + self._ns
+        self._refresh()
+        self._sensors_stale = True
+
+    def _checked_hydraulic(self, target, field, value):
+        """(attribute names, new values) of a hydraulic parameter, or ConfigError."""
         attrs, unit, lower = self._hydraulic_slot(target, field)
         here = f"{type(self).__name__}: parameter element='hydraulic' target={target!r} field={field!r}"
         try:
@@ -403,12 +408,7 @@ class HydraulicSliderMujoco(MujocoPlant):
         if (lower is not None and np.any(new < lower)) or (lower is None and np.any(new <= 0)):
             bound = f">= {lower}" if lower is not None else "> 0"
             raise ConfigError(f"{here}: value {new.tolist()}; allowed: {bound} [{unit}]")
-        for a, val in zip(attrs, new.tolist()):
-            setattr(self, a, val)
-        if field == "friction":  # frictionloss is the breakaway N_c + N_s
-            self.model.dof_frictionloss[self._dof] = self._nc + self._ns
-        self._refresh()
-        self._sensors_stale = True
+        return attrs, new
 
     def _hydraulic_slot(self, target, field):
         here = f"{type(self).__name__}: parameter element='hydraulic' target={target!r} field={field!r}"

@@ -156,7 +156,8 @@ def test_linearize_is_the_linear_bicycle(vehicle, scaling, mu):
     assert np.abs(Bb - B).max() < 1e-8 * np.abs(B).max()
     # the full linearisation: y' = vy, psi' = r, vy' depends on psi as -V * d vy'/d vy
     # (translation/rotation invariance), servo poles -1/tau, speed hold -k_v
-    Af, Bf, Cf, Df = p.linearize()
+    lin = p.linearize()
+    Af, Bf, Cf, Df = lin.A, lin.B, lin.C, lin.D
     n = p.state_names.index
     assert Af[n("vy"), n("yaw")] == pytest.approx(-p.speed * Af[n("vy"), n("vy")], rel=1e-8)
     assert Af[n("vx"), n("vx")] == pytest.approx(-10.0, rel=1e-8)
@@ -171,8 +172,8 @@ def test_linearize_is_the_linear_bicycle(vehicle, scaling, mu):
 
 def test_roll_moves_the_bicycle_modes_but_stays_stable():
     """Measured (seed 001, 20 m/s): rigid pair -7.079 +- 4.336j; with roll -7.897 +- 6.147j, -7.812 +- 8.348j."""
-    rigid = BicycleCarMujoco(roll=False).linearize()[0]
-    rolling = BicycleCarMujoco(roll=True).linearize()[0]
+    rigid = BicycleCarMujoco(roll=False).linearize().A
+    rolling = BicycleCarMujoco(roll=True).linearize().A
     w0, w1 = np.linalg.eigvals(rigid), np.linalg.eigvals(rolling)
     assert w1.real.max() < 1e-9 and w0.real.max() < 1e-9  # the zero modes are x, y, yaw
     osc0 = np.sort_complex(w0[np.abs(w0.imag) > 1e-6])
@@ -438,7 +439,8 @@ def test_design_model_lane_keeping_is_eq_13():
 # --- nominal plant ---------------------------------------------------------------------------------
 def test_nominal_linearization_is_the_lane_model():
     nom = make_plant("bicycle_car", "nominal", None)
-    A, B, C, D = nom.linearize()
+    lin = nom.linearize()
+    A, B, C, D = lin.A, lin.B, lin.C, lin.D
     Al, Bl = linear_bicycle()
     np.testing.assert_allclose(A[:2, :2], Al, rtol=1e-8)
     np.testing.assert_allclose(B[:2], Bl, rtol=1e-8)

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from mjfault.errors import ConfigError
-from mjfault.observers.car_4ws import Car4WSObserver, discretize_foh_z
+from mjfault.observers.car_4ws import Car4WSObserver
 from mjfault.plants.bicycle_car import design_model_4ws
 from mjfault.synthesis.car_4ws import (
     MEASURED,
@@ -290,28 +290,6 @@ def test_gains_next_to_the_papers(models, designs):
 
 
 # ---------------------------------------------------------------- runtime
-
-
-def test_foh_discretisation_is_exact_for_ramps():
-    rng = np.random.default_rng(1)
-    Ae = np.array([[-3.0, 1.0], [-2.0, -5.0]])
-    Bw = rng.normal(size=(2, 1))
-    Lz = rng.normal(size=(2, 2))
-    dt = 0.05
-    Phi, Gw, G0, G1 = discretize_foh_z(Ae, Bw, Lz, dt)
-    x0, w, z0, z1 = rng.normal(size=2), rng.normal(size=1), rng.normal(size=2), rng.normal(size=2)
-    x, n = x0.copy(), 2000
-    h = dt / n
-    for i in range(n):  # RK4 with the ramp
-        def f(tau, x):
-            return Ae @ x + Bw @ w + Lz @ (z0 + (z1 - z0) * tau / dt)
-        tau = i * h
-        k1 = f(tau, x)
-        k2 = f(tau + h / 2, x + h / 2 * k1)
-        k3 = f(tau + h / 2, x + h / 2 * k2)
-        k4 = f(tau + h, x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    np.testing.assert_allclose(Phi @ x0 + Gw @ w + G0 @ z0 + G1 @ (z1 - z0), x, atol=1e-12)
 
 
 def test_observer_config_errors(designs):

@@ -94,7 +94,8 @@ def test_paper_model_nominal_plant_is_seed_002_eq_13():
     assert n.disturbance_inputs == ("gust_force", "d")
     dm = design_model_4ws(120 / 3.6)
     At, Bt = dm.true_AB()
-    A, B, _, _ = n.linearize()
+    lin = n.linearize()
+    A, B = lin.A, lin.B
     P = np.array([[0, 1], [1, 0]])  # (beta, r) <-> (omega_r, beta)
     np.testing.assert_allclose(P @ A[:2, :2] @ P, At + np.array([[0, 0.1], [0, 0.8]]), atol=1e-7)
     np.testing.assert_allclose(P @ B[:2], Bt, atol=1e-7)

@@ -150,7 +150,8 @@ def analytic_linear_model():
 def test_linearize_matches_analytic_model():
     A, B, C, D = analytic_linear_model()
     plant = FlexibleLinkMujoco()
-    A_, B_, C_, D_ = plant.linearize(np.zeros(4), np.zeros(1), eps=1e-6)
+    lin = plant.linearize(np.zeros(4), np.zeros(1), eps=1e-6)
+    A_, B_, C_, D_ = lin.A, lin.B, lin.C, lin.D
     # The only truncation error is sin's: mgb/Jl * eps^2 / 6 = 5.54e-13, measured
     # 5.54e-13 in A[3, 2]; B, C, D are exact (0.0). Tolerance 1e-11: 18x margin.
     assert np.abs(A_ - A).max() < 1e-11
@@ -225,9 +226,11 @@ def test_unrolled_stepper_is_the_generic_rk4(variant):
 
 
 def test_fault_input_column_is_E():
-    A, B, C, D = FlexibleLinkNominal(fault_distribution="paper").linearize()
+    lin = FlexibleLinkNominal(fault_distribution="paper").linearize()
+    A, B, C, D = lin.A, lin.B, lin.C, lin.D
     np.testing.assert_allclose(B[:, 1], PAPER_E, rtol=0, atol=1e-9)
-    A, B, C, D = FlexibleLinkNominal(fault_distribution="motor").linearize()
+    lin = FlexibleLinkNominal(fault_distribution="motor").linearize()
+    A, B, C, D = lin.A, lin.B, lin.C, lin.D
     np.testing.assert_allclose(B[:, 1], B[:, 0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(B[:, 0], [0, K_TAU / J_M, 0, 0], rtol=0, atol=1e-9)
     np.testing.assert_array_equal(C, design_model().C)

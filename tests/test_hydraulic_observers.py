@@ -118,9 +118,9 @@ def simulate(smo, uio, duration=15.0, fa=None, fp=None, fv=None, smo_y=None, F=F
         return PHI @ xx + THETA[:, 0] * uu + F[:, 0] * ff
 
     if exact:  # exact ZOH of u over H_PLANT (fa sampled at the step start)
-        from mjfault.observers.descriptor_smo import zoh
+        from mjfault.linear import discretize
 
-        Ax, Bx = zoh(PHI, np.hstack([THETA, F]), H_PLANT)
+        Ax, Bx = discretize(PHI, H_PLANT, zoh=np.hstack([THETA, F]))[:2]
 
     for k in range(N + 1):
         t = k * DT

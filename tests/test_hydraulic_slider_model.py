@@ -175,7 +175,8 @@ def test_linearize_matches_analytic_model(drive):
     # cancellation (S1 p1 - S2 p2 = 6500 N - 6500 N perturbed by 1e-9 N); with 1e-3 the
     # x column's truncation (c(x) = beta / V(x)) grows to 5.5e-4. Measured at 1e-4:
     # worst relative error 5.5e-6 (A[3, 0], truncation), B 5.2e-9.
-    A_, B_, C_, D_ = plant.linearize(eps=1e-4)
+    lin = plant.linearize(eps=1e-4)
+    A_, B_, C_, D_ = lin.A, lin.B, lin.C, lin.D
     A, B, C, D = analytic_linear_model(drive)
     # entries span 1e-4 .. 7e9: relative to each entry; exact zeros must stay zero
     rel = np.abs(A_ - A) / np.maximum(np.abs(A), 1e-300)
@@ -330,7 +331,8 @@ def test_nominal_rhs_is_the_design_model(variant):
         got = np.array(_nominal_rhs(list(x), [u, fa], plant._coef))
         expected = dm.Phi @ x + dm.Theta[:, 0] * u + dm.F[:, 0] * fa
         np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-12)
-    A, B, C, D = plant.linearize()
+    lin = plant.linearize()
+    A, B, C, D = lin.A, lin.B, lin.C, lin.D
     np.testing.assert_allclose(A, dm.Phi, rtol=1e-6)
     np.testing.assert_allclose(B, np.hstack([dm.Theta, dm.F]), rtol=1e-6, atol=1e-12)
     np.testing.assert_array_equal(C, dm.Y)
@@ -363,7 +365,8 @@ def test_unrolled_stepper_is_the_generic_rk4():
 def test_nominal_payload_alias_and_friction():
     plant = HydraulicSliderNominal()
     plant.set_parameter("body", "load", "mass", 13.0)  # the MuJoCo spelling works here too
-    A, B, _, _ = plant.linearize()
+    lin = plant.linearize()
+    A, B = lin.A, lin.B
     assert A[1, 0] == pytest.approx(PAPER_PHI[1, 0] * 7.0 / 15.0, rel=1e-6)
     assert B[1, 0] == pytest.approx(PAPER_THETA[1, 0] * 7.0 / 15.0, rel=1e-6)
     plant = HydraulicSliderNominal()

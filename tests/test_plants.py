@@ -175,7 +175,7 @@ def test_nominal_parameters(nom):
     assert nom.get_parameter("tendon", "joint_spring", "stiffness")[0] == 0.18  # MuJoCo spelling
     nom.set_parameter("nominal", "stiffness", "value", [0.36])
     nom.reset([1.0, 0.0, 0.0, 0.0])
-    A = nom.linearize([1.0, 0.0, 0.0, 0.0])[0]
+    A = nom.linearize([1.0, 0.0, 0.0, 0.0]).A
     assert A[1, 0] == pytest.approx(-0.36 / 0.0037, rel=1e-8)
     with pytest.raises(ConfigError, match=r"element='dof' target='link' field='armature' does not exist "
                                           r"on the nominal plant; allowed: \('nominal', 'motor_inertia', 'value'\)"):

@@ -153,7 +153,8 @@ def test_linearize_matches_the_analytic_jacobian(plant):
     assert np.abs(A - Aa).max() < 1e-7
     assert np.abs(B - Ba).max() < 1e-6
     # base-class linearisation in MuJoCo coordinates: servo pole and gain
-    Af, Bf, Cf, _ = plant.linearize()
+    lin = plant.linearize()
+    Af, Bf, Cf = lin.A, lin.B, lin.C
     assert Af[6, 6] == pytest.approx(-1.0 / ELEVATOR_TIME_CONSTANT, rel=1e-6)
     assert Bf[6, 1] == pytest.approx(1.0 / ELEVATOR_TIME_CONSTANT, rel=1e-6)
     assert Cf[3, 2] == pytest.approx(DEG, rel=1e-9)  # output pitch [deg] from qpos [rad]
@@ -196,7 +197,8 @@ def test_nominal_plant_is_the_design_model():
     assert isinstance(n, UavLongitudinalNominal)
     assert n.input_names == ("thrust", "elevator")
     assert n.disturbance_inputs == ("d",)
-    A, B, C, _ = n.linearize(u0=n.u_operating_point)
+    lin = n.linearize(u0=n.u_operating_point)
+    A, B, C = lin.A, lin.B, lin.C
     assert np.allclose(A, PAPER_A, atol=1e-9)
     assert np.allclose(B[:, 1:2], PAPER_B1, atol=1e-9)
     assert np.allclose(B[:, 0], 0.0)

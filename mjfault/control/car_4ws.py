@@ -73,10 +73,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from mjfault.control.base import Controller, register_controller
 from mjfault.errors import ConfigError
+from mjfault.linear import discretize
 
 CAR_4WS_FTC_MODES = ("none", "reallocation")
 FAULTY_MODES = ("compensate", "hold")
@@ -206,8 +206,7 @@ class Car4WSController(Controller):
         self._phi = tuple(float(c) for c in g["phi_coeffs"])
         # ZOH of x' = (A - BM) x + [B, I] [u_ff; phi]
         Acl = A - B @ M
-        E = expm(np.block([[Acl, B, np.eye(2)], [np.zeros((4, 6))]]) * self.dt)
-        self._Phi, self._Gam = E[:2, :2].copy(), E[:2, 2:].copy()
+        self._Phi, self._Gam = discretize(Acl, self.dt, zoh=np.hstack([B, np.eye(2)]))[:2]
         self._table = np.zeros((0, 2))
         self._xref = np.zeros(2)
         self._v = np.zeros(4)

@@ -34,30 +34,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from mjfault.errors import ConfigError
+from mjfault.linear import discretize
 from mjfault.observers.base import Estimate, Observer
-
-
-def discretize_foh_z(Ae: np.ndarray, Bw: np.ndarray, Lz: np.ndarray, dt: float):
-    """Exact discretisation of x' = Ae x + Bw w + Lz z over one step of length dt, with w
-    held (zero-order hold) and z linear between its two samples (first-order hold).
-
-    Returns (Phi, Gw, G0, G1) with x_k = Phi x_{k-1} + Gw w_{k-1} + G0 z_{k-1}
-    + G1 (z_k - z_{k-1}).
-    """
-    n, nw, nz = Ae.shape[0], Bw.shape[1], Lz.shape[1]
-    N = n + nw + 2 * nz
-    Mx = np.zeros((N, N))
-    Mx[:n, :n] = Ae
-    Mx[:n, n:n + nw] = Bw
-    Mx[:n, n + nw:n + nw + nz] = Lz
-    # z(tau) = z0 + tau * dz / dt: the z0 block integrates the ramp state dz / dt
-    Mx[n + nw:n + nw + nz, n + nw + nz:] = np.eye(nz) / dt
-    E = expm(Mx * dt)
-    return (E[:n, :n].copy(), E[:n, n:n + nw].copy(), E[:n, n + nw:n + nw + nz].copy(),
-            E[:n, n + nw + nz:].copy())
 
 
 class Car4WSObserver(Observer):
@@ -162,7 +142,7 @@ class Car4WSObserver(Observer):
         self.c0, self.c1 = (float(c) for c in g["phi_coeffs"])
         Ae = Abar - L @ Cbar
         Bw = np.hstack([Bbar, np.vstack([np.eye(2), np.zeros((2, 2))])])  # [u; phi]
-        Phi, Gw, G0, G1 = discretize_foh_z(Ae, Bw, L, self.dt)
+        Phi, Gw, G0, G1 = discretize(Ae, self.dt, zoh=Bw, foh=L)
         self.Phi = Phi
         # x_k = Phi x + Gw [u; phi] + (G0 - G1) z_{k-1} + G1 z_k: one product for the
         # held part, one for the newest sample

@@ -31,7 +31,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.observers.base import Estimate, Observer
-from mjfault.observers.descriptor_smo import zoh
+from mjfault.linear import discretize
 from mjfault.plants.bicycle_car import VEHICLES, ts_membership
 
 SCHEDULES = ("measured", "estimated")
@@ -213,7 +213,7 @@ class LaneKeepingObserver(Observer):
         for j in range(r):
             Aa = np.block([[A[j], K1], [np.zeros((p, n)), -Rinv]])
             Ba = np.vstack([B[j], np.zeros((p, B.shape[2]))])
-            Ad[j], Bd[j] = zoh(Aa, Ba, self.dt)
+            Ad[j], Bd[j] = discretize(Aa, self.dt, zoh=Ba)[:2]
         self.Ad, self.Bd = Ad, Bd
         if r != 2:
             raise ConfigError(f"{where}: the design has {r} rules; this observer blends 2 (eq. 8, nl = 1)")

@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from mjfault.errors import ConfigError
+from mjfault.linear import discretize
 from mjfault.observers.base import Estimate, Observer
 from mjfault.observers.super_twisting import SuperTwistingObserver
 
@@ -21,16 +21,6 @@ def phi_flexible_link(x: np.ndarray, u: float, out: np.ndarray) -> None:
     """phi(x, u) = [u, sin(x3)] of seed 004 eq. (28), written into ``out``."""
     out[0] = u
     out[1] = math.sin(x[2])
-
-
-def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact discretisation of x' = A x + B w with w held over dt."""
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A
-    M[:n, n:] = B
-    E = expm(M * dt)
-    return E[:n, :n].copy(), E[:n, n:].copy()
 
 
 class DescriptorSMO:
@@ -89,7 +79,7 @@ class DescriptorSMO:
         k = float(g["k"][0])
         Az = ds.Sinv @ (ds.A4bar - g["L2"] @ ds.Cbar - k * ds.B2bar @ g["M"] @ ds.Cbar)
         Bw = ds.Sinv @ np.hstack([-ds.G, ds.B1bar, ds.B2bar, ds.Gammabar])
-        self.Phi, self.Psi = zoh(Az, Bw, self.dt)
+        self.Phi, self.Psi = discretize(Az, self.dt, zoh=Bw)[:2]
         self.Az, self.Bw = Az, Bw
         self.SiL1 = ds.Sinv @ ds.L1
         self.NC = g["N"] @ ds.Cbar

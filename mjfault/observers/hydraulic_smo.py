@@ -11,7 +11,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.observers.base import Estimate, Observer
-from mjfault.observers.descriptor_smo import zoh
+from mjfault.linear import discretize
 
 
 def _solve_into(M: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
@@ -112,7 +112,7 @@ class HydraulicSMO(Observer):
         # zhat' = Phi_z zhat + Theta_z u + j,  j = Lam e + [0; v],  Lam = [Phi12b; Phi22b - Phi0]
         Phiz = np.block([[g["Phi11b"], g["Phi12b"]], [g["Phi21b"], g["Phi22b"]]])
         Thz = np.vstack([g["Theta1b"], g["Theta2b"]])
-        Ad, Bd = zoh(Phiz, np.hstack([Thz, np.eye(m + p)]), self.dt)
+        Ad, Bd = discretize(Phiz, self.dt, zoh=np.hstack([Thz, np.eye(m + p)]))[:2]
         Gam = Bd[:, q:]
         Lam = np.vstack([g["Phi12b"], g["Phi22b"] - Phi0])
         self.Ad = Ad

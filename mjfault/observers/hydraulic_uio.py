@@ -11,7 +11,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.observers.base import Estimate, Observer
-from mjfault.observers.descriptor_smo import zoh
+from mjfault.linear import discretize
 
 
 class HydraulicUIO(Observer):
@@ -75,7 +75,7 @@ class HydraulicUIO(Observer):
         # exact: [xhat; eps]' = [[Phi, K1], [0, -(Y K1 + K2)]] [xhat; eps] + [Theta; 0] u
         Aa = np.block([[Phi, K1], [np.zeros((self.p, n)), -(Y @ K1 + K2)]])
         Ba = np.vstack([Theta, np.zeros((self.p, self.q))])
-        self.Ad, self.Bd = zoh(Aa, Ba, self.dt)
+        self.Ad, self.Bd = discretize(Aa, self.dt, zoh=Ba)[:2]
         self.xe = np.zeros(n + self.p)
         self.xe_tmp = np.zeros(n + self.p)
         self.H = g["H"].copy()

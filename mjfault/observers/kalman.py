@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from mjfault.errors import ConfigError
+from mjfault.linear import discretize
 from mjfault.observers.base import Estimate, Observer
 
 
@@ -92,13 +92,9 @@ class AugmentedKalmanFilter(Observer):
         Az[:n, n] = model.E[:, 0]
         Bz = np.zeros((nz, 2))
         Bz[:n] = model.B
-        M = np.zeros((nz + 2, nz + 2))
-        M[:nz, :nz] = Az
-        M[:nz, nz:] = Bz
-        Ed = expm(M * dt)
-        self.F = Ed[:nz, :nz].copy()
-        self.Gu = Ed[:nz, nz].copy()
-        self.Gs = Ed[:nz, nz + 1].copy()
+        self.F, Gamma = discretize(Az, dt, zoh=Bz)[:2]
+        self.Gu = Gamma[:, 0].copy()
+        self.Gs = Gamma[:, 1].copy()
         self.H = np.zeros((ny, nz))
         self.H[:, :n] = model.C
         self.H[:, n + 1] = model.D[:, 0]

@@ -31,9 +31,9 @@ Residual ``|F̂|`` (the fault estimate's magnitude) for detection.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from mjfault.errors import ConfigError
+from mjfault.linear import discretize
 from mjfault.observers.base import Estimate, Observer
 
 __all__ = ["CompositeObserver"]
@@ -78,17 +78,8 @@ class CompositeObserver(Observer):
         Bu = np.vstack([L1 @ B1, L2 @ B1])
         nz = m1 + q
         h = float(control_dt)
-        # exact discretisation: x(t) = x0 + (t - t0) delta, u held; state (z, x0, u, delta)
-        big = np.zeros((nz + 2 * n + m1, nz + 2 * n + m1))
-        big[:nz, :nz] = Az
-        big[:nz, nz:nz + n] = Bx
-        big[:nz, nz + n:nz + n + m1] = Bu
-        big[nz:nz + n, nz + n + m1:] = np.eye(n)
-        E = scipy.linalg.expm(big * h)
-        Phi = E[:nz, :nz]
-        Gx = E[:nz, nz:nz + n]
-        Gu = E[:nz, nz + n:nz + n + m1]
-        Gd = E[:nz, nz + n + m1:] / h
+        # exact: the measured state x linear between its samples, u held
+        Phi, Gu, Gx, Gd = discretize(Az, h, zoh=Bu, foh=Bx)
         self._Phi = Phi
         self._G0 = Gx - Gd  # multiplies x_{k-1}
         self._G1 = Gd  # multiplies x_k

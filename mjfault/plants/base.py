@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.linear import LinearModel, signals
 
 __all__ = ["Plant", "MujocoPlant", "PARAMETER_ELEMENTS", "check_physics_dt"]
 
@@ -82,6 +83,8 @@ class Plant:
     output_names: tuple[str, ...] = ()
     # exogenous inputs a scenario's [[disturbances]] may drive (mjfault.disturbances)
     disturbance_inputs: tuple[str, ...] = ()
+    # name -> unit of every state, input, output and disturbance input (LinearModel's units)
+    units: dict[str, str] = {}
     physics_dt: float = 0.0
 
     @property
@@ -134,6 +137,12 @@ class Plant:
 
     def get_parameter(self, element: str, target: str | None, field: str) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
+
+    def linear_model(self, A, B, C, D) -> LinearModel:
+        """(A, B, C, D) of ``linearize`` with the plant's names and units."""
+        return LinearModel(A=A, B=B, C=C, D=D, states=signals(self.state_names, self.units),
+                           inputs=signals(self.input_names, self.units),
+                           outputs=signals(self.output_names, self.units))
 
     def set_parameter(self, element: str, target: str | None, field: str, value) -> None:  # pragma: no cover
         raise NotImplementedError
@@ -447,7 +456,7 @@ class MujocoPlant(Plant):
         np.take(self.data.sensordata, self._out_idx, out=yout)
 
     def linearize(self, x0=None, u0=None, eps: float = 1e-6):
-        """Continuous-time (A, B, C, D) at (x0, u0), by central differences.
+        """Continuous-time (A, B, C, D) at (x0, u0), by central differences, as a LinearModel.
 
         x' = A dx + B du, y = C dx + D du, states in ``state_names`` order,
         inputs ``input_names``, outputs ``output_names``. Each column is
@@ -507,7 +516,7 @@ class MujocoPlant(Plant):
             mujoco.mj_forward(m, d)
             self._sensors_stale = False
             self._warnings[:] = warnings
-        return A, B, C, D
+        return self.linear_model(A, B, C, D)
 
     # -- parameters ----------------------------------------------------------------------------
     def _parameter_slot(self, element: str, target: str | None, field: str):

@@ -41,6 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjfault.linear import LinearModel, signals
+
 from mjfault.errors import ConfigError
 from mjfault.limits import MAX_ROAD_SAMPLES
 
@@ -495,6 +497,16 @@ class LaneKeepingDesignModel:
     def nx(self) -> int:
         return 4
 
+    @property
+    def linear(self) -> LinearModel:
+        """(13) at zero slip (the TS blend ``A``, ``B``) as a named model."""
+        units = {**UNITS, "f_psi_L": "rad", "f_y_L": "m"}
+        return LinearModel(A=self.A, B=self.B, C=self.C, D=np.zeros((4, 1)),
+                           states=signals(self.state_names, units), inputs=signals(self.input_names, units),
+                           outputs=signals(self.output_names, units), F=self.F, G=self.Bd,
+                           faults=signals(self.fault_names, units),
+                           disturbances=signals(self.disturbance_names, units))
+
 
 def design_model_lane_keeping(speed: float | None = None, vehicle: str = "seed001",
                               c_yf: tuple[float, float] | None = None,
@@ -612,6 +624,15 @@ class FourWheelSteeringDesignModel:
     @property
     def speed_kmh(self) -> float:
         return self.speed * 3.6
+
+    @property
+    def linear(self) -> LinearModel:
+        """(13) at sigma = 0 as a named model: faults with the inputs (E = B), d through G~."""
+        units = {**UNITS, "f_af": "rad", "f_ar": "rad"}
+        return LinearModel(A=self.A, B=self.B, C=self.C, D=np.zeros((self.C.shape[0], 2)),
+                           states=signals(self.state_names, units), inputs=signals(self.input_names, units),
+                           outputs=signals(self.output_names, units), E=self.B, G=self.G_tilde,
+                           faults=signals(self.fault_names, units), disturbances=signals(("d",), units))
 
     @property
     def G_bar(self) -> np.ndarray:
@@ -743,6 +764,11 @@ OUTPUT_NAMES = ("yaw_rate", "side_slip", "lateral_accel", "y_L", "psi_L", "later
                 "steer_front_angle", "steer_rear_angle", "speed", "x", "y", "yaw", "roll",
                 "road_curvature")
 DISTURBANCE_INPUTS = ("gust_force",)
+UNITS = {"x": "m", "y": "m", "yaw": "rad", "roll": "rad", "vx": "m/s", "vy": "m/s", "yaw_rate": "rad/s",
+         "roll_rate": "rad/s", "steer_front_angle": "rad", "steer_rear_angle": "rad", "steer_front": "rad",
+         "steer_rear": "rad", "side_slip": "rad", "beta": "rad", "lateral_accel": "m/s^2", "y_L": "m",
+         "psi_L": "rad", "lateral_deviation": "m", "speed": "m/s", "road_curvature": "1/m", "s": "m",
+         "gust_force": "N", "d": "deg"}
 ROAD_TARGET = "road"  # geom whose friction[0] is mu
 ROLL_LOCK = 1e12  # armature [kg m^2] and stiffness [N m/rad] that freeze the roll joint (roll=False)
 
@@ -785,6 +811,8 @@ class BicycleCarMujoco(MujocoPlant):
     "front_servo", "dynprm")``, rate limit ``("actuator", "front_servo",
     "user")``).
     """
+
+    units = UNITS
 
     state_spec = (
         ("x", "qpos", "slide_x"),
@@ -1074,7 +1102,7 @@ class BicycleCarMujoco(MujocoPlant):
         :math:`A_{r\beta} = V A_{r v_y}`, :math:`A_{rr}`; the steering columns
         are the servo-angle columns (servo bypassed).
         """
-        A, _, _, _ = self.linearize(eps=eps)
+        A = self.linearize(eps=eps).A
         n = {name: i for i, name in enumerate(self.state_names)}
         vy, r, f, rr = n["vy"], n["yaw_rate"], n["steer_front_angle"], n["steer_rear_angle"]
         V = self.speed
@@ -1199,6 +1227,8 @@ class BicycleCarNominal(NominalPlant):
     depend on it). Tyre forces and lateral_accel are the linear axle forces
     (phi~ and G~ d are not forces).
     """
+
+    units = UNITS
 
     disturbance_inputs = DISTURBANCE_INPUTS
 
@@ -1326,7 +1356,8 @@ class BicycleCarNominal(NominalPlant):
 
     def linearize(self, x0=None, u0=None, eps: float = 1e-6):
         """(A, B) from the base class; C, D by central differences of the outputs."""
-        A, B, _, _ = super().linearize(x0, u0, eps)
+        lin = super().linearize(x0, u0, eps)
+        A, B = lin.A, lin.B
         x = np.array(self._x_op if x0 is None else self._state_vector(x0, "linearize"), dtype=float)
         u = np.zeros(2) if u0 is None else np.array(u0, dtype=float).reshape(-1)
         ny = len(self.output_names)
@@ -1344,4 +1375,4 @@ class BicycleCarNominal(NominalPlant):
             self._out(list(x), list(u + e), yp)
             self._out(list(x), list(u - e), ym)
             D[:, j] = (yp - ym) / (2 * eps)
-        return A, B, C, D
+        return self.linear_model(A, B, C, D)

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjfault.linear import LinearModel, signals
+
 # --- physical parameters (seed 004, section 4; see models/flexible_link/README.md) ---
 J_M = 0.0037  # motor rotor inertia [kg m^2]
 J_L = 0.093  # link inertia about the joint axis [kg m^2]
@@ -31,6 +33,7 @@ S_L = 0.02  # link viscous friction [N m s / rad]
 
 STATE_NAMES = ("theta_m", "omega_m", "theta_l", "omega_l")
 OUTPUT_NAMES = ("theta_m", "omega_m", "omega_l")  # C of eq. (29)
+UNITS = {"theta_m": "rad", "omega_m": "rad/s", "theta_l": "rad", "omega_l": "rad/s", "motor": "V"}
 
 # Actuator-fault distribution printed in section 4 (e1..e4). The printed
 # transformed matrices A1, A3, A4 correspond to (1.2, 0.5, 1.1, 0.2) instead;
@@ -72,6 +75,19 @@ class DesignModel:
     @property
     def nx(self) -> int:
         return self.A.shape[0]
+
+    @property
+    def linear(self) -> LinearModel:
+        """(1) as a named model: inputs phi = (u, sin theta_l), faults (fa, fs), disturbance xi."""
+        units = {**UNITS, "sin_theta_l": "1", "fa": self.fault_units, "fs": "rad", "xi": "rad/s^2"}
+        p = self.C.shape[0]
+        return LinearModel(A=self.A, B=self.B, C=self.C, D=np.zeros((p, 2)),
+                           states=signals(self.state_names, units),
+                           inputs=signals(("motor", "sin_theta_l"), units),
+                           outputs=signals(self.output_names, units),
+                           E=np.hstack([self.E, np.zeros_like(self.E)]),
+                           F=np.hstack([np.zeros((p, 1)), self.D]), G=self.Gamma,
+                           faults=signals(("fa", "fs"), units), disturbances=signals(("xi",), units))
 
 
 def design_model(variant: str = "paper") -> DesignModel:
@@ -143,6 +159,8 @@ class FlexibleLinkMujoco(MujocoPlant):
     Its one input is the amplifier voltage; an actuator fault on it enters
     omega_m only (``design_model("motor")``).
     """
+
+    units = UNITS
 
     state_spec = (
         ("theta_m", "qpos", "motor"),
@@ -264,6 +282,8 @@ class FlexibleLinkNominal(NominalPlant):
     none; the MJCF clamps at +-30 V).
     """
 
+    units = UNITS
+
     def __init__(self, physics_dt: float | None = None, fault_distribution: str = "paper"):
         where = type(self).__name__
         if fault_distribution not in ("paper", "motor"):
@@ -271,6 +291,7 @@ class FlexibleLinkNominal(NominalPlant):
                               "allowed: 'paper' (printed e1..e4), 'motor' (the amplifier column of B)")
         self.fault_distribution = fault_distribution
         model = design_model(fault_distribution)
+        self.units = {**UNITS, FAULT_INPUT: model.fault_units}
         e = tuple(float(v) for v in model.E[:, 0])
         self.E = model.E[:, 0].copy()
         super().__init__(

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjfault.linear import LinearModel, signals
+
 # --- physical parameters (see models/hydraulic_slider/README.md) ---------------------------
 S1 = 0.0013  # head-side piston area A_h [m^2] (Table 1)
 S2 = 9.4e-4  # rod-side annulus area A_r [m^2] (Table 1)
@@ -76,6 +78,7 @@ LIPSCHITZ_UIO = 5.0  # section 6.3.1 (zeta_s)
 
 STATE_NAMES = ("position", "velocity")
 OUTPUT_NAMES = ("position", "velocity")
+UNITS = {"position": "m", "velocity": "m/s", "p1": "Pa", "p2": "Pa", "load_pressure": "Pa", "pump": "rad/s"}
 LOAD_PRESSURE = "load_pressure"
 FAULT_INPUT = "fault_input"
 
@@ -114,6 +117,20 @@ class DesignModel:
     @property
     def nx(self) -> int:
         return self.Phi.shape[0]
+
+    @property
+    def linear(self) -> LinearModel:
+        """(9) as a named model (the paper's Phi, Theta, F, Psi, Y, S are A, B, E, G, C, F)."""
+        units = {**UNITS, "fa": self.fault_units, "fp": "m", "fv": "m/s", "zeta": self.disturbance_units}
+        ny = self.Y.shape[0]
+        return LinearModel(A=self.Phi, B=self.Theta, C=self.Y, D=np.zeros((ny, 1)),
+                           states=signals(self.state_names, units),
+                           inputs=signals((LOAD_PRESSURE,), units),
+                           outputs=signals(self.output_names, units),
+                           E=np.hstack([self.F, np.zeros((self.nx, 2))]),
+                           F=np.hstack([np.zeros((ny, 1)), self.S]), G=self.Psi,
+                           faults=signals(("fa", "fp", "fv"), units),
+                           disturbances=signals(("zeta",), units))
 
 
 def design_model(variant: str = "paper") -> DesignModel:
@@ -208,6 +225,8 @@ class HydraulicSliderMujoco(MujocoPlant):
     ``drive="speed"``: the input is ``pump``, the pump speed w [rad/s].
     Outputs: ``position``, ``velocity`` (measured), ``p1``, ``p2`` [Pa] (logging).
     """
+
+    units = UNITS
 
     state_spec = (
         ("position", "qpos", "piston"),
@@ -518,6 +537,8 @@ class HydraulicSliderNominal(NominalPlant):
     pressure limits (the paper has none).
     """
 
+    units = UNITS
+
     def __init__(self, physics_dt: float | None = None, fault_distribution: str = "paper"):
         where = type(self).__name__
         if fault_distribution not in ("paper", "pressure"):
@@ -525,6 +546,7 @@ class HydraulicSliderNominal(NominalPlant):
                               "'paper' (F = printed Psi), 'pressure' (F = Theta, fa in Pa)")
         self.fault_distribution = fault_distribution
         model = design_model(fault_distribution)
+        self.units = {**UNITS, FAULT_INPUT: model.fault_units}
         self.F = model.F[:, 0].copy()
         F = model.F
         generic = self._generic_step

@@ -185,7 +185,7 @@ class NominalPlant(Plant):
                                  time=t, channel=self.state_names[0])
 
     def linearize(self, x0=None, u0=None, eps: float = 1e-6):
-        """(A, B, C, D) of the ODE at (x0, u0) by central differences of ``rhs``."""
+        """(A, B, C, D) of the ODE at (x0, u0) by central differences of ``rhs``, as a LinearModel."""
         x = np.array(self._x_op if x0 is None else self._state_vector(x0, "linearize"), dtype=float)
         u = np.zeros(self._nu) if u0 is None else np.array(u0, dtype=float).reshape(-1)
         if u.shape[0] != self._nu:
@@ -195,7 +195,7 @@ class NominalPlant(Plant):
         nx = x.shape[0]
         A = np.column_stack([(f(x + e, u) - f(x - e, u)) / (2 * eps) for e in np.eye(nx) * eps])
         B = np.column_stack([(f(x, u + e) - f(x, u - e)) / (2 * eps) for e in np.eye(self._nu) * eps])
-        return A, B, self._C.copy(), np.zeros((self._C.shape[0], self._nu))
+        return self.linear_model(A, B, self._C.copy(), np.zeros((self._C.shape[0], self._nu)))
 
     # -- parameters ----------------------------------------------------------------------------
     def _parameter_name(self, element: str, target: str | None, field: str) -> str:

@@ -38,6 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjfault.linear import LinearModel, signals
+
 # --- Table 1 (signs recovered, README "Signs") ---------------------------------------------
 GRAVITY = 9.81  # [m/s^2]
 RHO = 1.205  # air density [kg/m^3]
@@ -72,6 +74,11 @@ OUTPUT_NAMES = STATE_NAMES
 INPUT_NAMES = ("thrust", "elevator")  # T [N], delta_e [deg]
 DISTURBANCE_INPUT = "d"  # nominal plant: d of (26), column B2 (a scenario's [[disturbances]])
 WIND_INPUTS = ("wind_x", "wind_z")  # MuJoCo plant: world-frame wind [m/s] (the physical gust)
+# the MuJoCo states are SI; the outputs, the elevator (command and servo state) and d are
+# in the paper's units (26)
+UNITS = {"x": "m", "z": "m", "theta": "rad", "vx": "m/s", "vz": "m/s", "q": "rad/s", "elevator": "deg",
+         "airspeed": "m/s", "alpha": "deg", "pitch_rate": "deg/s", "pitch": "deg", "thrust": "N",
+         "wind_x": "m/s", "wind_z": "m/s", "d": "1"}
 
 # --- section 5, printed magnitudes (every minus sign lost in the extraction) -----------------
 PAPER_A_ABS = np.array([
@@ -152,6 +159,16 @@ class DesignModel:
     @property
     def nx(self) -> int:
         return self.A.shape[0]
+
+    @property
+    def linear(self) -> LinearModel:
+        """(26) as a named model: the fault F enters with the elevator (E = B1), d through B2."""
+        units = {**UNITS, "F": "deg"}
+        ny = self.C.shape[0]
+        return LinearModel(A=self.A, B=self.B1, C=self.C, D=np.zeros((ny, 1)),
+                           states=signals(self.state_names, units), inputs=signals(("elevator",), units),
+                           outputs=signals(self.state_names[:ny], units), E=self.B1, G=self.B2,
+                           faults=signals(("F",), units), disturbances=signals((DISTURBANCE_INPUT,), units))
 
 
 def design_model(model: int = 1) -> DesignModel:
@@ -292,6 +309,8 @@ class UavLongitudinalMujoco(MujocoPlant):
     ``thrust`` [N], ``elevator`` command [deg]. :meth:`linearize_paper` gives
     (A, B) in the paper's coordinates.
     """
+
+    units = UNITS
 
     state_spec = (
         ("x", "qpos", "forward"),
@@ -537,6 +556,8 @@ class UavLongitudinalNominal(NominalPlant):
     actuator fault on ``elevator`` is the paper's B1 F. Output: the full
     state (the printed C = [1 0 0 0] is ``design_model().C``).
     """
+
+    units = UNITS
 
     def __init__(self, physics_dt: float | None = None):
         tr = trim()

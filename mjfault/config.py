@@ -9,7 +9,7 @@ raise :class:`ConfigError` with the same ``where`` prefix.
 Top-level keys
 --------------
 name, description : str
-plant : str, one of ``mjfault.plants.PLANT_NAMES``
+plant : str, one of ``mjfault.plants.plant_names()``
 plant_options : table of the plant class's keyword options (e.g. bicycle_car's
     vehicle, speed, mu, road); sub-tables ``mujoco`` / ``nominal`` hold the
     options of one plant kind only (``plant_options_for``)
@@ -303,7 +303,7 @@ def _not_ftc_modes(modes: list) -> tuple[list, str]:
 
 
 def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
-    from mjfault.plants import PLANT_NAMES
+    from mjfault.plants import plant_names
 
     scenario = copy.deepcopy(raw)
     unknown = sorted(set(scenario) - set(_TOP_LEVEL))
@@ -321,9 +321,9 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
     if not _NAME.fullmatch(name):
         raise ConfigError(f"{where}: key 'name' = {name!r}; allowed: 1-{_NAME_MAX} letters, digits, "
                           "'_', '-', '.', starting with a letter or digit (it names the output files)")
-    if scenario["plant"] not in PLANT_NAMES:
+    if scenario["plant"] not in plant_names():
         raise ConfigError(
-            f"{where}: key 'plant' = {scenario['plant']!r}; allowed: {', '.join(PLANT_NAMES)}"
+            f"{where}: key 'plant' = {scenario['plant']!r}; allowed: {', '.join(plant_names())}"
         )
     for key in ("duration", "physics_dt", "control_dt"):
         if scenario[key] <= 0:

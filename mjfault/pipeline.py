@@ -83,7 +83,7 @@ def compare_modes(scenario: dict, plant_kind: str, seed, session: Session, resul
 
     if "state" in tracking:
         name, names, signal = tracking["state"], result.state_names, "state"
-        reference_profile = getattr(session.controller, "reference", None)
+        reference_profile = session.controller.reference
         if reference_profile is None:
             raise ConfigError("metrics.tracking.state needs a controller with a reference (kind = 'pid')")
         reference = [reference_profile(t) for t in result.t.tolist()]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mjfault.errors import ConfigError, SimulationDiverged
-from mjfault.plants import PLANT_KINDS, PLANT_NAMES, make_plant
+from mjfault.plants import PLANT_KINDS, make_plant, plant_names
 from mjfault.plants.flexible_link import J_L, PAPER_X0, S_L, FlexibleLinkMujoco, FlexibleLinkNominal
 
 
@@ -257,8 +257,8 @@ def test_advance_rejects_nonpositive_nsteps(kind):
 
 # --- registry ---------------------------------------------------------------------------------
 def test_make_plant_registry_errors():
-    assert "flexible_link" in PLANT_NAMES and PLANT_KINDS == ("mujoco", "nominal")
-    with pytest.raises(ConfigError, match="plant = 'crane'; allowed: flexible_link"):
+    assert "flexible_link" in plant_names() and PLANT_KINDS == ("mujoco", "nominal")
+    with pytest.raises(ConfigError, match="plant = 'crane'; allowed: bicycle_car, flexible_link"):
         make_plant("crane", "mujoco", 1e-4)
     with pytest.raises(ConfigError, match="kind = 'real'; allowed: mujoco, nominal"):
         make_plant("flexible_link", "real", 1e-4)

@@ -162,7 +162,7 @@ def test_settings_and_perturbation_change_the_key(cache):
 
 def test_a_cached_design_does_not_import_cvxpy(tmp_path):
     """Issue 9, point 5: the second process finds the design cached and never imports cvxpy."""
-    code = ("import sys; from mjfault.observers.registry import hydraulic_smo_design as f; "
+    code = ("import sys; from mjfault.observers.hydraulic_smo import hydraulic_smo_design as f; "
             "d = f('pressure', 0.05); print(int('cvxpy' in sys.modules), int(d.solves[0].cached))")
     env = {**os.environ, "MJFAULT_CACHE_DIR": str(tmp_path)}
     runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,

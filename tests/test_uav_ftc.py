@@ -16,7 +16,8 @@ import pytest
 from mjfault.config import load_scenario
 from mjfault.errors import ConfigError
 from mjfault.metrics import metrics_for
-from mjfault.observers.registry import design_summaries, uav_composite_design
+from mjfault.observers.registry import design_summaries
+from mjfault.observers.uav_composite import uav_composite_design
 from mjfault.plants.uav_longitudinal import PAPER_B1, PAPER_B2, design_model, model_parameters, trim
 from mjfault.sim.runner import Session, run_scenario
 from mjfault.synthesis.uav_composite import design_uav_composite, lmi11, lmi15, lmi20

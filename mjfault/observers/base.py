@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+
+from mjfault.errors import ConfigError
 
 
 @dataclass
@@ -29,8 +34,12 @@ class Estimate:
     outputs: dict[str, float] = field(default_factory=dict)
 
 
-class Observer:
+class Observer(ABC):
     """Runtime observer. Built from a synthesis ``Design``; no cvxpy here.
+
+    To implement (abstract): ``reset`` and ``update``; declare ``fault_names``,
+    ``disturbance_names``, ``residual_names`` (and ``output_estimates`` if any), and register
+    a build function for the scenario's tables with :func:`register_observer`.
 
     The runner calls, at the first control instant t_0,
       ``reset(t_0, y_0)``: initialise from the first measurement; return the
@@ -51,8 +60,110 @@ class Observer:
     # plant outputs the observer estimates (Estimate.outputs), scored against the clean outputs
     output_estimates: tuple[str, ...] = ()
 
-    def reset(self, t0: float, y0: np.ndarray) -> Estimate:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def reset(self, t0: float, y0: np.ndarray) -> Estimate:
+        """Initialise from the first measurement; the estimate at t0."""
 
-    def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:
+        """Integrate over [t_prev, t] with u held, correct with y; the estimate at t."""
+
+
+# -- registration ------------------------------------------------------------------------------
+
+COMMON_KEYS = frozenset({"name", "kind", "enabled"})
+
+# build(spec, where, context) -> Observer: checks its keys' values, designs (cached), builds
+Build = Callable[[dict, str, Any], Observer]
+# design(spec, where, plant_kind) -> (design variant, Design or None): what `mjfault design` shows
+DesignOf = Callable[[dict, str, str], tuple]
+
+
+@dataclass(frozen=True)
+class ObserverKind:
+    plant: str  # the plant whose design model it is built on
+    keys: frozenset  # its keys besides COMMON_KEYS
+    build: Build
+    design: DesignOf | None
+
+
+OBSERVERS: dict[str, ObserverKind] = {}
+
+
+def register_observer(kind: str, plant: str, keys, design: DesignOf | None = None):
+    """Decorator of a build function ``(spec, where, context) -> Observer``.
+
+    ``context`` is :class:`mjfault.sim.runner.ObserverContext` (the plant's names and the
+    control period, never its true state). ``design`` gives the LMI design a table asks for
+    without building the observer (None for observers without one, e.g. a Kalman filter).
+    """
+    def register(build: Build) -> Build:
+        if kind in OBSERVERS:
+            raise ValueError(f"observer kind {kind!r} is registered twice")
+        OBSERVERS[kind] = ObserverKind(plant, frozenset(keys), build, design)
+        return build
+
+    return register
+
+
+def spec_number(spec: dict, key: str, default: float, where: str, positive: bool = True) -> float:
+    """``spec[key]`` (or ``default``) as a float, or ConfigError naming the key."""
+    value = spec.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where}: key {key!r} = {value!r}: expected a number")
+    if positive and not value > 0:
+        raise ConfigError(f"{where}: key {key!r} = {value!r}: must be > 0")
+    return float(value)
+
+
+def require_input(context, name: str, where: str) -> int:
+    """Where the plant input ``name`` the design model drives sits, or ConfigError."""
+    if name not in context.input_names:
+        raise ConfigError(f"{where}: the plant has no {name!r} input ({', '.join(context.input_names)})")
+    return context.input_names.index(name)
+
+
+class Selecting(Observer):
+    """Hands an observer built for a design model only that model's input and outputs out of the
+    plant's vectors, and widens its state estimate to the plant's states (the others NaN).
+
+    The nominal plant also has the paper's fault_input pseudo input; MuJoCo plants measure
+    more than a paper's observer uses (the hydraulic chamber pressures).
+    """
+
+    def __init__(self, observer, input_index: int, context, outputs, states, where: str):
+        missing = [name for name in outputs if name not in context.output_names]
+        missing += [name for name in states if name not in context.state_names]
+        if missing:
+            raise ConfigError(f"{where}: the plant has no {missing} ({', '.join(context.output_names)})")
+        self.observer = observer
+        self.index = input_index
+        self.outputs = np.asarray([context.output_names.index(n) for n in outputs], dtype=int)
+        self.estimated_states = tuple(context.state_names.index(n) for n in states)
+        self._states = np.asarray(self.estimated_states, dtype=int)
+        self.fault_names = observer.fault_names
+        self.disturbance_names = observer.disturbance_names
+        self.residual_names = observer.residual_names
+        self._u = np.zeros(1)
+        self._y = np.zeros(len(self.outputs))
+        self._xhat = np.full(len(context.state_names), np.nan)
+        self.est = None
+        self.design = observer.design
+
+    def _widen(self, inner):
+        """Our own Estimate over the plant's states; the fault and residual dicts are the
+        inner observer's, which it updates in place."""
+        if self.est is None or self.est.faults is not inner.faults:
+            self.est = Estimate(xhat=self._xhat, faults=inner.faults,
+                                disturbances=inner.disturbances, residuals=inner.residuals)
+        self._xhat[self._states] = inner.xhat[: len(self._states)]
+        return self.est
+
+    def reset(self, t0, y0):
+        np.take(y0, self.outputs, out=self._y)
+        return self._widen(self.observer.reset(t0, self._y))
+
+    def update(self, t, u, y):
+        self._u[0] = u[self.index]
+        np.take(y, self.outputs, out=self._y)
+        return self._widen(self.observer.update(t, self._u, self._y))

@@ -37,7 +37,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
-from mjfault.observers.base import Estimate, Observer
+from mjfault.observers.base import Estimate, Observer, register_observer
 
 
 class Car4WSObserver(Observer):
@@ -294,6 +294,11 @@ def _fault_names(spec: dict, where: str) -> tuple[str, str]:
     return names[0], names[1]
 
 
+def _design(spec: dict, where: str, plant_kind: str):
+    return spec.get("design", "auto"), design_of(spec, where)
+
+
+@register_observer("car_4ws_hinf", plant="bicycle_car", keys=SPEC_KEYS, design=_design)
 def from_spec(spec: dict, where: str, context) -> Car4WSObserver:
     """Build the observer of a scenario's ``[[observers]]`` table (module docstring)."""
     args = _design_args(spec, where)

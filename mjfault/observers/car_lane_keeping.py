@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.observers.base import Estimate, Observer
+from mjfault.observers.base import Estimate, Observer, register_observer
 from mjfault.linear import discretize
 from mjfault.plants.bicycle_car import VEHICLES, ts_membership
 
@@ -79,6 +79,11 @@ def design_of(spec: dict, where: str):
     return lane_keeping_design(*_spec_design_args(spec, where))
 
 
+def _design(spec: dict, where: str, plant_kind: str):
+    return spec.get("design", "auto"), design_of(spec, where)
+
+
+@register_observer("car_lane_keeping", plant="bicycle_car", keys=SPEC_KEYS, design=_design)
 def from_spec(spec: dict, where: str, context) -> "LaneKeepingObserver":
     """Build the observer of a ``[[observers]]`` table (keys: :data:`SPEC_KEYS`)."""
     args = _spec_design_args(spec, where)

@@ -13,7 +13,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
-from mjfault.observers.base import Estimate, Observer
+from mjfault.observers.base import Estimate, Observer, register_observer, require_input, spec_number
 from mjfault.observers.super_twisting import SuperTwistingObserver
 
 
@@ -302,3 +302,38 @@ class FlexibleLinkObserver(Observer):
         self._res_fa += a * (abs(sto.fa) - self._res_fa)
         self._res_fs += a * (abs(float(smo.fs[0])) - self._res_fs)
         return self._fill()
+
+
+# -- scenario tables ---------------------------------------------------------------------------
+
+def flexible_link_smo_design(variant: str, delta: float):
+    """The LMI design (memoised and cached by ``synthesis.common.lmi_design``)."""
+    from mjfault.plants.flexible_link import design_model
+    from mjfault.synthesis import design_descriptor_smo
+
+    return design_descriptor_smo(design_model(variant), delta=delta)
+
+
+def _design(spec: dict, where: str, plant_kind: str):
+    from mjfault.plants.flexible_link import design_variant
+
+    variant = design_variant(spec.get("design", "auto"), plant_kind, where)
+    return variant, flexible_link_smo_design(variant, spec_number(spec, "delta", 0.5, where))
+
+
+@register_observer("flexible_link_smo", plant="flexible_link", keys={"design", "delta", "residual_tau"},
+                   design=_design)
+def _build(spec: dict, where: str, context) -> FlexibleLinkObserver:
+    """``design`` = "auto" | "paper" | "motor" (``plants.flexible_link.design_variant``),
+    ``delta`` (> 0, default 0.5 as in the paper), ``residual_tau`` (s, default 0.05): the
+    low-pass of the |f^| residuals."""
+    from mjfault.plants.flexible_link import design_variant
+
+    motor = require_input(context, "motor", where)
+    variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
+    residual_tau = spec_number(spec, "residual_tau", 0.05, where)
+    design = flexible_link_smo_design(variant, spec_number(spec, "delta", 0.5, where))
+    observer = FlexibleLinkObserver(design, context.control_dt, input_index=motor,
+                                    residual_tau=residual_tau)
+    observer.design_variant = variant
+    return observer

@@ -10,7 +10,8 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.observers.base import Estimate, Observer
+from mjfault.observers.base import (Estimate, Observer, Selecting, register_observer, require_input,
+                                   spec_number)
 from mjfault.linear import discretize
 
 
@@ -189,3 +190,41 @@ class HydraulicSMO(Observer):
             _solve_into(M, self.rhs, self.z)
             self._inject(y)
         return self._fill()
+
+
+# -- scenario tables ---------------------------------------------------------------------------
+
+def hydraulic_smo_design(variant: str, rho_a: float):
+    """The LMI design (memoised and cached by ``synthesis.common.lmi_design``)."""
+    from mjfault.plants.hydraulic_slider import design_model
+    from mjfault.synthesis import design_hydraulic_smo
+
+    m = design_model(variant)
+    return design_hydraulic_smo(m.Phi, m.Theta, m.F, m.Y, lipschitz=m.lipschitz, rho_a=rho_a)
+
+
+def _design(spec: dict, where: str, plant_kind: str):
+    from mjfault.plants.hydraulic_slider import design_variant
+
+    variant = design_variant(spec.get("design", "auto"), plant_kind, where)
+    return variant, hydraulic_smo_design(variant, spec_number(spec, "rho_a", 0.05, where))
+
+
+@register_observer("hydraulic_smo", plant="hydraulic_slider", keys={"design", "fault", "rho_a"},
+                   design=_design)
+def _build(spec: dict, where: str, context) -> Selecting:
+    """``design`` = "auto" | "paper" | "pressure" (``plants.hydraulic_slider.design_variant``),
+    ``fault`` (the fault name it estimates, default "fa"), ``rho_a`` (bound of |fa| in its units,
+    sets the switching gain k of (19); default 0.05)."""
+    from mjfault.plants.hydraulic_slider import LOAD_PRESSURE, OUTPUT_NAMES, STATE_NAMES, design_variant
+
+    index = require_input(context, LOAD_PRESSURE, where)
+    variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
+    fault = spec.get("fault", "fa")
+    if not isinstance(fault, str) or not fault:
+        raise ConfigError(f"{where}: key 'fault' = {fault!r}: expected a fault name")
+    design = hydraulic_smo_design(variant, spec_number(spec, "rho_a", 0.05, where))
+    observer = Selecting(HydraulicSMO(design, context.control_dt, fault_name=fault), index, context,
+                         OUTPUT_NAMES, STATE_NAMES, where)
+    observer.design_variant = variant
+    return observer

@@ -10,7 +10,8 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.observers.base import Estimate, Observer
+from mjfault.observers.base import (Estimate, Observer, Selecting, register_observer, require_input,
+                                   spec_number)
 from mjfault.linear import discretize
 
 
@@ -123,3 +124,39 @@ class HydraulicUIO(Observer):
         self.xe_tmp += self.Bd @ u[: self.q]  # small (3x1) product
         self.xe[:] = self.xe_tmp
         return self._post(y)
+
+
+# -- scenario tables ---------------------------------------------------------------------------
+
+def hydraulic_uio_design(variant: str):
+    """The LMI design (memoised and cached by ``synthesis.common.lmi_design``)."""
+    from mjfault.plants.hydraulic_slider import design_model
+    from mjfault.synthesis import design_hydraulic_uio
+
+    m = design_model(variant)
+    return design_hydraulic_uio(m.Phi, m.Theta, m.Psi, m.Y, m.S, delta_s=m.lipschitz_uio)
+
+
+def _design(spec: dict, where: str, plant_kind: str):
+    from mjfault.plants.hydraulic_slider import design_variant
+
+    variant = design_variant(spec.get("design", "auto"), plant_kind, where)
+    return variant, hydraulic_uio_design(variant)
+
+
+@register_observer("hydraulic_uio", plant="hydraulic_slider", keys={"design", "faults"}, design=_design)
+def _build(spec: dict, where: str, context) -> Selecting:
+    """``design`` as for ``hydraulic_smo``, ``faults`` = names of the position and velocity
+    sensor faults (default ["fp", "fv"])."""
+    from mjfault.plants.hydraulic_slider import LOAD_PRESSURE, OUTPUT_NAMES, STATE_NAMES, design_variant
+
+    index = require_input(context, LOAD_PRESSURE, where)
+    variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
+    faults = spec.get("faults", ["fp", "fv"])
+    if not isinstance(faults, list) or not all(isinstance(f, str) and f for f in faults):
+        raise ConfigError(f"{where}: key 'faults' = {faults!r}: expected a list of fault names")
+    observer = Selecting(HydraulicUIO(hydraulic_uio_design(variant), context.control_dt,
+                                      fault_names=tuple(faults)), index, context,
+                         OUTPUT_NAMES, STATE_NAMES, where)
+    observer.design_variant = variant
+    return observer

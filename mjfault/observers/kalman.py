@@ -12,7 +12,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
-from mjfault.observers.base import Estimate, Observer
+from mjfault.observers.base import Estimate, Observer, register_observer, require_input, spec_number
 
 
 def _inv_spd_into(S: np.ndarray, out: np.ndarray) -> None:
@@ -181,3 +181,30 @@ class AugmentedKalmanFilter(Observer):
         self._res[0] += a * (abs(float(self.z[n])) - self._res[0])
         self._res[1] += a * (abs(float(self.z[n + 1])) - self._res[1])
         return self._fill()
+
+
+def _design(spec: dict, where: str, plant_kind: str):
+    from mjfault.plants.flexible_link import design_variant
+
+    return design_variant(spec.get("design", "auto"), plant_kind, where), None  # no LMI
+
+
+@register_observer("flexible_link_kf", plant="flexible_link",
+                   keys={"design", "noise_std", "q_fa", "q_fs", "residual_tau"}, design=_design)
+def _build(spec: dict, where: str, context) -> AugmentedKalmanFilter:
+    """``design`` as for ``flexible_link_smo``, ``noise_std`` (the measurement std it assumes,
+    default 1e-3), ``q_fa``, ``q_fs`` (random-walk intensities, default 1e2: the EKF of seed 004
+    tracks fa best there), ``residual_tau``."""
+    from mjfault.plants.flexible_link import design_model, design_variant
+
+    motor = require_input(context, "motor", where)
+    variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
+    residual_tau = spec_number(spec, "residual_tau", 0.05, where)
+    observer = AugmentedKalmanFilter(
+        design_model(variant), context.control_dt,
+        noise_std=spec_number(spec, "noise_std", 1e-3, where),
+        q_fa=spec_number(spec, "q_fa", 1e2, where), q_fs=spec_number(spec, "q_fs", 1e2, where),
+        input_index=motor, residual_tau=residual_tau,
+    )
+    observer.design_variant = variant
+    return observer

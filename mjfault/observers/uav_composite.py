@@ -34,7 +34,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
-from mjfault.observers.base import Estimate, Observer
+from mjfault.observers.base import Estimate, Observer, register_observer, require_input, spec_number
 
 __all__ = ["CompositeObserver"]
 
@@ -128,3 +128,65 @@ class CompositeObserver(Observer):
         self._z = self._Phi @ self._z + self._G0 @ self._x_prev + self._G1 @ self._x + self._Gu * du
         self._x_prev[:] = self._x
         return self._publish()
+
+
+# -- scenario tables ---------------------------------------------------------------------------
+
+def uav_composite_design(model: int, decay: float):
+    """The LMI design (memoised and cached by ``synthesis.common.lmi_design``); the
+    ``uav_smc`` controller asks for the same one."""
+    from mjfault.plants.uav_longitudinal import design_model, model_parameters
+    from mjfault.synthesis.uav_composite import design_uav_composite
+
+    m, p = design_model(model), model_parameters(model)
+    return design_uav_composite(m.A, m.B1, m.B2, m.W, m.V, lambda0=p["lambda0"], lambda1=p["lambda1"],
+                                lambda2=p["lambda2"], gamma=p["gamma"], eta=p["eta"], decay=decay,
+                                sliding_decay=p["sliding_decay"])
+
+
+def _model(spec: dict, where: str) -> int:
+    model = spec.get("model", 1)
+    if isinstance(model, bool) or model not in (1, 2):
+        raise ConfigError(f"{where}: key 'model' = {model!r}; allowed: 1, 2 (seed 003 section 5)")
+    return int(model)
+
+
+def _design(spec: dict, where: str, plant_kind: str):
+    from mjfault.plants.uav_longitudinal import design_variant, model_parameters
+
+    variant = design_variant(spec.get("design", "auto"), plant_kind, where)
+    model = _model(spec, where)
+    return variant, uav_composite_design(
+        model, spec_number(spec, "decay", model_parameters(model)["decay"], where))
+
+
+@register_observer("uav_fdo_do", plant="uav_longitudinal", keys={"model", "decay", "fault", "disturbance"},
+                   design=_design)
+def _build(spec: dict, where: str, context) -> CompositeObserver:
+    """``model`` = 1 | 2 (section 5's W, V and lambda, gamma, eta), ``decay`` (the observers'
+    decay rate added to LMIs (11), (15); default 4 /s), ``fault`` / ``disturbance`` (the
+    scenario's names of F and d, default "F", "d")."""
+    from mjfault.plants.uav_longitudinal import STATE_NAMES, design_variant, model_parameters, trim
+
+    elevator = require_input(context, "elevator", where)
+    variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
+    model = _model(spec, where)
+    decay = spec_number(spec, "decay", model_parameters(model)["decay"], where)
+    names = {}
+    for key, default in (("fault", "F"), ("disturbance", "d")):
+        names[key] = spec.get(key, default)
+        if not isinstance(names[key], str) or not names[key] or "/" in names[key]:
+            raise ConfigError(f"{where}: key {key!r} = {names[key]!r}: expected a name without '/'")
+    missing = [n for n in STATE_NAMES if n not in context.output_names]
+    if missing:
+        raise ConfigError(f"{where}: the observers of seed 003 measure the full state; the plant has no "
+                          f"output(s) {', '.join(missing)}")
+    tr = trim()
+    observer = CompositeObserver(
+        uav_composite_design(model, decay), context.control_dt, tr.x_paper, tr.u_paper[1],
+        [context.output_names.index(n) for n in STATE_NAMES], elevator,
+        fault_name=names["fault"], disturbance_name=names["disturbance"],
+        nx_plant=len(context.state_names))
+    observer.design_variant = variant
+    observer.model, observer.decay = model, decay  # the controller must use the same design
+    return observer

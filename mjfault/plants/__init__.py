@@ -1,42 +1,51 @@
 """The plants: one module per plant (same name as its ``models/<plant>/`` folder).
 
-``make_plant(plant_name, kind, physics_dt, **options)`` builds the true MuJoCo
-plant (``kind="mujoco"``) or the paper's nominal ODE plant (``kind="nominal"``).
-Plant modules are imported on first use, so a broken or slow-to-import plant
-does not affect the others.
+``make_plant(plant_name, kind, physics_dt, **options)`` builds the true MuJoCo plant
+(``kind="mujoco"``) or the paper's nominal ODE plant (``kind="nominal"``). Each plant class
+registers itself where it is defined (:func:`~mjfault.plants.base.register_plant`); the
+built-in ones are the modules of this package, imported on the first lookup, and a plant
+defined elsewhere registers when its module is imported.
 """
 
 from __future__ import annotations
 
 import importlib
 import inspect
+import pkgutil
 
 from mjfault.errors import ConfigError
 from mjfault.kinds import PLANT_KINDS
 
-from .base import Plant
+from .base import PLANTS, MujocoPlant, Plant, register_plant
 
-__all__ = ["PLANT_NAMES", "PLANT_KINDS", "make_plant", "plant_class", "Plant"]
+__all__ = ["PLANT_KINDS", "MujocoPlant", "Plant", "make_plant", "plant_class", "plant_names",
+           "register_plant"]
 
-# plant name -> (module, {kind: class name})
-_REGISTRY: dict[str, tuple[str, dict[str, str]]] = {
-    "flexible_link": ("mjfault.plants.flexible_link",
-                      {"mujoco": "FlexibleLinkMujoco", "nominal": "FlexibleLinkNominal"}),
-    "hydraulic_slider": ("mjfault.plants.hydraulic_slider", {"mujoco": "HydraulicSliderMujoco", "nominal": "HydraulicSliderNominal"}),
-    "uav_longitudinal": ("mjfault.plants.uav_longitudinal", {"mujoco": "UavLongitudinalMujoco", "nominal": "UavLongitudinalNominal"}),
-    "bicycle_car": ("mjfault.plants.bicycle_car", {"mujoco": "BicycleCarMujoco", "nominal": "BicycleCarNominal"}),
-}
-PLANT_NAMES = tuple(_REGISTRY)
+_NOT_PLANTS = {"base", "nominal"}
+
+
+def _registered() -> dict[str, dict[str, type]]:
+    for info in pkgutil.iter_modules(__path__):
+        if info.name not in _NOT_PLANTS:
+            importlib.import_module(f"{__name__}.{info.name}")
+    return PLANTS
+
+
+def plant_names() -> tuple[str, ...]:
+    """Every registered plant's name, sorted."""
+    return tuple(sorted(_registered()))
 
 
 def plant_class(plant_name: str, kind: str) -> type[Plant]:
     """The class ``make_plant`` would instantiate, or ConfigError naming what is allowed."""
-    if plant_name not in _REGISTRY:
-        raise ConfigError(f"plant = {plant_name!r}; allowed: {', '.join(PLANT_NAMES)}")
-    module, classes = _REGISTRY[plant_name]
+    plants = _registered()
+    if plant_name not in plants:
+        raise ConfigError(f"plant = {plant_name!r}; allowed: {', '.join(plant_names())}")
+    classes = plants[plant_name]
     if kind not in classes:
-        raise ConfigError(f"plant {plant_name!r}: kind = {kind!r}; allowed: {', '.join(classes)}")
-    return getattr(importlib.import_module(module), classes[kind])
+        raise ConfigError(f"plant {plant_name!r}: kind = {kind!r}; allowed: "
+                          f"{', '.join(k for k in PLANT_KINDS if k in classes)}")
+    return classes[kind]
 
 
 def make_plant(plant_name: str, kind: str, physics_dt: float | None, **options) -> Plant:

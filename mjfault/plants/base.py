@@ -18,15 +18,17 @@ attributes and add ``disturbances()`` and, where MuJoCo alone is not enough,
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from os import PathLike
 
 import mujoco
 import numpy as np
 
 from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.kinds import PLANT_KINDS
 from mjfault.linear import LinearModel, signals
 
-__all__ = ["Plant", "MujocoPlant", "PARAMETER_ELEMENTS", "check_physics_dt"]
+__all__ = ["Plant", "MujocoPlant", "PARAMETER_ELEMENTS", "PLANTS", "check_physics_dt", "register_plant"]
 
 # element -> (mjtObj used to resolve the target name, prefix of the mjModel arrays)
 _MODEL_ARRAYS = {
@@ -67,8 +69,35 @@ def check_physics_dt(physics_dt, where: str) -> float:
     return value
 
 
-class Plant:
+# plant name -> {kind: class}; filled by register_plant where each class is defined
+PLANTS: dict[str, dict[str, type]] = {}
+
+
+def register_plant(name: str):
+    """Class decorator: ``cls`` is plant ``name`` of its ``kind`` ("mujoco" or "nominal")."""
+    def register(cls):
+        if cls.kind not in PLANT_KINDS:
+            raise ValueError(f"{cls.__name__}.kind = {cls.kind!r}; allowed: {', '.join(PLANT_KINDS)}")
+        kinds = PLANTS.setdefault(name, {})
+        if cls.kind in kinds:
+            raise ValueError(f"plant {name!r} ({cls.kind}) is registered twice")
+        kinds[cls.kind] = cls
+        cls.plant_name = name
+        return cls
+
+    return register
+
+
+class Plant(ABC):
     """What the runner, the fault injector and the gymnasium env rely on.
+
+    To implement (abstract): ``time``, ``reset``, ``state``, ``outputs``, ``advance``,
+    ``get_parameter``, ``set_parameter``, ``linearize``; declare ``state_names``,
+    ``input_names``, ``output_names``, ``units`` (every name's unit) and, if a scenario may
+    drive them, ``disturbance_inputs`` with ``set_disturbance_inputs``. Optional:
+    ``disturbances()`` (true values the design model leaves out), ``initial_state``.
+    :class:`MujocoPlant` and :class:`~mjfault.plants.nominal.NominalPlant` implement all of it
+    for an MJCF file or an ODE; register the class with :func:`register_plant`.
 
     State, input and output vectors are ordered as ``state_names``,
     ``input_names`` and ``output_names``. Methods that fill ``out`` write into
@@ -88,23 +117,29 @@ class Plant:
     physics_dt: float = 0.0
 
     @property
-    def time(self) -> float:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def time(self) -> float:
+        """Simulated time [s] since the last reset."""
 
-    def reset(self, x0: np.ndarray | None = None) -> None:  # pragma: no cover - interface
+    @abstractmethod
+    def reset(self, x0: np.ndarray | None = None) -> None:
         """Go to ``x0`` (state_names order) or, if None, to the operating point; time = 0."""
-        raise NotImplementedError
 
-    def state(self, out: np.ndarray) -> None:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def state(self, out: np.ndarray) -> None:
+        """The true state, in state_names order, into ``out``."""
 
-    def outputs(self, out: np.ndarray) -> None:  # pragma: no cover - interface
+    @abstractmethod
+    def outputs(self, out: np.ndarray) -> None:
         """Clean sensor values at the current state (before any sensor fault)."""
-        raise NotImplementedError
 
-    def advance(self, u: np.ndarray, nsteps: int) -> None:  # pragma: no cover - interface
+    @abstractmethod
+    def advance(self, u: np.ndarray, nsteps: int) -> None:
         """Hold ``u`` (input_names order) for ``nsteps`` physics steps."""
-        raise NotImplementedError
+
+    @abstractmethod
+    def linearize(self, x0=None, u0=None, eps: float = 1e-6) -> LinearModel:
+        """Continuous (A, B, C, D) at (x0, u0) (default the operating point), named."""
 
     def disturbances(self) -> dict[str, float]:
         """True values of the disturbances the design model leaves out.
@@ -135,17 +170,19 @@ class Plant:
             raise NotImplementedError
         raise ConfigError(f"{type(self).__name__} has no disturbance inputs")
 
-    def get_parameter(self, element: str, target: str | None, field: str) -> np.ndarray:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def get_parameter(self, element: str, target: str | None, field: str) -> np.ndarray:
+        """A model parameter (a parameter fault's target), or ConfigError naming what exists."""
+
+    @abstractmethod
+    def set_parameter(self, element: str, target: str | None, field: str, value) -> None:
+        """Change a model parameter from the next physics step on; nothing changes on error."""
 
     def linear_model(self, A, B, C, D) -> LinearModel:
         """(A, B, C, D) of ``linearize`` with the plant's names and units."""
         return LinearModel(A=A, B=B, C=C, D=D, states=signals(self.state_names, self.units),
                            inputs=signals(self.input_names, self.units),
                            outputs=signals(self.output_names, self.units))
-
-    def set_parameter(self, element: str, target: str | None, field: str, value) -> None:  # pragma: no cover
-        raise NotImplementedError
 
     def _state_vector(self, x0, where: str) -> np.ndarray:
         """``x0`` checked against ``state_names``: a finite float vector of the right size."""

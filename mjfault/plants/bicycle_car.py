@@ -754,7 +754,7 @@ import mujoco  # noqa: E402
 
 from mjfault.models import model_path  # noqa: E402
 
-from .base import MujocoPlant  # noqa: E402
+from .base import MujocoPlant, register_plant  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
 
 INPUT_NAMES = ("steer_front", "steer_rear")
@@ -773,6 +773,7 @@ ROAD_TARGET = "road"  # geom whose friction[0] is mu
 ROLL_LOCK = 1e12  # armature [kg m^2] and stiffness [N m/rad] that freeze the roll joint (roll=False)
 
 
+@register_plant("bicycle_car")
 class BicycleCarMujoco(MujocoPlant):
     r"""The MJCF ``models/bicycle_car/bicycle_car.xml`` as the true plant.
 
@@ -1200,6 +1201,7 @@ def _paper4ws_rhs(x, u, c):
     ]
 
 
+@register_plant("bicycle_car")
 class BicycleCarNominal(NominalPlant):
     r"""The bicycle + lane model (seed 001 eq. 4, rear steering as seed 002) as an ODE.
 

@@ -125,6 +125,19 @@ def design_model(variant: str = "paper") -> DesignModel:
     return DesignModel(variant, A, B, E, Gamma, C, D, lipschitz=1.0, fault_units=units)
 
 
+DESIGN_VARIANTS = ("auto", "paper", "motor")
+
+
+def design_variant(value, plant_kind: str, where: str) -> str:
+    """An observer's ``design`` key: "auto" is the paper's E and D on the nominal plant (which
+    simulates the paper's fault) and the physical motor fault on MuJoCo."""
+    if value not in DESIGN_VARIANTS:
+        raise ConfigError(f"{where}: key 'design' = {value!r}; allowed: {', '.join(DESIGN_VARIANTS)}")
+    if value != "auto":
+        return value
+    return "paper" if plant_kind == "nominal" else "motor"
+
+
 def perturbation(omega_l: float, link_friction: float = S_L) -> float:
     """The paper's xi (eq. 28): the link friction the design model leaves out.
 
@@ -140,7 +153,7 @@ import mujoco  # noqa: E402
 
 from mjfault.errors import ConfigError  # noqa: E402
 
-from .base import MujocoPlant  # noqa: E402
+from .base import MujocoPlant, register_plant  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
 
 from mjfault.models import model_path  # noqa: E402  (models/ ships as mjfault.models)
@@ -151,6 +164,7 @@ PAPER_X0 = (3.0, 2.75, 0.75, 1.5)  # plant initial state of the paper's simulati
 FAULT_INPUT = "fault_input"
 
 
+@register_plant("flexible_link")
 class FlexibleLinkMujoco(MujocoPlant):
     """The MJCF ``models/flexible_link/flexible_link.xml`` as the true plant.
 
@@ -270,6 +284,7 @@ NOMINAL_ALIASES = {
 }
 
 
+@register_plant("flexible_link")
 class FlexibleLinkNominal(NominalPlant):
     """The paper's model (28) as an ODE, as the paper simulated it.
 

@@ -158,6 +158,23 @@ def design_model(variant: str = "paper") -> DesignModel:
                        LIPSCHITZ_SMO, LIPSCHITZ_UIO, fu, du)
 
 
+DESIGN_VARIANTS = ("auto", "paper", "pressure")
+
+
+def design_variant(value, plant_kind: str, where: str) -> str:
+    """An observer's ``design`` key: "auto" is "pressure" (a load-pressure fault in Pa) on both
+    plants; "paper" (F = the printed Psi) exists only on the nominal plant."""
+    from mjfault.errors import ConfigError
+
+    if value not in DESIGN_VARIANTS:
+        raise ConfigError(f"{where}: key 'design' = {value!r}; allowed: {', '.join(DESIGN_VARIANTS)}")
+    if value == "paper" and plant_kind != "nominal":
+        raise ConfigError(
+            f"{where}: key 'design' = 'paper' (F = the printed Psi) has no physical actuator port on "
+            "the MuJoCo plant; allowed there: 'auto', 'pressure'")
+    return "pressure" if value == "auto" else value
+
+
 def friction_force(v: float, coulomb: float, stribeck: float, v_s: float) -> float:
     r"""Eq. (3) without its viscous term (Bv covers it), symmetric in the direction.
 
@@ -180,7 +197,7 @@ import mujoco  # noqa: E402
 from mjfault.errors import ConfigError  # noqa: E402
 from mjfault.models import model_path  # noqa: E402
 
-from .base import MujocoPlant  # noqa: E402
+from .base import MujocoPlant, register_plant  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
 
 HYDRAULIC_TARGET = "circuit"
@@ -196,6 +213,7 @@ HYDRAULIC_FIELDS = {
 DRIVES = ("pressure", "speed")
 
 
+@register_plant("hydraulic_slider")
 class HydraulicSliderMujoco(MujocoPlant):
     r"""The MJCF ``models/hydraulic_slider/hydraulic_slider.xml`` as the true plant.
 
@@ -520,6 +538,7 @@ def _nominal_stepper(x, u, c, h, n):
     return [x1, x2]
 
 
+@register_plant("hydraulic_slider")
 class HydraulicSliderNominal(NominalPlant):
     r"""The paper's linear model (9) as an ODE, as the paper simulated it.
 

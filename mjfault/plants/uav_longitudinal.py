@@ -182,6 +182,18 @@ def design_model(model: int = 1) -> DesignModel:
                        PAPER_B1_ABS.copy(), PAPER_B2_ABS.copy())
 
 
+DESIGN_VARIANTS = ("auto", "paper")
+
+
+def design_variant(value, plant_kind: str, where: str) -> str:
+    """An observer's ``design`` key: the printed (26) with the recovered signs on both plants."""
+    from mjfault.errors import ConfigError
+
+    if value not in DESIGN_VARIANTS:
+        raise ConfigError(f"{where}: key 'design' = {value!r}; allowed: {', '.join(DESIGN_VARIANTS)}")
+    return "paper"
+
+
 # --- eq. (25): the nonlinear airframe, trim, analytic linearisation --------------------------
 def aero_coefficients(alpha: float, elevator: float, q_tilde: float) -> tuple[float, float, float]:
     """(C_X, C_Z, C_M) of eq. (25); alpha, elevator [rad]."""
@@ -286,10 +298,11 @@ import mujoco  # noqa: E402
 from mjfault.errors import ConfigError  # noqa: E402
 from mjfault.models import model_path  # noqa: E402
 
-from .base import MujocoPlant  # noqa: E402
+from .base import MujocoPlant, register_plant  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
 
 
+@register_plant("uav_longitudinal")
 class UavLongitudinalMujoco(MujocoPlant):
     r"""The MJCF ``models/uav_longitudinal/uav_longitudinal.xml`` as the true plant.
 
@@ -540,6 +553,7 @@ def _nominal_stepper(x, u, c, h, n):
 NOMINAL_PARAMETERS = {"elevator_gain": 1.0}  # scales B1 (loss of elevator effectiveness)
 
 
+@register_plant("uav_longitudinal")
 class UavLongitudinalNominal(NominalPlant):
     r"""The paper's linear model (26) as an ODE about the trim of eq. (25).
 

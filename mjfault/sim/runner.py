@@ -218,7 +218,7 @@ class Session:
                             for y in getattr(o, "output_estimates", ())}
         self.alarms = {key: np.zeros(n, dtype=bool) for key in self.thresholds}
         # a controller may publish internal signals (dict ``signals``, fixed keys)
-        self._controller_signals = getattr(self.controller, "signals", {})
+        self._controller_signals = self.controller.signals
         self.controller_signals = {key: np.full(n, np.nan) for key in self._controller_signals}
         self._times = self.t.tolist()  # Python floats for the scalar code of faults and profiles
         self._u_prev = np.zeros(nu)

@@ -9,6 +9,7 @@ other file. The built-in kinds register when ``mjfault.control`` is imported.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -17,10 +18,10 @@ import numpy as np
 from mjfault.errors import ConfigError
 
 
-class Controller:
+class Controller(ABC):
     """The interface the runner drives, once per control period.
 
-    Override :meth:`command`; the others default to doing nothing.
+    To implement (abstract): :meth:`command`; the others default to doing nothing.
 
     * ``bind(control_dt)``: the control period, once, before the run.
     * ``check_references(observers)``: the built observers, once; raise ConfigError if a
@@ -29,9 +30,12 @@ class Controller:
     * ``command(t, y, estimates, out)``: write the commanded inputs into ``out`` from the
       measured outputs ``y`` and ``estimates`` (observer name -> its current estimates).
     * ``signals``: name -> current value of internal signals worth recording (optional).
+    * ``reference``: ``t -> value`` of the reference the tracking metrics score a state
+      against, or None (optional).
     """
 
     signals: dict[str, float] = {}
+    reference = None
 
     def bind(self, control_dt: float) -> None:
         pass
@@ -42,8 +46,9 @@ class Controller:
     def reset(self) -> None:
         pass
 
+    @abstractmethod
     def command(self, t: float, y: np.ndarray, estimates, out: np.ndarray) -> None:
-        raise NotImplementedError
+        """The commanded inputs into ``out``."""
 
 
 # factory(spec, where, input_names, output_names, ftc, plant_kind) -> Controller
@@ -96,5 +101,9 @@ def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
     if modes == ("none",) and ftc != "none":
         raise ConfigError(f"{where}: key 'ftc' = {ftc!r}: controller kind {kind!r} has no FTC modes; "
                           "allowed: 'none' (or a controller that takes the mode)")
-    return CONTROLLERS[kind].factory(spec, where, tuple(input_names), tuple(output_names), ftc,
-                                     plant_kind)
+    controller = CONTROLLERS[kind].factory(spec, where, tuple(input_names), tuple(output_names), ftc,
+                                           plant_kind)
+    if not isinstance(controller, Controller):
+        raise TypeError(f"controller kind {kind!r}: its factory returned a {type(controller).__name__}, "
+                        "not a mjfault.control.Controller")
+    return controller

@@ -82,7 +82,7 @@ class UavSMC(Controller):
     kind = "uav_smc"
 
     def __init__(self, spec: dict, where: str, input_names, output_names, ftc: str = "none"):
-        from mjfault.observers.registry import uav_composite_design
+        from mjfault.observers.uav_composite import uav_composite_design
         from mjfault.plants.uav_longitudinal import (
             ELEVATOR_LIMIT_DEG, STATE_NAMES, THRUST_MAX, model_parameters, trim,
         )

@@ -10,8 +10,7 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.observers.base import (Estimate, Observer, Selecting, register_observer, require_input,
-                                   spec_number)
+from mjfault.observers.base import Estimate, Observer, Selecting, register_observer, require_input
 from mjfault.linear import discretize
 
 

@@ -11,7 +11,7 @@
   yaw hinge, and the sprung `chassis` on a roll hinge (suspension spring and damper, the CG
   height: an unmodeled dynamic for the observers). Axle tyre forces (magic formula), the
   longitudinal speed hold and the wind gust F_v are applied once per physics step through
-  xfrc_applied of `car` by BicycleCarMujoco.custom_physics() (mjfault/plants/bicycle_car.py).
+  xfrc_applied of `car` by BicycleCarMujoco.custom_physics() (mjfault/plants/bicycle_car/mujoco_plant.py).
   The steering servos are first-order lags with a rate limit: custom_physics() feeds each
   filterexact servo the target act + clamp(cmd - act, +- R h / (1 - exp(-h / tau))), which
   moves the angle by exactly R h per step of length h while the limit R binds.

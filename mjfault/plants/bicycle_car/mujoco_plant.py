@@ -1,0 +1,373 @@
+"""The MuJoCo plant: the MJCF car with tyre forces, servo and gust in ``custom_physics``."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from mjfault.errors import ConfigError
+from mjfault.models import model_path
+
+from ..base import MujocoPlant, register_plant
+from .road import make_road, vision_outputs
+from .vehicle import (DISTURBANCE_INPUTS, INPUT_NAMES, ROAD_TARGET, MIN_SPEED, OUTPUT_NAMES,
+                      TIRE_SCALINGS, Tire, UNITS, positive_or_none, tire_at_mu, vehicle_by_name)
+
+__all__ = ['ROLL_LOCK', 'BicycleCarMujoco']
+
+ROLL_LOCK = 1e12  # armature [kg m^2] and stiffness [N m/rad] that freeze the roll joint (roll=False)
+
+
+@register_plant("bicycle_car")
+class BicycleCarMujoco(MujocoPlant):
+    r"""The MJCF ``models/bicycle_car/bicycle_car.xml`` as the true plant.
+
+    MuJoCo integrates the unsprung frame ``car`` (slide ``slide_x``, slide
+    ``slide_y``, hinge ``yaw``) and the sprung ``chassis`` on hinge ``roll``
+    (spring, damper, CG height: not in any observer's model). Once per physics
+    step :meth:`custom_physics`
+
+    1. rate-limits the steering servos: servo ctrl = act + clamp(cmd - act,
+       +- w), w = R h / (1 - exp(-h/tau)) (~ R tau), so the filterexact servo
+       runs the lag act' = (cmd - act)/tau, exact per step, but moves at most
+       R h per step (tau = actuator dynprm[0], R = actuator user[0];
+       commands clamped to the ctrlrange, angles to the actrange);
+    2. computes the slip angles from the body-frame velocity (u, v),
+       :math:`\alpha_f = \delta_f - \arctan\frac{v + a r}{u}`,
+       :math:`\alpha_r = \delta_r - \arctan\frac{v - b r}{u}` (eq. 7 without the
+       small-angle approximation), the axle forces of eqs. (5)-(6) at the
+       road's adhesion mu (geom ``road`` friction[0], :func:`tire_at_mu`);
+    3. applies at the CG (``xfrc_applied`` of ``car``, world frame) the tyre
+       forces along each wheel's lateral axis with their yaw moments, the gust
+       F_v (``userdata[0]``) at l_w ahead of the CG along the body y axis, and
+       the speed hold along the body x axis,
+       :math:`F_x = m(k_v(V - u) - v r)` net of the tyre drag
+       :math:`-F_f\sin\delta_f - F_r\sin\delta_r` (so u' = k_v (V - u)).
+
+    Options: ``vehicle`` ("seed001" | "seed002"), ``speed`` [m/s] (default the
+    vehicle's), ``mu`` (default the vehicle's), ``road`` ("straight" |
+    "double_lane_change" | a :class:`Road`), ``roll`` (False freezes the roll
+    joint), ``tire_scaling`` ("similarity" | "peak", :func:`tire_at_mu`).
+    Inputs: ``steer_front``, ``steer_rear`` [rad] servo commands. Outputs
+    (:data:`OUTPUT_NAMES`, SI/rad): yaw rate r, side slip beta = atan2(v, u),
+    lateral acceleration (body y, from qacc), y_L, psi_L (eqs. 2-3 from the
+    road geometry), the CG's lateral deviation e, the road-wheel angles, u,
+    x, y, yaw, roll. Parameter faults: ``("geom", "road", "friction")`` is mu;
+    every other model field through the base class (tau: ``("actuator",
+    "front_servo", "dynprm")``, rate limit ``("actuator", "front_servo",
+    "user")``).
+    """
+
+    units = UNITS
+
+    state_spec = (
+        ("x", "qpos", "slide_x"),
+        ("y", "qpos", "slide_y"),
+        ("yaw", "qpos", "yaw"),
+        ("roll", "qpos", "roll"),
+        ("vx", "qvel", "slide_x"),
+        ("vy", "qvel", "slide_y"),
+        ("yaw_rate", "qvel", "yaw"),
+        ("roll_rate", "qvel", "roll"),
+        ("steer_front_angle", "act", "front_servo"),
+        ("steer_rear_angle", "act", "rear_servo"),
+    )
+    input_names = INPUT_NAMES
+    output_names = ()  # computed, set after __init__
+    disturbance_inputs = DISTURBANCE_INPUTS
+
+    def __init__(self, physics_dt: float | None = None, vehicle: str = "seed001", speed: float | None = None,
+                 mu: float | None = None, road="straight", roll: bool = True,
+                 tire_scaling: str = "similarity", xml_path=None):
+        where = type(self).__name__
+        self.vehicle = vehicle_by_name(vehicle, where)
+        self.speed = self.vehicle.speed if speed is None else positive_or_none(speed, "speed", where)
+        mu = self.vehicle.mu if mu is None else positive_or_none(mu, "mu", where)
+        if tire_scaling not in TIRE_SCALINGS:
+            raise ConfigError(f"{where}: tire_scaling = {tire_scaling!r}; allowed: "
+                              f"{', '.join(map(repr, TIRE_SCALINGS))}")
+        if not isinstance(roll, bool):
+            raise ConfigError(f"{where}: roll = {roll!r}; allowed: true (roll joint with suspension) "
+                              "or false (roll frozen)")
+        self.tire_scaling, self.roll = tire_scaling, roll
+        self.road = make_road(road, where)
+        self._s_hint: float | None = None
+        self._v_ref = self.speed  # the speed hold's target [m/s] (set_speed); constant over an advance
+        super().__init__(model_path("bicycle_car") if xml_path is None else xml_path, physics_dt)
+        self.output_names = OUTPUT_NAMES
+        m, d, obj = self.model, self.data, mujoco.mjtObj
+        jnt = {n: self._id(obj.mjOBJ_JOINT, n, where) for n in ("slide_x", "slide_y", "yaw", "roll")}
+        self._dx, self._dy, self._dpsi, self._droll = (int(m.jnt_dofadr[jnt[n]]) for n in
+                                                       ("slide_x", "slide_y", "yaw", "roll"))
+        self._qpsi, self._qroll = int(m.jnt_qposadr[jnt["yaw"]]), int(m.jnt_qposadr[jnt["roll"]])
+        self._jroll = jnt["roll"]
+        self._cmd_f = self._id(obj.mjOBJ_ACTUATOR, "steer_front", where)
+        self._cmd_r = self._id(obj.mjOBJ_ACTUATOR, "steer_rear", where)
+        self._srv_f = self._id(obj.mjOBJ_ACTUATOR, "front_servo", where)
+        self._srv_r = self._id(obj.mjOBJ_ACTUATOR, "rear_servo", where)
+        self._act_f, self._act_r = int(m.actuator_actadr[self._srv_f]), int(m.actuator_actadr[self._srv_r])
+        self._body = self._id(obj.mjOBJ_BODY, "car", where)
+        self._chassis = self._id(obj.mjOBJ_BODY, "chassis", where)
+        self._geom_road = self._id(obj.mjOBJ_GEOM, ROAD_TARGET, where)
+        self._site = {n: self._id(obj.mjOBJ_SITE, n, where) for n in
+                      ("cg", "front_axle", "rear_axle", "wind_point", "look_ahead")}
+        self._num = {n: self._id(obj.mjOBJ_NUMERIC, n, where) for n in ("tire_front", "tire_rear", "speed_hold")}
+        if m.nuserdata < 1 or m.nuser_actuator < 1:
+            raise ConfigError(f"{where}: {self.xml_path} needs <size nuserdata='1' nuser_actuator='1'/>")
+        self._apply_vehicle()
+        m.geom_friction[self._geom_road, 0] = mu
+        if not roll:
+            m.dof_armature[self._droll] = ROLL_LOCK
+            m.jnt_stiffness[self._jroll] = ROLL_LOCK
+            m.dof_damping[self._droll] = 2.0 * ROLL_LOCK  # critical: omega_n = 1 rad/s
+        mujoco.mj_setConst(m, d)
+        key = self._key_id
+        m.key_qvel[key, self._dx] = self.speed
+        self._xfrc = d.xfrc_applied[self._body]
+        self._userdata = d.userdata
+        self._ay = 0.0
+        self._dist = {"gust_force": 0.0, "front_tire_force": 0.0, "rear_tire_force": 0.0,
+                      "road_curvature": 0.0, "mu": 0.0}
+        self._refresh()
+        self.reset()
+
+    # -- vehicle ---------------------------------------------------------------------------------
+    def _apply_vehicle(self) -> None:
+        """Write the parameter set into the compiled model (masses, inertias, axle sites, tyres, roll)."""
+        v, m = self.vehicle, self.model
+        mu_frac = v.unsprung_fraction
+        ms, mu_ = v.sprung_mass, v.mass * mu_frac
+        izu, izs = v.yaw_inertia * mu_frac, v.yaw_inertia * (1.0 - mu_frac)
+        m.body_mass[self._body] = mu_
+        m.body_inertia[self._body] = (izu * 150.0 / 287.04, izu * 150.0 / 287.04, izu)
+        m.body_mass[self._chassis] = ms
+        m.body_inertia[self._chassis] = (v.sprung_roll_inertia, izs, izs)
+        m.body_pos[self._chassis] = (0.0, 0.0, v.roll_axis_height)
+        m.body_ipos[self._chassis] = (0.0, 0.0, v.cg_height)
+        m.jnt_stiffness[self._jroll] = v.roll_stiffness
+        m.dof_damping[self._droll] = v.roll_damping
+        m.site_pos[self._site["front_axle"]] = (v.a, 0.0, 0.0)
+        m.site_pos[self._site["rear_axle"]] = (-v.b, 0.0, 0.0)
+        m.site_pos[self._site["wind_point"]] = (v.wind_arm, 0.0, 0.0)
+        m.site_pos[self._site["look_ahead"]] = (v.look_ahead, 0.0, 0.0)
+        for name, tire in (("tire_front", v.front), ("tire_rear", v.rear)):
+            adr = int(m.numeric_adr[self._num[name]])
+            m.numeric_data[adr:adr + 4] = (tire.B, tire.C, tire.D, tire.E)
+
+    def _refresh(self) -> None:
+        """Cache the numbers custom_physics reads as Python floats; after every set_parameter."""
+        m = self.model
+        self._mass = float(m.body_mass[self._body] + m.body_mass[self._chassis])
+        self._a = float(m.site_pos[self._site["front_axle"], 0])
+        self._b = -float(m.site_pos[self._site["rear_axle"], 0])
+        self._lw = float(m.site_pos[self._site["wind_point"], 0])
+        self._ls = float(m.site_pos[self._site["look_ahead"], 0])
+        mu = float(m.geom_friction[self._geom_road, 0])
+        if not (math.isfinite(mu) and mu > 0.0):
+            raise ConfigError(f"{type(self).__name__}: road adhesion mu = geom 'road' friction[0] = {mu}; "
+                              "allowed: > 0")
+        self._mu = mu
+        tires = []
+        for name in ("tire_front", "tire_rear"):
+            adr = int(m.numeric_adr[self._num[name]])
+            B, C, D, E = (float(x) for x in m.numeric_data[adr:adr + 4])
+            tires.append(tire_at_mu(Tire(B, C, D, E), mu, self.tire_scaling))
+        (self._Bf, self._Cf, self._Df, self._Ef), (self._Br, self._Cr, self._Dr, self._Er) = tires
+        self._kv = float(m.numeric_data[int(m.numeric_adr[self._num["speed_hold"]])])
+        self._servo = []
+        for cmd, srv in ((self._cmd_f, self._srv_f), (self._cmd_r, self._srv_r)):
+            tau = float(m.actuator_dynprm[srv, 0])
+            rate = float(m.actuator_user[srv, 0])
+            if not (tau > 0.0 and rate > 0.0):
+                raise ConfigError(f"{type(self).__name__}: servo {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, srv)!r}"
+                                  f": tau = {tau}, rate limit = {rate}; allowed: both > 0")
+            lo, hi = (float(x) for x in m.actuator_ctrlrange[cmd])
+            # filterexact moves act by (c - act)(1 - exp(-h/tau)) per step: a target offset of
+            # R h / (1 - exp(-h/tau)) moves it by exactly R h (-> R tau for h << tau)
+            h = float(m.opt.timestep)
+            self._servo.append((lo, hi, rate * h / -math.expm1(-h / tau)))
+        (self._lof, self._hif, self._stepf), (self._lor, self._hir, self._stepr) = self._servo
+
+    @property
+    def mu(self) -> float:
+        return self._mu
+
+    def cornering_stiffness(self) -> tuple[float, float]:
+        """(front, rear) axle slope B C D at the current mu [N/rad]."""
+        return self._Bf * self._Cf * self._Df, self._Br * self._Cr * self._Dr
+
+    # -- interface -------------------------------------------------------------------------------
+    def reset(self, x0=None) -> None:
+        super().reset(x0)
+        d = self.data
+        d.xfrc_applied[:] = 0.0
+        d.userdata[:] = 0.0
+        self._v_ref = self.speed
+        self._s_hint = None
+        self._sensors_stale = True
+
+    def set_gust(self, force: float) -> None:
+        """Lateral wind-gust force F_v [N] (body y, positive left) at l_w ahead of the CG, from the next step."""
+        f = float(force)
+        if not math.isfinite(f):
+            raise ConfigError(f"{type(self).__name__}.set_gust: force = {force!r}; allowed: a finite number [N]")
+        self._userdata[0] = f
+        self._sensors_stale = True
+
+    def set_disturbance_inputs(self, values) -> None:
+        """``disturbance_inputs`` order: (gust_force [N],)."""
+        self.set_gust(values[0])
+
+    def set_speed(self, speed: float) -> None:
+        """The speed the speed hold keeps [m/s] (from the next step)."""
+        self._v_ref = positive_or_none(speed, "speed", f"{type(self).__name__}.set_speed", allow_none=False)
+
+    def disturbances(self) -> dict[str, float]:
+        """Gust F_v [N], current axle tyre forces [N], road curvature at the CG [1/m], mu."""
+        Ff, Fr = self._tires()
+        dist = self._dist
+        dist["gust_force"] = self._userdata.item(0)
+        dist["front_tire_force"] = Ff
+        dist["rear_tire_force"] = Fr
+        s = self._s_hint if self._s_hint is not None else self.road.project(
+            self._qpos.item(0), self._qpos.item(1))[0]
+        dist["road_curvature"] = self.road.curvature_at(s)
+        dist["mu"] = self._mu
+        return dist
+
+    # -- physics ---------------------------------------------------------------------------------
+    def _tires(self) -> tuple[float, float]:
+        """Axle lateral forces (F_f, F_r) [N] at the current state, eqs. (5)-(7)."""
+        qv, act = self._qvel, self._act
+        psi = self._qpos.item(self._qpsi)
+        c, s = math.cos(psi), math.sin(psi)
+        vx, vy, r = qv.item(self._dx), qv.item(self._dy), qv.item(self._dpsi)
+        u, v = c * vx + s * vy, -s * vx + c * vy
+        us = u if u > MIN_SPEED else MIN_SPEED
+        af = act.item(self._act_f) - math.atan((v + self._a * r) / us)
+        ar = act.item(self._act_r) - math.atan((v - self._b * r) / us)
+        B, E = self._Bf, self._Ef
+        x = B * af
+        Ff = self._Df * math.sin(self._Cf * math.atan(x - E * (x - math.atan(x))))
+        B, E = self._Br, self._Er
+        x = B * ar
+        Fr = self._Dr * math.sin(self._Cr * math.atan(x - E * (x - math.atan(x))))
+        return Ff, Fr
+
+    def _apply_forces(self) -> None:
+        """Tyre forces, gust and speed hold into xfrc_applied (world frame, at the CG)."""
+        qv, act = self._qvel, self._act
+        psi = self._qpos.item(self._qpsi)
+        c, s = math.cos(psi), math.sin(psi)
+        vx, vy, r = qv.item(self._dx), qv.item(self._dy), qv.item(self._dpsi)
+        u, v = c * vx + s * vy, -s * vx + c * vy
+        us = u if u > MIN_SPEED else MIN_SPEED
+        df, dr = act.item(self._act_f), act.item(self._act_r)
+        a, b = self._a, self._b
+        x = self._Bf * (df - math.atan((v + a * r) / us))
+        Ff = self._Df * math.sin(self._Cf * math.atan(x - self._Ef * (x - math.atan(x))))
+        x = self._Br * (dr - math.atan((v - b * r) / us))
+        Fr = self._Dr * math.sin(self._Cr * math.atan(x - self._Er * (x - math.atan(x))))
+        fv = self._userdata.item(0)
+        cf, cr = math.cos(df), math.cos(dr)
+        fy = Ff * cf + Fr * cr + fv  # body y
+        mz = a * Ff * cf - b * Fr * cr + self._lw * fv
+        # speed hold: body x net force m (k_v (V - u) - v r); the tyre drag is part of it
+        fx = self._mass * (self._kv * (self._v_ref - u) - v * r)
+        f = self._xfrc
+        f[0] = c * fx - s * fy
+        f[1] = s * fx + c * fy
+        f[5] = mz
+
+    def custom_physics(self) -> None:
+        """Rate-limited servo targets, then the forces of :meth:`_apply_forces` (once per physics step)."""
+        ctrl, act = self._ctrl, self._act
+        cmd = ctrl.item(self._cmd_f)
+        cmd = self._lof if cmd < self._lof else (self._hif if cmd > self._hif else cmd)
+        cur = act.item(self._act_f)
+        e, lim = cmd - cur, self._stepf
+        ctrl[self._srv_f] = cur + (lim if e > lim else (-lim if e < -lim else e))
+        cmd = ctrl.item(self._cmd_r)
+        cmd = self._lor if cmd < self._lor else (self._hir if cmd > self._hir else cmd)
+        cur = act.item(self._act_r)
+        e, lim = cmd - cur, self._stepr
+        ctrl[self._srv_r] = cur + (lim if e > lim else (-lim if e < -lim else e))
+        self._apply_forces()
+
+    def _compute_outputs(self, out: np.ndarray) -> None:
+        """Outputs from qpos/qvel/qacc (qacc consistent with the forces: call after mj_forward)."""
+        qp, qv, qa, act = self._qpos, self._qvel, self._qacc, self._act
+        psi = qp.item(self._qpsi)
+        c, s = math.cos(psi), math.sin(psi)
+        vx, vy = qv.item(self._dx), qv.item(self._dy)
+        u, v = c * vx + s * vy, -s * vx + c * vy
+        X, Y = qp.item(0), qp.item(1)
+        y_l, psi_l, s_cg, e = vision_outputs(self.road, X, Y, psi, self._ls, self._s_hint)
+        self._s_hint = s_cg
+        out[0] = qv.item(self._dpsi)
+        out[1] = math.atan2(v, u)
+        out[2] = -s * qa.item(self._dx) + c * qa.item(self._dy)
+        out[3] = y_l
+        out[4] = psi_l
+        out[5] = e
+        out[6] = act.item(self._act_f)
+        out[7] = act.item(self._act_r)
+        out[8] = u
+        out[9] = X
+        out[10] = Y
+        out[11] = psi
+        out[12] = qp.item(self._qroll)
+        out[13] = self.road.curvature_at(s_cg)
+
+    def outputs(self, out: np.ndarray) -> None:
+        if self._sensors_stale:
+            self._apply_forces()  # forces of the current state (custom_physics rewrites them before a step)
+            mujoco.mj_forward(self.model, self.data)
+            self._sensors_stale = False
+        self._compute_outputs(out)
+
+    def _outputs_after_forward(self, yout: np.ndarray) -> None:
+        if yout.shape[0] == len(self.output_names):
+            self._compute_outputs(yout)
+
+    def linearize(self, x0=None, u0=None, eps: float = 1e-6):
+        """Base-class central differences; the road projection hint is kept out of it."""
+        hint = self._s_hint
+        try:
+            self._s_hint = None
+            return super().linearize(x0, u0, eps)
+        finally:
+            self._s_hint = hint
+
+    def linearize_bicycle(self, eps: float = 1e-6):
+        r"""(A, B) in the linear bicycle's x = (beta, r), u = (delta_f, delta_r) at the keyframe.
+
+        From :meth:`linearize` (straight driving along x, psi = 0): with
+        beta = v_y / V - psi, the rows and columns map as
+        :math:`A_{\beta\beta} = A_{v_y v_y}`, :math:`A_{\beta r} = A_{v_y r}/V - 1`,
+        :math:`A_{r\beta} = V A_{r v_y}`, :math:`A_{rr}`; the steering columns
+        are the servo-angle columns (servo bypassed).
+        """
+        A = self.linearize(eps=eps).A
+        n = {name: i for i, name in enumerate(self.state_names)}
+        vy, r, f, rr = n["vy"], n["yaw_rate"], n["steer_front_angle"], n["steer_rear_angle"]
+        V = self.speed
+        Ab = np.array([[A[vy, vy], A[vy, r] / V - 1.0], [V * A[r, vy], A[r, r]]])
+        Bb = np.array([[A[vy, f] / V, A[vy, rr] / V], [A[r, f], A[r, rr]]])
+        return Ab, Bb
+
+    # -- parameters ------------------------------------------------------------------------------
+    def set_parameter(self, element: str, target: str | None, field: str, value) -> None:
+        """Base class, then the cached numbers are refreshed; a rejected value leaves the model as it was."""
+        before = super().get_parameter(element, target, field)
+        super().set_parameter(element, target, field, value)
+        try:
+            self._refresh()
+        except ConfigError:
+            super().set_parameter(element, target, field, before)
+            self._refresh()
+            raise
+
+

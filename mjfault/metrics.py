@@ -157,6 +157,9 @@ def _episodes(active: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _estimate_metrics(t, t0, t1, true, est, band):
+    """One estimate against its true signal over ``[t0, t1]`` (rmse, nrmse, peak error,
+    convergence into the band), shared by fault and disturbance estimates so that both
+    are scored by the same definitions."""
     in_w = (t >= t0) & (t <= t1)
     f = true[in_w]
     fh = est[in_w]
@@ -194,6 +197,194 @@ def _estimate_metrics(t, t0, t1, true, est, band):
     return out
 
 
+def _window(t: np.ndarray, config: Mapping[str, Any]) -> tuple[float, float]:
+    """The evaluation window: the configured one, else the whole run (``[0, 0]`` for
+    a run with no samples, which has no first or last time to take)."""
+    if "window" in config:
+        t0, t1 = config["window"]
+        return t0, t1
+    return (float(t[0]), float(t[-1])) if t.shape[0] else (0.0, 0.0)
+
+
+def _fault_estimates(t, faults_est, faults_true, fault_windows, window, band) -> dict:
+    """Section ``faults``: each ``"<observer>/<fault>"`` estimate scored against its true
+    fault over that fault's window; a fault the scenario does not inject is scored
+    against 0, so that a healthy run still shows how far an estimate drifts."""
+    n = t.shape[0]
+    out: dict[str, Any] = {}
+    zero = np.zeros(n)
+    for key, est in faults_est.items():
+        est = _check_series(f"faults_est/{key}", est, n).astype(float)
+        observer, sep, fault = key.partition("/")
+        if not sep or not observer or not fault:
+            raise ConfigError(
+                f"metrics: fault estimate key {key!r} is not of the form '<observer>/<fault>'"
+            )
+        w0, w1 = fault_windows.get(fault, window)
+        true = faults_true.get(fault, zero)
+        m = _estimate_metrics(t, w0, w1, true, est, band)
+        m["true_fault"] = fault if fault in faults_true else None
+        m["window"] = [w0, w1]
+        out[key] = m
+    return out
+
+
+def _disturbance_estimates(t, disturbances_est, disturbances_true, dist_windows, window,
+                           band) -> dict:
+    """Section ``disturbances``: the fault-estimate figures for each disturbance estimate
+    whose disturbance has a recorded true signal. The others are left out rather than
+    scored against 0: with no true signal there is no error to measure."""
+    n = t.shape[0]
+    out: dict[str, Any] = {}
+    dist_true = disturbances_true or {}
+    for key, est in (disturbances_est or {}).items():
+        name = key.partition("/")[2]
+        if name not in dist_true:
+            continue
+        true = _check_series(f"disturbances_true/{name}", dist_true[name], n).astype(float)
+        est = _check_series(f"disturbances_est/{key}", est, n).astype(float)
+        w0, w1 = dist_windows.get(name, window)
+        m = _estimate_metrics(t, w0, w1, true, est, band)
+        m["window"] = [w0, w1]
+        out[key] = m
+    return out
+
+
+def _output_estimates(t, outputs_est, y_clean, output_names, output_windows, window) -> dict:
+    """Section ``outputs``: RMSE and peak error of each plant-output estimate against the
+    clean output (before sensor faults and noise), over the union of its windows: a list
+    of windows lets a paper's "after the transient that follows each fault onset" (seed
+    002) be scored as written."""
+    n = t.shape[0]
+    out: dict[str, Any] = {}
+    if not outputs_est:
+        return out
+    t0, t1 = window
+    names = tuple(output_names)
+    y = np.asarray(y_clean, dtype=float)
+    if y.ndim != 2 or y.shape != (n, len(names)):
+        raise ConfigError(f"metrics: y_clean has shape {y.shape}; expected ({n}, {len(names)}) "
+                          f"for output_names {names}")
+    for key, est in outputs_est.items():
+        name = key.partition("/")[2]
+        if name not in names:
+            raise ConfigError(f"metrics: output estimate {key!r}: the plant has no output {name!r}")
+        est = _check_series(f"outputs_est/{key}", est, n).astype(float)
+        windows = output_windows.get(name, [[t0, t1]])
+        mask = np.zeros(n, dtype=bool)
+        for w0, w1 in windows:
+            mask |= (t >= w0) & (t <= w1)
+        e = (est - y[:, names.index(name)])[mask]
+        e = e[np.isfinite(e)]
+        out[key] = {
+            "windows": [list(w) for w in windows], "samples": int(e.size),
+            "rmse": _opt(np.sqrt(np.mean(e * e))) if e.size else None,
+            "max_abs_error": _opt(np.abs(e).max()) if e.size else None,
+        }
+    return out
+
+
+def _fault_free(in_window, faults_active, det_cfg) -> np.ndarray:
+    """Window samples at which no *targeted* fault is active: the denominator of the
+    false-alarm rate. Only the faults some residual is meant to detect count, because
+    measurement noise is injected as a sensor fault too and is always on."""
+    targeted = [faults_active[e["fault"]] for e in det_cfg if e["fault"] in faults_active]
+    if targeted:
+        any_active = np.logical_or.reduce(targeted)
+    else:
+        any_active = np.zeros(in_window.shape[0], dtype=bool)
+    return in_window & ~any_active
+
+
+def _checked_alarm(where, res_key, residuals, alarms, n) -> np.ndarray:
+    """The alarm of a configured residual, after checking that the run has both the
+    residual and its alarm: a typo in ``detection`` must fail, not score as never raised."""
+    if res_key not in residuals:
+        raise ConfigError(
+            f"metrics: {where}.residual = {res_key!r} is not a residual of this run; "
+            f"available: {sorted(residuals)}"
+        )
+    if res_key not in alarms:
+        raise ConfigError(
+            f"metrics: {where}.residual = {res_key!r} has no alarm signal; "
+            f"alarms available: {sorted(alarms)}"
+        )
+    alarm = _check_series(f"alarms/{res_key}", alarms[res_key], n).astype(bool)
+    _check_series(f"residuals/{res_key}", residuals[res_key], n)
+    return alarm
+
+
+def _detection_delays(t, alarm, episodes) -> list[float]:
+    """Per detected episode, the time from its first sample to the first alarm sample
+    inside it; an episode the alarm never hits while active contributes nothing (missed)."""
+    delays = []
+    for s, e in episodes:
+        hits = np.flatnonzero(alarm[s:e + 1])
+        if hits.size:
+            delays.append(float(t[s + int(hits[0])] - t[s]))
+    return delays
+
+
+def _detection(t, window, faults_active, residuals, alarms, det_cfg, fault_free) -> dict:
+    """Section ``detection``: per configured residual, its fault's episodes in the window,
+    how many its alarm caught and how fast, and its alarm rate on fault-free samples."""
+    n = t.shape[0]
+    t0, t1 = window
+    n_free = int(fault_free.sum())
+    out: dict[str, Any] = {}
+    for i, entry in enumerate(det_cfg):
+        res_key, fault, thr = entry["residual"], entry["fault"], entry["threshold"]
+        alarm = _checked_alarm(f"detection[{i}]", res_key, residuals, alarms, n)
+        eps = []
+        if fault in faults_active:
+            # An episode belongs to the window by its onset, so that one straddling t0 or
+            # t1 is counted once, whole, or not at all.
+            eps = [(s, e) for s, e in _episodes(faults_active[fault]) if t0 <= t[s] <= t1]
+        delays = _detection_delays(t, alarm, eps)
+        out[res_key] = {
+            "fault": fault,
+            "threshold": float(thr),
+            "episodes": len(eps),
+            "detected_episodes": len(delays),
+            "missed_episodes": len(eps) - len(delays),
+            "detection_delay_s": float(np.mean(delays)) if delays else None,
+            "fault_free_samples": n_free,
+            "false_alarms": int((alarm & fault_free).sum()),
+            "false_alarm_rate": (float((alarm & fault_free).sum()) / n_free) if n_free else None,
+        }
+    return out
+
+
+def _state_rmse(in_window, state, state_est, state_names) -> dict:
+    """Section ``states``: per observer and state, the RMSE of its state estimate over
+    the window, on the finite samples, so that observers of one plant compare state by state."""
+    out: dict[str, Any] = {}
+    if state is None or not state_est:
+        return out
+    n = in_window.shape[0]
+    x = np.asarray(state, dtype=float)
+    names = tuple(state_names)
+    if x.ndim != 2 or x.shape[0] != n or x.shape[1] != len(names):
+        raise ConfigError(
+            f"metrics: state has shape {x.shape}; expected ({n}, {len(names)}) "
+            f"for state_names {names}"
+        )
+    xw = x[in_window]
+    for obs, xh in state_est.items():
+        xh = np.asarray(xh, dtype=float)
+        if xh.shape != x.shape:
+            raise ConfigError(
+                f"metrics: state_est[{obs!r}] has shape {xh.shape}; expected {x.shape}"
+            )
+        e = xh[in_window] - xw
+        per = {}
+        for j, name in enumerate(names):
+            ej = e[:, j][np.isfinite(e[:, j])]
+            per[name] = _opt(np.sqrt(np.mean(ej * ej))) if ej.size else None
+        out[obs] = per
+    return out
+
+
 def compute_metrics(
     t,
     faults_true: Mapping[str, np.ndarray],
@@ -215,156 +406,36 @@ def compute_metrics(
     """Metrics of one run; definitions in the module docstring.
 
     Returns ``{"window": [t0, t1], "samples": int, "faults": {...},
-    "disturbances": {...}, "detection": {...}, "states": {...}}``. Raises ConfigError for a malformed
-    ``config`` (naming the key and value) or arrays of the wrong shape.
+    "disturbances": {...}, "outputs": {...}, "detection": {...}, "states": {...}}``.
+    Raises ConfigError for a malformed ``config`` (naming the key and value) or arrays
+    of the wrong shape; the sections are checked in that order, so the first problem
+    reported does not depend on what else is wrong.
     """
     t = np.asarray(t, dtype=float)
     if t.ndim != 1:
         raise ConfigError(f"metrics: t has shape {t.shape}; expected (n,)")
     n = t.shape[0]
     config = validate_config(config)
-    if "window" in config:
-        t0, t1 = config["window"]
-    else:
-        t0, t1 = (float(t[0]), float(t[-1])) if n else (0.0, 0.0)
+    window = _window(t, config)
+    t0, t1 = window
     band = config["band"]
-    fault_windows = {k: tuple(v) for k, v in config["fault_windows"].items()}
-
     faults_true = {k: _check_series(f"faults_true/{k}", v, n).astype(float)
                    for k, v in faults_true.items()}
     faults_active = {k: _check_series(f"faults_active/{k}", v, n).astype(bool)
                      for k, v in faults_active.items()}
     in_window = (t >= t0) & (t <= t1)
 
-    # --- fault estimates
-    faults_out: dict[str, Any] = {}
-    zero = np.zeros(n)
-    for key, est in faults_est.items():
-        est = _check_series(f"faults_est/{key}", est, n).astype(float)
-        observer, sep, fault = key.partition("/")
-        if not sep or not observer or not fault:
-            raise ConfigError(
-                f"metrics: fault estimate key {key!r} is not of the form '<observer>/<fault>'"
-            )
-        w0, w1 = fault_windows.get(fault, (t0, t1))
-        true = faults_true.get(fault, zero)
-        m = _estimate_metrics(t, w0, w1, true, est, band)
-        m["true_fault"] = fault if fault in faults_true else None
-        m["window"] = [w0, w1]
-        faults_out[key] = m
-
-    # --- disturbance estimates (only those with a true signal)
-    dist_out: dict[str, Any] = {}
+    fault_windows = {k: tuple(v) for k, v in config["fault_windows"].items()}
+    faults_out = _fault_estimates(t, faults_est, faults_true, fault_windows, window, band)
     dist_windows = {k: tuple(v) for k, v in config["disturbance_windows"].items()}
-    dist_true = disturbances_true or {}
-    for key, est in (disturbances_est or {}).items():
-        name = key.partition("/")[2]
-        if name not in dist_true:
-            continue
-        true = _check_series(f"disturbances_true/{name}", dist_true[name], n).astype(float)
-        est = _check_series(f"disturbances_est/{key}", est, n).astype(float)
-        w0, w1 = dist_windows.get(name, (t0, t1))
-        m = _estimate_metrics(t, w0, w1, true, est, band)
-        m["window"] = [w0, w1]
-        dist_out[key] = m
-
-    # --- estimates of plant outputs, against the clean outputs
-    outputs_out: dict[str, Any] = {}
-    if outputs_est:
-        names = tuple(output_names)
-        y = np.asarray(y_clean, dtype=float)
-        if y.ndim != 2 or y.shape != (n, len(names)):
-            raise ConfigError(f"metrics: y_clean has shape {y.shape}; expected ({n}, {len(names)}) "
-                              f"for output_names {names}")
-        for key, est in outputs_est.items():
-            name = key.partition("/")[2]
-            if name not in names:
-                raise ConfigError(f"metrics: output estimate {key!r}: the plant has no output {name!r}")
-            est = _check_series(f"outputs_est/{key}", est, n).astype(float)
-            windows = config["output_windows"].get(name, [[t0, t1]])
-            mask = np.zeros(n, dtype=bool)
-            for w0, w1 in windows:
-                mask |= (t >= w0) & (t <= w1)
-            e = (est - y[:, names.index(name)])[mask]
-            e = e[np.isfinite(e)]
-            outputs_out[key] = {
-                "windows": [list(w) for w in windows], "samples": int(e.size),
-                "rmse": _opt(np.sqrt(np.mean(e * e))) if e.size else None,
-                "max_abs_error": _opt(np.abs(e).max()) if e.size else None,
-            }
-
-    # --- detection
+    dist_out = _disturbance_estimates(t, disturbances_est, disturbances_true, dist_windows,
+                                      window, band)
+    outputs_out = _output_estimates(t, outputs_est, y_clean, output_names,
+                                    config["output_windows"], window)
     det_cfg = config["detection"]
-    # Only the faults that some residual is meant to detect make a sample faulty:
-    # measurement noise is injected as a sensor fault too, and is always on.
-    targeted = [faults_active[e["fault"]] for e in det_cfg if e["fault"] in faults_active]
-    if targeted:
-        any_active = np.logical_or.reduce(targeted)
-    else:
-        any_active = np.zeros(n, dtype=bool)
-    fault_free = in_window & ~any_active
-    n_free = int(fault_free.sum())
-    det_out: dict[str, Any] = {}
-    for i, entry in enumerate(det_cfg):
-        where = f"detection[{i}]"
-        res_key, fault, thr = entry["residual"], entry["fault"], entry["threshold"]
-        if res_key not in residuals:
-            raise ConfigError(
-                f"metrics: {where}.residual = {res_key!r} is not a residual of this run; "
-                f"available: {sorted(residuals)}"
-            )
-        if res_key not in alarms:
-            raise ConfigError(
-                f"metrics: {where}.residual = {res_key!r} has no alarm signal; "
-                f"alarms available: {sorted(alarms)}"
-            )
-        alarm = _check_series(f"alarms/{res_key}", alarms[res_key], n).astype(bool)
-        _check_series(f"residuals/{res_key}", residuals[res_key], n)
-
-        eps = []
-        if fault in faults_active:
-            eps = [(s, e) for s, e in _episodes(faults_active[fault]) if t0 <= t[s] <= t1]
-        delays = []
-        for s, e in eps:
-            hits = np.flatnonzero(alarm[s:e + 1])
-            if hits.size:
-                delays.append(float(t[s + int(hits[0])] - t[s]))
-        det_out[res_key] = {
-            "fault": fault,
-            "threshold": float(thr),
-            "episodes": len(eps),
-            "detected_episodes": len(delays),
-            "missed_episodes": len(eps) - len(delays),
-            "detection_delay_s": float(np.mean(delays)) if delays else None,
-            "fault_free_samples": n_free,
-            "false_alarms": int((alarm & fault_free).sum()),
-            "false_alarm_rate": (float((alarm & fault_free).sum()) / n_free) if n_free else None,
-        }
-
-    # --- states
-    states_out: dict[str, Any] = {}
-    if state is not None and state_est:
-        x = np.asarray(state, dtype=float)
-        names = tuple(state_names)
-        if x.ndim != 2 or x.shape[0] != n or x.shape[1] != len(names):
-            raise ConfigError(
-                f"metrics: state has shape {x.shape}; expected ({n}, {len(names)}) "
-                f"for state_names {names}"
-            )
-        xw = x[in_window]
-        for obs, xh in state_est.items():
-            xh = np.asarray(xh, dtype=float)
-            if xh.shape != x.shape:
-                raise ConfigError(
-                    f"metrics: state_est[{obs!r}] has shape {xh.shape}; expected {x.shape}"
-                )
-            e = xh[in_window] - xw
-            per = {}
-            for j, name in enumerate(names):
-                ej = e[:, j][np.isfinite(e[:, j])]
-                per[name] = _opt(np.sqrt(np.mean(ej * ej))) if ej.size else None
-            states_out[obs] = per
-
+    det_out = _detection(t, window, faults_active, residuals, alarms, det_cfg,
+                         _fault_free(in_window, faults_active, det_cfg))
+    states_out = _state_rmse(in_window, state, state_est, state_names)
     return {
         "window": [t0, t1],
         "samples": int(in_window.sum()),

@@ -24,6 +24,7 @@ test: install
 
 bench: install
 	$(VENV)/bin/mjfault bench flexible-link-paper --out benchmarks/results
+	$(PY) benchmarks/flexible_link_peer.py flexible-link-paper --out benchmarks/results
 
 # Resolve the newest versions pyproject.toml allows in a throwaway venv and pin them.
 lock:

@@ -59,6 +59,8 @@ class Observer(ABC):
     residual_names: tuple[str, ...] = ()
     # plant outputs the observer estimates (Estimate.outputs), scored against the clean outputs
     output_estimates: tuple[str, ...] = ()
+    # indices of the plant states its xhat estimates (None: all; the others are not scored)
+    estimated_states: tuple[int, ...] | None = None
 
     @abstractmethod
     def reset(self, t0: float, y0: np.ndarray) -> Estimate:

@@ -115,6 +115,10 @@ class Plant(ABC):
     # name -> unit of every state, input, output and disturbance input (LinearModel's units)
     units: dict[str, str] = {}
     physics_dt: float = 0.0
+    # the inputs that hold the plant at its operating point (linearize's default u0)
+    u_operating_point: np.ndarray
+    # what linearize() leaves out on purpose, so that its A is not the step map's ("": nothing)
+    linearization_excludes: str = ""
 
     @property
     @abstractmethod
@@ -497,7 +501,8 @@ class MujocoPlant(Plant):
 
         x' = A dx + B du, y = C dx + D du, states in ``state_names`` order,
         inputs ``input_names``, outputs ``output_names``. Each column is
-        ``(f(x + eps e_i) - f(x - eps e_i)) / (2 eps)`` of qvel/qacc/act_dot and
+        ``(f(x + h_i e_i) - f(x - h_i e_i)) / (2 h_i)``, ``h_i = eps max(1, |x_i|)`` (relative
+        for large coordinates: a 5 MPa pressure moved by 1e-6 Pa loses its digits), of qvel/qacc/act_dot and
         sensordata evaluated by ``mj_forward`` (``mjd_transitionFD`` is discrete
         and refuses RK4). ``x0``/``u0`` default to the keyframe. The simulation
         state is restored afterwards.
@@ -535,19 +540,19 @@ class MujocoPlant(Plant):
             A, C = np.empty((nx, nx)), np.empty((ny, nx))
             for i in range(nx):
                 dx = np.zeros(nx)
-                dx[i] = eps
+                dx[i] = step = eps * max(1.0, abs(x[i]))
                 evaluate(x + dx, u, fp, yp)
                 evaluate(x - dx, u, fm, ym)
-                A[:, i] = (fp - fm) / (2 * eps)
-                C[:, i] = (yp - ym) / (2 * eps)
+                A[:, i] = (fp - fm) / (2 * step)
+                C[:, i] = (yp - ym) / (2 * step)
             B, D = np.empty((nx, nu)), np.empty((ny, nu))
             for j in range(nu):
                 du = np.zeros(nu)
-                du[j] = eps
+                du[j] = step = eps * max(1.0, abs(u[j]))
                 evaluate(x, u + du, fp, yp)
                 evaluate(x, u - du, fm, ym)
-                B[:, j] = (fp - fm) / (2 * eps)
-                D[:, j] = (yp - ym) / (2 * eps)
+                B[:, j] = (fp - fm) / (2 * step)
+                D[:, j] = (yp - ym) / (2 * step)
         finally:
             mujoco.mj_setState(m, d, saved, spec)
             mujoco.mj_forward(m, d)

@@ -245,6 +245,9 @@ class HydraulicSliderMujoco(MujocoPlant):
     """
 
     units = UNITS
+    linearization_excludes = ("friction (frictionloss and the Stribeck term, non-smooth at rest: the "
+                              "constraint solver holds a perturbed piston), and the chamber pressures "
+                              "enter as the continuous rates (6)-(7), not the semi-implicit step")
 
     state_spec = (
         ("position", "qpos", "piston"),

@@ -92,6 +92,7 @@ class NominalPlant(Plant):
         self._xa = np.zeros(len(self.state_names))
         self._steps = 0
         self._nu = len(self.input_names)
+        self.u_operating_point = np.zeros(self._nu)  # a plant trimmed elsewhere overrides it
         self.disturbance_inputs = tuple(disturbance_inputs)
         self._disturbance = [0.0] * len(self.disturbance_inputs)
 
@@ -193,8 +194,11 @@ class NominalPlant(Plant):
         d = self._disturbance
         f = lambda xv, uv: np.array(self._rhs(list(xv), [*uv, *d], self._coef), dtype=float)  # noqa: E731
         nx = x.shape[0]
-        A = np.column_stack([(f(x + e, u) - f(x - e, u)) / (2 * eps) for e in np.eye(nx) * eps])
-        B = np.column_stack([(f(x, u + e) - f(x, u - e)) / (2 * eps) for e in np.eye(self._nu) * eps])
+        # steps relative for large coordinates (as MujocoPlant.linearize)
+        hx = eps * np.maximum(1.0, np.abs(x))
+        hu = eps * np.maximum(1.0, np.abs(u))
+        A = np.column_stack([(f(x + e, u) - f(x - e, u)) / (2 * h) for e, h in zip(np.diag(hx), hx)])
+        B = np.column_stack([(f(x, u + e) - f(x, u - e)) / (2 * h) for e, h in zip(np.diag(hu), hu)])
         return self.linear_model(A, B, self._C.copy(), np.zeros((self._C.shape[0], self._nu)))
 
     # -- parameters ----------------------------------------------------------------------------

@@ -179,7 +179,7 @@ class Session:
         plant = self.plant
         nx, ny, nu = len(plant.state_names), len(plant.output_names), len(plant.input_names)
         per_observer = sum(nx + len(o.fault_names) + len(o.disturbance_names) + len(o.residual_names)
-                           + len(getattr(o, "output_estimates", ())) for o in self.observers)
+                           + len(o.output_estimates) for o in self.observers)
         channels = (nx + 2 * ny + 2 * nu + 2 * len(self.injector.names) + len(self.disturbances.names)
                     + len(plant.disturbances()) + per_observer + len(self.thresholds) + 8)
         need = 2 * 8 * self.n * channels
@@ -215,7 +215,7 @@ class Session:
         self.est_dist = {f"{o.name}/{d}": np.full(n, np.nan) for o in self.observers for d in o.disturbance_names}
         self.residuals = {f"{o.name}/{r}": np.full(n, np.nan) for o in self.observers for r in o.residual_names}
         self.est_outputs = {f"{o.name}/{y}": np.full(n, np.nan) for o in self.observers
-                            for y in getattr(o, "output_estimates", ())}
+                            for y in o.output_estimates}
         self.alarms = {key: np.zeros(n, dtype=bool) for key in self.thresholds}
         # a controller may publish internal signals (dict ``signals``, fixed keys)
         self._controller_signals = self.controller.signals
@@ -228,13 +228,14 @@ class Session:
         for o in self.observers:
             slots = [(self.est_faults[f"{o.name}/{f}"], "faults", f) for f in o.fault_names]
             slots += [(self.est_dist[f"{o.name}/{d}"], "disturbances", d) for d in o.disturbance_names]
-            slots += [(self.est_outputs[f"{o.name}/{y}"], "outputs", y) for y in getattr(o, "output_estimates", ())]
+            slots += [(self.est_outputs[f"{o.name}/{y}"], "outputs", y) for y in o.output_estimates]
             residuals = [(self.residuals[f"{o.name}/{r}"], r, self.thresholds.get(f"{o.name}/{r}"),
                           self.alarms.get(f"{o.name}/{r}")) for r in o.residual_names]
             self._slots.append((o, self.est_state[o.name], slots, residuals))
         self._estimates = {}
         # an observer may estimate only some plant states (its design model's); the rest stay NaN
-        self._estimated = {o.name: list(getattr(o, "estimated_states", range(nx))) for o in self.observers}
+        self._estimated = {o.name: list(range(nx) if o.estimated_states is None else o.estimated_states)
+                           for o in self.observers}
         self.k = 0
         self.physics_steps = 0
         self._wall = 0.0

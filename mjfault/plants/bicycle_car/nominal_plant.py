@@ -264,14 +264,14 @@ class BicycleCarNominal(NominalPlant):
         C, D = np.zeros((ny, x.size)), np.zeros((ny, 2))
         for i in range(x.size):
             e = np.zeros(x.size)
-            e[i] = eps
+            e[i] = step = eps * max(1.0, abs(x[i]))
             self._out(list(x + e), list(u), yp)
             self._out(list(x - e), list(u), ym)
-            C[:, i] = (yp - ym) / (2 * eps)
+            C[:, i] = (yp - ym) / (2 * step)
         for j in range(2):
             e = np.zeros(2)
-            e[j] = eps
+            e[j] = step = eps * max(1.0, abs(u[j]))
             self._out(list(x), list(u + e), yp)
             self._out(list(x), list(u - e), ym)
-            D[:, j] = (yp - ym) / (2 * eps)
+            D[:, j] = (yp - ym) / (2 * step)
         return self.linear_model(A, B, C, D)

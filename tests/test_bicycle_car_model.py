@@ -52,9 +52,7 @@ def state_of(plant):
 
 # --- the MJCF itself --------------------------------------------------------------------------
 def test_compiles_and_everything_is_named(model):
-    from mjfault.models import unnamed_elements
-
-    assert unnamed_elements(model) == []
+    # every element named: tests/test_contracts.py, over every registered plant
     assert (model.nq, model.nv, model.na, model.nu) == (4, 4, 2, 4)
 
 

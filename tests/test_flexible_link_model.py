@@ -58,17 +58,8 @@ def run(plant, x0, seconds, fa=0.0, nsub=10):
 
 
 # --- the MJCF itself ----------------------------------------------------------------------------
-def test_model_compiles_and_every_element_is_named(model):
-    for objtype, count in [
-        (mujoco.mjtObj.mjOBJ_BODY, model.nbody), (mujoco.mjtObj.mjOBJ_JOINT, model.njnt),
-        (mujoco.mjtObj.mjOBJ_GEOM, model.ngeom), (mujoco.mjtObj.mjOBJ_SITE, model.nsite),
-        (mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu), (mujoco.mjtObj.mjOBJ_SENSOR, model.nsensor),
-        (mujoco.mjtObj.mjOBJ_TENDON, model.ntendon),
-    ]:
-        first = 1 if objtype == mujoco.mjtObj.mjOBJ_BODY else 0  # the world body is unnamed
-        names = [name(model, objtype, i) for i in range(first, count)]
-        assert all(names), (objtype, names)
-        assert len(set(names)) == len(names), names
+def test_model_names_and_keyframe(model):
+    # every element named: tests/test_contracts.py, over every registered plant
     assert [name(model, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(2)] == ["motor", "link"]
     assert [name(model, mujoco.mjtObj.mjOBJ_SENSOR, i) for i in range(4)] == [
         "theta_m", "omega_m", "omega_l", "theta_l"]

@@ -78,16 +78,8 @@ def pid_run(plant, seconds=6.0, kp=2e7, ki=2e7):
 
 
 # --- the MJCF itself ----------------------------------------------------------------------------
-def test_model_compiles_and_every_element_is_named(model):
-    for objtype, count in [
-        (mujoco.mjtObj.mjOBJ_BODY, model.nbody), (mujoco.mjtObj.mjOBJ_JOINT, model.njnt),
-        (mujoco.mjtObj.mjOBJ_GEOM, model.ngeom), (mujoco.mjtObj.mjOBJ_SITE, model.nsite),
-        (mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu), (mujoco.mjtObj.mjOBJ_SENSOR, model.nsensor),
-    ]:
-        first = 1 if objtype == mujoco.mjtObj.mjOBJ_BODY else 0
-        names = [name(model, objtype, i) for i in range(first, count)]
-        assert all(names), (objtype, names)
-        assert len(set(names)) == len(names), names
+def test_model_names_and_keyframe(model):
+    # every element named: tests/test_contracts.py, over every registered plant
     assert [name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) for i in range(4)] == [
         "chamber1", "chamber2", "pump", "load_pressure"]
     assert [name(model, mujoco.mjtObj.mjOBJ_SENSOR, i) for i in range(5)] == [

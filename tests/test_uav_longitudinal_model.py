@@ -40,9 +40,7 @@ def plant():
 
 # --- the MJCF itself ----------------------------------------------------------------------------
 def test_compiles_and_everything_is_named(model):
-    from mjfault.models import unnamed_elements
-
-    assert unnamed_elements(model) == []
+    # every element named: tests/test_contracts.py, over every registered plant
     assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "operating_point") >= 0
     assert (model.nq, model.nv, model.na, model.nu) == (3, 3, 1, 2)
 

@@ -39,8 +39,6 @@ import numpy as np
 from mjfault.errors import ConfigError
 
 MEASUREMENTS = ("bare_mj_step", "pipeline_mujoco", "pipeline_nominal")
-# Observer kinds that are baselines (left out of the timed pipeline, as the issue asks).
-BASELINE_KINDS = ("flexible_link_kf",)
 # Scenarios measured as physics step rate against the bare mj_step loop.
 STEP_RATE_SCENARIOS = ("flexible-link-paper",)
 # Scenarios measured against real time only (their issues' targets, simulated s per wall s).
@@ -170,8 +168,11 @@ def prepare_step_rate(name: str, duration: float | None = None) -> StepRateRun:
     from mjfault.plants import make_plant
 
     raw = load_scenario(name, duration=duration)
+    from mjfault.observers.registry import observer_kinds
+
+    # baselines (registered as such) are left out of the timed pipeline, as issue 2 asks
     overrides = [f"observers.{i}.enabled=false" for i, spec in enumerate(raw["observers"])
-                 if spec["kind"] in BASELINE_KINDS]
+                 if observer_kinds()[spec["kind"]].baseline]
     scenario = load_scenario(name, overrides, duration=duration)
     T, physics_dt, control_dt = scenario["duration"], scenario["physics_dt"], scenario["control_dt"]
     substeps = int(round(control_dt / physics_dt))

@@ -269,8 +269,10 @@ def test_config_errors(scenarios):
         mod.from_spec({**spec, "faults": ["a", "a"]}, "here", _ctx())
     with pytest.raises(ConfigError, match="speed_kmh"):
         mod.from_spec({**spec, "speed_kmh": -3}, "here", _ctx())
+    from mjfault.observers.registry import make_observer
+
     with pytest.raises(ConfigError, match="unknown key 'gain'"):
-        mod.design_of({**spec, "gain": 1}, "here")
+        make_observer({**spec, "gain": 1}, "here", _ctx())
     ctx = ObserverContext("bicycle_car", "nominal", 0.01, INPUT_NAMES, ("yaw_rate", "side_slip"), ("beta",))
     with pytest.raises(ConfigError, match="steer_front_angle"):
         mod.from_spec({**spec, "measured": "paper_identity"}, "here", ctx)

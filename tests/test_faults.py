@@ -663,7 +663,7 @@ def test_parameter_scale_list_and_reset_restores():
 @pytest.mark.parametrize("change, must_contain", [
     ({"field": "armature"}, ["field = 'armature'", "hinge"]),
     ({"target": "elbow"}, ["elbow"]),
-    ({"element": "muscle"}, ["element", "'muscle'", "joint, dof"]),
+    ({"element": "muscle"}, ["element", "'muscle'"]),  # the plant says what exists (test_plants)
     ({"value": [1.0, 2.0]}, ["value", "[1.0, 2.0]", "1"]),
     ({"value": "high"}, ["value", "'high'"]),
     ({"element": "option", "target": "hinge", "field": "timestep"}, ["target", "'hinge'", "option"]),

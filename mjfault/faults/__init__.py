@@ -15,12 +15,12 @@ formulas are documented in the modules:
 
 from .actuator import ACTUATOR_KINDS, ChannelFault, Fault
 from .injector import PLANT_KINDS, PORTS, FaultInjector, make_fault
-from .parameter import PARAMETER_ELEMENTS, PARAMETER_KINDS, ParameterAccess, ParameterFault
+from .parameter import PARAMETER_KINDS, ParameterAccess, ParameterFault
 from .profiles import PROFILE_KINDS, Profile, compile_expression, make_profile
 from .sensor import SENSOR_KINDS
 
 __all__ = [
-    "ACTUATOR_KINDS", "SENSOR_KINDS", "PARAMETER_KINDS", "PARAMETER_ELEMENTS", "PROFILE_KINDS",
+    "ACTUATOR_KINDS", "SENSOR_KINDS", "PARAMETER_KINDS", "PROFILE_KINDS",
     "PORTS", "PLANT_KINDS", "Fault", "ChannelFault", "ParameterFault", "ParameterAccess",
     "Profile", "FaultInjector", "make_fault", "make_profile", "compile_expression",
 ]

@@ -254,16 +254,15 @@ class FaultInjector:
 
     def apply_actuators(self, t: float, u_cmd: np.ndarray, out: np.ndarray) -> None:
         out[...] = u_cmd
-        tv, act = self.true_values, self.active
-        for k, fault in self._actuator:
-            fault.apply(out, t)
-            tv[k] = fault.true_value
-            act[k] = fault.episode[0] <= t < fault.episode[1]
+        self._apply_channels(self._actuator, t, out)
 
     def apply_sensors(self, t: float, y_clean: np.ndarray, out: np.ndarray) -> None:
         out[...] = y_clean
+        self._apply_channels(self._sensor, t, out)
+
+    def _apply_channels(self, faults, t: float, out: np.ndarray) -> None:
         tv, act = self.true_values, self.active
-        for k, fault in self._sensor:
+        for k, fault in faults:
             fault.apply(out, t)
             tv[k] = fault.true_value
             act[k] = fault.episode[0] <= t < fault.episode[1]

@@ -36,13 +36,10 @@ from .actuator import Fault, FaultCommon
 from .profiles import as_float, get_str
 
 __all__ = ["ParameterAccess", "ParameterFault", "SetParameter", "ScaleParameter",
-           "PARAMETER_KINDS", "PARAMETER_ELEMENTS"]
+           "PARAMETER_KINDS"]
 
-# The elements the shipped plants understand; a plant may add its own (the hydraulic
-# slider's "hydraulic"), so the plant, not this list, has the last word when the
-# fault is bound to it.
-PARAMETER_ELEMENTS = ("joint", "dof", "body", "geom", "actuator", "tendon", "option", "nominal",
-                      "hydraulic")
+# Which elements exist is the plant's business (MuJoCo's model arrays, a nominal plant's
+# named parameters, a plant's own such as the hydraulic slider's "hydraulic"): bind() asks it.
 
 _PENDING, _APPLIED, _DONE = 0, 1, 2
 
@@ -61,7 +58,7 @@ class ParameterFault(Fault):
     def __init__(self, common: FaultCommon, spec: dict):
         super().__init__(common, spec)
         where = common.where
-        self.element = get_str(spec, "element", where, choices=PARAMETER_ELEMENTS)
+        self.element = get_str(spec, "element", where)
         if self.element == "option":
             if "target" in spec:
                 raise ConfigError(f"{where}: key 'target' = {spec['target']!r} is not allowed for "

@@ -87,12 +87,14 @@ class ObserverKind:
     keys: frozenset  # its keys besides COMMON_KEYS
     build: Build
     design: DesignOf | None
+    baseline: bool = False  # a comparison the paper does not make (left out of timed pipelines)
 
 
 OBSERVERS: dict[str, ObserverKind] = {}
 
 
-def register_observer(kind: str, plant: str, keys, design: DesignOf | None = None):
+def register_observer(kind: str, plant: str, keys, design: DesignOf | None = None,
+                      baseline: bool = False):
     """Decorator of a build function ``(spec, where, context) -> Observer``.
 
     ``context`` is :class:`mjfault.sim.runner.ObserverContext` (the plant's names and the
@@ -102,7 +104,7 @@ def register_observer(kind: str, plant: str, keys, design: DesignOf | None = Non
     def register(build: Build) -> Build:
         if kind in OBSERVERS:
             raise ValueError(f"observer kind {kind!r} is registered twice")
-        OBSERVERS[kind] = ObserverKind(plant, frozenset(keys), build, design)
+        OBSERVERS[kind] = ObserverKind(plant, frozenset(keys), build, design, baseline)
         return build
 
     return register

@@ -260,10 +260,7 @@ def _spec_number(spec: dict, key: str, where: str) -> float:
 
 
 def _design_args(spec: dict, where: str) -> tuple:
-    unknown = sorted(set(spec) - SPEC_KEYS - {"name", "kind", "enabled"})
-    if unknown:
-        raise ConfigError(f"{where}: unknown key {unknown[0]!r} for kind 'car_4ws_hinf'; allowed: "
-                          f"{', '.join(sorted(SPEC_KEYS | {'name', 'kind', 'enabled'}))}")
+    """The design's arguments from a table whose keys the registry has checked."""
     measured = spec.get("measured", _DEFAULTS["measured"])
     if measured not in MEASURED_FORMS:
         raise ConfigError(f"{where}: key 'measured' = {measured!r}; allowed: {', '.join(MEASURED_FORMS)}")

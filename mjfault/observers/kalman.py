@@ -190,7 +190,8 @@ def _design(spec: dict, where: str, plant_kind: str):
 
 
 @register_observer("flexible_link_kf", plant="flexible_link",
-                   keys={"design", "noise_std", "q_fa", "q_fs", "residual_tau"}, design=_design)
+                   keys={"design", "noise_std", "q_fa", "q_fs", "residual_tau"}, design=_design,
+                   baseline=True)
 def _build(spec: dict, where: str, context) -> AugmentedKalmanFilter:
     """``design`` as for ``flexible_link_smo``, ``noise_std`` (the measurement std it assumes,
     default 1e-3), ``q_fa``, ``q_fs`` (random-walk intensities, default 1e2: the EKF of seed 004

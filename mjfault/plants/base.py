@@ -236,6 +236,8 @@ class MujocoPlant(Plant):
     """
 
     kind = "mujoco"
+    # what a parameter fault's ``element`` may be; a plant with parameters of its own adds them
+    parameter_elements: tuple[str, ...] = PARAMETER_ELEMENTS
     state_spec: tuple[tuple[str, str, str], ...] = ()
     keyframe: str = "operating_point"
 
@@ -578,7 +580,7 @@ class MujocoPlant(Plant):
                                   f"{', '.join(allowed)}")
             return m.opt, field
         if element not in _MODEL_ARRAYS:
-            raise ConfigError(f"{here}: unknown element; allowed: {', '.join(PARAMETER_ELEMENTS)}")
+            raise ConfigError(f"{here}: unknown element; allowed: {', '.join(self.parameter_elements)}")
         objtype, prefix = _MODEL_ARRAYS[element]
         oid = self._id(objtype, target, here) if isinstance(target, str) else -1
         if oid < 0:

@@ -245,6 +245,7 @@ class HydraulicSliderMujoco(MujocoPlant):
     """
 
     units = UNITS
+    parameter_elements = (*MujocoPlant.parameter_elements, "hydraulic")
     linearization_excludes = ("friction (frictionloss and the Stribeck term, non-smooth at rest: the "
                               "constraint solver holds a perturbed piston), and the chamber pressures "
                               "enter as the continuous rates (6)-(7), not the semi-implicit step")

@@ -24,6 +24,10 @@ def test_wheel_ships_models_and_scenarios(tmp_path):
     for scenario in sorted((ROOT / "mjfault" / "scenarios").glob("*.toml")):
         assert f"mjfault/scenarios/{scenario.name}" in names
     assert "mjfault/models/flexible_link/flexible_link.xml" in names
+    # every module of the source tree (a subpackage missing from pyproject's list would not be)
+    missing = [str(m.relative_to(ROOT)) for m in sorted((ROOT / "mjfault").rglob("*.py"))
+               if str(m.relative_to(ROOT)) not in names]
+    assert missing == []
     assert any(n.endswith("entry_points.txt") for n in names)
 
 

@@ -40,9 +40,11 @@ import re
 import tomllib
 from importlib.resources import files
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
 from mjfault.errors import ConfigError
+from mjfault.kinds import PLANT_KINDS
 from mjfault.limits import (MAX_CONTROL_STEPS, MAX_PHYSICS_STEPS, MAX_SEED, MAX_TOML_BYTES,
                             MAX_TOML_DEPTH)
 from mjfault.metrics_config import validate_config as validate_metrics_config
@@ -63,6 +65,7 @@ _TOP_LEVEL = {
     "disturbances": list,
     "metrics": dict,
     "ftc": (str, bool),
+    "mismatch": dict,
 }
 _REQUIRED = ("name", "description", "plant", "duration", "physics_dt", "control_dt")
 _NAME_MAX = 100
@@ -167,9 +170,12 @@ def read_toml(path: Path) -> dict:
     return _parse_toml(text, str(path))
 
 
-def load_scenario(name: str, overrides: list[str] = (), *, duration: float | None = None
-                  ) -> dict[str, Any]:
+def load_scenario(name: str, overrides: list[str] = (), *, duration: float | None = None,
+                  values: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Read, override (``KEY=VALUE`` dotted TOML paths) and validate a scenario.
+
+    ``values``: more overrides as dotted path -> Python value (a sweep's cells), applied after
+    ``overrides``.
 
     ``duration`` (benchmarks, quick looks): run that long and clip every metrics window
     and tracking period to it (dropping those that fall outside). An override
@@ -180,6 +186,8 @@ def load_scenario(name: str, overrides: list[str] = (), *, duration: float | Non
     for item in overrides:
         shown = item if len(item) <= 80 else item[:77] + "..."
         apply_override(raw, item, where=f"{path.name} (--set {shown})")
+    for key, value in (values or {}).items():
+        set_path(raw, key, copy.deepcopy(value), where=f"{path.name} ({key} = {value!r})")
     if duration is not None:
         if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (
                 math.isfinite(duration) and duration > 0):
@@ -238,12 +246,19 @@ def apply_override(raw: dict, item: str, where: str) -> None:
     key, sep, text = item.partition("=")
     if not sep or not key.strip():
         raise ConfigError(f"{where}: expected KEY=VALUE, got {item!r}")
-    parts = key.strip().split(".")
+    set_path(raw, key.strip(), parse_override_value(text.strip(), where), where)
+
+
+def set_path(raw: dict, key: str, value: Any, where: str) -> None:
+    """``raw[key] = value`` along a dotted path (``observers.0.delta``); tables on the way are
+    made, array indices must exist. What the value may be is the validation's business."""
+    parts = key.split(".")
+    if not all(parts):
+        raise ConfigError(f"{where}: {key!r} is not a dotted path of keys")
     node: Any = raw
     for depth, part in enumerate(parts[:-1]):
         node = _child(node, part, ".".join(parts[: depth + 1]), where)
     last = parts[-1]
-    value = parse_override_value(text.strip(), where)
     if isinstance(node, list):
         index = _index(node, last, key, where)
         node[index] = value
@@ -361,6 +376,10 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
     scenario.setdefault("faults", [])
     scenario.setdefault("disturbances", [])
     from mjfault.disturbances import validate_disturbances
+    from mjfault.mismatch import check_mismatch_table
+
+    if "mismatch" in scenario:  # which knobs exist is the plant's: checked when it is built
+        scenario["mismatch"] = check_mismatch_table(scenario["mismatch"], where, PLANT_KINDS)
 
     validate_disturbances(scenario["disturbances"], where)
     scenario["metrics"] = validate_metrics_config(

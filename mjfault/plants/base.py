@@ -119,6 +119,8 @@ class Plant(ABC):
     u_operating_point: np.ndarray
     # what linearize() leaves out on purpose, so that its A is not the step map's ("": nothing)
     linearization_excludes: str = ""
+    # name -> mjfault.mismatch.Knob: the scenario's [mismatch] table (documented in the model README)
+    mismatch_knobs: dict = {}
 
     @property
     @abstractmethod

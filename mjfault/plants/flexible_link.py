@@ -152,6 +152,7 @@ import math  # noqa: E402
 import mujoco  # noqa: E402
 
 from mjfault.errors import ConfigError  # noqa: E402
+from mjfault.mismatch import Knob  # noqa: E402
 
 from .base import MujocoPlant, register_plant  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
@@ -175,6 +176,18 @@ class FlexibleLinkMujoco(MujocoPlant):
     """
 
     units = UNITS
+    mismatch_knobs = {
+        "link_mass": Knob("the link's mass and inertia, shape kept (gravity torque and J_L)", "x",
+                          "scale", (("body", "link", "mass", None), ("body", "link", "inertia", None))),
+        "motor_inertia": Knob("the rotor's inertia J_M", "x", "scale",
+                              (("body", "motor_rotor", "inertia", None),)),
+        "joint_stiffness": Knob("the joint spring K", "x", "scale",
+                                (("tendon", "joint_spring", "stiffness", None),)),
+        "link_friction": Knob("the link's viscous friction S_L (what xi models)", "x", "scale",
+                              (("dof", "link", "damping", None),), inclusive=True),
+        "motor_friction": Knob("the motor's viscous friction S_M", "x", "scale",
+                               (("dof", "motor", "damping", None),), inclusive=True),
+    }
 
     state_spec = (
         ("theta_m", "qpos", "motor"),
@@ -298,6 +311,16 @@ class FlexibleLinkNominal(NominalPlant):
     """
 
     units = UNITS
+    mismatch_knobs = {
+        "link_mass": Knob("the link's mass and inertia, shape kept", "x", "scale",
+                          (("nominal", "link_mass", "value", None), ("nominal", "link_inertia", "value", None))),
+        "motor_inertia": Knob("J_M", "x", "scale", (("nominal", "motor_inertia", "value", None),)),
+        "joint_stiffness": Knob("K", "x", "scale", (("nominal", "stiffness", "value", None),)),
+        "link_friction": Knob("S_L", "x", "scale", (("nominal", "link_friction", "value", None),),
+                              inclusive=True),
+        "motor_friction": Knob("S_M", "x", "scale", (("nominal", "motor_friction", "value", None),),
+                               inclusive=True),
+    }
 
     def __init__(self, physics_dt: float | None = None, fault_distribution: str = "paper"):
         where = type(self).__name__

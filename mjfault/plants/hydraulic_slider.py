@@ -195,6 +195,7 @@ def friction_force(v: float, coulomb: float, stribeck: float, v_s: float) -> flo
 import mujoco  # noqa: E402
 
 from mjfault.errors import ConfigError  # noqa: E402
+from mjfault.mismatch import Knob  # noqa: E402
 from mjfault.models import model_path  # noqa: E402
 
 from .base import MujocoPlant, register_plant  # noqa: E402
@@ -245,6 +246,17 @@ class HydraulicSliderMujoco(MujocoPlant):
     """
 
     units = UNITS
+    mismatch_knobs = {
+        "load_mass": Knob("the load's mass M_L", "x", "scale", (("body", "load", "mass", None),)),
+        "coulomb_friction": Knob("the Coulomb friction N_c (the Stribeck part N_s kept)", "N", "set",
+                                 (("hydraulic", HYDRAULIC_TARGET, "friction", 0),), inclusive=True),
+        "viscous_damping": Knob("the viscous damping B_v", "x", "scale", (("dof", "piston", "damping", None),),
+                                inclusive=True),
+        "leakage": Knob("the internal leakage C_i", "x", "scale",
+                        (("hydraulic", HYDRAULIC_TARGET, "leakage", None),), inclusive=True),
+        "bulk_modulus": Knob("the oil's bulk modulus beta_e", "x", "scale",
+                             (("hydraulic", HYDRAULIC_TARGET, "bulk_modulus", None),)),
+    }
     parameter_elements = (*MujocoPlant.parameter_elements, "hydraulic")
     linearization_excludes = ("friction (frictionloss and the Stribeck term, non-smooth at rest: the "
                               "constraint solver holds a perturbed piston), and the chamber pressures "
@@ -561,6 +573,12 @@ class HydraulicSliderNominal(NominalPlant):
     """
 
     units = UNITS
+    mismatch_knobs = {
+        "load_mass": Knob("M_L", "x", "scale", (("nominal", "load_mass", "value", None),)),
+        "coulomb_friction": Knob("the Coulomb friction N_c of eq. (3) (0 in the paper's model)", "N", "set",
+                                 (("nominal", "coulomb_friction", "value", None),), inclusive=True),
+        "viscous_damping": Knob("B_v", "x", "scale", (("nominal", "damping", "value", None),), inclusive=True),
+    }
 
     def __init__(self, physics_dt: float | None = None, fault_distribution: str = "paper"):
         where = type(self).__name__

@@ -296,6 +296,7 @@ def analytic_linearization(tr: Trim | None = None, paper_units: bool = True):
 import mujoco  # noqa: E402
 
 from mjfault.errors import ConfigError  # noqa: E402
+from mjfault.mismatch import Knob  # noqa: E402
 from mjfault.models import model_path  # noqa: E402
 
 from .base import MujocoPlant, register_plant  # noqa: E402
@@ -324,6 +325,13 @@ class UavLongitudinalMujoco(MujocoPlant):
     """
 
     units = UNITS
+    mismatch_knobs = {
+        "mass": Knob("the airframe's mass m", "x", "scale", (("body", "airframe", "mass", None),)),
+        "pitch_inertia": Knob("the airframe's inertia (I_yy with the others)", "x", "scale",
+                              (("body", "airframe", "inertia", None),)),
+        "elevator_lag": Knob("the elevator servo's time constant", "s", "set",
+                             (("actuator", "elevator", "dynprm", 0),)),
+    }
 
     state_spec = (
         ("x", "qpos", "forward"),
@@ -572,6 +580,10 @@ class UavLongitudinalNominal(NominalPlant):
     """
 
     units = UNITS
+    mismatch_knobs = {
+        "elevator_effectiveness": Knob("the elevator column B1 of (26)", "x", "scale",
+                                       (("nominal", "elevator_gain", "value", None),)),
+    }
 
     def __init__(self, physics_dt: float | None = None):
         tr = trim()

@@ -30,6 +30,7 @@ from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.faults.injector import FaultInjector
 from mjfault.kinds import PLANT_KINDS, per_plant_value
 from mjfault.limits import MAX_RUN_BYTES, MAX_SEED
+from mjfault.mismatch import apply_mismatch
 from mjfault.plants import make_plant
 from mjfault.sim.result import SimResult
 
@@ -83,6 +84,8 @@ class Session:
         except ConfigError as exc:
             raise ConfigError(f"{where}: plant_options: {exc}") from None
         plant = self.plant
+        # the true plant's mismatch, before the parameter faults read their originals
+        self.mismatch = apply_mismatch(plant, scenario.get("mismatch", {}), where)
         self.injector = FaultInjector(
             scenario["faults"], where, input_names=plant.input_names,
             output_names=plant.output_names, plant=plant, plant_kind=plant_kind,
@@ -369,10 +372,19 @@ class Session:
         self._status = reason
         return self.result()
 
-    def run(self) -> SimResult:
+    def run(self, progress=None) -> SimResult:
+        """Reset and step to the end. ``progress(k, n)``, if given, is called every ~1 % of
+        the control steps (a progress bar), never inside a step."""
         self.reset()
-        while self.step():
-            pass
+        if progress is None:
+            while self.step():
+                pass
+        else:
+            every = max(1, self.n // 100)
+            while self.step():
+                if self.k % every == 0:
+                    progress(self.k, self.n)
+            progress(self.n, self.n)
         return self.result()
 
 

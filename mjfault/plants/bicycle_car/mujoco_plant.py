@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.mismatch import Knob
 from mjfault.models import model_path
 
 from ..base import MujocoPlant, register_plant
@@ -61,6 +62,16 @@ class BicycleCarMujoco(MujocoPlant):
     """
 
     units = UNITS
+    mismatch_knobs = {
+        "mass": Knob("the car's mass (frame and chassis)", "x", "scale",
+                     (("body", "car", "mass", None), ("body", "chassis", "mass", None))),
+        "yaw_inertia": Knob("the inertias of frame and chassis (I_z with the others)", "x", "scale",
+                            (("body", "car", "inertia", None), ("body", "chassis", "inertia", None))),
+        "servo_lag": Knob("both steering servos' time constant tau", "s", "set",
+                          (("actuator", "front_servo", "dynprm", 0), ("actuator", "rear_servo", "dynprm", 0))),
+        "adhesion": Knob("the road's friction mu (the tyres' peak force)", "x", "scale",
+                         (("geom", ROAD_TARGET, "friction", 0),)),
+    }
 
     state_spec = (
         ("x", "qpos", "slide_x"),

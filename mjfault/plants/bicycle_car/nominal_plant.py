@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.mismatch import Knob
 
 from ..nominal import NominalPlant
 from ..base import register_plant
@@ -128,6 +129,9 @@ class BicycleCarNominal(NominalPlant):
     """
 
     units = UNITS
+    mismatch_knobs = {
+        "adhesion": Knob("the road's friction mu", "x", "scale", (("geom", ROAD_TARGET, "friction", 0),)),
+    }
 
     disturbance_inputs = DISTURBANCE_INPUTS
 

@@ -1,0 +1,109 @@
+"""Model mismatch: named knobs that perturb the *true* plant only, from t = 0.
+
+Faults are what an observer should detect; mismatch is what it should tolerate. A scenario's
+``[mismatch]`` table sets knobs by name, e.g. ``mass = 1.2`` (a factor) or
+``coulomb_friction = 5.0`` (newtons); a value may be given per plant kind,
+``servo_lag = { mujoco = 0.08 }``, and a kind without it keeps its model. Each plant class
+declares its knobs (``mismatch_knobs``) and its model README documents them; a knob is a list
+of parameter changes through the plant's own parameter interface (the fields a parameter fault
+reaches, checked the same way), applied once when the run's plant is built. The observers
+keep their design models: nothing of this reaches them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from mjfault.errors import ConfigError
+
+__all__ = ["Knob", "apply_mismatch", "check_mismatch_table"]
+
+MODES = ("scale", "set")
+
+
+@dataclass(frozen=True)
+class Knob:
+    """One named mismatch: ``mode`` "scale" multiplies each target by the value (unit "x"),
+    "set" writes the value (in ``unit``). ``targets`` are ``(element, target, field, index)``
+    of the plant's parameter interface, ``index`` None for the whole field or the component
+    (the Coulomb part of the hydraulic friction pair). ``minimum``: the value must exceed it
+    (``inclusive``: or equal it)."""
+
+    doc: str
+    unit: str
+    mode: str
+    targets: tuple[tuple[str, str | None, str, int | None], ...]
+    minimum: float = 0.0
+    inclusive: bool = False
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"Knob.mode = {self.mode!r}; allowed: {', '.join(MODES)}")
+
+
+def _number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{where} = {value!r}; allowed: a finite number, or a table "
+                          "{mujoco = ..., nominal = ...}")
+    return float(value)
+
+
+def check_mismatch_table(table, where: str, plant_kinds) -> dict:
+    """The ``[mismatch]`` table's shape (knob -> number or per-kind table); which knobs exist is
+    the plant's, checked when it is built (:func:`apply_mismatch`)."""
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{where}: key 'mismatch' = {table!r}; allowed: a table knob -> value")
+    out = {}  # numbers as floats: 1 and 1.0 are one run (and one sweep cell)
+    for name, value in table.items():
+        here = f"{where}: mismatch.{name}"
+        if isinstance(value, Mapping):
+            unknown = sorted(set(value) - set(plant_kinds))
+            if unknown or not value:
+                raise ConfigError(f"{here} = {dict(value)!r}; allowed: a table with keys among "
+                                  f"{', '.join(plant_kinds)}")
+            out[name] = {kind: _number(v, f"{here}.{kind}") for kind, v in value.items()}
+        else:
+            out[name] = _number(value, here)
+    return out
+
+
+def apply_mismatch(plant, table: Mapping, where: str) -> dict[str, float]:
+    """Turn the knobs of ``table`` on ``plant`` (its kind's values); the knobs applied -> value.
+
+    Raises ConfigError naming the scenario key, the value and what is allowed (the plant's
+    knobs and their ranges, or the plant's own parameter check).
+    """
+    knobs = plant.mismatch_knobs
+    applied = {}
+    for name, raw in table.items():
+        here = f"{where}: mismatch.{name}"
+        if isinstance(raw, Mapping):
+            if plant.kind not in raw:
+                continue  # given for the other kind only: this one keeps its model
+            raw, here = raw[plant.kind], f"{here}.{plant.kind}"
+        if name not in knobs:
+            allowed = ", ".join(sorted(knobs)) or "none"
+            raise ConfigError(f"{here}: no such knob on plant {plant.plant_name!r} ({plant.kind}); "
+                              f"allowed: {allowed}")
+        knob, value = knobs[name], _number(raw, here)
+        if not (value >= knob.minimum if knob.inclusive else value > knob.minimum):
+            raise ConfigError(f"{here} = {value!r}; allowed: {'>=' if knob.inclusive else '>'} "
+                              f"{knob.minimum} [{knob.unit}]")
+        for element, target, field, index in knob.targets:
+            original = np.array(plant.get_parameter(element, target, field), dtype=float)
+            new = original.copy()
+            part = slice(None) if index is None else index
+            new[part] = original[part] * value if knob.mode == "scale" else value
+            try:
+                check = getattr(plant, "check_parameter", None)
+                if check is not None:
+                    check(element, target, field, new)
+                plant.set_parameter(element, target, field, new)
+            except ConfigError as exc:
+                raise ConfigError(f"{here} = {value!r}: {exc}") from None
+        applied[name] = value
+    return applied

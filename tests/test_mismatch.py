@@ -1,0 +1,96 @@
+"""Mismatch knobs (issue 12): each perturbs the true plant only, by the documented amount."""
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from mjfault.config import load_scenario
+from mjfault.errors import ConfigError
+from mjfault.kinds import PLANT_KINDS
+from mjfault.mismatch import apply_mismatch
+from mjfault.plants import MujocoPlant, make_plant, plant_names
+from mjfault.plants.base import _MODEL_ARRAYS, PLANTS
+from mjfault.sim.runner import Session, run_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+plant_names()
+KNOBS = [(name, kind, knob) for name in sorted(PLANTS) for kind in PLANT_KINDS if kind in PLANTS[name]
+         for knob in sorted(PLANTS[name][kind].mismatch_knobs)]
+
+
+def _field(plant, element, target, field):
+    """The value as MuJoCo's own model arrays hold it (MJCF elements), else the plant's."""
+    if isinstance(plant, MujocoPlant) and element in _MODEL_ARRAYS:
+        objtype, prefix = _MODEL_ARRAYS[element]
+        array = getattr(plant.model, prefix + field)
+        return np.array(array[mujoco.mj_name2id(plant.model, objtype, target)], dtype=float).reshape(-1)
+    return np.array(plant.get_parameter(element, target, field), dtype=float).reshape(-1)
+
+
+@pytest.mark.parametrize("name, kind, knob", KNOBS, ids=[f"{n}-{k}-{b}" for n, k, b in KNOBS])
+def test_knob_changes_the_model_by_the_documented_amount(name, kind, knob):
+    plant = make_plant(name, kind, None)
+    spec = plant.mismatch_knobs[knob]
+    value = 1.25 if spec.mode == "scale" else (0.07 if spec.unit == "s" else 3.0)
+    before = [_field(plant, *t[:3]) for t in spec.targets]
+    assert apply_mismatch(plant, {knob: value}, "test") == {knob: value}
+    for (element, target, field, index), old in zip(spec.targets, before):
+        new = _field(plant, element, target, field)
+        expected = old.copy()
+        part = slice(None) if index is None else index
+        expected[part] = old[part] * value if spec.mode == "scale" else value
+        np.testing.assert_array_equal(new, expected)
+        untouched = np.ones(old.size, bool)
+        untouched[part] = False
+        np.testing.assert_array_equal(new[untouched], old[untouched])
+
+
+@pytest.mark.parametrize("name", sorted(PLANTS))
+def test_every_knob_is_documented_in_the_model_readme(name):
+    readme = (ROOT / "models" / name / "README.md").read_text()
+    for kind, cls in PLANTS[name].items():
+        for knob, spec in cls.mismatch_knobs.items():
+            assert f"`{knob}`" in readme, (kind, knob)
+            assert spec.doc and spec.unit
+
+
+def test_mismatch_acts_on_the_true_plant_and_not_the_design():
+    base = load_scenario("car-4ws-faults-apart-dry", duration=2.0)
+    heavy = load_scenario("car-4ws-faults-apart-dry", ["mismatch={mass=1.2}"], duration=2.0)
+    a, b = run_scenario(base, "mujoco"), run_scenario(heavy, "mujoco")
+    assert a.designs["hinf"]["design_hash"] == b.designs["hinf"]["design_hash"]
+    assert not np.array_equal(a.state, b.state)
+    session = Session(heavy, "mujoco")
+    assert session.mismatch == {"mass": 1.2}
+    assert np.isclose(session.plant.model.body_mass.sum(), 1.2 * Session(base, "mujoco").plant.model.body_mass.sum())
+
+
+def test_a_value_for_one_kind_leaves_the_other_as_it_was():
+    base = load_scenario("car-4ws-healthy", duration=1.0)
+    only_mujoco = load_scenario("car-4ws-healthy", ["mismatch={servo_lag={mujoco=0.08}}"], duration=1.0)
+    assert run_scenario(only_mujoco, "nominal").state.tobytes() == run_scenario(base, "nominal").state.tobytes()
+    assert Session(only_mujoco, "nominal").mismatch == {}
+    assert Session(only_mujoco, "mujoco").mismatch == {"servo_lag": 0.08}
+
+
+@pytest.mark.parametrize("override, message", [
+    ("mismatch={wingspan=2.0}", "mismatch.wingspan: no such knob on plant 'bicycle_car' (mujoco); "
+                                "allowed: adhesion, mass, servo_lag, yaw_inertia"),
+    ("mismatch={mass=-1.0}", "mismatch.mass = -1.0; allowed: > 0.0 [x]"),
+    ("mismatch={mass='heavy'}", "mismatch.mass = 'heavy'; allowed: a finite number"),
+    ("mismatch={mass={real=1.2}}", "allowed: a table with keys among mujoco, nominal"),
+    ("mismatch={servo_lag=0.0}", "mismatch.servo_lag = 0.0; allowed: > 0.0 [s]"),
+    ("mismatch=3", "key 'mismatch'"),
+])
+def test_bad_knobs_are_one_line_errors(override, message):
+    with pytest.raises(ConfigError) as err:
+        Session(load_scenario("car-4ws-healthy", [override]), "mujoco")
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_knob_the_nominal_plant_lacks_is_named():
+    with pytest.raises(ConfigError, match=r"mismatch.servo_lag: no such knob on plant 'bicycle_car' \(nominal\)"):
+        Session(load_scenario("car-4ws-healthy", ["mismatch={servo_lag=0.08}"]), "nominal")
+

@@ -1,4 +1,4 @@
-"""``mjfault list | run | inspect | design | plot | bench``.
+"""``mjfault list | run | inspect | design | plot | bench | sweep``.
 
 Exit status (README, "Exit status"): 0 ok; 1 a run diverged (its partial result was
 written); 2 bad input (one line on stderr naming the file, key or value); 3 an
@@ -54,6 +54,34 @@ def metrics_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
+class _ProgressBar:
+    """A tqdm bar on stderr per run (and per tracking rerun), shown only when stderr is a
+    terminal and the run takes more than a second, so pipes and logs stay clean."""
+
+    def __init__(self):
+        self.bar, self.label, self.started = None, None, 0.0
+
+    def update(self, label: str, k: int, n: int) -> None:
+        if label != self.label:
+            self.close()
+            self.label, self.started = label, time.monotonic()
+        if self.bar is None and time.monotonic() - self.started > 1.0 and k < n:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=n, desc=label, unit="step", disable=None, leave=False)
+        if self.bar is not None:
+            self.bar.update(k - self.bar.n)
+
+    def say(self, text: str) -> None:
+        self.close()
+        print(text, file=sys.stderr)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        self.bar, self.label = None, None
+
+
 def _out_dir(text: str) -> Path:
     """``--out``: a folder that exists or can be made, checked before anything runs (a bad
     one would otherwise cost a finished run). Nothing is created here."""
@@ -87,8 +115,13 @@ def _cmd_run(args) -> int:
     check_every_plant_kind(scenario, args.seed)
     kinds = ("mujoco", "nominal") if args.plant == "both" else (args.plant,)
     status = 0
+    bar = _ProgressBar()
     for kind in kinds:
-        _, doc, paths, error = run_and_write(scenario, kind, out, args.seed)
+        try:
+            _, doc, paths, error = run_and_write(scenario, kind, out, args.seed, progress=bar.update,
+                                                 say=bar.say)
+        finally:
+            bar.close()
         print(metrics_table(doc))
         for path in paths.values():
             print(f"  wrote {path}")
@@ -162,6 +195,17 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from mjfault.sweep import read_table, run_sweep
+
+    out = _out_dir(args.out)
+    path = run_sweep(args.file, out, executor=args.executor, workers=args.workers, address=args.address)
+    table = read_table(path)
+    failed = sum(1 for s in table.column("status").to_pylist() if s != "ok")
+    print(f"{table.num_rows} cells ({failed} not ok) in {path} and {path.with_suffix('.csv')}")
+    return EXIT_OK if failed == 0 else EXIT_DIVERGED
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="mjfault", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -197,6 +241,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", default="benchmarks/results")
     bench.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
     bench.set_defaults(func=_cmd_bench)
+
+    sweep = sub.add_parser("sweep", help="run a sweep file's cells into one table (resumable)")
+    sweep.add_argument("file")
+    sweep.add_argument("--out", default="sweeps/out")
+    sweep.add_argument("--executor", choices=("serial", "process", "ray"), default="process")
+    sweep.add_argument("--workers", type=int, default=None, help="parallel runs (default: the CPUs)")
+    sweep.add_argument("--address", default=None, help="with --executor ray: a running cluster's address")
+    sweep.set_defaults(func=_cmd_sweep)
     return parser
 
 

@@ -73,7 +73,7 @@ def run_document(result: SimResult) -> dict:
 
 
 def compare_modes(scenario: dict, plant_kind: str, seed, session: Session, result: SimResult,
-                  tracking: dict) -> dict:
+                  tracking: dict, progress=None, say=None) -> dict:
     """Rerun the scenario under every other FTC mode (same seed, same plant,
     nothing recorded) and tabulate the tracking errors: seed 000 Table 2 (a
     state against the controller's reference) or seed 001 Fig. 7 (a clean
@@ -101,7 +101,12 @@ def compare_modes(scenario: dict, plant_kind: str, seed, session: Session, resul
             tracked[mode_label(mode)] = getattr(result, signal)[:, index]
             continue
         other = dict(scenario, ftc=mode)
-        tracked[mode_label(mode)] = getattr(Session(other, plant_kind, seed).run(), signal)[:, index]
+        label = f"{plant_kind}, ftc = {mode_label(mode)}"
+        if say is not None:
+            say(f"metrics.tracking: rerunning {scenario['name']} [{plant_kind}] with ftc = {mode_label(mode)}")
+        rerun = Session(other, plant_kind, seed).run(
+            None if progress is None else lambda k, n: progress(label, k, n))
+        tracked[mode_label(mode)] = getattr(rerun, signal)[:, index]
     table = tracking_table(result.t, reference, tracked, tracking["periods"],
                            mode_label(tracking["modes"][0]))
     table["state" if signal == "state" else "output"] = name
@@ -118,17 +123,20 @@ def check_every_plant_kind(scenario: dict, seed: int | None = None) -> None:
         Session(scenario, kind, seed)
 
 
-def output_stem(scenario_name: str, plant_kind: str) -> str:
-    return f"{scenario_name}.{plant_kind}"
+def output_stem(scenario_name: str, plant_kind: str, seed: int | None = None) -> str:
+    """``NAME.<plant>``, and ``.seed<N>`` for a run with a seed other than the scenario's, so a
+    loop over seeds into one folder keeps every seed's files."""
+    return f"{scenario_name}.{plant_kind}" + ("" if seed is None else f".seed{seed}")
 
 
 def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | None = None,
-                  record: bool = True):
+                  record: bool = True, progress=None, say=None):
     """Run to the end (or to a divergence) and write rrd/npz/json.
 
     Returns (result, document, paths, error) where error is the
     SimulationDiverged that stopped the run, if any; the partial result is
-    written either way.
+    written either way. ``progress(label, k, n)`` follows the run and the tracking reruns;
+    ``say(text)`` is told what is about to happen (the reruns).
     """
     from mjfault.record import write_run
 
@@ -140,7 +148,7 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
     session = Session(scenario, plant_kind, seed)
     error = None
     try:
-        result = session.run()
+        result = session.run(None if progress is None else lambda k, n: progress(plant_kind, k, n))
     except SimulationDiverged as exc:
         result, error = exc.partial, exc
     except ConfigError as exc:
@@ -153,10 +161,12 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
     tracking = scenario["metrics"].get("tracking")
     if tracking is not None and error is None:
         try:
-            doc["tracking"] = compare_modes(scenario, plant_kind, seed, session, result, tracking)
+            doc["tracking"] = compare_modes(scenario, plant_kind, seed, session, result, tracking,
+                                            progress, say)
         except (ConfigError, SimulationDiverged) as exc:  # the finished run is still written
             doc["tracking"] = {"error": str(exc)}
     paths = {}
     if record:
-        paths = write_run(result, doc, Path(out_dir), output_stem(scenario["name"], plant_kind))
+        other_seed = None if result.seed == scenario["seed"] else result.seed
+        paths = write_run(result, doc, Path(out_dir), output_stem(scenario["name"], plant_kind, other_seed))
     return result, doc, paths, error

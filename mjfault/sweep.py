@@ -1,0 +1,466 @@
+"""Sweeps: many runs of one scenario over a grid of keys, seeds and plant kinds, as one table.
+
+A sweep file (TOML)::
+
+    name = "car-4ws-mass"
+    scenario = "car-4ws-faults-apart-dry"      # a shipped name, or a .toml path (relative to here)
+    plants = ["mujoco", "nominal"]             # default: both
+    seeds = { start = 0, count = 10 }          # or a list [0, 1, 2]; default: the scenario's seed
+    set = ["duration=10.0"]                    # --set overrides for every cell (optional)
+    duration = 10.0                            # optional: run that long, windows clipped to it
+    record = false                             # true: keep every cell's .rrd/.npz/.json
+
+    [grid]                                     # every combination of these (quoted dotted paths)
+    "mismatch.mass" = [1.0, 1.1, 1.2]
+    ftc = ["none", "reallocate"]
+
+    [[cases]]                                  # optional: each case is one set of values, crossed
+    "observers.0.gamma" = 0.5                  # with the grid (a list, not a product)
+
+Each cell is one run (:func:`mjfault.pipeline.run_and_write`) keyed by the hash of its resolved
+scenario, plant kind, seed and versions (``run_id``). Its row -- identification, the values it
+set, every scalar metric of the run's JSON document (fault NRMSE, detection delay, false-alarm
+rate, missed episodes, tracking and eta figures), design hashes and versions -- is written to
+``<out>/cells/<key>.json`` when the cell finishes; ``<out>/results.parquet`` and ``results.csv``
+are rebuilt from those files in cell order (atomically), so a killed sweep restarted with the
+same file skips what is done and ends with the same table. Wall times go to ``timings.csv``:
+they differ from run to run, and the results table must not.
+
+Executors decide where a cell runs, never what it computes: ``serial``, ``process`` (a local
+process pool, the default) and ``ray`` (optional extra ``mjfault[ray]``; ``address`` joins a
+running cluster, else a local one is started on 127.0.0.1).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mjfault.errors import ConfigError
+from mjfault.kinds import PLANT_KINDS
+
+__all__ = ["Sweep", "Cell", "load_sweep", "sweep_cells", "run_sweep", "read_table", "EXECUTORS"]
+
+EXECUTORS = ("serial", "process", "ray")
+_KEYS = {"name", "description", "scenario", "plants", "seeds", "set", "grid", "cases", "duration",
+         "record"}
+_MAX_CELLS = 1_000_000
+_TABLE_EVERY_S = 5.0  # the table is rebuilt at most this often while cells finish (and at the end)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    scenario: str
+    plants: tuple[str, ...]
+    seeds: tuple[int, ...] | None  # None: the scenario's own
+    set: tuple[str, ...]
+    grid: tuple[tuple[str, tuple], ...]
+    cases: tuple[tuple[tuple[str, Any], ...], ...]
+    duration: float | None
+    record: bool
+    where: str
+
+
+@dataclass(frozen=True)
+class Cell:
+    index: int
+    values: tuple[tuple[str, Any], ...]  # the dotted paths this cell sets, in sweep order
+    plant: str
+    seed: int | None
+
+
+def _fail(where: str, key: str, value: Any, allowed: str) -> ConfigError:
+    shown = repr(value)
+    return ConfigError(f"{where}: key {key!r} = {shown if len(shown) <= 80 else shown[:77] + '...'}; "
+                       f"allowed: {allowed}")
+
+
+def _paths(table: Any, where: str, key: str, lists: bool) -> tuple:
+    """((dotted path, value), ...) of a [grid] or [[cases]] table; values are lists in a grid."""
+    if not isinstance(table, Mapping):
+        raise _fail(where, key, table, "a table of quoted dotted paths, e.g. \"mismatch.mass\"")
+    out = []
+    for path, value in table.items():
+        if lists:
+            if not isinstance(value, list) or not value:
+                raise _fail(where, f"{key}.{path}", value, "a non-empty list of values (write a dotted "
+                            "path in quotes: \"mismatch.mass\" = [1.0, 1.2])")
+            out.append((path, tuple(value)))
+        else:
+            out.append((path, value))
+    return tuple(out)
+
+
+def load_sweep(path: str | os.PathLike) -> Sweep:
+    """Read and check a sweep file; errors name the file, the key, the value and what is allowed."""
+    from mjfault.config import _parse_toml
+
+    path = Path(path)
+    where = path.name
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the sweep file ({exc.__class__.__name__}: {exc})") from None
+    raw = _parse_toml(text, where)
+    unknown = sorted(set(raw) - _KEYS)
+    if unknown:
+        raise _fail(where, unknown[0], raw[unknown[0]], f"the keys {', '.join(sorted(_KEYS))}")
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise _fail(where, "name", name, "a non-empty string")
+    scenario = raw.get("scenario")
+    if not isinstance(scenario, str) or not scenario:
+        raise _fail(where, "scenario", scenario, "a shipped scenario's name or a .toml path")
+    if scenario.endswith(".toml") and not Path(scenario).is_absolute():
+        scenario = str((path.parent / scenario).resolve())
+    plants = raw.get("plants", list(PLANT_KINDS))
+    if (not isinstance(plants, list) or not plants or len(set(map(str, plants))) != len(plants)
+            or any(p not in PLANT_KINDS for p in plants)):
+        raise _fail(where, "plants", plants, f"a list of distinct plant kinds among {', '.join(PLANT_KINDS)}")
+    seeds = raw.get("seeds")
+    if isinstance(seeds, Mapping):
+        extra = sorted(set(seeds) - {"start", "count"})
+        start, count = seeds.get("start", 0), seeds.get("count")
+        if extra or not all(isinstance(v, int) and not isinstance(v, bool) for v in (start, count)) \
+                or start < 0 or not 0 < count <= _MAX_CELLS:
+            raise _fail(where, "seeds", dict(seeds), "a list of seeds, or {start = S, count = N} with "
+                        "S >= 0 and N > 0")
+        seeds = list(range(start, start + count))
+    if seeds is not None and (not isinstance(seeds, list) or not seeds or len(set(seeds)) != len(seeds)
+                              or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**63
+                                         for s in seeds)):
+        raise _fail(where, "seeds", seeds, "a list of distinct integers 0..2**63-1, or {start, count}")
+    overrides = raw.get("set", [])
+    if not isinstance(overrides, list) or not all(isinstance(s, str) and "=" in s for s in overrides):
+        raise _fail(where, "set", overrides, "a list of \"KEY=VALUE\" strings (as --set)")
+    grid = _paths(raw.get("grid", {}), where, "grid", lists=True)
+    cases = raw.get("cases", [])
+    if not isinstance(cases, list):
+        raise _fail(where, "cases", cases, "an array of tables [[cases]]")
+    cases = tuple(_paths(c, where, f"cases[{i}]", lists=False) for i, c in enumerate(cases))
+    duration = raw.get("duration")
+    if duration is not None and (isinstance(duration, bool) or not isinstance(duration, (int, float))
+                                 or not (math.isfinite(duration) and duration > 0)):
+        raise _fail(where, "duration", duration, "a finite number > 0 [s]")
+    record = raw.get("record", False)
+    if not isinstance(record, bool):
+        raise _fail(where, "record", record, "true or false")
+    sweep = Sweep(name, scenario, tuple(plants), None if seeds is None else tuple(seeds),
+                  tuple(overrides), grid, cases, None if duration is None else float(duration), record,
+                  where)
+    n = _count(sweep)
+    if n > _MAX_CELLS:
+        raise ConfigError(f"{where}: {n} cells; allowed: at most {_MAX_CELLS}")
+    return sweep
+
+
+def _count(sweep: Sweep) -> int:
+    n = max(len(sweep.cases), 1) * len(sweep.plants) * (len(sweep.seeds) if sweep.seeds else 1)
+    for _, values in sweep.grid:
+        n *= len(values)
+    return n
+
+
+def sweep_cells(sweep: Sweep) -> list[Cell]:
+    """Every cell, in the table's order: case, then the grid (last key fastest), plant, seed."""
+    cells = []
+    grid_paths = [p for p, _ in sweep.grid]
+    for case in sweep.cases or ((),):
+        for combo in itertools.product(*(v for _, v in sweep.grid)):
+            values = (*case, *zip(grid_paths, combo))
+            for plant in sweep.plants:
+                for seed in sweep.seeds or (None,):
+                    cells.append(Cell(len(cells), tuple(values), plant, seed))
+    return cells
+
+
+def cell_scenario(sweep: Sweep, cell: Cell) -> dict:
+    """The cell's resolved, validated scenario."""
+    from mjfault.config import load_scenario
+
+    return load_scenario(sweep.scenario, list(sweep.set), duration=sweep.duration, values=dict(cell.values))
+
+
+# --- one cell -----------------------------------------------------------------------------------
+
+def _scalars(doc: Any, prefix: str, out: dict) -> None:
+    """Every number, string and bool of a metrics document under a dotted column name; a list
+    of numbers (per tracking period) as name[i]; the configured windows are not results."""
+    if isinstance(doc, Mapping):
+        for key, value in doc.items():
+            if key in ("window", "periods") or (prefix == "" and key in _NOT_RESULTS):
+                continue
+            _scalars(value, f"{prefix}{key}." if isinstance(value, (Mapping, list)) else f"{prefix}{key}", out)
+    elif isinstance(doc, list):
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) or v is None for v in doc):
+            for i, v in enumerate(doc):
+                out[f"{prefix.rstrip('.')}[{i}]"] = v
+    else:
+        out[prefix] = doc
+
+
+# identification and cost keys of a run document that the row carries its own way
+_NOT_RESULTS = {"run_id", "scenario", "plant", "seed", "wall_time_s", "versions", "designs"}
+
+
+def run_cell(sweep: Sweep, cell: Cell, out_dir: str | None) -> tuple[dict, dict]:
+    """Run one cell: (its row, its timing). Pure but for the wall time and the optional files."""
+    from mjfault.pipeline import run_and_write, run_id
+
+    scenario = cell_scenario(sweep, cell)
+    seed = scenario["seed"] if cell.seed is None else cell.seed
+    key = run_id(scenario, cell.plant, seed)
+    start = time.perf_counter()
+    record_dir = Path(out_dir) / "recordings" / key if (out_dir and sweep.record) else Path(".")
+    result, doc, _, error = run_and_write(scenario, cell.plant, record_dir, seed, record=sweep.record)
+    wall = time.perf_counter() - start
+    row = {"cell": cell.index, "key": key, "scenario": scenario["name"], "plant": cell.plant, "seed": seed}
+    row.update({f"set.{path}": value for path, value in cell.values})
+    row["status"] = doc["status"]
+    metrics: dict = {}
+    _scalars(doc, "", metrics)
+    metrics.pop("status", None)
+    row.update(sorted(metrics.items()))
+    row.update({f"design.{name}": d.get("design_hash") for name, d in sorted(doc["designs"].items())})
+    row["versions"] = json.dumps(doc["versions"], sort_keys=True)
+    return row, {"cell": cell.index, "key": key, "wall_time_s": wall, "sim_time_s": doc["sim_time_s"],
+                 "physics_steps": doc["physics_steps"], "error": None if error is None else str(error)}
+
+
+def _run_cell_job(job: tuple) -> tuple[dict, dict]:
+    """A process or Ray worker's entry: run the cell and keep its row file (the worker writes
+    it, so a killed driver loses no finished cell)."""
+    sweep, cell, out_dir = job
+    row, timing = run_cell(sweep, cell, out_dir)
+    _write_cell(Path(out_dir), row, timing)
+    return row, timing
+
+
+# --- files --------------------------------------------------------------------------------------
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w", encoding="utf-8", newline="") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _write_cell(out_dir: Path, row: dict, timing: dict) -> None:
+    folder = out_dir / "cells"
+    folder.mkdir(parents=True, exist_ok=True)
+    _atomic_text(folder / f"{row['key']}.json", json.dumps({"row": row, "timing": timing}, allow_nan=True))
+
+
+def _read_cell(path: Path, key: str) -> dict | None:
+    """A finished cell's file, or None if it is missing or not whole (that cell runs again)."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or not isinstance(doc.get("row"), dict) or doc["row"].get("key") != key:
+        return None
+    return doc
+
+
+def _column_type(values: list):
+    """One arrow type per column, decided by its values alone (so the same rows give the same
+    schema on every machine and executor): bool, int64, float64, string, else JSON text."""
+    import pyarrow as pa
+
+    present = [v for v in values if v is not None]
+    if present and all(isinstance(v, bool) for v in present):
+        return pa.bool_(), values
+    if present and all(isinstance(v, int) and not isinstance(v, bool) for v in present):
+        return pa.int64(), values
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present):
+        return pa.float64(), [None if v is None else float(v) for v in values]
+    if all(isinstance(v, str) for v in present):
+        return pa.string(), values
+    return pa.string(), [None if v is None else json.dumps(v, sort_keys=True) for v in values]
+
+
+def _write_table(out_dir: Path, rows: list[dict], timings: list[dict]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    columns: dict[str, None] = {}
+    for row in rows:
+        columns.update(dict.fromkeys(row))
+    arrays, fields = [], []
+    for name in columns:
+        kind, values = _column_type([row.get(name) for row in rows])
+        arrays.append(pa.array(values, type=kind))
+        fields.append(pa.field(name, kind))
+    table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+    buffer = pa.BufferOutputStream()
+    pq.write_table(table, buffer, compression="zstd")
+    tmp = out_dir / f".results.parquet.{os.getpid()}.tmp"
+    with open(tmp, "wb") as f:
+        f.write(buffer.getvalue().to_pybytes())
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, out_dir / "results.parquet")
+    _atomic_text(out_dir / "results.csv", _csv(list(columns), rows))
+    _atomic_text(out_dir / "timings.csv", _csv(["cell", "key", "wall_time_s", "sim_time_s",
+                                                "physics_steps", "error"], timings))
+
+
+def _csv(columns: list[str], rows: list[dict]) -> str:
+    """CSV with floats as repr (the shortest text that reads back to the same double)."""
+    def cell(v):
+        if v is None:
+            return ""
+        if isinstance(v, float):
+            return repr(v)
+        if isinstance(v, (list, dict)):
+            return json.dumps(v, sort_keys=True)
+        return v
+
+    text = io.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(columns)
+    for row in rows:
+        writer.writerow([cell(row.get(c)) for c in columns])
+    return text.getvalue()
+
+
+def read_table(path: str | os.PathLike):
+    """A sweep's results as a pyarrow Table (``results.parquet`` or its folder)."""
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    return pq.read_table(path / "results.parquet" if path.is_dir() else path)
+
+
+# --- executors ----------------------------------------------------------------------------------
+
+def _serial(jobs: list, workers: int, address: str | None) -> Iterable:
+    for job in jobs:
+        yield _run_cell_job(job)
+
+
+def _process(jobs: list, workers: int, address: str | None) -> Iterable:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn: a fresh interpreter per worker (MuJoCo's global callbacks and thread pools do not
+    # survive a fork cleanly); each imports mjfault once and runs many cells
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_run_cell_job, job) for job in jobs]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        finally:
+            for future in futures:
+                future.cancel()
+
+
+def _ray(jobs: list, workers: int, address: str | None) -> Iterable:
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("executor 'ray' needs Ray: pip install 'mjfault[ray]'") from None
+    import logging
+
+    started = not ray.is_initialized()
+    if started:
+        quiet = {"log_to_driver": False, "logging_level": logging.ERROR}
+        if address:
+            ray.init(address=address, **quiet)
+        else:
+            # a local cluster of this machine, no dashboard, its node on the loopback address
+            # (Ray 2.61's gRPC servers still listen on every interface: see the README)
+            ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1", **quiet)
+    try:
+        remote = ray.remote(num_cpus=1)(_run_cell_job)
+        pending = [remote.remote(job) for job in jobs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+_EXECUTORS: dict[str, Callable] = {"serial": _serial, "process": _process, "ray": _ray}
+
+
+def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, executor: str = "process",
+              workers: int | None = None, address: str | None = None, progress: bool | None = None) -> Path:
+    """Run every cell not done yet into ``out_dir``; the path of ``results.parquet``.
+
+    Every cell's scenario is resolved and checked (and each distinct one built on its plant kind)
+    before any cell runs. ``progress``: a tqdm bar on stderr (None: when stderr is a terminal).
+    """
+    from mjfault.sim.runner import Session
+
+    if not isinstance(sweep, Sweep):
+        sweep = load_sweep(sweep)
+    if executor not in _EXECUTORS:
+        raise ConfigError(f"executor = {executor!r}; allowed: {', '.join(EXECUTORS)}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError(f"workers = {workers!r}; allowed: an integer >= 1")
+    workers = workers or os.cpu_count() or 1
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if not os.access(out, os.W_OK):
+        raise ConfigError(f"output folder {out} is not writable")
+    cells = sweep_cells(sweep)
+    keys, built = [], set()
+    from mjfault.pipeline import run_id
+
+    for cell in cells:
+        try:
+            scenario = cell_scenario(sweep, cell)
+            seed = scenario["seed"] if cell.seed is None else cell.seed
+            if (cell.values, cell.plant) not in built:
+                Session(scenario, cell.plant, seed)
+                built.add((cell.values, cell.plant))
+        except ConfigError as exc:
+            shown = ", ".join(f"{p} = {v!r}" for p, v in cell.values) or "no values"
+            raise ConfigError(f"{sweep.where}: cell {cell.index} ({shown}; {cell.plant}): {exc}") from None
+        keys.append(run_id(scenario, cell.plant, seed))
+    if len(set(keys)) != len(keys):
+        raise ConfigError(f"{sweep.where}: two cells resolve to the same run (a grid value that "
+                          "does not change the scenario?); every cell must differ")
+    finished = {}
+    for cell, key in zip(cells, keys):
+        doc = _read_cell(out / "cells" / f"{key}.json", key)
+        if doc is not None:
+            finished[cell.index] = doc
+    todo = [(sweep, cell, str(out)) for cell in cells if cell.index not in finished]
+
+    def rebuild():
+        docs = [finished[i] for i in sorted(finished)]
+        rows = [{**d["row"], "cell": i} for i, d in zip(sorted(finished), docs)]
+        _write_table(out, rows, [{**d["timing"], "cell": i} for i, d in zip(sorted(finished), docs)])
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(cells), initial=len(finished), desc=sweep.name, unit="run",
+               disable=(not progress) if progress is not None else None)
+    last = time.monotonic()
+    try:
+        for row, timing in (_EXECUTORS[executor](todo, workers, address) if todo else ()):
+            finished[row["cell"]] = {"row": row, "timing": timing}
+            bar.update(1)
+            if time.monotonic() - last > _TABLE_EVERY_S:
+                rebuild()
+                last = time.monotonic()
+    finally:
+        bar.close()
+        if finished:
+            rebuild()
+    return out / "results.parquet"

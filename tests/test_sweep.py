@@ -1,0 +1,176 @@
+"""Sweeps (issue 12): cells, one tidy table, resume after a kill, and the same table bit for
+bit whatever the executor (serial, a process pool, a local Ray cluster)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mjfault.cli import main
+from mjfault.errors import ConfigError
+from mjfault.sweep import load_sweep, read_table, run_sweep, sweep_cells
+
+SWEEP = """
+name = "t"
+scenario = "hydraulic-slider-actuator-fault"
+plants = ["nominal"]
+seeds = [0, 1]
+duration = 3.0
+
+[grid]
+"mismatch.load_mass" = [1.0, 1.5]
+"""
+
+
+@pytest.fixture(scope="module")
+def sweep_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("sweep") / "t.toml"
+    path.write_text(SWEEP)
+    return path
+
+
+@pytest.fixture(scope="module")
+def serial(sweep_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial")
+    run_sweep(sweep_file, out, executor="serial", progress=False)
+    return out
+
+
+def _bytes(out: Path) -> tuple[bytes, bytes]:
+    return (out / "results.parquet").read_bytes(), (out / "results.csv").read_bytes()
+
+
+def test_cells_are_the_grid_times_plants_times_seeds(sweep_file):
+    cells = sweep_cells(load_sweep(sweep_file))
+    assert [(dict(c.values)["mismatch.load_mass"], c.plant, c.seed) for c in cells] == [
+        (1.0, "nominal", 0), (1.0, "nominal", 1), (1.5, "nominal", 0), (1.5, "nominal", 1)]
+
+
+def test_the_table_has_a_row_per_cell_with_the_runs_metrics(serial):
+    table = read_table(serial)
+    rows = table.to_pylist()
+    assert [r["cell"] for r in rows] == [0, 1, 2, 3]
+    assert [r["set.mismatch.load_mass"] for r in rows] == [1.0, 1.0, 1.5, 1.5]
+    assert [r["seed"] for r in rows] == [0, 1, 0, 1] and {r["status"] for r in rows} == {"ok"}
+    assert len({r["key"] for r in rows}) == 4
+    # the row holds the run's own metrics: recompute one cell as a single run
+    from mjfault.config import load_scenario
+    from mjfault.pipeline import run_and_write
+
+    scenario = load_scenario("hydraulic-slider-actuator-fault", duration=3.0,
+                             values={"mismatch.load_mass": 1.5})
+    _, doc, _, _ = run_and_write(scenario, "nominal", serial, 1, record=False)
+    assert rows[3]["faults.smo/fa.nrmse"] == doc["faults"]["smo/fa"]["nrmse"]
+    assert rows[3]["detection.smo/fa.false_alarm_rate"] == doc["detection"]["smo/fa"]["false_alarm_rate"]
+    assert rows[3]["design.smo"] == doc["designs"]["smo"]["design_hash"]
+    # the seed matters (noise), and so does the mismatch
+    assert rows[0]["faults.smo/fa.rmse"] != rows[1]["faults.smo/fa.rmse"]
+    assert rows[0]["faults.smo/fa.rmse"] != rows[2]["faults.smo/fa.rmse"]
+    timings = (serial / "timings.csv").read_text().splitlines()
+    assert timings[0].startswith("cell,key,wall_time_s") and len(timings) == 5
+
+
+def test_process_pool_gives_the_same_table_bit_for_bit(sweep_file, serial, tmp_path):
+    run_sweep(sweep_file, tmp_path, executor="process", workers=2, progress=False)
+    assert _bytes(tmp_path) == _bytes(serial)
+
+
+def test_a_finished_sweep_reruns_nothing(sweep_file, serial):
+    before = {p.name: p.stat().st_mtime_ns for p in (serial / "cells").iterdir()}
+    start = time.monotonic()
+    run_sweep(sweep_file, serial, executor="serial", progress=False)
+    assert {p.name: p.stat().st_mtime_ns for p in (serial / "cells").iterdir()} == before
+    assert time.monotonic() - start < 30  # checks only: 4 runs would take longer on a loaded machine
+
+
+def test_a_killed_sweep_restarted_ends_with_the_same_table(sweep_file, serial, tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "mjfault.cli", "sweep", str(sweep_file), "--out",
+                             str(tmp_path), "--executor", "serial"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cells = tmp_path / "cells"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not (cells.is_dir() and any(cells.glob("*.json"))):
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = len(list(cells.glob("*.json")))
+    assert 1 <= done < 4, done  # killed mid-way
+    (cells / "damaged.json").write_text("{not json")  # a stray file is ignored
+    run_sweep(sweep_file, tmp_path, executor="serial", progress=False)
+    assert _bytes(tmp_path) == _bytes(serial)
+
+
+def test_a_local_ray_cluster_gives_the_same_table(sweep_file, serial, tmp_path):
+    """In a network namespace of its own (only loopback), because Ray 2.61's servers listen on
+    every interface whatever the node address (README, "Sweeps")."""
+    pytest.importorskip("ray")
+    probe = subprocess.run(["unshare", "--net", "true"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"no network namespace here (unshare: {probe.stderr.decode().strip()[:100]})")
+    code = (f"import sys; from mjfault.cli import main; "
+            f"sys.exit(main(['sweep', {str(sweep_file)!r}, '--out', {str(tmp_path)!r}, "
+            f"'--executor', 'ray', '--workers', '2']))")
+    proc = subprocess.run(["unshare", "--net", "sh", "-c", f"ip link set lo up && {sys.executable} -c \"{code}\""],
+                          capture_output=True, text=True, timeout=600, env=os.environ)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert _bytes(tmp_path) == _bytes(serial)
+
+
+@pytest.mark.parametrize("text, message", [
+    ('scenario = "x"\nbogus = 1', "t.toml: key 'bogus' = 1; allowed: the keys"),
+    ('plants = ["real"]', "t.toml: key 'plants' = ['real']; allowed: a list of distinct plant kinds"),
+    ('seeds = [1, 1]', "key 'seeds' = [1, 1]; allowed: a list of distinct integers"),
+    ('seeds = {start = 0}', "key 'seeds'"),
+    ('[grid]\nmismatch.load_mass = [1.0]', "key 'grid.mismatch' = {'load_mass': [1.0]}; allowed: a non-empty list"),
+    ('[grid]\n"mismatch.load_mass" = []', "key 'grid.mismatch.load_mass' = []"),
+    ('set = "duration=1"', "key 'set'"),
+    ('duration = -1', "key 'duration' = -1"),
+])
+def test_bad_sweep_files_are_one_line_errors(tmp_path, text, message):
+    body = text if text.startswith("scenario") else f'scenario = "hydraulic-slider-healthy"\n{text}'
+    path = tmp_path / "t.toml"
+    path.write_text(body)
+    with pytest.raises(ConfigError) as err:
+        load_sweep(path)
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_bad_cell_is_refused_before_any_run(tmp_path):
+    path = tmp_path / "t.toml"
+    path.write_text('scenario = "hydraulic-slider-healthy"\nplants = ["mujoco"]\n'
+                    '[grid]\n"mismatch.load_mass" = [1.0, -2.0]\n')
+    with pytest.raises(ConfigError, match=r"cell 1 \(mismatch.load_mass = -2.0; mujoco\): .*mismatch.load_mass"):
+        run_sweep(path, tmp_path / "out", executor="serial", progress=False)
+    assert not (tmp_path / "out" / "cells").exists()
+
+
+def test_cells_that_are_one_run_are_refused(tmp_path):
+    path = tmp_path / "t.toml"
+    path.write_text('scenario = "hydraulic-slider-healthy"\nplants = ["nominal"]\nduration = 1.0\n'
+                    '[grid]\n"mismatch.load_mass" = [1.0, 1]\n')
+    with pytest.raises(ConfigError, match="same run"):
+        run_sweep(path, tmp_path / "out", executor="serial", progress=False)
+
+
+def test_cli_sweep_reports_and_exits(sweep_file, serial, capsys):
+    assert main(["sweep", str(sweep_file), "--out", str(serial), "--executor", "serial"]) == 0
+    assert "4 cells (0 not ok)" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_:
+        main(["sweep", str(sweep_file), "--out", str(serial), "--executor", "thread"])
+    assert exit_.value.code == 2 and "invalid choice: 'thread'" in capsys.readouterr().err
+
+
+def test_run_never_overwrites_another_seeds_files(tmp_path, capsys):
+    for seed in (None, 3, 4):
+        argv = ["run", "uav-healthy", "--plant", "nominal", "--out", str(tmp_path), "--set", "duration=0.5",
+                "--set", "metrics={}"]
+        assert main(argv + ([] if seed is None else ["--seed", str(seed)])) == 0
+    names = sorted(p.name for p in tmp_path.glob("*.json"))
+    assert names == ["uav-healthy.nominal.json", "uav-healthy.nominal.seed3.json", "uav-healthy.nominal.seed4.json"]
+    seeds = [json.loads((tmp_path / n).read_text())["seed"] for n in names]
+    assert seeds == [0, 3, 4]

@@ -1,4 +1,4 @@
-"""``mjfault list | run | inspect | design | plot | bench | sweep``.
+"""``mjfault list | run | inspect | design | plot | bench | sweep | report``.
 
 Exit status (README, "Exit status"): 0 ok; 1 a run diverged (its partial result was
 written); 2 bad input (one line on stderr naming the file, key or value); 3 an
@@ -148,6 +148,10 @@ def _cmd_inspect(args) -> int:
         "entities": run.sample_counts,
         **metrics,
     }
+    if args.roc:
+        from mjfault.metrics import roc_for
+
+        report["roc"] = roc_for(run.result, run.meta["metrics_config"])
     if args.json:
         print(json.dumps(report, indent=2, allow_nan=False))
         return 0
@@ -159,6 +163,13 @@ def _cmd_inspect(args) -> int:
            "status": run.meta["status"], "sim_time_s": report["time_range_s"][1] if report["time_range_s"] else 0.0,
            "wall_time_s": float("nan"), **metrics}
     print(metrics_table(doc))
+    for key, curve in report.get("roc", {}).items():
+        print(f"  ROC of {key} (fault {curve['fault']}): AUC {_fmt(curve['auc'])}")
+        print(f"    {'FAR target':>10}{'threshold':>12}{'FAR':>10}{'P_d':>10}{'detected':>10}{'delay [s]':>10}")
+        for p in curve["points"]:
+            print(f"    {p['far_target']:>10g}{_fmt(p['threshold']):>12}{_fmt(p['false_alarm_rate']):>10}"
+                  f"{_fmt(p['detection_probability']):>10}{str(p['detected_episodes']) + '/' + str(p['episodes']):>10}"
+                  f"{_fmt(p['detection_delay_s']):>10}")
     return 0
 
 
@@ -206,6 +217,16 @@ def _cmd_sweep(args) -> int:
     return EXIT_OK if failed == 0 else EXIT_DIVERGED
 
 
+def _cmd_report(args) -> int:
+    from mjfault.report import write_report
+
+    table = Path(args.table)
+    out = args.out or str(table if table.is_dir() else table.parent)
+    for path in write_report(table, _out_dir(out)):
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="mjfault", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -223,6 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
     inspect = sub.add_parser("inspect", help="summarise a recording and recompute its metrics")
     inspect.add_argument("file")
     inspect.add_argument("--json", action="store_true")
+    inspect.add_argument("--roc", action="store_true",
+                         help="each detection residual judged at every threshold (ROC, AUC)")
     inspect.set_defaults(func=_cmd_inspect)
 
     design = sub.add_parser("design", help="solve and print the observer designs of a scenario")
@@ -249,6 +272,11 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--workers", type=int, default=None, help="parallel runs (default: the CPUs)")
     sweep.add_argument("--address", default=None, help="with --executor ray: a running cluster's address")
     sweep.set_defaults(func=_cmd_sweep)
+
+    report = sub.add_parser("report", help="a sweep table over seeds: medians, intervals, plots")
+    report.add_argument("table", help="a sweep's results.parquet or its folder")
+    report.add_argument("--out", default=None, help="default: the table's folder")
+    report.set_defaults(func=_cmd_report)
     return parser
 
 

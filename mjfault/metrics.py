@@ -351,8 +351,60 @@ def _detection(t, window, faults_active, residuals, alarms, det_cfg, fault_free)
             "fault_free_samples": n_free,
             "false_alarms": int((alarm & fault_free).sum()),
             "false_alarm_rate": (float((alarm & fault_free).sum()) / n_free) if n_free else None,
+            # threshold-free: how well the residual separates the episodes from fault-free time
+            "auc": auc(np.asarray(residuals[res_key], float)[_episode_samples(n, eps)],
+                       np.asarray(residuals[res_key], float)[fault_free]),
         }
     return out
+
+
+# false-alarm rates at which a residual's ROC is tabulated: its thresholds are the fault-free
+# residual's quantiles at 1 - FAR (0: its largest value, so no false alarm at all)
+ROC_FAR_LEVELS = (0.0, 0.001, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
+
+
+def _episode_samples(n: int, episodes) -> np.ndarray:
+    mask = np.zeros(n, dtype=bool)
+    for s, e in episodes:
+        mask[s:e] = True
+    return mask
+
+
+def auc(positive: np.ndarray, negative: np.ndarray) -> float | None:
+    """Area under the sample-wise ROC: P(residual with the fault > residual without it), ties
+    counted half (the Mann-Whitney statistic, exact, no threshold chosen)."""
+    positive, negative = positive[np.isfinite(positive)], negative[np.isfinite(negative)]
+    if positive.size == 0 or negative.size == 0:
+        return None
+    from scipy.stats import rankdata
+
+    ranks = rankdata(np.concatenate([positive, negative]))
+    u = ranks[: positive.size].sum() - positive.size * (positive.size + 1) / 2.0
+    return float(u / (positive.size * negative.size))
+
+
+def roc_curve(t, residual, episodes, fault_free, far_levels=ROC_FAR_LEVELS) -> dict:
+    """A residual judged at every threshold, not one: for each false-alarm level, the threshold
+    that gives it on the fault-free samples, the sample-wise detection probability over the
+    fault's episodes, the episodes detected and their mean delay; and the AUC."""
+    residual = np.asarray(residual, dtype=float)
+    positive = _episode_samples(residual.shape[0], episodes)
+    free = residual[fault_free & np.isfinite(residual)]
+    rows = []
+    for level in far_levels:
+        if free.size == 0:
+            break
+        threshold = float(np.max(free)) if level == 0.0 else float(np.quantile(free, 1.0 - level))
+        alarm = residual > threshold
+        delays = _detection_delays(t, alarm, episodes)
+        rows.append({
+            "far_target": level, "threshold": threshold,
+            "false_alarm_rate": float(alarm[fault_free].mean()) if fault_free.any() else None,
+            "detection_probability": float(alarm[positive].mean()) if positive.any() else None,
+            "detected_episodes": len(delays), "episodes": len(episodes),
+            "detection_delay_s": float(np.mean(delays)) if delays else None,
+        })
+    return {"auc": auc(residual[positive], residual[fault_free]), "points": rows}
 
 
 def _state_rmse(in_window, state, state_est, state_names) -> dict:
@@ -445,6 +497,26 @@ def compute_metrics(
         "detection": det_out,
         "states": states_out,
     }
+
+
+def roc_for(result, metrics_config=None) -> dict:
+    """Per configured detection residual of a run (a SimResult or a recording's), its
+    :func:`roc_curve` over the metrics window."""
+    config = validate_config(result.metrics_config if metrics_config is None else metrics_config)
+    t = np.asarray(result.t, dtype=float)
+    t0, t1 = _window(t, config)
+    in_window = (t >= t0) & (t <= t1)
+    active = {k: np.asarray(v, dtype=bool) for k, v in result.faults_active.items()}
+    free = _fault_free(in_window, active, config["detection"])
+    out = {}
+    for entry in config["detection"]:
+        key, fault = entry["residual"], entry["fault"]
+        if key not in result.residuals:
+            raise ConfigError(f"metrics.detection: residual {key!r} is not in the run; "
+                              f"it has: {', '.join(result.residuals) or 'none'}")
+        eps = [(s, e) for s, e in _episodes(active[fault]) if t0 <= t[s] <= t1] if fault in active else []
+        out[key] = {"fault": fault, **roc_curve(t, result.residuals[key], eps, free)}
+    return out
 
 
 def metrics_for(result) -> dict:

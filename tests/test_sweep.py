@@ -2,6 +2,8 @@
 bit whatever the executor (serial, a process pool, a local Ray cluster)."""
 
 import json
+
+import numpy as np
 import os
 import signal
 import subprocess
@@ -174,3 +176,47 @@ def test_run_never_overwrites_another_seeds_files(tmp_path, capsys):
     assert names == ["uav-healthy.nominal.json", "uav-healthy.nominal.seed3.json", "uav-healthy.nominal.seed4.json"]
     seeds = [json.loads((tmp_path / n).read_text())["seed"] for n in names]
     assert seeds == [0, 3, 4]
+
+
+# --- the report ---------------------------------------------------------------------------------
+
+def test_the_bootstrap_interval_covers_a_known_median():
+    """N(0, 1) samples of 30: the 95 % percentile-bootstrap interval of the median holds 0 in
+    about 95 % of 200 experiments (measured 90.5 %: the percentile interval of a median runs a
+    little short at n = 30; binomial 1-sigma over 200 is 1.5 %) and is about
+    2 x 1.96 x 1.2533 / sqrt(30) = 0.90 wide (measured mean 0.85)."""
+    import numpy as np
+
+    from mjfault.report import bootstrap_median
+
+    rng = np.random.default_rng(7)
+    covered, widths = 0, []
+    for k in range(200):
+        median, low, high = bootstrap_median(rng.normal(size=30).tolist(), seed=k)
+        assert low <= median <= high
+        covered += low <= 0.0 <= high
+        widths.append(high - low)
+    assert 0.86 <= covered / 200 <= 0.99
+    assert 0.7 < float(np.mean(widths)) < 1.1
+    assert bootstrap_median([1.0]) == (1.0, None, None)
+    assert bootstrap_median([None, float("nan")]) == (None, None, None)
+    assert bootstrap_median([2.0, 2.0, 2.0]) == (2.0, 2.0, 2.0)
+
+
+def test_report_summarises_the_table_over_seeds(serial, tmp_path, capsys):
+    from mjfault.report import summarise
+
+    assert main(["report", str(serial / "results.parquet"), "--out", str(tmp_path)]) == 0
+    written = capsys.readouterr().out
+    assert "report.md" in written and "hydraulic-slider-actuator-fault.nominal.png" in written
+    md = (tmp_path / "report.md").read_text()
+    assert "## hydraulic-slider-actuator-fault [nominal]" in md
+    assert "| mismatch.load_mass | seeds | nrmse smo/fa | nrmse uio/fp |" in md
+    summary = json.loads((tmp_path / "report.json").read_text())
+    rows = read_table(serial).to_pylist()
+    entry = next(s for s in summary if s["column"] == "faults.smo/fa.nrmse" and s["set"]["mismatch.load_mass"] == 1.5)
+    values = [r["faults.smo/fa.nrmse"] for r in rows if r["set.mismatch.load_mass"] == 1.5]
+    assert entry["seeds"] == 2 and entry["median"] == float(np.median(values))
+    assert entry["low"] <= entry["median"] <= entry["high"]
+    assert summarise(rows) == summary  # the same bytes every time: seeded per group and metric
+    assert main(["report", str(tmp_path / "nothing.parquet")]) == 2

@@ -1,0 +1,187 @@
+"""``mjfault report TABLE``: a sweep's table summarised over seeds, as markdown, JSON and PNGs.
+
+Rows of a sweep (:mod:`mjfault.sweep`) that differ only by seed form one group: per
+scenario, plant kind and the values the cell set. For each group and each headline metric --
+fault NRMSE, false-alarm rate, detection delay, the detection AUC, and the tracking eta -- the
+report gives the median over seeds and a 95 % percentile-bootstrap interval of that median
+(``scipy.stats.bootstrap``, 2000 resamples, a generator seeded per group and metric so the
+report is the same bytes on every run). One PNG per scenario and plant kind draws each metric
+against the first swept value, one line per estimate or residual (and per combination of the
+other swept values), the interval as a band.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from mjfault.errors import ConfigError
+
+__all__ = ["HEADLINE", "bootstrap_median", "summarise", "write_report"]
+
+# metric family -> the table columns it gathers (estimate or residual name in the group)
+HEADLINE = {
+    "nrmse": re.compile(r"^faults\.(?P<name>.+)\.nrmse$"),
+    "false_alarm_rate": re.compile(r"^detection\.(?P<name>.+)\.false_alarm_rate$"),
+    "detection_delay_s": re.compile(r"^detection\.(?P<name>.+)\.detection_delay_s$"),
+    "auc": re.compile(r"^detection\.(?P<name>.+)\.auc$"),
+    "eta_percent": re.compile(r"^tracking\.eta_percent\.(?P<name>.+)$"),
+}
+RESAMPLES = 2000
+LEVEL = 0.95
+
+
+def bootstrap_median(values, seed: int = 0) -> tuple[float | None, float | None, float | None]:
+    """(median, low, high) of the finite ``values``; the interval is None with fewer than 2."""
+    from scipy.stats import bootstrap
+
+    x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    if x.size == 0:
+        return None, None, None
+    median = float(np.median(x))
+    if x.size < 2 or np.ptp(x) == 0.0:
+        return median, (median if x.size >= 2 else None), (median if x.size >= 2 else None)
+    res = bootstrap((x,), np.median, n_resamples=RESAMPLES, confidence_level=LEVEL, method="percentile",
+                    rng=np.random.default_rng(seed))
+    return median, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def _seed(*parts) -> int:
+    from mjfault.synthesis.common import fingerprint
+
+    return int(fingerprint(*parts)[:15], 16)
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    """One entry per group (scenario, plant, set values) and headline column."""
+    if not rows:
+        raise ConfigError("report: the table has no rows")
+    sets = [c for c in rows[0] if c.startswith("set.")]
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        key = (row["scenario"], row["plant"], tuple(json.dumps(row.get(c), sort_keys=True) for c in sets))
+        groups.setdefault(key, []).append(row)
+    columns = [(c, family, m.group("name")) for family, rx in HEADLINE.items() for c in rows[0]
+               if (m := rx.match(c))]
+    out = []
+    for (scenario, plant, values), members in groups.items():
+        for column, family, name in columns:
+            data = [r.get(column) for r in members]
+            median, low, high = bootstrap_median(data, _seed(scenario, plant, values, column))
+            out.append({"scenario": scenario, "plant": plant,
+                        "set": {c[4:]: json.loads(v) for c, v in zip(sets, values)},
+                        "metric": family, "name": name, "column": column,
+                        "seeds": sum(1 for v in data if v is not None and math.isfinite(v)),
+                        "median": median, "low": low, "high": high})
+    return out
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:.4g}"
+
+
+def _markdown(summary: list[dict]) -> str:
+    lines = [f"# Sweep report\n\nMedian over seeds [{LEVEL:.0%} bootstrap interval of the median].\n"]
+    by_system: dict[tuple, list[dict]] = {}
+    for s in summary:
+        by_system.setdefault((s["scenario"], s["plant"]), []).append(s)
+    for (scenario, plant), entries in by_system.items():
+        lines.append(f"## {scenario} [{plant}]\n")
+        columns = list(dict.fromkeys((e["metric"], e["name"]) for e in entries))
+        set_keys = list(entries[0]["set"])
+        header = [*set_keys, "seeds", *(f"{m} {n}" for m, n in columns)]
+        lines.append("| " + " | ".join(header) + " |")
+        lines.append("|" + "---|" * len(header))
+        rows: dict[str, dict] = {}
+        for e in entries:
+            rows.setdefault(json.dumps(e["set"], sort_keys=True), {})[(e["metric"], e["name"])] = e
+        for key, cells in rows.items():
+            values = json.loads(key)
+            first = next(iter(cells.values()))
+            text = [str(values[k]) for k in set_keys] + [str(first["seeds"])]
+            for col in columns:
+                e = cells.get(col)
+                text.append("-" if e is None or e["median"] is None else
+                            f"{_fmt(e['median'])} [{_fmt(e['low'])}, {_fmt(e['high'])}]")
+            lines.append("| " + " | ".join(text) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _plots(summary: list[dict], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    by_system: dict[tuple, list[dict]] = {}
+    for s in summary:
+        by_system.setdefault((s["scenario"], s["plant"]), []).append(s)
+    for (scenario, plant), entries in by_system.items():
+        set_keys = list(entries[0]["set"])
+        x_key = next((k for k in set_keys if len({json.dumps(e["set"][k]) for e in entries}) > 1
+                      and all(isinstance(e["set"][k], (int, float)) for e in entries)), None)
+        if x_key is None:
+            continue  # nothing numeric was swept: the markdown table says it all
+        families = list(dict.fromkeys(e["metric"] for e in entries))
+        fig, axes = plt.subplots(len(families), 1, figsize=(7.0, 2.6 * len(families)), squeeze=False)
+        for ax, family in zip(axes[:, 0], families):
+            lines: dict[str, list] = {}
+            for e in entries:
+                if e["metric"] != family or e["median"] is None:
+                    continue
+                others = ", ".join(f"{k}={e['set'][k]}" for k in set_keys if k != x_key)
+                label = e["name"] + (f" ({others})" if others else "")
+                lines.setdefault(label, []).append((e["set"][x_key], e["median"], e["low"], e["high"]))
+            for label, points in lines.items():
+                points.sort()
+                x = [p[0] for p in points]
+                ax.plot(x, [p[1] for p in points], marker="o", lw=1.2, label=label)
+                if all(p[2] is not None for p in points):
+                    ax.fill_between(x, [p[2] for p in points], [p[3] for p in points], alpha=0.2)
+            ax.set_ylabel(family)
+            ax.grid(alpha=0.3)
+            if lines:
+                ax.legend(fontsize=7)
+        axes[-1, 0].set_xlabel(x_key)
+        fig.suptitle(f"{scenario} [{plant}]: median over seeds, {LEVEL:.0%} interval", fontsize=9)
+        fig.tight_layout()
+        path = out / f"{scenario}.{plant}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def _atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_report(table: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path]:
+    """report.md, report.json and one PNG per system into ``out_dir``; the paths written."""
+    from mjfault.sweep import read_table
+
+    path = Path(table)
+    if not path.exists():
+        raise ConfigError(f"report: no such table: {path} (a sweep's results.parquet or its folder)")
+    try:
+        rows = read_table(path).to_pylist()
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"report: {path} is not a sweep table ({type(exc).__name__}: {exc})") from None
+    missing = [c for c in ("scenario", "plant") if rows and c not in rows[0]]
+    if missing:
+        raise ConfigError(f"report: {path} has no column {missing[0]!r}: not a sweep table")
+    summary = summarise(rows)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _atomic(out / "report.md", _markdown(summary))
+    _atomic(out / "report.json", json.dumps(summary, indent=1, allow_nan=False))
+    return [out / "report.md", out / "report.json", *_plots(summary, out)]

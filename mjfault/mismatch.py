@@ -20,7 +20,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 
-__all__ = ["Knob", "apply_mismatch", "check_mismatch_table"]
+__all__ = ["Knob", "GENERIC_KNOBS", "apply_mismatch", "check_mismatch_table", "generic_mismatch"]
 
 MODES = ("scale", "set")
 
@@ -43,6 +43,17 @@ class Knob:
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"Knob.mode = {self.mode!r}; allowed: {', '.join(MODES)}")
+
+
+# Knobs of every plant: they act around the plant model rather than in it, so the runner
+# applies them (no targets); a plant's own knobs may not take these names.
+GENERIC_KNOBS = {
+    "sensor_noise": Knob("the std of every sensor noise fault of the scenario (the true sensors' "
+                         "noise; what an observer assumes stays)", "x", "scale", (), inclusive=True),
+    "actuator_delay": Knob("a transport delay between the actuator port and the plant, a whole "
+                           "number of control periods (the first command is held until the "
+                           "delayed one arrives)", "s", "set", (), inclusive=True),
+}
 
 
 def _number(value, where: str) -> float:
@@ -78,21 +89,20 @@ def apply_mismatch(plant, table: Mapping, where: str) -> dict[str, float]:
     knobs and their ranges, or the plant's own parameter check).
     """
     knobs = plant.mismatch_knobs
+    clash = sorted(set(knobs) & set(GENERIC_KNOBS))
+    if clash:
+        raise ValueError(f"{type(plant).__name__}: knob {clash[0]!r} is a generic knob's name")
     applied = {}
-    for name, raw in table.items():
-        here = f"{where}: mismatch.{name}"
-        if isinstance(raw, Mapping):
-            if plant.kind not in raw:
-                continue  # given for the other kind only: this one keeps its model
-            raw, here = raw[plant.kind], f"{here}.{plant.kind}"
+    for name, here, value in _values(table, plant.kind, where):
+        if name in GENERIC_KNOBS:
+            _check_range(GENERIC_KNOBS[name], value, here)
+            continue  # the runner's (generic_mismatch)
         if name not in knobs:
-            allowed = ", ".join(sorted(knobs)) or "none"
+            allowed = ", ".join(sorted({*knobs, *GENERIC_KNOBS}))
             raise ConfigError(f"{here}: no such knob on plant {plant.plant_name!r} ({plant.kind}); "
                               f"allowed: {allowed}")
-        knob, value = knobs[name], _number(raw, here)
-        if not (value >= knob.minimum if knob.inclusive else value > knob.minimum):
-            raise ConfigError(f"{here} = {value!r}; allowed: {'>=' if knob.inclusive else '>'} "
-                              f"{knob.minimum} [{knob.unit}]")
+        knob = knobs[name]
+        _check_range(knob, value, here)
         for element, target, field, index in knob.targets:
             original = np.array(plant.get_parameter(element, target, field), dtype=float)
             new = original.copy()
@@ -107,3 +117,38 @@ def apply_mismatch(plant, table: Mapping, where: str) -> dict[str, float]:
                 raise ConfigError(f"{here} = {value!r}: {exc}") from None
         applied[name] = value
     return applied
+
+
+def _values(table: Mapping, plant_kind: str, where: str):
+    """(knob, scenario key, value) of the knobs set for ``plant_kind``."""
+    for name, raw in table.items():
+        here = f"{where}: mismatch.{name}"
+        if isinstance(raw, Mapping):
+            if plant_kind not in raw:
+                continue  # given for the other kind only: this one keeps its model
+            raw, here = raw[plant_kind], f"{here}.{plant_kind}"
+        yield name, here, _number(raw, here)
+
+
+def _check_range(knob: Knob, value: float, here: str) -> None:
+    if not (value >= knob.minimum if knob.inclusive else value > knob.minimum):
+        raise ConfigError(f"{here} = {value!r}; allowed: {'>=' if knob.inclusive else '>'} "
+                          f"{knob.minimum} [{knob.unit}]")
+
+
+def generic_mismatch(table: Mapping, plant_kind: str, where: str, control_dt: float) -> dict:
+    """The generic knobs for ``plant_kind``: ``sensor_noise`` (a factor) and ``actuator_delay``
+    as a whole number of control periods (``actuator_delay_steps``)."""
+    out = {}
+    for name, here, value in _values(table, plant_kind, where):
+        if name == "sensor_noise":
+            _check_range(GENERIC_KNOBS[name], value, here)
+            out[name] = value
+        elif name == "actuator_delay":
+            _check_range(GENERIC_KNOBS[name], value, here)
+            steps = round(value / control_dt)
+            if abs(value / control_dt - steps) > 1e-9 * max(1.0, steps):
+                raise ConfigError(f"{here} = {value!r}; allowed: a whole number of control periods "
+                                  f"(control_dt = {control_dt!r} s)")
+            out[name], out["actuator_delay_steps"] = value, int(steps)
+    return out

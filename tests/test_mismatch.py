@@ -77,7 +77,7 @@ def test_a_value_for_one_kind_leaves_the_other_as_it_was():
 
 @pytest.mark.parametrize("override, message", [
     ("mismatch={wingspan=2.0}", "mismatch.wingspan: no such knob on plant 'bicycle_car' (mujoco); "
-                                "allowed: adhesion, mass, servo_lag, yaw_inertia"),
+                                "allowed: actuator_delay, adhesion, mass, sensor_noise, servo_lag, yaw_inertia"),
     ("mismatch={mass=-1.0}", "mismatch.mass = -1.0; allowed: > 0.0 [x]"),
     ("mismatch={mass='heavy'}", "mismatch.mass = 'heavy'; allowed: a finite number"),
     ("mismatch={mass={real=1.2}}", "allowed: a table with keys among mujoco, nominal"),
@@ -94,3 +94,40 @@ def test_a_knob_the_nominal_plant_lacks_is_named():
     with pytest.raises(ConfigError, match=r"mismatch.servo_lag: no such knob on plant 'bicycle_car' \(nominal\)"):
         Session(load_scenario("car-4ws-healthy", ["mismatch={servo_lag=0.08}"]), "nominal")
 
+
+
+def test_sensor_noise_scales_every_noise_fault_exactly():
+    base = load_scenario("flexible-link-healthy", duration=1.0)
+    loud = load_scenario("flexible-link-healthy", ["mismatch={sensor_noise=2.0}"], duration=1.0)
+    a, b = run_scenario(base, "nominal"), run_scenario(loud, "nominal")
+    # open loop: the true plant is the same run; the same random stream at twice the std
+    # doubles the noise, to the round-off of y + n - y (an ulp of |y| ~ 3: 4e-16)
+    assert a.y_clean.tobytes() == b.y_clean.tobytes()
+    np.testing.assert_allclose(b.y_meas - b.y_clean, 2.0 * (a.y_meas - a.y_clean), rtol=0, atol=1e-14)
+    assert np.abs(a.y_meas - a.y_clean).max() > 1e-4
+    assert Session(loud, "nominal").mismatch == {"sensor_noise": 2.0}
+
+
+@pytest.mark.parametrize("kind", PLANT_KINDS)
+def test_actuator_delay_hands_the_plant_an_older_command(kind):
+    scenario = load_scenario("flexible-link-healthy", ["mismatch={actuator_delay=0.003}"], duration=0.2)
+    result = run_scenario(scenario, kind)
+    steps = round(0.003 / scenario["control_dt"])
+    assert steps == 3
+    # replay: the same plant driven by the recorded commands, three control periods late
+    plant = Session(scenario, kind).plant
+    plant.reset(result.state[0])
+    x = np.zeros(result.state.shape[1])
+    substeps = round(scenario["control_dt"] / scenario["physics_dt"])
+    for k in range(result.n - 1):
+        plant.advance(result.u_applied[max(k - steps, 0)], substeps)
+        plant.state(x)
+        assert x.tobytes() == result.state[k + 1].tobytes(), k
+    undelayed = run_scenario(load_scenario("flexible-link-healthy", duration=0.2), kind)
+    assert not np.array_equal(undelayed.state, result.state)
+
+
+def test_actuator_delay_must_be_whole_control_periods():
+    with pytest.raises(ConfigError, match=r"mismatch.actuator_delay = 0.0015; allowed: a whole number of "
+                                          r"control periods \(control_dt = 0.001 s\)"):
+        Session(load_scenario("flexible-link-healthy", ["mismatch={actuator_delay=0.0015}"]), "mujoco")

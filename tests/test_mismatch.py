@@ -131,3 +131,15 @@ def test_actuator_delay_must_be_whole_control_periods():
     with pytest.raises(ConfigError, match=r"mismatch.actuator_delay = 0.0015; allowed: a whole number of "
                                           r"control periods \(control_dt = 0.001 s\)"):
         Session(load_scenario("flexible-link-healthy", ["mismatch={actuator_delay=0.0015}"]), "mujoco")
+
+
+def test_docs_say_what_the_seed_drives_in_every_shipped_scenario():
+    from mjfault.config import scenario_names
+
+    doc = (ROOT / "docs" / "seeds.md").read_text()
+    for name in scenario_names():
+        random = [f for f in load_scenario(name)["faults"] if f.get("kind") in ("noise", "dropout", "spikes")]
+        rows = [line for line in doc.splitlines() if line.startswith(f"| `{name}` |")]
+        assert len(rows) == len(random), name
+        for f, row in zip(random, rows):
+            assert f"`{f['name']}` ({f['kind']})" in row and all(c in row for c in f["channels"])

@@ -179,8 +179,10 @@ def _cmd_design(args) -> int:
     from mjfault.pipeline import check_every_plant_kind
 
     scenario = load_scenario(args.name, args.set or [])
+    from mjfault.sim.runner import identifier
+
     check_every_plant_kind(scenario)
-    summaries = design_summaries(scenario, args.plant)
+    summaries = design_summaries(scenario, args.plant, identifier(scenario, args.plant))
     print(json.dumps(summaries, indent=2, allow_nan=False))
     return 0
 

@@ -64,7 +64,7 @@ from mjfault.errors import ConfigError
 
 UAV_FTC_MODES = ("none", "fault-disturbance")
 _KEYS = {"kind", "model", "observer", "fault", "disturbance", "reaching_rate", "boundary_layer",
-         "h", "thrust", "decay"}
+         "h", "thrust", "decay", "design_model"}
 
 
 def _number(spec, key, where, default, minimum=0.0, strict=True):
@@ -117,15 +117,17 @@ class UavSMC(Controller):
             raise ConfigError(f"{where}: key 'thrust' = {thrust!r}: expected a table with kp, ki")
         self.kp_T = _number(thrust, "kp", where + ".thrust", 0.0, strict=False)
         self.ki_T = _number(thrust, "ki", where + ".thrust", 0.0, strict=False)
-        design = uav_composite_design(model, decay)
         self.model, self.decay = model, decay
-        g = design.gains
-        self.design = design
-        self._G = g["G"][0]
-        self._GA = (g["G"] @ design.A)[0]
-        self._H = float(g["H"][0, 0])
-        self._B1P3B1 = float(g["B1P3B1"][0, 0])
-        self.alpha = self.kappa / self._B1P3B1
+        self.design_model = spec.get("design_model", "paper")
+        if self.design_model not in ("paper", "identified"):
+            raise ConfigError(f"{where}: key 'design_model' = {self.design_model!r}; allowed: paper, identified")
+        if self.design_model == "paper":
+            self._use(uav_composite_design(model, decay))
+        elif ftc == "none":
+            raise ConfigError(f"{where}: design_model = 'identified' takes the observer's identified design: "
+                              "it needs an FTC mode (ftc != 'none') and that observer")
+        else:
+            self.design = None  # the observer's, in check_references
         tr = trim()
         self._x_trim = tr.x_paper
         self._T_trim, self._de_trim = float(tr.u_paper[0]), float(tr.u_paper[1])
@@ -138,6 +140,16 @@ class UavSMC(Controller):
         self.dt = None
         self.reset()
 
+    def _use(self, design) -> None:
+        """(22)-(23)'s gains from the observers' LMI design (G, H and B1' P3 B1 depend on it)."""
+        g = design.gains
+        self.design = design
+        self._G = g["G"][0]
+        self._GA = (g["G"] @ design.A)[0]
+        self._H = float(g["H"][0, 0])
+        self._B1P3B1 = float(g["B1P3B1"][0, 0])
+        self.alpha = self.kappa / self._B1P3B1
+
     def bind(self, control_dt: float) -> None:
         self.dt = float(control_dt)
 
@@ -149,15 +161,18 @@ class UavSMC(Controller):
         if obs is None:
             raise ConfigError(f"controller: observer = {self.observer!r} is not an observer of the scenario "
                               f"(ftc = {self.ftc!r}); observers: {', '.join(by_name) or 'none'}")
-        design = (getattr(obs, "model", None), getattr(obs, "decay", None))
-        if design != (self.model, self.decay):
-            raise ConfigError(f"controller: model = {self.model}, decay = {self.decay} but observer "
-                              f"{self.observer!r} was designed with model = {design[0]}, decay = {design[1]}: "
+        design = (getattr(obs, "model", None), getattr(obs, "decay", None), getattr(obs, "design_model", None))
+        if design != (self.model, self.decay, self.design_model):
+            raise ConfigError(f"controller: model = {self.model}, decay = {self.decay}, design_model = "
+                              f"{self.design_model!r} but observer {self.observer!r} was designed with model = "
+                              f"{design[0]}, decay = {design[1]}, design_model = {design[2]!r}: "
                               "(22) must use the observers' design (P3 depends on eta)")
         if self.fault not in obs.fault_names or self.disturbance not in obs.disturbance_names:
             raise ConfigError(f"controller: observer {self.observer!r} estimates faults {obs.fault_names} and "
                               f"disturbances {obs.disturbance_names}; the controller needs "
                               f"{self.fault!r} and {self.disturbance!r}")
+        if self.design is None:
+            self._use(obs.design)
 
     def reset(self) -> None:
         self.theta = 0.0

@@ -77,7 +77,8 @@ COMMON_KEYS = frozenset({"name", "kind", "enabled"})
 
 # build(spec, where, context) -> Observer: checks its keys' values, designs (cached), builds
 Build = Callable[[dict, str, Any], Observer]
-# design(spec, where, plant_kind) -> (design variant, Design or None): what `mjfault design` shows
+# design(spec, where, plant_kind, identify) -> (design variant, Design or None): what `mjfault
+# design` shows; identify as ObserverContext.identify (None: no plant at hand)
 DesignOf = Callable[[dict, str, str], tuple]
 
 

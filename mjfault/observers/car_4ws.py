@@ -247,7 +247,9 @@ class Car4WSObserver(Observer):
 
 # --------------------------------------------------------------------------- scenario interface
 MEASURED_FORMS = ("yaw_side_slip", "paper_identity")
-SPEC_KEYS = frozenset({"speed_kmh", "mu", "measured", "faults", "decay_rate", "gain_bound", "gamma"})
+SPEC_KEYS = frozenset({"speed_kmh", "mu", "measured", "faults", "decay_rate", "gain_bound", "gamma",
+                       "design_model"})
+DESIGN_MODELS = ("paper", "identified")
 _DEFAULTS = {"speed_kmh": 120.0, "mu": 0.85, "measured": "yaw_side_slip", "decay_rate": 40.0,
              "gain_bound": 2.0e4, "gamma": 0.01}
 
@@ -277,9 +279,23 @@ def _cached_design(speed_kmh, mu, measured, decay_rate, gain_bound, gamma):
                                decay_rate=decay_rate, gain_bound=gain_bound, gamma=gamma)
 
 
-def design_of(spec: dict, where: str):
-    """The LMI design (26)-(27) a scenario's observer table asks for (cached)."""
-    return _cached_design(*_design_args(spec, where))
+def design_of(spec: dict, where: str, identify=None):
+    """The LMI design (26)-(27) a scenario's observer table asks for (cached): on the paper's
+    model, or (``design_model = "identified"``) on A, B of the unperturbed true plant's own
+    linearization with the paper's uncertainty structure (``identify``: ObserverContext's)."""
+    args = _design_args(spec, where)
+    source = spec.get("design_model", "paper")
+    if source not in DESIGN_MODELS:
+        raise ConfigError(f"{where}: key 'design_model' = {source!r}; allowed: {', '.join(DESIGN_MODELS)}")
+    if source == "paper":
+        return _cached_design(*args)
+    if identify is None:
+        raise ConfigError(f"{where}: design_model = 'identified' needs the plant (a scenario run)")
+    from mjfault.synthesis.car_4ws import design_4ws_observer
+
+    speed_kmh, mu, measured, decay_rate, gain_bound, gamma = args
+    return design_4ws_observer(identify("seed002_4ws", speed_kmh=speed_kmh, mu=mu), measured=measured,
+                               decay_rate=decay_rate, gain_bound=gain_bound, gamma=gamma)
 
 
 def _fault_names(spec: dict, where: str) -> tuple[str, str]:
@@ -291,8 +307,8 @@ def _fault_names(spec: dict, where: str) -> tuple[str, str]:
     return names[0], names[1]
 
 
-def _design(spec: dict, where: str, plant_kind: str):
-    return spec.get("design", "auto"), design_of(spec, where)
+def _design(spec: dict, where: str, plant_kind: str, identify=None):
+    return spec.get("design_model", "paper"), design_of(spec, where, identify)
 
 
 @register_observer("car_4ws_hinf", plant="bicycle_car", keys=SPEC_KEYS, design=_design)
@@ -309,7 +325,7 @@ def from_spec(spec: dict, where: str, context) -> Car4WSObserver:
     if missing:
         raise ConfigError(f"{where}: kind 'car_4ws_hinf' (measured = {measured!r}) needs plant inputs "
                           f"{', '.join(need_in)} and outputs {', '.join(need_out)}; missing: {', '.join(missing)}")
-    design = design_of(spec, where)
+    design = design_of(spec, where, context.identify)
     sn = tuple(context.state_names)
     si = (sn.index("yaw_rate") if "yaw_rate" in sn else -1, sn.index("beta") if "beta" in sn else -1)
     oi = [context.output_names.index("yaw_rate"), context.output_names.index("side_slip")]

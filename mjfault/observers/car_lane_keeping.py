@@ -79,7 +79,7 @@ def design_of(spec: dict, where: str):
     return lane_keeping_design(*_spec_design_args(spec, where))
 
 
-def _design(spec: dict, where: str, plant_kind: str):
+def _design(spec: dict, where: str, plant_kind: str, identify=None):
     return spec.get("design", "auto"), design_of(spec, where)
 
 

@@ -314,7 +314,7 @@ def flexible_link_smo_design(variant: str, delta: float):
     return design_descriptor_smo(design_model(variant), delta=delta)
 
 
-def _design(spec: dict, where: str, plant_kind: str):
+def _design(spec: dict, where: str, plant_kind: str, identify=None):
     from mjfault.plants.flexible_link import design_variant
 
     variant = design_variant(spec.get("design", "auto"), plant_kind, where)

@@ -203,7 +203,7 @@ def hydraulic_smo_design(variant: str, rho_a: float):
     return design_hydraulic_smo(m.Phi, m.Theta, m.F, m.Y, lipschitz=m.lipschitz, rho_a=rho_a)
 
 
-def _design(spec: dict, where: str, plant_kind: str):
+def _design(spec: dict, where: str, plant_kind: str, identify=None):
     from mjfault.plants.hydraulic_slider import design_variant
 
     variant = design_variant(spec.get("design", "auto"), plant_kind, where)

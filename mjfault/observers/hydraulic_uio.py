@@ -136,7 +136,7 @@ def hydraulic_uio_design(variant: str):
     return design_hydraulic_uio(m.Phi, m.Theta, m.Psi, m.Y, m.S, delta_s=m.lipschitz_uio)
 
 
-def _design(spec: dict, where: str, plant_kind: str):
+def _design(spec: dict, where: str, plant_kind: str, identify=None):
     from mjfault.plants.hydraulic_slider import design_variant
 
     variant = design_variant(spec.get("design", "auto"), plant_kind, where)

@@ -183,7 +183,7 @@ class AugmentedKalmanFilter(Observer):
         return self._fill()
 
 
-def _design(spec: dict, where: str, plant_kind: str):
+def _design(spec: dict, where: str, plant_kind: str, identify=None):
     from mjfault.plants.flexible_link import design_variant
 
     return design_variant(spec.get("design", "auto"), plant_kind, where), None  # no LMI

@@ -107,8 +107,9 @@ def _plain(value):
     return clean(rounded)
 
 
-def design_summaries(scenario: dict, plant_kind: str) -> dict:
-    """What ``mjfault design`` prints: every LMI design of a scenario, rechecked."""
+def design_summaries(scenario: dict, plant_kind: str, identify=None) -> dict:
+    """What ``mjfault design`` prints: every LMI design of a scenario, rechecked. ``identify``
+    (:func:`mjfault.sim.runner.identifier`) lets a ``design_model = "identified"`` be solved."""
     out = {}
     for i, spec in enumerate(scenario["observers"]):
         where = f"{scenario.get('_where', scenario['name'])}: observers[{i}]"
@@ -116,7 +117,7 @@ def design_summaries(scenario: dict, plant_kind: str) -> dict:
         if kind.design is None:
             variant, design = spec.get("design", "auto"), None
         else:
-            variant, design = kind.design(spec, where, plant_kind)
+            variant, design = kind.design(spec, where, plant_kind, identify)
         if design is None:
             out[spec["name"]] = {"kind": spec["kind"], "design": variant, "lmi": None}
             continue

@@ -132,13 +132,13 @@ class CompositeObserver(Observer):
 
 # -- scenario tables ---------------------------------------------------------------------------
 
-def uav_composite_design(model: int, decay: float):
-    """The LMI design (memoised and cached by ``synthesis.common.lmi_design``); the
-    ``uav_smc`` controller asks for the same one."""
+def uav_composite_design(model: int, decay: float, dm=None):
+    """The LMI design (memoised and cached by ``synthesis.common.lmi_design``) on the paper's
+    (26), or on ``dm`` (an identified one); the ``uav_smc`` controller uses the same one."""
     from mjfault.plants.uav_longitudinal import design_model, model_parameters
     from mjfault.synthesis.uav_composite import design_uav_composite
 
-    m, p = design_model(model), model_parameters(model)
+    m, p = design_model(model) if dm is None else dm, model_parameters(model)
     return design_uav_composite(m.A, m.B1, m.B2, m.W, m.V, lambda0=p["lambda0"], lambda1=p["lambda1"],
                                 lambda2=p["lambda2"], gamma=p["gamma"], eta=p["eta"], decay=decay,
                                 sliding_decay=p["sliding_decay"])
@@ -151,21 +151,39 @@ def _model(spec: dict, where: str) -> int:
     return int(model)
 
 
-def _design(spec: dict, where: str, plant_kind: str):
+DESIGN_MODELS = ("paper", "identified")
+
+
+def _design_model(spec: dict, where: str, model: int, identify):
+    """The (26) the design is solved on: the paper's, or the plant's own linearization."""
+    source = spec.get("design_model", "paper")
+    if source not in DESIGN_MODELS:
+        raise ConfigError(f"{where}: key 'design_model' = {source!r}; allowed: {', '.join(DESIGN_MODELS)}")
+    if source == "paper":
+        return source, None
+    if identify is None:
+        raise ConfigError(f"{where}: design_model = 'identified' needs the plant (a scenario run)")
+    return source, identify("seed003", model=model)
+
+
+def _design(spec: dict, where: str, plant_kind: str, identify=None):
     from mjfault.plants.uav_longitudinal import design_variant, model_parameters
 
     variant = design_variant(spec.get("design", "auto"), plant_kind, where)
     model = _model(spec, where)
-    return variant, uav_composite_design(
-        model, spec_number(spec, "decay", model_parameters(model)["decay"], where))
+    source, dm = _design_model(spec, where, model, identify)
+    return (variant if source == "paper" else f"{variant}, identified"), uav_composite_design(
+        model, spec_number(spec, "decay", model_parameters(model)["decay"], where), dm)
 
 
-@register_observer("uav_fdo_do", plant="uav_longitudinal", keys={"model", "decay", "fault", "disturbance"},
-                   design=_design)
+@register_observer("uav_fdo_do", plant="uav_longitudinal",
+                   keys={"model", "decay", "fault", "disturbance", "design_model"}, design=_design)
 def _build(spec: dict, where: str, context) -> CompositeObserver:
     """``model`` = 1 | 2 (section 5's W, V and lambda, gamma, eta), ``decay`` (the observers'
     decay rate added to LMIs (11), (15); default 4 /s), ``fault`` / ``disturbance`` (the
-    scenario's names of F and d, default "F", "d")."""
+    scenario's names of F and d, default "F", "d"), ``design_model`` = "paper" (the printed (26))
+    | "identified" (A and B1 from the unperturbed true plant's linearization at the trim, B2, W,
+    V as printed: separates the method's error from the model's)."""
     from mjfault.plants.uav_longitudinal import STATE_NAMES, design_variant, model_parameters, trim
 
     elevator = require_input(context, "elevator", where)
@@ -181,12 +199,14 @@ def _build(spec: dict, where: str, context) -> CompositeObserver:
     if missing:
         raise ConfigError(f"{where}: the observers of seed 003 measure the full state; the plant has no "
                           f"output(s) {', '.join(missing)}")
+    source, dm = _design_model(spec, where, model, context.identify)
     tr = trim()
     observer = CompositeObserver(
-        uav_composite_design(model, decay), context.control_dt, tr.x_paper, tr.u_paper[1],
+        uav_composite_design(model, decay, dm), context.control_dt, tr.x_paper, tr.u_paper[1],
         [context.output_names.index(n) for n in STATE_NAMES], elevator,
         fault_name=names["fault"], disturbance_name=names["disturbance"],
         nx_plant=len(context.state_names))
     observer.design_variant = variant
-    observer.model, observer.decay = model, decay  # the controller must use the same design
+    # the controller must use the same design
+    observer.model, observer.decay, observer.design_model = model, decay, source
     return observer

@@ -184,6 +184,13 @@ class Plant(ABC):
     def set_parameter(self, element: str, target: str | None, field: str, value) -> None:
         """Change a model parameter from the next physics step on; nothing changes on error."""
 
+    def identified_design_model(self, kind: str, **params):
+        """A paper's design model with the matrices this plant's own linearization gives at its
+        operating point (``design_model = "identified"`` of an observer): ``kind`` names which
+        paper's model. A plant that offers none says so."""
+        raise ConfigError(f"{type(self).__name__}: no identified design model {kind!r} "
+                          "(design_model = 'identified' is not available on this plant)")
+
     def linear_model(self, A, B, C, D) -> LinearModel:
         """(A, B, C, D) of ``linearize`` with the plant's names and units."""
         return LinearModel(A=A, B=B, C=C, D=D, states=signals(self.state_names, self.units),

@@ -185,6 +185,19 @@ def design_model(model: int = 1) -> DesignModel:
 DESIGN_VARIANTS = ("auto", "paper")
 
 
+def _identified(kind: str, params: dict, A: np.ndarray, B: np.ndarray) -> "DesignModel":
+    """(26) with A and B1 identified ((thrust, elevator) columns of B in the paper's units)."""
+    import dataclasses
+
+    from mjfault.errors import ConfigError
+
+    if kind != "seed003" or set(params) - {"model"}:
+        raise ConfigError(f"uav_longitudinal: identified design model {kind!r} {params}; allowed: "
+                          "'seed003' with model = 1 | 2")
+    paper = design_model(params.get("model", 1))
+    return dataclasses.replace(paper, A=np.array(A, dtype=float), B1=np.array(B, dtype=float)[:, 1:2])
+
+
 def design_variant(value, plant_kind: str, where: str) -> str:
     """An observer's ``design`` key: the printed (26) with the recovered signs on both plants."""
     from mjfault.errors import ConfigError
@@ -503,6 +516,12 @@ class UavLongitudinalMujoco(MujocoPlant):
             self._sensors_stale = False
         return A, B
 
+    def identified_design_model(self, kind: str, **params) -> DesignModel:
+        """Seed 003's (26) with A and B1 from :meth:`linearize_paper` at the trim (kind
+        "seed003", ``model`` 1 or 2); B2, C and the exosystem W, V stay the paper's (no
+        physics behind them to identify)."""
+        return _identified(kind, params, *self.linearize_paper())
+
 
 def _nominal_coefficients(p, x_op, u_op) -> tuple:
     k = float(p["elevator_gain"])
@@ -584,6 +603,11 @@ class UavLongitudinalNominal(NominalPlant):
         "elevator_effectiveness": Knob("the elevator column B1 of (26)", "x", "scale",
                                        (("nominal", "elevator_gain", "value", None),)),
     }
+
+    def identified_design_model(self, kind: str, **params) -> DesignModel:
+        """As the MuJoCo plant's, from this ODE's linearization (which is (26) itself)."""
+        lin = self.linearize(u0=self.u_operating_point)
+        return _identified(kind, params, lin.A, lin.B[:, [lin.input_names.index(n) for n in INPUT_NAMES]])
 
     def __init__(self, physics_dt: float | None = None):
         tr = trim()

@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import math
 import time as _time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -41,7 +43,13 @@ DIVERGENCE_BOUND = 1e10
 
 @dataclass(frozen=True)
 class ObserverContext:
-    """What an observer factory may know: the design side of the plant, never its truth."""
+    """What an observer factory may know: the design side of the plant, never its truth.
+
+    ``identify(kind, **params)``: a design model identified from the *unperturbed* true plant
+    (a fresh plant of the scenario's kind and options, no mismatch, no faults, linearized at
+    its operating point: :meth:`mjfault.plants.base.Plant.identified_design_model`), for an
+    observer's ``design_model = "identified"``.
+    """
 
     plant: str
     plant_kind: str
@@ -49,6 +57,21 @@ class ObserverContext:
     input_names: tuple[str, ...]
     output_names: tuple[str, ...]
     state_names: tuple[str, ...]
+    identify: Callable[..., Any] | None = None
+
+
+def identifier(scenario: dict, plant_kind: str) -> Callable[..., Any]:
+    """``identify(kind, **params)`` of :class:`ObserverContext` for a scenario and plant kind."""
+    from mjfault.config import plant_options_for
+
+    def identify(kind: str, **params):
+        # the unperturbed plant of the same kind and options: what identification experiments
+        # on the real machine would see, with no mismatch or fault in it
+        fresh = make_plant(scenario["plant"], plant_kind, scenario["physics_dt"],
+                           **plant_options_for(scenario, plant_kind))
+        return fresh.identified_design_model(kind, **params)
+
+    return identify
 
 
 class Session:
@@ -110,7 +133,7 @@ class Session:
         self.controller.bind(self.control_dt)
         context = ObserverContext(
             scenario["plant"], plant_kind, self.control_dt, plant.input_names,
-            plant.output_names, plant.state_names,
+            plant.output_names, plant.state_names, identifier(scenario, plant_kind),
         )
         self.observers = []
         disabled = set()

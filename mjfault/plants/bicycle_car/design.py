@@ -15,7 +15,7 @@ from .vehicle import (SEED002_K1, SEED002_K2, TIRE_SCALINGS, TS_A, TS_B, TS_C, T
 
 __all__ = [
     'LANE_STATE_NAMES', 'LaneKeepingDesignModel', 'design_model_lane_keeping',
-    'FourWheelSteeringDesignModel', 'SEED002_G_TILDE', 'design_model_4ws', 'linear_bicycle'
+    'FourWheelSteeringDesignModel', 'SEED002_G_TILDE', 'design_model_4ws', 'identified_4ws', 'linear_bicycle'
 ]
 
 # --- design models -----------------------------------------------------------------------------
@@ -306,6 +306,27 @@ def design_model_4ws(speed: float | None = None, vehicle: str = "seed002", N: fl
         np.hstack([I2, Z2]), np.eye(4), np.vstack([D1, Z2]), np.vstack([D2, Z2]), np.hstack([I2, Z2]),
         Gt, mu=mu, sigma=float(sigma), lipschitz=lip, phi_gains=pg, disturbance_amplitude=d_amp,
         disturbance_frequency=d_om)
+
+
+def identified_4ws(kind: str, params: dict, A_beta_r: np.ndarray, B_beta_r: np.ndarray
+                   ) -> FourWheelSteeringDesignModel:
+    """Seed 002's model (``kind`` "seed002_4ws", keys speed_kmh and mu as the observer's) with A
+    and B from a plant's own linearization in (beta, r) order; the uncertainty structure D1, D2,
+    G~ and phi stay the paper's (they bound what the model leaves out, not what it is). The
+    observer adds phi(x) to A x, so A is the linearization less phi's Jacobian at 0: A x +
+    phi(x) then agrees with the plant to first order."""
+    import dataclasses
+
+    if kind != "seed002_4ws" or set(params) - {"speed_kmh", "mu"}:
+        raise ConfigError(f"bicycle_car: identified design model {kind!r} {params}; allowed: "
+                          "'seed002_4ws' with speed_kmh, mu")
+    paper = design_model_4ws(params.get("speed_kmh", 120.0) / 3.6, mu=params.get("mu"))
+    swap = [1, 0]  # (beta, r) -> the paper's (omega_r, beta)
+    g1, g2 = paper.phi_gains  # phi = (g1 sin x2, g2 sin x2), x2 = beta
+    A = np.asarray(A_beta_r, dtype=float)[np.ix_(swap, swap)] - np.array([[0.0, g1], [0.0, g2]])
+    B = np.asarray(B_beta_r, dtype=float)[swap]
+    Z2 = np.zeros((2, 2))
+    return dataclasses.replace(paper, A=A, B=B, A_bar=np.block([[A, B], [Z2, Z2]]), B_bar=np.vstack([B, Z2]))
 
 
 def linear_bicycle(vehicle: str = "seed001", speed: float | None = None, mu: float | None = None,

@@ -12,6 +12,7 @@ from mjfault.mismatch import Knob
 from mjfault.models import model_path
 
 from ..base import MujocoPlant, register_plant
+from .design import identified_4ws
 from .road import make_road, vision_outputs
 from .vehicle import (DISTURBANCE_INPUTS, INPUT_NAMES, ROAD_TARGET, MIN_SPEED, OUTPUT_NAMES,
                       TIRE_SCALINGS, Tire, UNITS, positive_or_none, tire_at_mu, vehicle_by_name)
@@ -359,15 +360,28 @@ class BicycleCarMujoco(MujocoPlant):
         beta = v_y / V - psi, the rows and columns map as
         :math:`A_{\beta\beta} = A_{v_y v_y}`, :math:`A_{\beta r} = A_{v_y r}/V - 1`,
         :math:`A_{r\beta} = V A_{r v_y}`, :math:`A_{rr}`; the steering columns
-        are the servo-angle columns (servo bypassed).
+        are the servo-angle columns (servo bypassed). The roll mode (roll, roll_rate: a
+        well-damped ~2 Hz pair) is condensed out quasi-statically, A11 - A12 A22^-1 A21: the
+        low-frequency model the two-state bicycle is (dropping the roll rows instead misses the
+        load transfer's effect on the side-slip row by half).
         """
         A = self.linearize(eps=eps).A
         n = {name: i for i, name in enumerate(self.state_names)}
+        keep = [n[k] for k in self.state_names if k not in ("roll", "roll_rate")]
+        fast = [n["roll"], n["roll_rate"]]
+        reduced = A[np.ix_(keep, keep)] - A[np.ix_(keep, fast)] @ np.linalg.solve(
+            A[np.ix_(fast, fast)], A[np.ix_(fast, keep)])
+        A = np.zeros_like(A)
+        A[np.ix_(keep, keep)] = reduced
         vy, r, f, rr = n["vy"], n["yaw_rate"], n["steer_front_angle"], n["steer_rear_angle"]
         V = self.speed
         Ab = np.array([[A[vy, vy], A[vy, r] / V - 1.0], [V * A[r, vy], A[r, r]]])
         Bb = np.array([[A[vy, f] / V, A[vy, rr] / V], [A[r, f], A[r, rr]]])
         return Ab, Bb
+
+    def identified_design_model(self, kind: str, **params):
+        """Seed 002's model with A, B from :meth:`linearize_bicycle` at the keyframe."""
+        return identified_4ws(kind, params, *self.linearize_bicycle())
 
     # -- parameters ------------------------------------------------------------------------------
     def set_parameter(self, element: str, target: str | None, field: str, value) -> None:

@@ -11,7 +11,7 @@ from mjfault.mismatch import Knob
 
 from ..nominal import NominalPlant
 from ..base import register_plant
-from .design import FourWheelSteeringDesignModel, design_model_4ws
+from .design import FourWheelSteeringDesignModel, design_model_4ws, identified_4ws
 from .road import Road, make_road
 from .vehicle import (DISTURBANCE_INPUTS, INPUT_NAMES, OUTPUT_NAMES, PHYSICS_DT, ROAD_TARGET,
                       TIRE_SCALINGS, TS_CYF, TS_CYR, UNITS, Vehicle, pacejka, positive_or_none,
@@ -256,6 +256,13 @@ class BicycleCarNominal(NominalPlant):
         dist["road_curvature"] = self.road.curvature_at(self._x[4])
         dist["mu"] = self._params["mu"]
         return dist
+
+    def identified_design_model(self, kind: str, **params):
+        """Seed 002's model with A, B from this ODE's linearization (its beta, yaw_rate rows)."""
+        lin = self.linearize()
+        i = [lin.state_names.index("beta"), lin.state_names.index("yaw_rate")]
+        j = [lin.input_names.index("steer_front"), lin.input_names.index("steer_rear")]
+        return identified_4ws(kind, params, lin.A[np.ix_(i, i)], lin.B[np.ix_(i, j)])
 
     def linearize(self, x0=None, u0=None, eps: float = 1e-6):
         """(A, B) from the base class; C, D by central differences of the outputs."""

@@ -62,8 +62,8 @@ def test_run_both_plants_then_inspect_recomputes_the_metrics(tmp_path):
     assert proc.returncode == 0, proc.stderr
     for plant in ("mujoco", "nominal"):
         for ext in ("rrd", "npz", "json"):
-            assert (tmp_path / f"flexible-link-paper.{plant}.{ext}").is_file()
-        doc = json.loads((tmp_path / f"flexible-link-paper.{plant}.json").read_text())
+            assert (tmp_path / f"flexible-link-paper.{plant}.seed3.{ext}").is_file()
+        doc = json.loads((tmp_path / f"flexible-link-paper.{plant}.seed3.json").read_text())
         assert REQUIRED_JSON_KEYS <= doc.keys()
         assert doc["plant"] == plant and doc["seed"] == 3 and doc["sim_time_s"] == 6.0
         assert doc["physics_steps"] == 60000 and doc["control_steps"] == 6001
@@ -81,14 +81,14 @@ def test_run_both_plants_then_inspect_recomputes_the_metrics(tmp_path):
             assert {"threshold", "detection_delay_s", "false_alarm_rate", "missed_episodes",
                     "episodes"} <= entry.keys()
 
-        inspected = mjfault("inspect", str(tmp_path / f"flexible-link-paper.{plant}.rrd"), "--json")
+        inspected = mjfault("inspect", str(tmp_path / f"flexible-link-paper.{plant}.seed3.rrd"), "--json")
         assert inspected.returncode == 0, inspected.stderr
         report = json.loads(inspected.stdout)
         close(report["faults"], doc["faults"])
         close(report["detection"], doc["detection"])
         assert report["time_range_s"] == [0.0, 6.0]
         assert report["entities"]["/faults/true/fa"] == 6001
-        text = mjfault("inspect", str(tmp_path / f"flexible-link-paper.{plant}.rrd"))
+        text = mjfault("inspect", str(tmp_path / f"flexible-link-paper.{plant}.seed3.rrd"))
         assert text.returncode == 0 and "/faults/estimated/smo/fa" in text.stdout
 
 

@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 LOCK := requirements.lock
 
-.PHONY: install demo test bench lock clean
+.PHONY: install demo test bench robustness lock clean
 
 $(VENV)/.installed: pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,13 @@ test: install
 bench: install
 	$(VENV)/bin/mjfault bench flexible-link-paper --out benchmarks/results
 	$(PY) benchmarks/flexible_link_peer.py flexible-link-paper --out benchmarks/results
+
+# The shipped robustness benchmark (benchmarks/robustness/*.toml) into docs/robustness/<name>/:
+# the table, its report and figures; a run that diverges is a row (exit 1), not a failure.
+robustness: install
+	@for f in benchmarks/robustness/*.toml; do n=$$(basename $$f .toml); \
+	  $(VENV)/bin/mjfault sweep $$f --out docs/robustness/$$n; rc=$$?; [ $$rc -le 1 ] || exit $$rc; \
+	  $(VENV)/bin/mjfault report docs/robustness/$$n || exit $$?; done
 
 # Resolve the newest versions pyproject.toml allows in a throwaway venv and pin them.
 lock:

@@ -103,7 +103,7 @@ def _markdown(summary: list[dict]) -> str:
         for key, cells in rows.items():
             values = json.loads(key)
             first = next(iter(cells.values()))
-            text = [str(values[k]) for k in set_keys] + [str(first["seeds"])]
+            text = ["-" if values[k] is None else str(values[k]) for k in set_keys] + [str(first["seeds"])]
             for col in columns:
                 e = cells.get(col)
                 text.append("-" if e is None or e["median"] is None else
@@ -113,7 +113,13 @@ def _markdown(summary: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _numeric(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _plots(summary: list[dict], out: Path) -> list[Path]:
+    """One PNG per system: a column per swept numeric value, a row per metric family; in each
+    panel one line per estimate or residual (and per combination of the other values set)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -125,35 +131,39 @@ def _plots(summary: list[dict], out: Path) -> list[Path]:
         by_system.setdefault((s["scenario"], s["plant"]), []).append(s)
     for (scenario, plant), entries in by_system.items():
         set_keys = list(entries[0]["set"])
-        x_key = next((k for k in set_keys if len({json.dumps(e["set"][k]) for e in entries}) > 1
-                      and all(isinstance(e["set"][k], (int, float)) for e in entries)), None)
-        if x_key is None:
+        knobs = [k for k in set_keys if len({json.dumps(e["set"][k]) for e in entries if _numeric(e["set"][k])}) > 1]
+        if not knobs:
             continue  # nothing numeric was swept: the markdown table says it all
         families = list(dict.fromkeys(e["metric"] for e in entries))
-        fig, axes = plt.subplots(len(families), 1, figsize=(7.0, 2.6 * len(families)), squeeze=False)
-        for ax, family in zip(axes[:, 0], families):
-            lines: dict[str, list] = {}
-            for e in entries:
-                if e["metric"] != family or e["median"] is None:
-                    continue
-                others = ", ".join(f"{k}={e['set'][k]}" for k in set_keys if k != x_key)
-                label = e["name"] + (f" ({others})" if others else "")
-                lines.setdefault(label, []).append((e["set"][x_key], e["median"], e["low"], e["high"]))
-            for label, points in lines.items():
-                points.sort()
-                x = [p[0] for p in points]
-                ax.plot(x, [p[1] for p in points], marker="o", lw=1.2, label=label)
-                if all(p[2] is not None for p in points):
-                    ax.fill_between(x, [p[2] for p in points], [p[3] for p in points], alpha=0.2)
-            ax.set_ylabel(family)
-            ax.grid(alpha=0.3)
-            if lines:
-                ax.legend(fontsize=7)
-        axes[-1, 0].set_xlabel(x_key)
+        fig, axes = plt.subplots(len(families), len(knobs), figsize=(4.2 * len(knobs), 2.3 * len(families)),
+                                 squeeze=False, sharex="col")
+        for c, knob in enumerate(knobs):
+            for r, family in enumerate(families):
+                ax, lines = axes[r, c], {}
+                for e in entries:
+                    if e["metric"] != family or e["median"] is None or not _numeric(e["set"][knob]):
+                        continue
+                    others = ", ".join(f"{k}={e['set'][k]}" for k in set_keys if k != knob and e["set"][k] is not None)
+                    label = e["name"] + (f" ({others})" if others else "")
+                    lines.setdefault(label, []).append((e["set"][knob], e["median"], e["low"], e["high"]))
+                for label, points in lines.items():
+                    points.sort()
+                    x = [p[0] for p in points]
+                    ax.plot(x, [p[1] for p in points], marker="o", ms=3, lw=1.1, label=label)
+                    if all(p[2] is not None for p in points):
+                        ax.fill_between(x, [p[2] for p in points], [p[3] for p in points], alpha=0.2)
+                ax.grid(alpha=0.3)
+                if c == 0:
+                    ax.set_ylabel(family, fontsize=8)
+                if r == len(families) - 1:
+                    ax.set_xlabel(knob, fontsize=8)
+                if lines:
+                    ax.legend(fontsize=5)
+                ax.tick_params(labelsize=7)
         fig.suptitle(f"{scenario} [{plant}]: median over seeds, {LEVEL:.0%} interval", fontsize=9)
         fig.tight_layout()
         path = out / f"{scenario}.{plant}.png"
-        fig.savefig(path, dpi=110)
+        fig.savefig(path, dpi=100, metadata={"Software": None})
         plt.close(fig)
         paths.append(path)
     return paths

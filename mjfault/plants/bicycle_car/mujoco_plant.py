@@ -251,7 +251,9 @@ class BicycleCarMujoco(MujocoPlant):
 
     # -- physics ---------------------------------------------------------------------------------
     def _tires(self) -> tuple[float, float]:
-        """Axle lateral forces (F_f, F_r) [N] at the current state, eqs. (5)-(7)."""
+        """Axle lateral forces (F_f, F_r) [N] at the current state, eqs. (5)-(7) (for
+        ``disturbances()``, once per control step; :meth:`_apply_forces` runs the same formulas
+        inline, once per physics step, where a call and a tuple would cost ~3 % of the step)."""
         qv, act = self._qvel, self._act
         psi = self._qpos.item(self._qpsi)
         c, s = math.cos(psi), math.sin(psi)

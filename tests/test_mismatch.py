@@ -22,6 +22,10 @@ KNOBS = [(name, kind, knob) for name in sorted(PLANTS) for kind in PLANT_KINDS i
 
 def _field(plant, element, target, field):
     """The value as MuJoCo's own model arrays hold it (MJCF elements), else the plant's."""
+    if isinstance(plant, MujocoPlant) and element == "numeric":
+        i = mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_NUMERIC, target)
+        adr, size = plant.model.numeric_adr[i], plant.model.numeric_size[i]
+        return np.array(plant.model.numeric_data[adr:adr + size], dtype=float)
     if isinstance(plant, MujocoPlant) and element in _MODEL_ARRAYS:
         objtype, prefix = _MODEL_ARRAYS[element]
         array = getattr(plant.model, prefix + field)
@@ -77,7 +81,7 @@ def test_a_value_for_one_kind_leaves_the_other_as_it_was():
 
 @pytest.mark.parametrize("override, message", [
     ("mismatch={wingspan=2.0}", "mismatch.wingspan: no such knob on plant 'bicycle_car' (mujoco); "
-                                "allowed: actuator_delay, adhesion, mass, sensor_noise, servo_lag, yaw_inertia"),
+                                "allowed: actuator_delay, adhesion, mass, sensor_noise, servo_lag, tire_stiffness, yaw_inertia"),
     ("mismatch={mass=-1.0}", "mismatch.mass = -1.0; allowed: > 0.0 [x]"),
     ("mismatch={mass='heavy'}", "mismatch.mass = 'heavy'; allowed: a finite number"),
     ("mismatch={mass={real=1.2}}", "allowed: a table with keys among mujoco, nominal"),

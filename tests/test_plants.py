@@ -141,7 +141,7 @@ def test_other_elements_are_reachable(mj):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (("link", "link", "damping"), "unknown element; allowed: joint, dof, body, geom, actuator, tendon, option"),
+        (("link", "link", "damping"), "unknown element; allowed: joint, dof, body, geom, actuator, tendon, numeric, option"),
         (("dof", "elbow", "damping"), "no joint named 'elbow' in .*allowed: 'motor', 'link'"),
         (("dof", "link", "dampness"), "unknown field; allowed: .*damping.*frictionloss"),
         (("joint", "link", "damping"), "'damping' is a dof field: use element 'dof'"),

@@ -39,7 +39,7 @@ _MODEL_ARRAYS = {
     "actuator": (mujoco.mjtObj.mjOBJ_ACTUATOR, "actuator_"),
     "tendon": (mujoco.mjtObj.mjOBJ_TENDON, "tendon_"),
 }
-PARAMETER_ELEMENTS = (*_MODEL_ARRAYS, "option")
+PARAMETER_ELEMENTS = (*_MODEL_ARRAYS, "numeric", "option")
 # mjOption fields a parameter fault may not touch: the step is the runner's
 # business (physics_dt), the others are enums/flags, not physical parameters.
 _OPTION_FORBIDDEN = {"timestep", "integrator", "cone", "jacobian", "solver",
@@ -588,6 +588,14 @@ class MujocoPlant(Plant):
                 raise ConfigError(f"{here}: unknown or read-only option field{hint}; allowed: "
                                   f"{', '.join(allowed)}")
             return m.opt, field
+        if element == "numeric":  # an MJCF <numeric>: its data, addressed by name
+            oid = self._id(mujoco.mjtObj.mjOBJ_NUMERIC, target, here) if isinstance(target, str) else -1
+            if oid < 0:
+                raise ConfigError(f"{here}: target must be the name of a numeric")
+            if field != "data":
+                raise ConfigError(f"{here}: unknown field; allowed: data")
+            adr = int(m.numeric_adr[oid])
+            return m.numeric_data, slice(adr, adr + int(m.numeric_size[oid]))
         if element not in _MODEL_ARRAYS:
             raise ConfigError(f"{here}: unknown element; allowed: {', '.join(self.parameter_elements)}")
         objtype, prefix = _MODEL_ARRAYS[element]

@@ -250,6 +250,8 @@ class HydraulicSliderMujoco(MujocoPlant):
         "load_mass": Knob("the load's mass M_L", "x", "scale", (("body", "load", "mass", None),)),
         "coulomb_friction": Knob("the Coulomb friction N_c (the Stribeck part N_s kept)", "N", "set",
                                  (("hydraulic", HYDRAULIC_TARGET, "friction", 0),), inclusive=True),
+        "stribeck_friction": Knob("the Stribeck part N_s of the friction (N_c kept)", "N", "set",
+                                  (("hydraulic", HYDRAULIC_TARGET, "friction", 1),), inclusive=True),
         "viscous_damping": Knob("the viscous damping B_v", "x", "scale", (("dof", "piston", "damping", None),),
                                 inclusive=True),
         "leakage": Knob("the internal leakage C_i", "x", "scale",
@@ -577,6 +579,8 @@ class HydraulicSliderNominal(NominalPlant):
         "load_mass": Knob("M_L", "x", "scale", (("nominal", "load_mass", "value", None),)),
         "coulomb_friction": Knob("the Coulomb friction N_c of eq. (3) (0 in the paper's model)", "N", "set",
                                  (("nominal", "coulomb_friction", "value", None),), inclusive=True),
+        "stribeck_friction": Knob("the Stribeck part N_s of eq. (3) (0 in the paper's model)", "N", "set",
+                                  (("nominal", "stribeck_friction", "value", None),), inclusive=True),
         "viscous_damping": Knob("B_v", "x", "scale", (("nominal", "damping", "value", None),), inclusive=True),
     }
 

@@ -72,6 +72,9 @@ class BicycleCarMujoco(MujocoPlant):
                           (("actuator", "front_servo", "dynprm", 0), ("actuator", "rear_servo", "dynprm", 0))),
         "adhesion": Knob("the road's friction mu (the tyres' peak force)", "x", "scale",
                          (("geom", ROAD_TARGET, "friction", 0),)),
+        "tire_stiffness": Knob("both tyres' magic-formula stiffness factor B (the cornering stiffness "
+                               "B C D and the curve's shape)", "x", "scale",
+                               (("numeric", "tire_front", "data", 0), ("numeric", "tire_rear", "data", 0))),
     }
 
     state_spec = (

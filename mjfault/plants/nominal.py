@@ -193,7 +193,6 @@ class NominalPlant(Plant):
             raise ConfigError(f"linearize: u0 has {u.shape[0]} values; inputs: {', '.join(self.input_names)}")
         d = self._disturbance
         f = lambda xv, uv: np.array(self._rhs(list(xv), [*uv, *d], self._coef), dtype=float)  # noqa: E731
-        nx = x.shape[0]
         # steps relative for large coordinates (as MujocoPlant.linearize)
         hx = eps * np.maximum(1.0, np.abs(x))
         hu = eps * np.maximum(1.0, np.abs(u))

@@ -20,7 +20,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 
-__all__ = ["Knob", "GENERIC_KNOBS", "apply_mismatch", "check_mismatch_table", "generic_mismatch"]
+__all__ = ["Knob", "GENERIC_KNOBS", "apply_mismatch", "check_mismatch_table"]
 
 MODES = ("scale", "set")
 
@@ -45,8 +45,8 @@ class Knob:
             raise ValueError(f"Knob.mode = {self.mode!r}; allowed: {', '.join(MODES)}")
 
 
-# Knobs of every plant: they act around the plant model rather than in it, so the runner
-# applies them (no targets); a plant's own knobs may not take these names.
+# Knobs of every plant: they act around the plant model rather than in it (no targets: what they
+# change is what the runner uses); a plant's own knobs may not take these names.
 GENERIC_KNOBS = {
     "sensor_noise": Knob("the std of every sensor noise fault of the scenario (the true sensors' "
                          "noise; what an observer assumes stays)", "x", "scale", (), inclusive=True),
@@ -82,41 +82,48 @@ def check_mismatch_table(table, where: str, plant_kinds) -> dict:
     return out
 
 
-def apply_mismatch(plant, table: Mapping, where: str) -> dict[str, float]:
-    """Turn the knobs of ``table`` on ``plant`` (its kind's values); the knobs applied -> value.
+def apply_mismatch(plant, table: Mapping, where: str, control_dt: float, faults: list):
+    """Turn the knobs of ``table`` for ``plant``'s kind: the plant's own on ``plant``, the
+    generic ones on what the runner uses. Returns (the knobs applied -> value, the actuator delay
+    in control periods, ``faults`` with every noise fault's std scaled by ``sensor_noise``).
 
     Raises ConfigError naming the scenario key, the value and what is allowed (the plant's
-    knobs and their ranges, or the plant's own parameter check).
+    knobs and their ranges, or the plant's own parameter check, done by ``set_parameter``).
     """
     knobs = plant.mismatch_knobs
     clash = sorted(set(knobs) & set(GENERIC_KNOBS))
     if clash:
         raise ValueError(f"{type(plant).__name__}: knob {clash[0]!r} is a generic knob's name")
-    applied = {}
+    applied, delay = {}, 0
     for name, here, value in _values(table, plant.kind, where):
-        if name in GENERIC_KNOBS:
-            _check_range(GENERIC_KNOBS[name], value, here)
-            continue  # the runner's (generic_mismatch)
-        if name not in knobs:
+        if name not in knobs and name not in GENERIC_KNOBS:
             allowed = ", ".join(sorted({*knobs, *GENERIC_KNOBS}))
             raise ConfigError(f"{here}: no such knob on plant {plant.plant_name!r} ({plant.kind}); "
                               f"allowed: {allowed}")
-        knob = knobs[name]
-        _check_range(knob, value, here)
+        knob = knobs.get(name) or GENERIC_KNOBS[name]
+        if not (value >= knob.minimum if knob.inclusive else value > knob.minimum):
+            raise ConfigError(f"{here} = {value!r}; allowed: {'>=' if knob.inclusive else '>'} "
+                              f"{knob.minimum} [{knob.unit}]")
+        if name == "sensor_noise":  # the true sensors' noise level
+            faults = [dict(f, std=f["std"] * value) if f.get("kind") == "noise"
+                      and isinstance(f.get("std"), (int, float)) and not isinstance(f.get("std"), bool)
+                      else f for f in faults]
+        elif name == "actuator_delay":
+            delay = round(value / control_dt)
+            if abs(value / control_dt - delay) > 1e-9 * max(1.0, delay):
+                raise ConfigError(f"{here} = {value!r}; allowed: a whole number of control periods "
+                                  f"(control_dt = {control_dt!r} s)")
         for element, target, field, index in knob.targets:
             original = np.array(plant.get_parameter(element, target, field), dtype=float)
             new = original.copy()
             part = slice(None) if index is None else index
             new[part] = original[part] * value if knob.mode == "scale" else value
             try:
-                check = getattr(plant, "check_parameter", None)
-                if check is not None:
-                    check(element, target, field, new)
                 plant.set_parameter(element, target, field, new)
             except ConfigError as exc:
                 raise ConfigError(f"{here} = {value!r}: {exc}") from None
         applied[name] = value
-    return applied
+    return applied, int(delay), faults
 
 
 def _values(table: Mapping, plant_kind: str, where: str):
@@ -128,27 +135,3 @@ def _values(table: Mapping, plant_kind: str, where: str):
                 continue  # given for the other kind only: this one keeps its model
             raw, here = raw[plant_kind], f"{here}.{plant_kind}"
         yield name, here, _number(raw, here)
-
-
-def _check_range(knob: Knob, value: float, here: str) -> None:
-    if not (value >= knob.minimum if knob.inclusive else value > knob.minimum):
-        raise ConfigError(f"{here} = {value!r}; allowed: {'>=' if knob.inclusive else '>'} "
-                          f"{knob.minimum} [{knob.unit}]")
-
-
-def generic_mismatch(table: Mapping, plant_kind: str, where: str, control_dt: float) -> dict:
-    """The generic knobs for ``plant_kind``: ``sensor_noise`` (a factor) and ``actuator_delay``
-    as a whole number of control periods (``actuator_delay_steps``)."""
-    out = {}
-    for name, here, value in _values(table, plant_kind, where):
-        if name == "sensor_noise":
-            _check_range(GENERIC_KNOBS[name], value, here)
-            out[name] = value
-        elif name == "actuator_delay":
-            _check_range(GENERIC_KNOBS[name], value, here)
-            steps = round(value / control_dt)
-            if abs(value / control_dt - steps) > 1e-9 * max(1.0, steps):
-                raise ConfigError(f"{here} = {value!r}; allowed: a whole number of control periods "
-                                  f"(control_dt = {control_dt!r} s)")
-            out[name], out["actuator_delay_steps"] = value, int(steps)
-    return out

@@ -39,7 +39,8 @@ def test_knob_changes_the_model_by_the_documented_amount(name, kind, knob):
     spec = plant.mismatch_knobs[knob]
     value = 1.25 if spec.mode == "scale" else (0.07 if spec.unit == "s" else 3.0)
     before = [_field(plant, *t[:3]) for t in spec.targets]
-    assert apply_mismatch(plant, {knob: value}, "test") == {knob: value}
+    applied, _, _ = apply_mismatch(plant, {knob: value}, "test", 0.01, [])
+    assert applied == {knob: value}
     for (element, target, field, index), old in zip(spec.targets, before):
         new = _field(plant, element, target, field)
         expected = old.copy()

@@ -79,7 +79,7 @@ COMMON_KEYS = frozenset({"name", "kind", "enabled"})
 Build = Callable[[dict, str, Any], Observer]
 # design(spec, where, plant_kind, identify) -> (design variant, Design or None): what `mjfault
 # design` shows; identify as ObserverContext.identify (None: no plant at hand)
-DesignOf = Callable[[dict, str, str], tuple]
+DesignOf = Callable[[dict, str, str, Any], tuple]
 
 
 @dataclass(frozen=True)

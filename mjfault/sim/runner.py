@@ -32,7 +32,7 @@ from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.faults.injector import FaultInjector
 from mjfault.kinds import PLANT_KINDS, per_plant_value
 from mjfault.limits import MAX_RUN_BYTES, MAX_SEED
-from mjfault.mismatch import GENERIC_KNOBS, apply_mismatch, generic_mismatch
+from mjfault.mismatch import apply_mismatch
 from mjfault.plants import make_plant
 from mjfault.sim.result import SimResult
 
@@ -108,16 +108,8 @@ class Session:
             raise ConfigError(f"{where}: plant_options: {exc}") from None
         plant = self.plant
         # the true plant's mismatch, before the parameter faults read their originals
-        mismatch = scenario.get("mismatch", {})
-        self.mismatch = apply_mismatch(plant, mismatch, where)
-        generic = generic_mismatch(mismatch, plant_kind, where, self.control_dt)
-        self.mismatch.update({k: v for k, v in generic.items() if k in GENERIC_KNOBS})
-        self._delay = generic.get("actuator_delay_steps", 0)
-        faults = scenario["faults"]
-        if "sensor_noise" in generic:  # the true sensors' noise level
-            faults = [dict(f, std=f["std"] * generic["sensor_noise"])
-                      if f.get("kind") == "noise" and isinstance(f.get("std"), (int, float))
-                      and not isinstance(f.get("std"), bool) else f for f in faults]
+        self.mismatch, self._delay, faults = apply_mismatch(
+            plant, scenario.get("mismatch", {}), where, self.control_dt, scenario["faults"])
         self.injector = FaultInjector(
             faults, where, input_names=plant.input_names,
             output_names=plant.output_names, plant=plant, plant_kind=plant_kind,

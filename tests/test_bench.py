@@ -121,12 +121,14 @@ def test_peer_uses_the_pipelines_faults_and_agrees_with_its_estimates(short_peer
     assert a["peer_faults_max_abs_difference"] == {"fa": 0.0, "fs": 0.0}
     # The pipeline's noise recovered from y_meas - y_clean - D fs: std 1e-3 (900 draws, +-15 %).
     assert 0.85e-3 < a["noise_std_realised"] < 1.15e-3
-    for fault in ("fa", "fs"):
-        row = a[fault]
-        assert all(math.isfinite(v) for v in row.values()), row
-        # Measured at 0.3 s: fa 1.4e-4 vs 2.36, fs 0.45 vs 175 (the initial transient dominates).
-        assert row["peer_minus_pipeline_nrmse"] < 0.01 * row["pipeline_nrmse"], (fault, row)
-        assert math.isclose(row["peer_nrmse"], row["pipeline_nrmse"], rel_tol=0.02), (fault, row)
+    # fa starts at 2 s: no range to normalise by in 0.3 s (its estimates are compared sample by
+    # sample in the next test)
+    assert set(a["fa"].values()) == {None}
+    row = a["fs"]
+    assert all(math.isfinite(v) for v in row.values()), row
+    # Measured at 0.3 s: fs 0.45 vs 175 (the initial transient dominates).
+    assert row["peer_minus_pipeline_nrmse"] < 0.01 * row["pipeline_nrmse"], row
+    assert math.isclose(row["peer_nrmse"], row["pipeline_nrmse"], rel_tol=0.02), row
 
 
 def test_peer_time_series_match_the_pipeline_on_the_nominal_plant():
@@ -156,7 +158,8 @@ def test_peer_time_series_match_the_pipeline_on_the_nominal_plant():
 
 
 def test_paper_faults_exact_values():
-    assert peer_mod.paper_fa(0.1) == 0.5 * math.sin(1.0)
+    assert peer_mod.paper_fa(1.9) == 0.0  # the scenario starts fa at 2 s
+    assert peer_mod.paper_fa(2.1) == 0.5 * math.sin(21.0)
     assert peer_mod.paper_fa(10.0) == -0.25  # the second piece starts at 10 s: -0.25 + 2 sin 0
     assert peer_mod.paper_fa(16.3) == 0.0 and peer_mod.paper_fa(19.0) == 0.0
     assert peer_mod.paper_fs(4.9) == 0.1 * math.sin(98.0)

@@ -18,7 +18,10 @@ import numpy as np
 
 
 def paper_fa(t: float) -> float:
-    """Actuator fault of seed 004 sec. 4 (after eq. 29), 0 after 16.3 s."""
+    """Actuator fault of seed 004 sec. 4 (after eq. 29), 0 after 16.3 s; from 2 s
+    rather than the paper's 0, as the scenario has it (a fault-free second in its window)."""
+    if t < 2.0:
+        return 0.0
     if t < 10.0:
         return 0.5 * math.sin(10.0 * t)
     if t < 16.3:

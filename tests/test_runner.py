@@ -43,8 +43,10 @@ def test_grid_and_counts():
 def test_actuator_fault_really_acts_on_the_mujoco_plant():
     """The applied input differs from the command by exactly the fault, and the
     trajectory moves away from the fault-free one."""
-    faulty = run_scenario(short(), "mujoco")
+    # the scenario's fa starts at 2 s; from 0 here, within the short run
+    faulty = run_scenario(short("flexible-link-paper", "faults.1.start=0.0"), "mujoco")
     healthy = run_scenario(short("flexible-link-healthy"), "mujoco")
+    assert np.abs(faulty.faults_true["fa"]).max() > 0.4
     motor = faulty.input_names.index("motor")
     np.testing.assert_allclose(faulty.u_applied[:, motor] - faulty.u_cmd[:, motor],
                                faulty.faults_true["fa"], rtol=0, atol=1e-15)

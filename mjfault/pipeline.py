@@ -21,7 +21,8 @@ from mjfault.sim.runner import Session
 
 
 # Every package whose numerics can change a run's numbers (the solvers through the designs).
-NUMERICAL_PACKAGES = ("mujoco", "numpy", "scipy", "cvxpy", "clarabel", "scs", "osqp", "rerun-sdk")
+NUMERICAL_PACKAGES = ("mujoco", "numpy", "scipy", "cvxpy", "clarabel", "scs", "osqp", "rerun-sdk", "numba",
+                      "llvmlite")
 
 
 def versions() -> dict[str, str]:

@@ -27,6 +27,7 @@ import numpy as np
 from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.kinds import PLANT_KINDS
 from mjfault.linear import LinearModel, signals
+from mjfault.plants.kernels import new_params
 
 __all__ = ["Plant", "MujocoPlant", "PARAMETER_ELEMENTS", "PLANTS", "check_physics_dt", "register_plant"]
 
@@ -249,6 +250,11 @@ class MujocoPlant(Plant):
     parameter_elements: tuple[str, ...] = PARAMETER_ELEMENTS
     state_spec: tuple[tuple[str, str, str], ...] = ()
     keyframe: str = "operating_point"
+    # the per-physics-step physics MuJoCo does not model, as a compiled kernel over a batch
+    # axis (mjfault.plants.kernels; a staticmethod), its parameter row's length, and
+    # kernel_index() for its model addresses
+    physics_kernel = None
+    kernel_param_count = 0
 
     def __init__(self, xml_path: str | PathLike, physics_dt: float | None = None):
         where = type(self).__name__
@@ -331,8 +337,12 @@ class MujocoPlant(Plant):
         self._save_spec = mujoco.mjtState.mjSTATE_INTEGRATION
         self._saved = np.zeros(mujoco.mj_stateSize(model, self._save_spec))
         self._sensors_stale = True
+        if "_kp" not in self.__dict__:
+            self._kp = new_params(self.kernel_param_count)
+        self._kargs = None  # the kernel's arguments, bound on first use (the subclass sets its addresses)
         # C loop when the subclass adds no per-step physics.
-        self._custom = type(self).custom_physics is not MujocoPlant.custom_physics
+        self._custom = (self.physics_kernel is not None
+                        or type(self).custom_physics is not MujocoPlant.custom_physics)
         self.reset()
 
     # -- names ---------------------------------------------------------------------------------
@@ -376,11 +386,38 @@ class MujocoPlant(Plant):
         np.take(self._sensordata, self._out_idx, out=out)
 
     def custom_physics(self) -> None:
-        """Per-physics-step forces/states MuJoCo does not model (default: none).
+        """Per-physics-step forces/states MuJoCo does not model: the plant's ``physics_kernel``
+        on this run (default: none).
 
         Runs once before each ``mj_step`` (forces are then held over the RK4
-        stages). Must depend on ``mjData`` only, see the class docstring.
+        stages). Must depend on ``mjData`` and the kernel's parameter row only, see the
+        class docstring. A plant may override it in Python instead of giving a kernel; the
+        batched engine then steps that plant run by run.
         """
+        if self.physics_kernel is None:
+            return
+        args = self._kargs
+        if args is None:
+            args = self._kargs = self.kernel_args()
+        self.physics_kernel(*args)
+
+    def kernel_index(self) -> np.ndarray:
+        """The model addresses ``physics_kernel`` reads (its ``index``): the same for every run."""
+        return np.zeros(0, dtype=np.int64)
+
+    def kernel_args(self) -> tuple:
+        """``physics_kernel``'s arguments for this run alone: (1, .) views of its mjData."""
+        d = self.data
+        views = tuple(a.reshape(1, -1) for a in (d.qpos, d.qvel, d.act, d.ctrl, d.qfrc_applied,
+                                                  d.xfrc_applied, d.userdata))
+        return (*views, self._kp, self.kernel_index())
+
+    def bind_params(self, row: np.ndarray) -> None:
+        """Keep the kernel's parameters in ``row`` ((1, P), a batch's row for this run), with
+        their current values; the plant's attributes read and write it from now on."""
+        row[...] = self._kp
+        self._kp = row
+        self._kargs = None
 
     def advance(self, u: np.ndarray, nsteps: int) -> None:
         """Hold ``u`` for ``nsteps`` physics steps; SimulationDiverged on a bad state.
@@ -392,7 +429,15 @@ class MujocoPlant(Plant):
         m, d = self.model, self.data
         self._ctrl[self._ctrl_sel] = u
         mujoco.mj_getState(m, d, self._saved, self._save_spec)
-        if self._custom:
+        kernel = self.physics_kernel
+        if kernel is not None:
+            args = self._kargs
+            if args is None:
+                args = self._kargs = self.kernel_args()
+            for _ in range(nsteps):
+                kernel(*args)
+                mujoco.mj_step(m, d)
+        elif self._custom:
             for _ in range(nsteps):
                 self.custom_physics()
                 mujoco.mj_step(m, d)

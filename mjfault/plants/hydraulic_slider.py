@@ -199,7 +199,75 @@ from mjfault.mismatch import Knob  # noqa: E402
 from mjfault.models import model_path  # noqa: E402
 
 from .base import MujocoPlant, register_plant  # noqa: E402
+from .kernels import KernelParam, physics_kernel  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
+
+# the kernel's parameter row (HydraulicSliderMujoco's KernelParams) and model addresses
+(P_S1, P_S2, P_WMIN, P_WMAX, P_LO1, P_HI1, P_LO2, P_HI2, P_H, P_QFLOW, P_PRESSURE_DRIVE, P_CONTINUOUS,
+ P_PA, P_CI, P_BETA, P_NS, P_VS) = range(17)
+I_DOF, I_A1, I_A2, I_C1, I_C2, I_PUMP, I_CMD = range(7)
+
+
+@physics_kernel
+def hydraulic_physics(qpos, qvel, act, ctrl, qfrc, xfrc, userdata, params, index):
+    """Pump, drive, valves, leakage and pressures (6)-(7); Stribeck force of eq. (3), per run."""
+    dof, a1, a2 = index[I_DOF], index[I_A1], index[I_A2]
+    c1i, c2i, pump, cmdi = index[I_C1], index[I_C2], index[I_PUMP], index[I_CMD]
+    for i in range(qpos.shape[0]):
+        p = params[i]
+        x, v = qpos[i, dof], qvel[i, dof]
+        p1, p2 = act[i, a1], act[i, a2]
+        s1, s2, wmin, wmax, h = p[P_S1], p[P_S2], p[P_WMIN], p[P_WMAX], p[P_H]
+        continuous = p[P_CONTINUOUS] != 0.0
+        if p[P_PRESSURE_DRIVE] != 0.0:
+            e = ctrl[i, cmdi] - (p1 - s2 / s1 * p2)
+            integ = userdata[i, 0]
+            if not continuous:
+                integ += h * DRIVE_KI * e
+                integ = wmax if integ > wmax else (wmin if integ < wmin else integ)
+                userdata[i, 0] = integ
+            w = DRIVE_KP * e + integ
+            w = wmax if w > wmax else (wmin if w < wmin else w)
+            ctrl[i, pump] = w
+        else:
+            w = ctrl[i, pump]
+            w = wmax if w > wmax else (wmin if w < wmin else w)
+        qp = p[P_QFLOW] * w
+        pa, ci = p[P_PA], p[P_CI]
+        # pilot-operated check valves: opening in [0, 1], check or pilot, whichever is larger
+        o1 = pa - p1
+        if p2 - p1 - PILOT_PRESSURE > o1:
+            o1 = p2 - p1 - PILOT_PRESSURE
+        o1 = o1 * (1.0 / VALVE_BAND)
+        o2 = pa - p2
+        if p1 - p2 - PILOT_PRESSURE > o2:
+            o2 = p1 - p2 - PILOT_PRESSURE
+        o2 = o2 * (1.0 / VALVE_BAND)
+        g1 = 0.0 if o1 <= 0.0 else (CHECK_VALVE_CONDUCTANCE if o1 >= 1.0 else CHECK_VALVE_CONDUCTANCE * o1)
+        g2 = 0.0 if o2 <= 0.0 else (CHECK_VALVE_CONDUCTANCE if o2 >= 1.0 else CHECK_VALVE_CONDUCTANCE * o2)
+        v1, v2 = V01 + s1 * x, V02 - s2 * x
+        c1 = p[P_BETA] / (v1 if v1 > MIN_VOLUME else MIN_VOLUME)
+        c2 = p[P_BETA] / (v2 if v2 > MIN_VOLUME else MIN_VOLUME)
+        if continuous:  # eq. (6)-(7) as rates for linearize(): act' = ctrl
+            ctrl[i, c1i] = c1 * (qp - s1 * v - ci * (p1 - p2) + g1 * (pa - p1))
+            ctrl[i, c2i] = c2 * (-qp + s2 * v + ci * (p1 - p2) + g2 * (pa - p2))
+        else:  # one step, each chamber implicit in its own pressure, then the relief/cavitation clamp
+            hc1, hc2 = h * c1, h * c2
+            n1 = (p1 + hc1 * (qp - s1 * v + ci * p2 + g1 * pa)) / (1.0 + hc1 * (ci + g1))
+            n2 = (p2 + hc2 * (-qp + s2 * v + ci * p1 + g2 * pa)) / (1.0 + hc2 * (ci + g2))
+            lo, hi = p[P_LO1], p[P_HI1]
+            act[i, a1] = lo if n1 < lo else (hi if n1 > hi else n1)
+            lo, hi = p[P_LO2], p[P_HI2]
+            act[i, a2] = lo if n2 < lo else (hi if n2 > hi else n2)
+        # Stribeck part of eq. (3): frictionloss is the breakaway N_c + N_s; at speed the
+        # friction drops to N_c + N_s exp(-|v|/v_s), i.e. add N_s (1 - exp(-|v|/v_s)) along v.
+        ns = p[P_NS]
+        if v == 0.0 or ns == 0.0:
+            qfrc[i, dof] = 0.0
+        elif v > 0.0:
+            qfrc[i, dof] = ns * (1.0 - math.exp(-v / p[P_VS]))
+        else:
+            qfrc[i, dof] = -ns * (1.0 - math.exp(v / p[P_VS]))
 
 HYDRAULIC_TARGET = "circuit"
 # element "hydraulic", target "circuit": field -> (attribute names, unit, lower bound)
@@ -219,7 +287,7 @@ class HydraulicSliderMujoco(MujocoPlant):
     r"""The MJCF ``models/hydraulic_slider/hydraulic_slider.xml`` as the true plant.
 
     Mechanics in MuJoCo (eq. 1-2 and the static part of eq. 3 as
-    ``frictionloss``); chamber pressures (6)-(7) in :meth:`custom_physics`,
+    ``frictionloss``); chamber pressures (6)-(7) in the physics kernel,
     once per physics step, *before* MuJoCo computes the piston force from
     them (symplectic order):
 
@@ -259,6 +327,12 @@ class HydraulicSliderMujoco(MujocoPlant):
         "bulk_modulus": Knob("the oil's bulk modulus beta_e", "x", "scale",
                              (("hydraulic", HYDRAULIC_TARGET, "bulk_modulus", None),)),
     }
+    physics_kernel = staticmethod(hydraulic_physics)
+    kernel_param_count = 17
+    _s1, _s2, _wmin, _wmax, _lo1, _hi1, _lo2, _hi2, _h, _qflow = (KernelParam(i) for i in (
+        P_S1, P_S2, P_WMIN, P_WMAX, P_LO1, P_HI1, P_LO2, P_HI2, P_H, P_QFLOW))
+    _pressure_drive, _continuous = KernelParam(P_PRESSURE_DRIVE), KernelParam(P_CONTINUOUS)
+    _pa, _ci, _beta, _ns, _vs = (KernelParam(i) for i in (P_PA, P_CI, P_BETA, P_NS, P_VS))
     parameter_elements = (*MujocoPlant.parameter_elements, "hydraulic")
     linearization_excludes = ("friction (frictionloss and the Stribeck term, non-smooth at rest: the "
                               "constraint solver holds a perturbed piston), and the chamber pressures "
@@ -314,7 +388,7 @@ class HydraulicSliderMujoco(MujocoPlant):
 
     # -- physics -------------------------------------------------------------------------------
     def _refresh(self) -> None:
-        """Cache the model numbers custom_physics reads, as Python floats (0.1 us per read saved).
+        """Cache the model numbers the physics kernel reads (its parameter row).
 
         Called at construction and after every ``set_parameter``; a change made
         directly to ``self.model`` needs ``_refresh()`` too.
@@ -328,59 +402,9 @@ class HydraulicSliderMujoco(MujocoPlant):
         self._qflow = self._dp / (2.0 * math.pi)  # pump flow per rad/s [m^3/rad]
         self._pressure_drive = self.drive == "pressure"
 
-    def custom_physics(self) -> None:
-        """Pump, drive, valves, leakage and pressures (6)-(7); Stribeck force of eq. (3).
-
-        Measured 2.2 us per call on this machine (MuJoCo 4.0.1, Python 3).
-        """
-        act, ctrl = self._act, self._ctrl
-        a1, a2 = self._a1, self._a2
-        x, v = self._qpos.item(self._dof), self._qvel.item(self._dof)
-        p1, p2 = act.item(a1), act.item(a2)
-        s1, s2, wmin, wmax, h = self._s1, self._s2, self._wmin, self._wmax, self._h
-        if self._pressure_drive:
-            e = ctrl.item(self._cmd) - (p1 - s2 / s1 * p2)
-            integ = self._userdata.item(0)
-            if not self._continuous:
-                integ += h * DRIVE_KI * e
-                integ = wmax if integ > wmax else (wmin if integ < wmin else integ)
-                self._userdata[0] = integ
-            w = DRIVE_KP * e + integ
-            w = wmax if w > wmax else (wmin if w < wmin else w)
-            ctrl[self._pump] = w
-        else:
-            w = ctrl.item(self._pump)
-            w = wmax if w > wmax else (wmin if w < wmin else w)
-        qp = self._qflow * w
-        pa, ci = self._pa, self._ci
-        # pilot-operated check valves: opening in [0, 1], check or pilot, whichever is larger
-        o1 = max(pa - p1, p2 - p1 - PILOT_PRESSURE) * (1.0 / VALVE_BAND)
-        o2 = max(pa - p2, p1 - p2 - PILOT_PRESSURE) * (1.0 / VALVE_BAND)
-        g1 = 0.0 if o1 <= 0.0 else (CHECK_VALVE_CONDUCTANCE if o1 >= 1.0 else CHECK_VALVE_CONDUCTANCE * o1)
-        g2 = 0.0 if o2 <= 0.0 else (CHECK_VALVE_CONDUCTANCE if o2 >= 1.0 else CHECK_VALVE_CONDUCTANCE * o2)
-        v1, v2 = V01 + s1 * x, V02 - s2 * x
-        c1 = self._beta / (v1 if v1 > MIN_VOLUME else MIN_VOLUME)
-        c2 = self._beta / (v2 if v2 > MIN_VOLUME else MIN_VOLUME)
-        if self._continuous:  # eq. (6)-(7) as rates for linearize(): act' = ctrl
-            ctrl[self._c1] = c1 * (qp - s1 * v - ci * (p1 - p2) + g1 * (pa - p1))
-            ctrl[self._c2] = c2 * (-qp + s2 * v + ci * (p1 - p2) + g2 * (pa - p2))
-        else:  # one step, each chamber implicit in its own pressure, then the relief/cavitation clamp
-            hc1, hc2 = h * c1, h * c2
-            n1 = (p1 + hc1 * (qp - s1 * v + ci * p2 + g1 * pa)) / (1.0 + hc1 * (ci + g1))
-            n2 = (p2 + hc2 * (-qp + s2 * v + ci * p1 + g2 * pa)) / (1.0 + hc2 * (ci + g2))
-            lo, hi = self._lo1, self._hi1
-            act[a1] = lo if n1 < lo else (hi if n1 > hi else n1)
-            lo, hi = self._lo2, self._hi2
-            act[a2] = lo if n2 < lo else (hi if n2 > hi else n2)
-        # Stribeck part of eq. (3): frictionloss is the breakaway N_c + N_s; at speed the
-        # friction drops to N_c + N_s exp(-|v|/v_s), i.e. add N_s (1 - exp(-|v|/v_s)) along v.
-        ns = self._ns
-        if v == 0.0 or ns == 0.0:
-            self._qfrc_applied[self._dof] = 0.0
-        elif v > 0.0:
-            self._qfrc_applied[self._dof] = ns * (1.0 - math.exp(-v / self._vs))
-        else:
-            self._qfrc_applied[self._dof] = -ns * (1.0 - math.exp(v / self._vs))
+    def kernel_index(self) -> np.ndarray:
+        return np.array([self._dof, self._a1, self._a2, self._c1, self._c2, self._pump, self._cmd],
+                        dtype=np.int64)
 
     def disturbances(self) -> dict[str, float]:
         """True friction force N_frc of eq. (3) [N] and leakage flow Q_i [m^3/s] now."""

@@ -9,7 +9,7 @@ holds, as every plant module does:
 * the paper's **design model** (26), with the signs the extraction lost
   recovered from the physics (:func:`design_model`);
 * the MuJoCo plant (rigid airframe, slide x, slide z, pitch hinge; thrust
-  and elevator servo actuators; aerodynamics (25) in ``custom_physics``) and
+  and elevator servo actuators; aerodynamics (25) in its physics kernel) and
   the **nominal plant** (the design model (26) as an ODE).
 
 Eq. (25) with gravity (the extracted text prints no gravity terms; a rigid
@@ -313,7 +313,39 @@ from mjfault.mismatch import Knob  # noqa: E402
 from mjfault.models import model_path  # noqa: E402
 
 from .base import MujocoPlant, register_plant  # noqa: E402
+from .kernels import physics_kernel  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
+
+I_DX, I_DZ, I_DP, I_QP, I_AE, I_XFRC = range(6)  # the kernel's model addresses
+
+
+@physics_kernel
+def uav_physics(qpos, qvel, act, ctrl, qfrc, xfrc, userdata, params, index):
+    """Lift, drag and pitching moment of eq. (25) at the COM (xfrc_applied, world frame), per run.
+
+    Wind axes: X along the air-relative velocity, Z perpendicular (down for gamma = 0);
+    F = q_bar S (C_X e_v - C_Z e_L), e_L = (-sin g, cos g); pitch moment M (nose up) is the
+    torque -M about world y (the other components stay 0: planar).
+    """
+    dx, dz, dp, qp, ae, o = index[I_DX], index[I_DZ], index[I_DP], index[I_QP], index[I_AE], index[I_XFRC]
+    for i in range(qpos.shape[0]):
+        vx = qvel[i, dx] - userdata[i, 0]
+        vz = qvel[i, dz] - userdata[i, 1]
+        V = math.sqrt(vx * vx + vz * vz)
+        gam = math.atan2(vz, vx)
+        a = qpos[i, qp] - gam
+        q = qvel[i, dp]
+        Vs = V if V > MIN_AIRSPEED else MIN_AIRSPEED
+        Q = 0.5 * RHO * V * V * WING_AREA
+        de = act[i, ae] / DEG
+        cx = CX1 + CXA * a + CXA2 * a * a
+        cz = CZ1 + CZA * a
+        cm = CM1 + CME * de + CMA * a + CMQ * CHORD * q / (2.0 * Vs)
+        cg, sg = math.cos(gam), math.sin(gam)
+        X, Z = Q * cx, Q * cz
+        xfrc[i, o] = X * cg + Z * sg
+        xfrc[i, o + 2] = X * sg - Z * cg
+        xfrc[i, o + 4] = -Q * CHORD * cm
 
 
 @register_plant("uav_longitudinal")
@@ -355,6 +387,7 @@ class UavLongitudinalMujoco(MujocoPlant):
         ("q", "qvel", "pitch"),
         ("elevator", "act", "elevator"),
     )
+    physics_kernel = staticmethod(uav_physics)
     input_names = INPUT_NAMES
     output_names = ()  # resolved by the base as MuJoCo sensors: none; set after __init__
     disturbance_inputs = WIND_INPUTS
@@ -428,27 +461,8 @@ class UavLongitudinalMujoco(MujocoPlant):
         gam = math.atan2(vz, vx)
         return V, gam, self._qpos.item(self._qp) - gam, self._qvel.item(self._dp)
 
-    def custom_physics(self) -> None:
-        """Lift, drag and pitching moment of eq. (25) at the COM (xfrc_applied, world frame).
-
-        Wind axes: X along the air-relative velocity, Z perpendicular (down
-        for gamma = 0); F = q_bar S (C_X e_v - C_Z e_L), e_L = (-sin g, cos g);
-        pitch moment M (nose up) is the torque -M about world y.
-        """
-        V, gam, a, q = self._air()
-        Vs = V if V > MIN_AIRSPEED else MIN_AIRSPEED
-        Q = 0.5 * RHO * V * V * WING_AREA
-        de = self._act.item(self._ae) / DEG
-        cx = CX1 + CXA * a + CXA2 * a * a
-        cz = CZ1 + CZA * a
-        cm = CM1 + CME * de + CMA * a + CMQ * CHORD * q / (2.0 * Vs)
-        cg, sg = math.cos(gam), math.sin(gam)
-        X, Z = Q * cx, Q * cz
-        f = self._xfrc
-        f[0] = X * cg + Z * sg
-        f[2] = X * sg - Z * cg
-        f[4] = -Q * CHORD * cm  # torque about world y = -M
-        # (f[1], f[3], f[5] stay 0: planar)
+    def kernel_index(self) -> np.ndarray:
+        return np.array([self._dx, self._dz, self._dp, self._qp, self._ae, 6 * self._body], dtype=np.int64)
 
     def outputs(self, out: np.ndarray) -> None:
         V, _, a, q = self._air()

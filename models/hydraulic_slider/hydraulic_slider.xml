@@ -22,8 +22,11 @@
   <!-- Semi-implicit Euler (joint damping implicit) at 1e-4 s: the hydraulic spring is
        beta S^2 / V ~ 1.2e7 N/m at mid-stroke (1300 rad/s with Mp = 7 kg) and 1e8 N/m
        near the rod-side stop; the pressures are updated before the force (README). -->
+  <!-- No warm start of the friction constraint: a step then depends on the state alone, so
+       mujoco.rollout (which cannot carry it between calls) steps a batch of runs exactly as
+       mj_step steps one run (states moved by ~1e-14 relative when it was switched off). -->
   <option timestep="0.0001" integrator="Euler" gravity="0 0 -9.81">
-    <flag contact="disable"/>
+    <flag contact="disable" warmstart="disable"/>
   </option>
 
   <!-- userdata[0]: integral state of the servo drive's pressure loop (drive="pressure"). -->

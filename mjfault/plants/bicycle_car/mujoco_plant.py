@@ -1,4 +1,4 @@
-"""The MuJoCo plant: the MJCF car with tyre forces, servo and gust in ``custom_physics``."""
+"""The MuJoCo plant: the MJCF car with tyre forces, servo and gust in its physics kernel."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from mjfault.mismatch import Knob
 from mjfault.models import model_path
 
 from ..base import MujocoPlant, register_plant
+from ..kernels import KernelParam, physics_kernel
 from .design import identified_4ws
 from .road import make_road, vision_outputs
 from .vehicle import (DISTURBANCE_INPUTS, INPUT_NAMES, ROAD_TARGET, MIN_SPEED, OUTPUT_NAMES,
@@ -21,6 +22,69 @@ __all__ = ['ROLL_LOCK', 'BicycleCarMujoco']
 
 ROLL_LOCK = 1e12  # armature [kg m^2] and stiffness [N m/rad] that freeze the roll joint (roll=False)
 
+# the kernel's parameter row (BicycleCarMujoco's KernelParams) and model addresses
+(P_A, P_B, P_LW, P_MASS, P_KV, P_VREF, P_BF, P_CF, P_DF, P_EF, P_BR, P_CR, P_DR, P_ER,
+ P_LOF, P_HIF, P_STEPF, P_LOR, P_HIR, P_STEPR) = range(20)
+(I_QPSI, I_DX, I_DY, I_DPSI, I_ACTF, I_ACTR, I_CMDF, I_CMDR, I_SRVF, I_SRVR, I_XFRC) = range(11)
+
+
+@physics_kernel
+def _forces(i, qpos, qvel, act, xfrc, userdata, p, ix):
+    """Tyre forces (5)-(7), gust and speed hold of run i into its xfrc_applied (world frame, at the CG)."""
+    psi = qpos[i, ix[I_QPSI]]
+    c, s = math.cos(psi), math.sin(psi)
+    vx, vy, r = qvel[i, ix[I_DX]], qvel[i, ix[I_DY]], qvel[i, ix[I_DPSI]]
+    u, v = c * vx + s * vy, -s * vx + c * vy
+    us = u if u > MIN_SPEED else MIN_SPEED
+    df, dr = act[i, ix[I_ACTF]], act[i, ix[I_ACTR]]
+    a, b = p[i, P_A], p[i, P_B]
+    x = p[i, P_BF] * (df - math.atan((v + a * r) / us))
+    Ff = p[i, P_DF] * math.sin(p[i, P_CF] * math.atan(x - p[i, P_EF] * (x - math.atan(x))))
+    x = p[i, P_BR] * (dr - math.atan((v - b * r) / us))
+    Fr = p[i, P_DR] * math.sin(p[i, P_CR] * math.atan(x - p[i, P_ER] * (x - math.atan(x))))
+    fv = userdata[i, 0]
+    cf, cr = math.cos(df), math.cos(dr)
+    fy = Ff * cf + Fr * cr + fv  # body y
+    mz = a * Ff * cf - b * Fr * cr + p[i, P_LW] * fv
+    # speed hold: body x net force m (k_v (V - u) - v r); the tyre drag is part of it
+    fx = p[i, P_MASS] * (p[i, P_KV] * (p[i, P_VREF] - u) - v * r)
+    o = ix[I_XFRC]
+    xfrc[i, o] = c * fx - s * fy
+    xfrc[i, o + 1] = s * fx + c * fy
+    xfrc[i, o + 5] = mz
+
+
+@physics_kernel
+def _servo(i, act, ctrl, p, ix):
+    """Rate-limited servo targets of run i from its steering commands."""
+    cmd = ctrl[i, ix[I_CMDF]]
+    lo, hi, lim = p[i, P_LOF], p[i, P_HIF], p[i, P_STEPF]
+    cmd = lo if cmd < lo else (hi if cmd > hi else cmd)
+    cur = act[i, ix[I_ACTF]]
+    e = cmd - cur
+    ctrl[i, ix[I_SRVF]] = cur + (lim if e > lim else (-lim if e < -lim else e))
+    cmd = ctrl[i, ix[I_CMDR]]
+    lo, hi, lim = p[i, P_LOR], p[i, P_HIR], p[i, P_STEPR]
+    cmd = lo if cmd < lo else (hi if cmd > hi else cmd)
+    cur = act[i, ix[I_ACTR]]
+    e = cmd - cur
+    ctrl[i, ix[I_SRVR]] = cur + (lim if e > lim else (-lim if e < -lim else e))
+
+
+@physics_kernel
+def car_physics(qpos, qvel, act, ctrl, qfrc, xfrc, userdata, params, index):
+    """Once per physics step: the servo targets, then the forces, of every run."""
+    for i in range(qpos.shape[0]):
+        _servo(i, act, ctrl, params, index)
+        _forces(i, qpos, qvel, act, xfrc, userdata, params, index)
+
+
+@physics_kernel
+def car_forces(qpos, qvel, act, ctrl, qfrc, xfrc, userdata, params, index):
+    """The forces of the current state alone (before ``mj_forward`` reads the outputs)."""
+    for i in range(qpos.shape[0]):
+        _forces(i, qpos, qvel, act, xfrc, userdata, params, index)
+
 
 @register_plant("bicycle_car")
 class BicycleCarMujoco(MujocoPlant):
@@ -29,7 +93,7 @@ class BicycleCarMujoco(MujocoPlant):
     MuJoCo integrates the unsprung frame ``car`` (slide ``slide_x``, slide
     ``slide_y``, hinge ``yaw``) and the sprung ``chassis`` on hinge ``roll``
     (spring, damper, CG height: not in any observer's model). Once per physics
-    step :meth:`custom_physics`
+    step the physics kernel (:func:`car_physics`)
 
     1. rate-limits the steering servos: servo ctrl = act + clamp(cmd - act,
        +- w), w = R h / (1 - exp(-h/tau)) (~ R tau), so the filterexact servo
@@ -92,6 +156,14 @@ class BicycleCarMujoco(MujocoPlant):
     input_names = INPUT_NAMES
     output_names = ()  # computed, set after __init__
     disturbance_inputs = DISTURBANCE_INPUTS
+
+    physics_kernel = staticmethod(car_physics)
+    kernel_param_count = 20
+    _a, _b, _lw, _mass, _kv, _v_ref = (KernelParam(i) for i in (P_A, P_B, P_LW, P_MASS, P_KV, P_VREF))
+    _Bf, _Cf, _Df, _Ef = (KernelParam(i) for i in (P_BF, P_CF, P_DF, P_EF))
+    _Br, _Cr, _Dr, _Er = (KernelParam(i) for i in (P_BR, P_CR, P_DR, P_ER))
+    _lof, _hif, _stepf = (KernelParam(i) for i in (P_LOF, P_HIF, P_STEPF))
+    _lor, _hir, _stepr = (KernelParam(i) for i in (P_LOR, P_HIR, P_STEPR))
 
     def __init__(self, physics_dt: float | None = None, vehicle: str = "seed001", speed: float | None = None,
                  mu: float | None = None, road="straight", roll: bool = True,
@@ -172,7 +244,7 @@ class BicycleCarMujoco(MujocoPlant):
             m.numeric_data[adr:adr + 4] = (tire.B, tire.C, tire.D, tire.E)
 
     def _refresh(self) -> None:
-        """Cache the numbers custom_physics reads as Python floats; after every set_parameter."""
+        """Cache the numbers the physics kernel reads (its parameter row); after every set_parameter."""
         m = self.model
         self._mass = float(m.body_mass[self._body] + m.body_mass[self._chassis])
         self._a = float(m.site_pos[self._site["front_axle"], 0])
@@ -255,8 +327,8 @@ class BicycleCarMujoco(MujocoPlant):
     # -- physics ---------------------------------------------------------------------------------
     def _tires(self) -> tuple[float, float]:
         """Axle lateral forces (F_f, F_r) [N] at the current state, eqs. (5)-(7) (for
-        ``disturbances()``, once per control step; :meth:`_apply_forces` runs the same formulas
-        inline, once per physics step, where a call and a tuple would cost ~3 % of the step)."""
+        ``disturbances()``, once per control step; the physics kernel runs the same formulas once
+        per physics step)."""
         qv, act = self._qvel, self._act
         psi = self._qpos.item(self._qpsi)
         c, s = math.cos(psi), math.sin(psi)
@@ -273,45 +345,9 @@ class BicycleCarMujoco(MujocoPlant):
         Fr = self._Dr * math.sin(self._Cr * math.atan(x - E * (x - math.atan(x))))
         return Ff, Fr
 
-    def _apply_forces(self) -> None:
-        """Tyre forces, gust and speed hold into xfrc_applied (world frame, at the CG)."""
-        qv, act = self._qvel, self._act
-        psi = self._qpos.item(self._qpsi)
-        c, s = math.cos(psi), math.sin(psi)
-        vx, vy, r = qv.item(self._dx), qv.item(self._dy), qv.item(self._dpsi)
-        u, v = c * vx + s * vy, -s * vx + c * vy
-        us = u if u > MIN_SPEED else MIN_SPEED
-        df, dr = act.item(self._act_f), act.item(self._act_r)
-        a, b = self._a, self._b
-        x = self._Bf * (df - math.atan((v + a * r) / us))
-        Ff = self._Df * math.sin(self._Cf * math.atan(x - self._Ef * (x - math.atan(x))))
-        x = self._Br * (dr - math.atan((v - b * r) / us))
-        Fr = self._Dr * math.sin(self._Cr * math.atan(x - self._Er * (x - math.atan(x))))
-        fv = self._userdata.item(0)
-        cf, cr = math.cos(df), math.cos(dr)
-        fy = Ff * cf + Fr * cr + fv  # body y
-        mz = a * Ff * cf - b * Fr * cr + self._lw * fv
-        # speed hold: body x net force m (k_v (V - u) - v r); the tyre drag is part of it
-        fx = self._mass * (self._kv * (self._v_ref - u) - v * r)
-        f = self._xfrc
-        f[0] = c * fx - s * fy
-        f[1] = s * fx + c * fy
-        f[5] = mz
-
-    def custom_physics(self) -> None:
-        """Rate-limited servo targets, then the forces of :meth:`_apply_forces` (once per physics step)."""
-        ctrl, act = self._ctrl, self._act
-        cmd = ctrl.item(self._cmd_f)
-        cmd = self._lof if cmd < self._lof else (self._hif if cmd > self._hif else cmd)
-        cur = act.item(self._act_f)
-        e, lim = cmd - cur, self._stepf
-        ctrl[self._srv_f] = cur + (lim if e > lim else (-lim if e < -lim else e))
-        cmd = ctrl.item(self._cmd_r)
-        cmd = self._lor if cmd < self._lor else (self._hir if cmd > self._hir else cmd)
-        cur = act.item(self._act_r)
-        e, lim = cmd - cur, self._stepr
-        ctrl[self._srv_r] = cur + (lim if e > lim else (-lim if e < -lim else e))
-        self._apply_forces()
+    def kernel_index(self) -> np.ndarray:
+        return np.array([self._qpsi, self._dx, self._dy, self._dpsi, self._act_f, self._act_r, self._cmd_f,
+                         self._cmd_r, self._srv_f, self._srv_r, 6 * self._body], dtype=np.int64)
 
     def _compute_outputs(self, out: np.ndarray) -> None:
         """Outputs from qpos/qvel/qacc (qacc consistent with the forces: call after mj_forward)."""
@@ -340,7 +376,10 @@ class BicycleCarMujoco(MujocoPlant):
 
     def outputs(self, out: np.ndarray) -> None:
         if self._sensors_stale:
-            self._apply_forces()  # forces of the current state (custom_physics rewrites them before a step)
+            args = self._kargs
+            if args is None:
+                args = self._kargs = self.kernel_args()
+            car_forces(*args)  # forces of the current state (the physics kernel rewrites them before a step)
             mujoco.mj_forward(self.model, self.data)
             self._sensors_stale = False
         self._compute_outputs(out)

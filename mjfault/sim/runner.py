@@ -274,6 +274,31 @@ class Session:
         if self.k >= self.n:
             return False
         wall0 = _time.perf_counter()
+        u = self._control()
+        if u is not None:
+            try:
+                self.plant.advance(u, self.substeps)
+            except SimulationDiverged as exc:
+                self._wall += _time.perf_counter() - wall0
+                self._diverged(exc)
+            self._advanced()
+        self._wall += _time.perf_counter() - wall0
+        return self.k < self.n
+
+    def _diverged(self, exc: SimulationDiverged) -> None:
+        """The plant failed over the last interval: the run ends with what it has."""
+        self._status = str(exc)
+        raise SimulationDiverged(str(exc), exc.time, exc.channel, partial=self.result()) from None
+
+    def _advanced(self) -> None:
+        """Bookkeeping once the plant has held the last input over the interval."""
+        self.physics_steps += self.substeps
+        self._u_prev[:] = self.u_cmd[self.k - 1]
+
+    def _control(self):
+        """Steps 1-5 of the module docstring at t_k; the input the plant is to hold next (None
+        after the last instant). Everything but the physics, which the batched engine steps
+        for many runs at once."""
         k, t, plant, injector = self.k, self._times[self.k], self.plant, self.injector
         injector.apply_parameters(t)
         plant.state(self.state[k])
@@ -310,18 +335,10 @@ class Session:
         self._check_finite(k, t)
         self._started = True
         self.k = k + 1
-        if self.k < self.n:
-            try:
-                # an actuator delay (mismatch) hands the plant an older command
-                plant.advance(self.u_applied[k - self._delay if k >= self._delay else 0], self.substeps)
-            except SimulationDiverged as exc:
-                self._status = str(exc)
-                self._wall += _time.perf_counter() - wall0
-                raise SimulationDiverged(str(exc), exc.time, exc.channel, partial=self.result()) from None
-            self.physics_steps += self.substeps
-            self._u_prev[:] = self.u_cmd[k]
-        self._wall += _time.perf_counter() - wall0
-        return self.k < self.n
+        if self.k >= self.n:
+            return None
+        # an actuator delay (mismatch) hands the plant an older command
+        return self.u_applied[k - self._delay if k >= self._delay else 0]
 
     def _observed(self, y_meas: np.ndarray) -> np.ndarray:
         """The measurement the observers get: a dropped (NaN) sample holds the

@@ -1,0 +1,117 @@
+"""The batched engine: run i of a batch is the single run with the same seed and overrides,
+bit for bit, whatever the batch size and thread count; a diverging run stops alone."""
+
+import numpy as np
+import pytest
+
+from mjfault.config import load_scenario, scenario_names
+from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.sim.batch import BatchSession
+from mjfault.sim.runner import Session
+
+SHORT = 1.5  # s: long enough for the 4WS front fault (1-2 s) and every plant's start-up
+# one knob per plant kind that changes the true plant's model or kernel parameters
+KNOB = {"bicycle_car": ("mass", 1.2), "flexible_link": ("link_mass", 0.9),
+        "hydraulic_slider": ("coulomb_friction", 5.0), "uav_longitudinal": ("mass", 1.1)}
+NOMINAL_KNOB = {"bicycle_car": ("adhesion", 0.9), "flexible_link": ("link_mass", 0.9),
+                "hydraulic_slider": ("coulomb_friction", 5.0), "uav_longitudinal": ("elevator_effectiveness", 0.9)}
+
+ARRAYS = ("t", "state", "y_clean", "y_meas", "u_cmd", "u_applied")
+GROUPS = ("faults_true", "faults_active", "disturbances_true", "faults_est", "disturbances_est",
+          "state_est", "residuals", "alarms", "controller_signals", "outputs_est")
+
+
+def assert_same_run(a, b):
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name, strict=True)
+    for group in GROUPS:
+        ga, gb = getattr(a, group), getattr(b, group)
+        assert ga.keys() == gb.keys(), group
+        for key in ga:
+            np.testing.assert_array_equal(ga[key], gb[key], err_msg=f"{group}/{key}", strict=True)
+    assert (a.status, a.seed, a.physics_steps, a.control_steps) == (b.status, b.seed, b.physics_steps,
+                                                                    b.control_steps)
+
+
+def cells_for(name, kind):
+    base = load_scenario(name, duration=SHORT)
+    knob, value = (KNOB if kind == "mujoco" else NOMINAL_KNOB)[base["plant"]]
+    mismatched = load_scenario(name, duration=SHORT, values={f"mismatch.{knob}": value})
+    return [(base, 0), (base, 7), (mismatched, 3)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["mujoco", "nominal"])
+@pytest.mark.parametrize("name", scenario_names())
+def test_every_run_of_a_batch_is_the_single_run(name, kind):
+    cells = cells_for(name, kind)
+    batch = BatchSession(cells=cells, plant_kind=kind)
+    # the MJCF plants are stepped together (what is compared is the batched physics)
+    assert batch.engine == ("rollout" if kind == "mujoco" else "run by run: the nominal plant "
+                            "integrates its own ODE")
+    results = batch.run()
+    for (scenario, seed), got in zip(cells, results):
+        assert_same_run(got, Session(scenario, kind, seed=seed).run())
+
+
+@pytest.mark.parametrize("name", ["hydraulic-slider-combined", "car-4ws-faults-apart-dry", "uav-model-1"])
+def test_batch_size_and_threads_do_not_change_a_run(name):
+    scenario = load_scenario(name, duration=0.5)
+    alone = BatchSession(scenario, "mujoco", seeds=[5], threads=1).run()[0]
+    many = BatchSession(scenario, "mujoco", seeds=[1, 5, 9, 2, 5], threads=2).run()
+    assert_same_run(alone, many[1])
+    assert_same_run(alone, many[4])
+    assert not np.array_equal(many[0].y_meas, many[1].y_meas)  # the seeds do drive the noise
+
+
+def stiff_link(start):
+    # the divergence of tests/test_runner.py: a 1e9 N m/rad link spring from `start`
+    scenario = load_scenario("flexible-link-healthy", duration=0.2)
+    scenario["faults"].append({"name": "stiff_link", "port": "parameter", "kind": "set",
+                               "element": "joint", "target": "link", "field": "stiffness",
+                               "start": start, "value": 1e9})
+    return scenario
+
+
+def test_a_diverging_run_stops_alone_with_the_single_runs_report():
+    healthy = load_scenario("flexible-link-healthy", duration=0.2)
+    cells = [(healthy, 0), (stiff_link(0.05), 0), (healthy, 1)]
+    batch = BatchSession(cells=cells, plant_kind="mujoco")
+    assert batch.engine == "rollout"
+    results = batch.run()
+    with pytest.raises(SimulationDiverged) as info:
+        Session(cells[1][0], "mujoco", seed=0).run()
+    single = info.value.partial
+    assert results[1].status == single.status and "mjWARN_BADQACC" in results[1].status
+    assert_same_run(results[1], single)
+    for i in (0, 2):
+        assert results[i].status == "ok" and results[i].control_steps == 201
+        assert_same_run(results[i], Session(healthy, "mujoco", seed=cells[i][1]).run())
+
+
+def test_a_run_failing_its_finiteness_checks_stops_alone():
+    ok = load_scenario("flexible-link-paper", duration=0.05)
+    bad = load_scenario("flexible-link-paper", ["initial_state=[1e200, 0.0, 0.0, 0.0]"], duration=0.05)
+    results = BatchSession(cells=[(ok, 0), (bad, 0)], plant_kind="nominal").run()
+    assert results[0].status == "ok" and results[0].control_steps == 51
+    assert results[1].status.startswith("simulation diverged at t = 0 s on plant state/theta_m")
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({}, "give a scenario with seeds, or cells"),
+    ({"seeds": [-1]}, r"seed = -1; allowed: an integer 0\.\.2\*\*63-1"),
+    ({"seeds": [0], "threads": 0}, "threads = 0; allowed: an integer >= 1"),
+    ({"seeds": []}, r"0 runs; allowed: 1\.\.4096"),
+])
+def test_bad_batches_are_refused(kwargs, message):
+    scenario = load_scenario("flexible-link-paper", duration=0.05) if kwargs else None
+    with pytest.raises(ConfigError, match=message):
+        BatchSession(scenario, "mujoco", **kwargs)
+
+
+def test_runs_of_a_batch_share_the_clock():
+    a = load_scenario("flexible-link-paper", duration=0.05)
+    b = load_scenario("flexible-link-paper", duration=0.1)
+    with pytest.raises(ConfigError, match=r"run 1: key 'duration' = 0\.1, run 0 has 0\.05; allowed: the "
+                                          "same for every run of a batch"):
+        BatchSession(cells=[(a, 0), (b, 0)])

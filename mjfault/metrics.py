@@ -376,10 +376,12 @@ def auc(positive: np.ndarray, negative: np.ndarray) -> float | None:
     positive, negative = positive[np.isfinite(positive)], negative[np.isfinite(negative)]
     if positive.size == 0 or negative.size == 0:
         return None
-    from scipy.stats import rankdata
-
-    ranks = rankdata(np.concatenate([positive, negative]))
-    u = ranks[: positive.size].sum() - positive.size * (positive.size + 1) / 2.0
+    # pairs won plus half the pairs tied, counted on the sorted negatives (exact integers; the
+    # rank-sum form needs scipy.stats, whose import costs half a second of every run)
+    negative = np.sort(negative)
+    below = np.searchsorted(negative, positive, side="left")
+    tied = np.searchsorted(negative, positive, side="right") - below
+    u = (2 * int(below.sum()) + int(tied.sum())) / 2.0
     return float(u / (positive.size * negative.size))
 
 

@@ -84,6 +84,7 @@ _KEYS = {"kind", "observer", "feedforward", "angle_limits", "rate_limit", "reall
 _REALLOC_KEYS = {"thresholds", "faulty", "weights", "regularization", "filter_tau"}
 INPUTS = ("steer_front", "steer_rear")
 _TABLE_CHUNK = 2048  # reference-table growth [control steps]
+_FIRST_CHUNK: dict = {}  # (reference model, feedforward) -> its first table chunk (read-only)
 
 
 def _pos(value, key, where):
@@ -132,6 +133,7 @@ class Car4WSController(Controller):
         if bad:
             raise ConfigError(f"{where}: feedforward.{bad[0]}: unknown input; allowed: {', '.join(INPUTS)}")
         self._ff = [make_profile(ff[n], f"{where}.feedforward.{n}") if n in ff else None for n in INPUTS]
+        self._ff_key = repr([ff.get(n) for n in INPUTS])  # what the reference table depends on
         self.limits = _pair(spec.get("angle_limits", [0.6, 0.2]), "angle_limits", where)
         self.rate = _pos(spec.get("rate_limit", 0.8), "rate_limit", where)
         ra = spec.get("reallocation", {})
@@ -207,10 +209,17 @@ class Car4WSController(Controller):
         # ZOH of x' = (A - BM) x + [B, I] [u_ff; phi]
         Acl = A - B @ M
         self._Phi, self._Gam = discretize(Acl, self.dt, zoh=np.hstack([B, np.eye(2)]))[:2]
-        self._table = np.zeros((0, 2))
-        self._xref = np.zeros(2)
         self._v = np.zeros(4)
-        self._extend(_TABLE_CHUNK)
+        key = (self._Phi.tobytes(), self._Gam.tobytes(), self._phi, self.dt, self._ff_key)
+        cached = _FIRST_CHUNK.get(key)
+        if cached is None:
+            self._table = np.zeros((0, 2))
+            self._xref = np.zeros(2)
+            self._extend(_TABLE_CHUNK)
+            if len(_FIRST_CHUNK) < 64:
+                _FIRST_CHUNK[key] = (self._table, self._xref)
+        else:  # the runs of a batch share one design and feedforward: simulate it once
+            self._table, self._xref = cached
         # QP: 0.5 u' P u + q' u, P = 2 (B' W^2 B + rho I), constant; l <= I u <= h
         W = np.diag(self.weights / np.linalg.norm(B, axis=1))
         WB = W @ B

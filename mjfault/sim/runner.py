@@ -263,6 +263,9 @@ class Session:
         # an observer may estimate only some plant states (its design model's); the rest stay NaN
         self._estimated = {o.name: list(range(nx) if o.estimated_states is None else o.estimated_states)
                            for o in self.observers}
+        self._finite_estimates = [(self.est_state[name], None if idx == list(range(nx)) else tuple(idx))
+                                  for name, idx in self._estimated.items()]
+        self._finite_scalars = [*self.est_faults.values(), *self.est_dist.values(), *self.est_outputs.values()]
         self.k = 0
         self.physics_steps = 0
         self._wall = 0.0
@@ -355,13 +358,19 @@ class Session:
     def _check_finite(self, k: int, t: float) -> None:
         """Stop on NaN/Inf or |value| > DIVERGENCE_BOUND (MuJoCo's own bound) in the
         state, the inputs or any estimate, so both plants fail alike."""
-        values = [self.state[k], self.u_cmd[k], self.u_applied[k]]
-        values += [arr[k, self._estimated[name]] for name, arr in self.est_state.items()]
-        total = sum(float(np.abs(v).max()) for v in values if v.size)
-        estimates = {**self.est_faults, **self.est_dist, **self.est_outputs}
-        total += sum(abs(arr[k]) for arr in estimates.values())
+        # fast path: the sum of every |value| (a bound on each; NaN and Inf propagate) from
+        # Python floats, which for rows of a few entries beats numpy's reductions by ~10 us a step
+        total = 0.0
+        for arr in (self.state, self.u_cmd, self.u_applied):
+            total += sum(map(abs, arr[k].tolist()))
+        for arr, pick in self._finite_estimates:
+            row = arr[k].tolist()
+            total += sum(map(abs, row)) if pick is None else sum(abs(row[i]) for i in pick)
+        for arr in self._finite_scalars:
+            total += abs(arr.item(k))
         if total <= DIVERGENCE_BOUND:  # also False for NaN
             return
+        estimates = {**self.est_faults, **self.est_dist, **self.est_outputs}
         checks = [("plant state", self.plant.state_names, self.state[k]),
                   ("control/commanded", self.plant.input_names, self.u_cmd[k]),
                   ("control/applied", self.plant.input_names, self.u_applied[k])]

@@ -29,8 +29,8 @@ ROLL_LOCK = 1e12  # armature [kg m^2] and stiffness [N m/rad] that freeze the ro
 
 
 @physics_kernel
-def _forces(i, qpos, qvel, act, xfrc, userdata, p, ix):
-    """Tyre forces (5)-(7), gust and speed hold of run i into its xfrc_applied (world frame, at the CG)."""
+def _tires(i, qpos, qvel, act, p, ix):
+    """Axle lateral forces (F_f, F_r) [N] of run i, eqs. (5)-(7), and what the forces reuse."""
     psi = qpos[i, ix[I_QPSI]]
     c, s = math.cos(psi), math.sin(psi)
     vx, vy, r = qvel[i, ix[I_DX]], qvel[i, ix[I_DY]], qvel[i, ix[I_DPSI]]
@@ -42,6 +42,14 @@ def _forces(i, qpos, qvel, act, xfrc, userdata, p, ix):
     Ff = p[i, P_DF] * math.sin(p[i, P_CF] * math.atan(x - p[i, P_EF] * (x - math.atan(x))))
     x = p[i, P_BR] * (dr - math.atan((v - b * r) / us))
     Fr = p[i, P_DR] * math.sin(p[i, P_CR] * math.atan(x - p[i, P_ER] * (x - math.atan(x))))
+    return Ff, Fr, c, s, u, v, r, df, dr
+
+
+@physics_kernel
+def _forces(i, qpos, qvel, act, xfrc, userdata, p, ix):
+    """Tyre forces (5)-(7), gust and speed hold of run i into its xfrc_applied (world frame, at the CG)."""
+    Ff, Fr, c, s, u, v, r, df, dr = _tires(i, qpos, qvel, act, p, ix)
+    a, b = p[i, P_A], p[i, P_B]
     fv = userdata[i, 0]
     cf, cr = math.cos(df), math.cos(dr)
     fy = Ff * cf + Fr * cr + fv  # body y
@@ -77,6 +85,15 @@ def car_physics(qpos, qvel, act, ctrl, qfrc, xfrc, userdata, params, index):
     for i in range(qpos.shape[0]):
         _servo(i, act, ctrl, params, index)
         _forces(i, qpos, qvel, act, xfrc, userdata, params, index)
+
+
+@physics_kernel
+def car_tires(qpos, qvel, act, params, index, out):
+    """The axle forces (F_f, F_r) of every run into out (N, 2) (reported, not applied)."""
+    for i in range(qpos.shape[0]):
+        Ff, Fr, c, s, u, v, r, df, dr = _tires(i, qpos, qvel, act, params, index)
+        out[i, 0] = Ff
+        out[i, 1] = Fr
 
 
 @physics_kernel
@@ -215,6 +232,7 @@ class BicycleCarMujoco(MujocoPlant):
         self._xfrc = d.xfrc_applied[self._body]
         self._userdata = d.userdata
         self._ay = 0.0
+        self._tire_out = np.zeros((1, 2))
         self._dist = {"gust_force": 0.0, "front_tire_force": 0.0, "rear_tire_force": 0.0,
                       "road_curvature": 0.0, "mu": 0.0}
         self._refresh()
@@ -326,24 +344,13 @@ class BicycleCarMujoco(MujocoPlant):
 
     # -- physics ---------------------------------------------------------------------------------
     def _tires(self) -> tuple[float, float]:
-        """Axle lateral forces (F_f, F_r) [N] at the current state, eqs. (5)-(7) (for
-        ``disturbances()``, once per control step; the physics kernel runs the same formulas once
-        per physics step)."""
-        qv, act = self._qvel, self._act
-        psi = self._qpos.item(self._qpsi)
-        c, s = math.cos(psi), math.sin(psi)
-        vx, vy, r = qv.item(self._dx), qv.item(self._dy), qv.item(self._dpsi)
-        u, v = c * vx + s * vy, -s * vx + c * vy
-        us = u if u > MIN_SPEED else MIN_SPEED
-        af = act.item(self._act_f) - math.atan((v + self._a * r) / us)
-        ar = act.item(self._act_r) - math.atan((v - self._b * r) / us)
-        B, E = self._Bf, self._Ef
-        x = B * af
-        Ff = self._Df * math.sin(self._Cf * math.atan(x - E * (x - math.atan(x))))
-        B, E = self._Br, self._Er
-        x = B * ar
-        Fr = self._Dr * math.sin(self._Cr * math.atan(x - E * (x - math.atan(x))))
-        return Ff, Fr
+        """Axle lateral forces (F_f, F_r) [N] at the current state (for ``disturbances()``): the
+        kernel's own formulas."""
+        args = self._kargs
+        if args is None:
+            args = self._kargs = self.kernel_args()
+        car_tires(args[0], args[1], args[2], args[7], args[8], self._tire_out)
+        return self._tire_out.item(0, 0), self._tire_out.item(0, 1)
 
     def kernel_index(self) -> np.ndarray:
         return np.array([self._qpsi, self._dx, self._dy, self._dpsi, self._act_f, self._act_r, self._cmd_f,

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.limits import MAX_ROAD_SAMPLES
+from ..kernels import physics_kernel
 from .vehicle import positive_or_none
 
 __all__ = ['Road', 'straight_road', 'double_lane_change', 'ROADS', 'make_road', 'vision_outputs']
@@ -64,6 +66,9 @@ class Road:
         self._c = np.cos(self.heading).tolist()
         self._sn = np.sin(self.heading).tolist()
         self._n = n
+        # the same tables as arrays for the compiled projection (_vision)
+        self.table = (self.x, self.y, self.heading, self.curvature, np.cos(self.heading),
+                      np.sin(self.heading), float(ds), n, self.length)
 
     def __repr__(self) -> str:
         return f"Road({self.name!r}, length={self.length:.1f} m, ds={self.ds})"
@@ -209,11 +214,63 @@ def make_road(road, where: str) -> Road:
         for key, value in options.items():
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ConfigError(f"{where}: road.{key} = {value!r}; allowed: a number [m]")
-        return builder(**options)
+        return _built(name, tuple(sorted(options.items())))
     if not isinstance(road, str) or road not in ROADS:
         raise ConfigError(f"{where}: road = {road!r}; allowed: {', '.join(map(repr, ROADS))} or a Road "
                           "(or a table {name = ..., options})")
-    return ROADS[road]()
+    return _built(road, ())
+
+
+@lru_cache(maxsize=32)
+def _built(name: str, options: tuple) -> Road:
+    """A road is read-only once built, so the plants of a batch (and the runs of one process)
+    share one: the tables take ~0.1 s to build."""
+    return ROADS[name](**dict(options))
+
+
+@physics_kernel
+def _at(x, y, th, k, c, sn, ds, n, length, s):
+    """Road.at, compiled (the same operations in the same order)."""
+    if s <= 0.0 or s >= length:
+        i = 0 if s <= 0.0 else n - 1
+        d = s - i * ds
+        return (x[i] + d * c[i], y[i] + d * sn[i], th[i], 0.0 if d != 0.0 else k[i])
+    i = int(s / ds)
+    if i >= n - 1:
+        i = n - 2
+    t = s / ds - i
+    t2, t3 = t * t, t * t * t
+    h00, h10, h01, h11 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2
+    j = i + 1
+    px = h00 * x[i] + h10 * ds * c[i] + h01 * x[j] + h11 * ds * c[j]
+    py = h00 * y[i] + h10 * ds * sn[i] + h01 * y[j] + h11 * ds * sn[j]
+    return px, py, th[i] + t * (th[j] - th[i]), k[i] + t * (k[j] - k[i])
+
+
+@physics_kernel
+def _project(x, y, th, k, c, sn, ds, n, length, px, py, s):
+    """Road.project from the guess s, compiled."""
+    e = 0.0
+    for _ in range(8):
+        qx, qy, qth, kap = _at(x, y, th, k, c, sn, ds, n, length, s)
+        cq, sq = math.cos(qth), math.sin(qth)
+        dx, dy = px - qx, py - qy
+        along, e = dx * cq + dy * sq, -dx * sq + dy * cq
+        den = 1.0 - kap * e
+        step = along / (den if den > 0.1 else 0.1)
+        s += step
+        if abs(step) < 1e-10:
+            break
+    return s, e
+
+
+@physics_kernel
+def _vision(x, y, th, k, c, sn, ds, n, length, px, py, psi, look_ahead, s_guess):
+    s, e = _project(x, y, th, k, c, sn, ds, n, length, px, py, s_guess)
+    psi_l = (psi - _at(x, y, th, k, c, sn, ds, n, length, s)[2] + math.pi) % (2.0 * math.pi) - math.pi
+    _, y_l = _project(x, y, th, k, c, sn, ds, n, length, px + look_ahead * math.cos(psi),
+                      py + look_ahead * math.sin(psi), s + look_ahead)
+    return y_l, psi_l, s, e
 
 
 def vision_outputs(road: Road, x: float, y: float, psi: float, look_ahead: float,
@@ -227,9 +284,8 @@ def vision_outputs(road: Road, x: float, y: float, psi: float, look_ahead: float
     :math:`\dot\psi_L = r - V\rho_{ref}`, :math:`\dot y_L = V\beta + l_s r +
     V\psi_L - l_s V \rho_{ref}` (eqs. 2-3).
     """
-    s, e = road.project(x, y, s_guess)
-    psi_l = _wrap(psi - road.at(s)[2])
-    _, y_l = road.project(x + look_ahead * math.cos(psi), y + look_ahead * math.sin(psi), s + look_ahead)
-    return y_l, psi_l, s, e
+    if s_guess is None:  # the nearest node, as Road.project starts
+        s_guess = int(np.argmin((road.x - x) ** 2 + (road.y - y) ** 2)) * road.ds
+    return _vision(*road.table, float(x), float(y), float(psi), float(look_ahead), float(s_guess))
 
 

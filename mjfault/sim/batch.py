@@ -140,6 +140,8 @@ class _Rollout:
         self.nthread = max(1, min(threads, n))
         self.datas = [mujoco.MjData(m) for _ in range(self.nthread)]
         self.pool = _rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
+        # one chunk per thread: rollout's default (N / 10 threads) costs ~40 % more at N = 64
+        self.chunk = -(-n // self.nthread)
 
     @staticmethod
     def accepts(sessions) -> str | None:
@@ -199,16 +201,17 @@ class _Rollout:
         return failed
 
     def _step(self, nstep: int) -> None:
-        before = self.S[:, self.vel]
-        self.pool.rollout(self.models, self.datas, self.S, self.controls, control_spec=_CONTROL,
-                          skip_checks=True, nstep=nstep, state=self.out)
+        S, out = self.S, self.out
+        before = S[:, self.vel]
+        self.pool.rollout(self.models, self.datas, S, self.controls, control_spec=_CONTROL,
+                          skip_checks=True, nstep=nstep, state=out, chunk_size=self.chunk)
         with np.errstate(invalid="ignore"):
-            x = self.out[:, :, self.checked]
+            x = out[:, :, self.checked]
             self.bad |= ~(np.abs(x) <= DIVERGENCE_BOUND).all(axis=(1, 2))
-            v = self.out[:, :, self.vel]
-            dv = np.diff(np.concatenate([before[:, None, :], v], axis=1), axis=1)
+            v = out[:, :, self.vel]
+            dv = v - (before[:, None, :] if nstep == 1 else np.concatenate([before[:, None, :], v[:, :-1]], axis=1))
             self.bad |= ~(np.abs(dv) <= self.dv_flag).all(axis=(1, 2))
-        self.S[:] = self.out[:, -1, :]
+        S[:] = out[:, -1, :]
 
 
 class BatchSession:

@@ -1,0 +1,174 @@
+"""The batched engine against MuJoCo's own rates, side by side (issue 13).
+
+Run from the repository root (the package installed, e.g. ``make install``)::
+
+    .venv/bin/python benchmarks/batch_speed.py [--sizes 1 16 64 256] [--repeats 3] [--out benchmarks/results]
+
+Per plant (its scenario below, on MuJoCo), interleaved round by round (``mjfault.bench``'s
+``interleave``: order rotated, gc before each call), ``repeats`` rounds, medians:
+
+``bare``            a Python loop of ``mj_step`` on the plant's model, no custom physics;
+``pipeline``        one ``Session.run()`` (the single-run pipeline, no recording);
+``rollout N``       ``mujoco.rollout`` open loop over N copies of the model, MuJoCo's thread pool;
+``batch N``         ``BatchSession.run()`` of N seeds of the scenario, the same threads.
+
+Rates are physics steps per wall second, aggregated over runs; each measurement's duration is
+chosen so a round holds about the same number of steps (the sessions are built, designs and
+kernels compiled, before the first round). Ratios: ``pipeline / bare`` (issue 13: >= 0.25) and
+``batch N / rollout N`` (>= 0.5 for N >= 64). Also the memory a batch of 256 runs of 30 s
+allocates (its runs' arrays are preallocated at reset; the results copy them once more).
+Writes ``<out>/batch_speed.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import resource
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from mjfault import bench
+from mjfault.config import load_scenario
+from mjfault.pipeline import versions
+from mjfault.sim.batch import BatchSession
+from mjfault.sim.runner import Session
+
+SCENARIOS = {"bicycle_car": "car-4ws-faults-apart-dry", "hydraulic_slider": "hydraulic-slider-combined",
+             "uav_longitudinal": "uav-model-1", "flexible_link": "flexible-link-paper"}
+STEPS_PER_ROUND = 120_000  # physics steps each measurement takes (per round), all runs together
+TARGETS = {"pipeline_over_bare": 0.25, "batch_over_rollout_n64_plus": 0.5}
+
+
+def _duration(scenario: dict, runs: int) -> float:
+    """A whole number of control periods, about STEPS_PER_ROUND physics steps over all runs."""
+    per_control = round(scenario["control_dt"] / scenario["physics_dt"])
+    controls = max(5, round(STEPS_PER_ROUND / runs / per_control))
+    return controls * scenario["control_dt"]
+
+
+def measure(plant_name: str, sizes, repeats: int, threads: int) -> dict:
+    name = SCENARIOS[plant_name]
+    base = load_scenario(name)
+    timers, steps = {}, {}
+
+    single = Session(load_scenario(name, duration=_duration(base, 1)), "mujoco")
+    single.run()  # kernels compiled, designs cached
+
+    def pipeline() -> float:
+        t0 = time.perf_counter()
+        single.run()
+        return time.perf_counter() - t0
+
+    timers["pipeline"], steps["pipeline"] = pipeline, single.physics_steps
+
+    model = single.plant.model
+    data = mujoco.MjData(model)
+    bare_steps = STEPS_PER_ROUND // 4
+
+    def bare() -> float:
+        mujoco.mj_resetDataKeyframe(model, data, 0)
+        t0 = time.perf_counter()
+        for _ in range(bare_steps):
+            mujoco.mj_step(model, data)
+        return time.perf_counter() - t0
+
+    timers["bare"], steps["bare"] = bare, bare_steps
+
+    for n in sizes:
+        scenario = load_scenario(name, duration=_duration(base, n))
+        batch = BatchSession(scenario, "mujoco", seeds=range(n), threads=threads)
+        batch.run()
+        nstep = batch.sessions[0].physics_steps
+        models = [s.plant.model for s in batch.sessions]
+        datas = [mujoco.MjData(model) for _ in range(batch.threads)]
+        state0 = np.zeros((n, mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)))
+        ref = mujoco.MjData(model)
+        mujoco.mj_resetDataKeyframe(model, ref, 0)
+        mujoco.mj_getState(model, ref, state0[0], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        state0[:] = state0[0]
+        control = np.tile(ref.ctrl, (n, nstep, 1))
+        out = np.zeros((n, nstep, state0.shape[1]))
+        pool = rollout.Rollout(nthread=batch.threads if batch.threads > 1 else 0)
+
+        def open_loop(pool=pool, models=models, datas=datas, state0=state0, control=control, out=out,
+                      nstep=nstep) -> float:
+            t0 = time.perf_counter()
+            pool.rollout(models, datas, state0, control, nstep=nstep, state=out)
+            return time.perf_counter() - t0
+
+        def batched(batch=batch) -> float:
+            t0 = time.perf_counter()
+            batch.run()
+            return time.perf_counter() - t0
+
+        timers[f"rollout {n}"], steps[f"rollout {n}"] = open_loop, n * nstep
+        timers[f"batch {n}"], steps[f"batch {n}"] = batched, n * nstep
+        engine = batch.engine
+
+    times = bench.interleave(timers, repeats)
+    rates = {k: steps[k] / float(np.median(v)) for k, v in times.items()}
+    ratios = {"pipeline_over_bare": rates["pipeline"] / rates["bare"]}
+    for n in sizes:
+        ratios[f"batch_over_rollout_n{n}"] = rates[f"batch {n}"] / rates[f"rollout {n}"]
+    return {"scenario": name, "engine": engine, "threads": batch.threads,
+            "measurements": {k: {**bench.timing_stats(v), "physics_steps": steps[k],
+                                 "steps_per_s_median": rates[k]} for k, v in times.items()},
+            "ratios": ratios}
+
+
+def memory_of_a_batch(runs: int = 256, duration: float = 30.0) -> dict:
+    """What a batch of ``runs`` x ``duration`` s (car 4WS) allocates before it steps."""
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    scenario = load_scenario(SCENARIOS["bicycle_car"], values={"duration": duration})
+    batch = BatchSession(scenario, "mujoco", seeds=range(runs))
+    for s in batch.sessions:
+        s.reset()
+    arrays = sum(v.nbytes for s in batch.sessions for v in vars(s).values() if isinstance(v, np.ndarray))
+    arrays += sum(a.nbytes for s in batch.sessions for group in (s.est_state, s.est_faults, s.est_dist,
+                  s.residuals, s.est_outputs, s.alarms, s.controller_signals) for a in group.values())
+    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {"runs": runs, "duration_s": duration, "run_arrays_bytes": arrays,
+            "results_copy_bytes": arrays, "peak_estimate_gib": 2 * arrays / 2**30,
+            "rss_growth_building_gib": (after - before) * 1024 / 2**30}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64, 256])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--plants", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
+    args = parser.parse_args(argv)
+    bench.check_repeats(args.repeats)
+    import os
+
+    threads = args.threads or os.cpu_count() or 1
+    doc = {"date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+           "machine": bench.machine_info(), "versions": versions(), "repeats": args.repeats,
+           "order": bench.ORDER, "threads": threads, "targets": TARGETS, "plants": {}}
+    for plant in args.plants:
+        doc["plants"][plant] = result = measure(plant, args.sizes, args.repeats, threads)
+        r = result["ratios"]
+        print(f"{plant} ({result['scenario']}, {result['engine']}, {result['threads']} threads): "
+              f"pipeline/bare {r['pipeline_over_bare']:.3f}; batch/rollout "
+              + ", ".join(f"N={n} {r[f'batch_over_rollout_n{n}']:.3f}" for n in args.sizes), flush=True)
+        for k, m in result["measurements"].items():
+            print(f"    {k:12s} {m['steps_per_s_median'] / 1e3:8.1f} k steps/s")
+    doc["memory"] = memory_of_a_batch()
+    print(f"memory: 256 x 30 s car 4WS runs allocate {doc['memory']['run_arrays_bytes'] / 2**30:.2f} GiB "
+          f"(peak with results ~{doc['memory']['peak_estimate_gib']:.2f} GiB)")
+    path = args.out / "batch_speed.json"
+    bench.write_json_atomically(doc, path)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

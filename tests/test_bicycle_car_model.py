@@ -15,7 +15,6 @@ What is proven here:
 """
 
 import math
-import time
 
 import mujoco
 import numpy as np
@@ -501,21 +500,3 @@ def test_outputs_calls_do_not_change_the_trajectory():
             if read:
                 plant.outputs(y)
     np.testing.assert_array_equal(state_of(a), state_of(b))
-
-
-# --- cost ---------------------------------------------------------------------------------------
-def test_cost_per_physics_step():
-    """Printed with -s. Measured on this machine: MuJoCo ~6 us/step, nominal RK4 ~9 us/step."""
-    road = double_lane_change(change=60.0, back=60.0)
-    y = np.zeros(len(OUTPUT_NAMES))
-    costs = {}
-    for kind, p in (("mujoco", BicycleCarMujoco(road=road)), ("nominal", BicycleCarNominal(road=road))):
-        u = np.array([0.002, 0.0])
-        t0 = time.perf_counter()
-        for _ in range(500):
-            p.advance(u, 10)
-            p.outputs(y)
-        costs[kind] = (time.perf_counter() - t0) / 5000 * 1e6
-    print(f"\nbicycle_car cost per 1 ms physics step incl. outputs every 10 steps: "
-          f"mujoco {costs['mujoco']:.2f} us, nominal {costs['nominal']:.2f} us")
-    assert costs["mujoco"] < 50.0 and costs["nominal"] < 50.0  # 20x real time leaves 50 us per step

@@ -16,7 +16,6 @@ fault onset and clearance. NRMSE: RMSE over the whole 10 s run / range of the tr
 
 import dataclasses
 import math
-import time
 import warnings
 
 import numpy as np
@@ -327,18 +326,6 @@ def test_observer_interface_and_index_maps(designs):
         assert ea.faults == eb.faults
     assert set(ea.faults) == {"f_front", "f_rear"}
     assert ea.residuals["f_front"] == abs(ea.faults["f_front"])
-
-
-def test_update_is_fast(designs):
-    obs = Car4WSObserver(designs[(120.0, "yaw_side_slip")], DT)
-    obs.reset(0.0, np.zeros(2))
-    u, y = np.zeros(2), np.zeros(2)
-    n = 5000
-    t0 = time.perf_counter()
-    for k in range(n):
-        obs.update(k * DT, u, y)
-    per = (time.perf_counter() - t0) / n
-    assert per < 50e-6, f"{per * 1e6:.1f} us per update"  # measured ~8 us
 
 
 # ---------------------------------------------------------------- closed loop

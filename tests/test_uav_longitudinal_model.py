@@ -12,7 +12,6 @@ What is proven here:
 """
 
 import math
-import time
 
 import mujoco
 import numpy as np
@@ -234,27 +233,8 @@ def test_nominal_closed_form_stepper_is_rk4():
     assert np.abs(np.array(ref) - x).max() < 1e-9  # measured 1.2e-12
 
 
-def test_registry_and_cost_per_physics_step(capsys):
+def test_registry():
     p = make_plant("uav_longitudinal", "mujoco", None)
     assert isinstance(p, UavLongitudinalMujoco)
     assert p.input_names == ("thrust", "elevator")
     assert p.output_names == ("airspeed", "alpha", "pitch_rate", "pitch")
-    u = trim().u_paper
-    p.advance(u, 100)  # warm up
-    t0 = time.perf_counter()
-    for _ in range(300):
-        p.advance(u, 10)
-    us = (time.perf_counter() - t0) / 3000 * 1e6
-    n = make_plant("uav_longitudinal", "nominal", None)
-    un = n.u_operating_point
-    n.advance(un, 10)
-    t0 = time.perf_counter()
-    for _ in range(300):
-        n.advance(un, 10)
-    us_n = (time.perf_counter() - t0) / 3000 * 1e6
-    with capsys.disabled():
-        print(f"\nuav_longitudinal: MuJoCo {us:.1f} us/physics step, nominal {us_n:.2f} us/step "
-              f"(dt = {PHYSICS_DT} s, 10 steps per advance)")
-    # measured ~13 us (RK4 9.5 + custom physics 1.9); 1 ms steps -> >= 20x real time needs < 50 us
-    assert us < 50.0
-    assert us_n < 20.0

@@ -340,9 +340,11 @@ class MujocoPlant(Plant):
         if "_kp" not in self.__dict__:
             self._kp = new_params(self.kernel_param_count)
         self._kargs = None  # the kernel's arguments, bound on first use (the subclass sets its addresses)
-        # C loop when the subclass adds no per-step physics.
-        self._custom = (self.physics_kernel is not None
-                        or type(self).custom_physics is not MujocoPlant.custom_physics)
+        # C loop when the subclass adds no per-step physics; the kernel called directly unless a
+        # subclass overrides custom_physics in Python (which then also runs in a batch, run by run)
+        python_physics = type(self).custom_physics is not MujocoPlant.custom_physics
+        self._custom = self.physics_kernel is not None or python_physics
+        self._kernel_only = self.physics_kernel is not None and not python_physics
         self.reset()
 
     # -- names ---------------------------------------------------------------------------------
@@ -429,8 +431,8 @@ class MujocoPlant(Plant):
         m, d = self.model, self.data
         self._ctrl[self._ctrl_sel] = u
         mujoco.mj_getState(m, d, self._saved, self._save_spec)
-        kernel = self.physics_kernel
-        if kernel is not None:
+        if self._kernel_only:
+            kernel = self.physics_kernel
             args = self._kargs
             if args is None:
                 args = self._kargs = self.kernel_args()

@@ -150,8 +150,8 @@ class _Rollout:
         first = plants[0]
         if not isinstance(first, MujocoPlant):
             return f"the {first.kind} plant integrates its own ODE"
-        if first.physics_kernel is None and first._custom:
-            return f"{type(first).__name__} has a Python custom_physics and no kernel"
+        if first._custom and not first._kernel_only:
+            return f"{type(first).__name__} has its per-step physics in Python, not as a kernel"
         m0 = first.model
         sizes = ("nq", "nv", "na", "nu", "nbody", "nuserdata", "nsensordata", "nmocap", "neq")
         for p in plants:

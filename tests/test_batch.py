@@ -115,3 +115,24 @@ def test_runs_of_a_batch_share_the_clock():
     with pytest.raises(ConfigError, match=r"run 1: key 'duration' = 0\.1, run 0 has 0\.05; allowed: the "
                                           "same for every run of a batch"):
         BatchSession(cells=[(a, 0), (b, 0)])
+
+
+def test_per_step_physics_in_python_is_stepped_run_by_run(monkeypatch):
+    from mjfault.plants.base import MujocoPlant
+    from mjfault.plants.uav_longitudinal import UavLongitudinalMujoco
+
+    scenario = load_scenario("uav-model-1", duration=0.2)
+    reference = Session(scenario, "mujoco", seed=2).run()
+    calls = []
+
+    def python_physics(self):  # an override in Python (here: counting, then the kernel)
+        calls.append(1)
+        MujocoPlant.custom_physics(self)
+
+    monkeypatch.setattr(UavLongitudinalMujoco, "custom_physics", python_physics)
+    batch = BatchSession(scenario, "mujoco", seeds=[2, 3])
+    assert batch.engine == ("run by run: UavLongitudinalMujoco has its per-step physics in Python, "
+                            "not as a kernel")
+    results = batch.run()
+    assert len(calls) == 2 * reference.physics_steps  # the override ran, every physics step
+    assert_same_run(results[0], reference)

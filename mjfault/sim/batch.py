@@ -83,8 +83,6 @@ def _layout(model, spec: int) -> dict[int, slice]:
 class _RunByRun:
     """Plants that step themselves (nominal ODEs, Python custom physics)."""
 
-    batched = False
-
     def __init__(self, sessions):
         self.plants = [s.plant for s in sessions]
         self.substeps = sessions[0].substeps
@@ -101,8 +99,6 @@ class _RunByRun:
 
 class _Rollout:
     """MuJoCo plants stepped together: the physics kernel over all rows, then ``mujoco.rollout``."""
-
-    batched = True
 
     def __init__(self, sessions, threads: int):
         plants = [s.plant for s in sessions]

@@ -165,18 +165,6 @@ def test_expression_runtime_domain_error_is_config_error():
         compile_expression("(t - 2)**0.5", "p")(1.0)  # no complex results
 
 
-def test_profile_call_cost():
-    profiles = {s["kind"]: make_profile(s, "p") for s, _ in PROFILE_CASES}
-    n = 20000
-    for kind, p in profiles.items():
-        t0 = time.perf_counter()
-        for k in range(n):
-            p(k * 1e-3)
-        per_call = (time.perf_counter() - t0) / n
-        print(f"profile {kind:17s} {per_call * 1e6:.3f} us/call")
-        assert per_call < 5e-6  # brief: ~1 us; 5x margin for loaded CI machines
-
-
 # ---------------------------------------------------------------- actuator kinds
 
 

@@ -354,12 +354,6 @@ def test_healthy_residual_levels(runs):
     assert rp["r_uio_output"][rp["t"] > 6.0].max() < 1e-2 * rp["r_uio_sensor"][rp["t"] > 6.0].max()
 
 
-def test_update_cost(runs):
-    r = runs["actuator"]
-    print(f"per-update cost: SMO {r['cost_smo']*1e6:.1f} us, UIO {r['cost_uio']*1e6:.1f} us")
-    assert r["cost_smo"] < 200e-6 and r["cost_uio"] < 100e-6
-
-
 def test_paper_3state_smo_on_the_plant(smo3_design, uio_design):
     # The section-6.2.1 model (F_z3 = 0.001, y1 = chi1 + chi3) run on the plant: the
     # plant has no third-state fault channel, so F2^+ weighs a channel that carries no

@@ -76,6 +76,7 @@ import numpy as np
 
 from mjfault.control.base import Controller, register_controller
 from mjfault.errors import ConfigError
+from mjfault.kernels import matvec
 from mjfault.linear import discretize
 
 CAR_4WS_FTC_MODES = ("none", "reallocation")
@@ -167,8 +168,8 @@ class Car4WSController(Controller):
                         "qp_status": 0.0}
         self._ready = False
         # preallocated
-        self._xh = np.zeros(2)
-        self._unom = np.zeros(2)
+        self._xh2, self._un2 = np.zeros((1, 2)), np.zeros((1, 2))  # rows for the row kernels
+        self._xh, self._unom = self._xh2[0], self._un2[0]
         self._u = np.zeros(2)
         self._uprev = np.zeros(2)
         self._fd = np.zeros(2)
@@ -176,8 +177,8 @@ class Car4WSController(Controller):
         self._diag = [False, False]
         self._lo = np.zeros(2)
         self._hi = np.zeros(2)
-        self._q = np.zeros(2)
-        self._tmp = np.zeros(2)
+        self._q2, self._tmp2 = np.zeros((1, 2)), np.zeros((1, 2))
+        self._q, self._tmp = self._q2[0], self._tmp2[0]
 
     # -- wiring ------------------------------------------------------------------------------
     def bind(self, control_dt: float) -> None:
@@ -205,6 +206,7 @@ class Car4WSController(Controller):
         g = design.gains
         A, B, M = g["Abar"][:2, :2], g["Bbar"][:2], g["M"]
         self.A, self.B, self.M = A.copy(), B.copy(), M.copy()
+        self._M3 = self.M[None]
         self._phi = tuple(float(c) for c in g["phi_coeffs"])
         # ZOH of x' = (A - BM) x + [B, I] [u_ff; phi]
         Acl = A - B @ M
@@ -224,6 +226,7 @@ class Car4WSController(Controller):
         W = np.diag(self.weights / np.linalg.norm(B, axis=1))
         WB = W @ B
         self._H = WB.T @ WB
+        self._H3 = self._H[None]
         P = 2.0 * (self._H + self.rho * np.eye(2))
         self._qp = osqp.OSQP()
         self._qp.setup(P=sp.triu(sp.csc_matrix(P), format="csc"), q=np.zeros(2),
@@ -236,17 +239,21 @@ class Car4WSController(Controller):
         k0 = self._table.shape[0]
         table = np.empty((k0 + n_more, 2))
         table[:k0] = self._table
-        x, v = self._xref, self._v
+        x, v = self._xref.copy()[None], self._v[None]
+        Phi, Gam = self._Phi[None], self._Gam[None]
+        a, b = np.empty((1, 2)), np.empty((1, 2))
         c0, c1 = self._phi
         for k in range(k0, k0 + n_more):
-            table[k] = x
+            table[k] = x[0]
             t = k * self.dt
-            v[0] = self._ff[0](t) if self._ff[0] is not None else 0.0
-            v[1] = self._ff[1](t) if self._ff[1] is not None else 0.0
-            s = math.sin(float(x[1]))
-            v[2], v[3] = c0 * s, c1 * s
-            x = self._Phi @ x + self._Gam @ v
-        self._xref = x
+            v[0, 0] = self._ff[0](t) if self._ff[0] is not None else 0.0
+            v[0, 1] = self._ff[1](t) if self._ff[1] is not None else 0.0
+            s = math.sin(float(x[0, 1]))
+            v[0, 2], v[0, 3] = c0 * s, c1 * s
+            matvec(Phi, x, a)
+            matvec(Gam, v, b)
+            np.add(a, b, out=x)
+        self._xref = x[0].copy()
         self._table = table
 
     def reference(self, t: float) -> float:
@@ -273,7 +280,7 @@ class Car4WSController(Controller):
         xh, un = self._xh, self._unom
         xh[0] = est.outputs["yaw_rate"]
         xh[1] = est.outputs["side_slip"]
-        np.dot(self.M, xh, out=un)
+        matvec(self._M3, self._xh2, self._un2)
         np.negative(un, out=un)
         if self._ff[0] is not None:
             un[0] += self._ff[0](t)
@@ -329,7 +336,7 @@ class Car4WSController(Controller):
             lo[i], hi[i] = l_, h_
         # q = 2 H (f_D - u_nom) - 2 rho u_nom
         np.subtract(fd, un, out=self._tmp)
-        np.dot(self._H, self._tmp, out=self._q)
+        matvec(self._H3, self._tmp2, self._q2)
         self._q *= 2.0
         self._q -= 2.0 * self.rho * un
         self._qp.update(q=self._q, l=lo, u=hi)

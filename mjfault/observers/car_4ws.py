@@ -36,6 +36,7 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.kernels import matvec
 from mjfault.linear import discretize
 from mjfault.observers.base import Estimate, Observer, register_observer
 
@@ -149,13 +150,12 @@ class Car4WSObserver(Observer):
         self.Gprev = np.hstack([Gw, G0 - G1])
         self.G1 = G1
         self.Cbar = Cbar.copy()
-        # preallocated buffers
-        self.xbar = np.zeros(n)
-        self._tmp = np.zeros(n)
-        self._tmp2 = np.zeros(n)
-        self.v = np.zeros(4 + p)  # [u; phi; z_prev]
-        self.z = np.zeros(p)
-        self.ez = np.zeros(p)
+        # preallocated buffers: (1, .) rows for the row kernels (mjfault.kernels: one batch row),
+        # the 1-D attributes are views of them
+        self._rows = tuple(M[None] for M in (self.Phi, self.Gprev, self.G1, self.Cbar))
+        self._xb, self._v, self._z = np.zeros((1, n)), np.zeros((1, 4 + p)), np.zeros((1, p))
+        self._a, self._b, self._ez = np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, p))
+        self.xbar, self.v, self.z, self.ez = self._xb[0], self._v[0], self._z[0], self._ez[0]
         if state_index is None:
             self.xhat = self.xbar[:2]
             self._si = None
@@ -195,10 +195,10 @@ class Car4WSObserver(Observer):
         return self.z
 
     def _post(self) -> Estimate:
-        np.dot(self.Cbar, self.xbar, out=self.ez)
+        matvec(self._rows[3], self._xb, self._ez)
         np.subtract(self.z, self.ez, out=self.ez)
         est = self.est
-        est.residuals["output"] = math.sqrt(float(self.ez @ self.ez))
+        est.residuals["output"] = math.sqrt(_sum_of_squares(self.ez.tolist()))
         ff, fr = float(self.xbar[2]), float(self.xbar[3])
         est.faults[self._ff] = ff
         est.faults[self._fr] = fr
@@ -236,13 +236,22 @@ class Car4WSObserver(Observer):
         """Advance over [t_{k-1}, t_k] with u = u_{k-1} held, z ramping to y_k."""
         self.v[0] = u[self.ii[0]]
         self.v[1] = u[self.ii[1]]
-        np.dot(self.Phi, self.xbar, out=self._tmp)
-        np.dot(self.Gprev, self.v, out=self._tmp2)
-        self._tmp += self._tmp2
-        z = self._take(y, u)
-        np.dot(self.G1, z, out=self._tmp2)
-        np.add(self._tmp, self._tmp2, out=self.xbar)
+        Phi, Gprev, G1, _ = self._rows
+        matvec(Phi, self._xb, self._a)
+        matvec(Gprev, self._v, self._b)
+        self._a += self._b
+        self._take(y, u)
+        matvec(G1, self._z, self._b)
+        np.add(self._a, self._b, out=self._xb)
         return self._post()
+
+
+def _sum_of_squares(values) -> float:
+    """e_0^2 + e_1^2 + ... in order (the batch sums its columns in the same order)."""
+    s = 0.0
+    for e in values:
+        s += e * e
+    return s
 
 
 # --------------------------------------------------------------------------- scenario interface

@@ -26,17 +26,16 @@ model (the same for every run of one model).
 
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from mjfault.kernels import compiled
 
 __all__ = ["KernelParam", "physics_kernel", "new_params"]
 
 
 def physics_kernel(fn):
-    """Compile a plant kernel: cached on disk (compiled once per machine), numpy's error
-    model (a division by zero gives inf/nan for the divergence checks, not an exception
-    from inside the batch), and no fast-math, so IEEE arithmetic is kept exactly."""
-    return numba.njit(cache=True, error_model="numpy", nogil=True)(fn)
+    """Compile a plant kernel (:func:`mjfault.kernels.compiled`)."""
+    return compiled(fn)
 
 
 def new_params(count: int) -> np.ndarray:

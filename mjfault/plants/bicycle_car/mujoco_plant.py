@@ -14,7 +14,7 @@ from mjfault.models import model_path
 from ..base import MujocoPlant, register_plant
 from ..kernels import KernelParam, physics_kernel
 from .design import identified_4ws
-from .road import make_road, vision_outputs
+from .road import _curvature, _nearest, _vision, make_road
 from .vehicle import (DISTURBANCE_INPUTS, INPUT_NAMES, ROAD_TARGET, MIN_SPEED, OUTPUT_NAMES,
                       TIRE_SCALINGS, Tire, UNITS, positive_or_none, tire_at_mu, vehicle_by_name)
 
@@ -101,6 +101,43 @@ def car_forces(qpos, qvel, act, ctrl, qfrc, xfrc, userdata, params, index):
     """The forces of the current state alone (before ``mj_forward`` reads the outputs)."""
     for i in range(qpos.shape[0]):
         _forces(i, qpos, qvel, act, xfrc, userdata, params, index)
+
+
+# car_outputs' index: the physics kernel's first six addresses, then the roll's qpos
+O_QROLL = 6
+
+
+@physics_kernel
+def car_outputs(qpos, qvel, qacc, act, rx, ry, rth, rk, rc, rsn, ds, n, length, ls, hint, ix, out):
+    """The outputs (OUTPUT_NAMES order) of every run into out (N, 14), from qpos/qvel/qacc/act
+    (qacc consistent with the forces: after the forward dynamics) and the road's table;
+    ``hint`` (N,): the last projection's arc length, NaN for none (then the nearest node),
+    replaced by this one's."""
+    for i in range(qpos.shape[0]):
+        psi = qpos[i, ix[I_QPSI]]
+        c, s = math.cos(psi), math.sin(psi)
+        vx, vy = qvel[i, ix[I_DX]], qvel[i, ix[I_DY]]
+        u, v = c * vx + s * vy, -s * vx + c * vy
+        X, Y = qpos[i, 0], qpos[i, 1]
+        guess = hint[i]
+        if guess != guess:
+            guess = _nearest(rx, ry, X, Y) * ds
+        y_l, psi_l, s_cg, e = _vision(rx, ry, rth, rk, rc, rsn, ds, n, length, X, Y, psi, ls, guess)
+        hint[i] = s_cg
+        out[i, 0] = qvel[i, ix[I_DPSI]]
+        out[i, 1] = math.atan2(v, u)
+        out[i, 2] = -s * qacc[i, ix[I_DX]] + c * qacc[i, ix[I_DY]]
+        out[i, 3] = y_l
+        out[i, 4] = psi_l
+        out[i, 5] = e
+        out[i, 6] = act[i, ix[I_ACTF]]
+        out[i, 7] = act[i, ix[I_ACTR]]
+        out[i, 8] = u
+        out[i, 9] = X
+        out[i, 10] = Y
+        out[i, 11] = psi
+        out[i, 12] = qpos[i, ix[O_QROLL]]
+        out[i, 13] = _curvature(rk, ds, n, length, s_cg)
 
 
 @register_plant("bicycle_car")
@@ -197,7 +234,9 @@ class BicycleCarMujoco(MujocoPlant):
                               "or false (roll frozen)")
         self.tire_scaling, self.roll = tire_scaling, roll
         self.road = make_road(road, where)
-        self._s_hint: float | None = None
+        self._hint = np.full(1, math.nan)  # car_outputs' projection hint (``_s_hint``)
+        self._oargs = None  # car_outputs' arguments, bound on first use (``_refresh`` unbinds them)
+        self._yrow = np.zeros((1, len(OUTPUT_NAMES)))
         self._v_ref = self.speed  # the speed hold's target [m/s] (set_speed); constant over an advance
         super().__init__(model_path("bicycle_car") if xml_path is None else xml_path, physics_dt)
         self.output_names = OUTPUT_NAMES
@@ -233,6 +272,7 @@ class BicycleCarMujoco(MujocoPlant):
         self._userdata = d.userdata
         self._ay = 0.0
         self._tire_out = np.zeros((1, 2))
+        self._oix = self.output_index()
         self._dist = {"gust_force": 0.0, "front_tire_force": 0.0, "rear_tire_force": 0.0,
                       "road_curvature": 0.0, "mu": 0.0}
         self._refresh()
@@ -269,6 +309,7 @@ class BicycleCarMujoco(MujocoPlant):
         self._b = -float(m.site_pos[self._site["rear_axle"], 0])
         self._lw = float(m.site_pos[self._site["wind_point"], 0])
         self._ls = float(m.site_pos[self._site["look_ahead"], 0])
+        self._oargs = None
         mu = float(m.geom_friction[self._geom_road, 0])
         if not (math.isfinite(mu) and mu > 0.0):
             raise ConfigError(f"{type(self).__name__}: road adhesion mu = geom 'road' friction[0] = {mu}; "
@@ -356,30 +397,29 @@ class BicycleCarMujoco(MujocoPlant):
         return np.array([self._qpsi, self._dx, self._dy, self._dpsi, self._act_f, self._act_r, self._cmd_f,
                          self._cmd_r, self._srv_f, self._srv_r, 6 * self._body], dtype=np.int64)
 
+    def output_index(self) -> np.ndarray:
+        """``car_outputs``' model addresses (the same for every run of one model)."""
+        return np.array([self._qpsi, self._dx, self._dy, self._dpsi, self._act_f, self._act_r, self._qroll],
+                        dtype=np.int64)
+
+    @property
+    def _s_hint(self) -> float | None:
+        """The last road projection's arc length (None: none yet); the outputs kernel's row."""
+        h = self._hint.item(0)
+        return None if h != h else h
+
+    @_s_hint.setter
+    def _s_hint(self, value) -> None:
+        self._hint[0] = math.nan if value is None else value
+
     def _compute_outputs(self, out: np.ndarray) -> None:
         """Outputs from qpos/qvel/qacc (qacc consistent with the forces: call after mj_forward)."""
-        qp, qv, qa, act = self._qpos, self._qvel, self._qacc, self._act
-        psi = qp.item(self._qpsi)
-        c, s = math.cos(psi), math.sin(psi)
-        vx, vy = qv.item(self._dx), qv.item(self._dy)
-        u, v = c * vx + s * vy, -s * vx + c * vy
-        X, Y = qp.item(0), qp.item(1)
-        y_l, psi_l, s_cg, e = vision_outputs(self.road, X, Y, psi, self._ls, self._s_hint)
-        self._s_hint = s_cg
-        out[0] = qv.item(self._dpsi)
-        out[1] = math.atan2(v, u)
-        out[2] = -s * qa.item(self._dx) + c * qa.item(self._dy)
-        out[3] = y_l
-        out[4] = psi_l
-        out[5] = e
-        out[6] = act.item(self._act_f)
-        out[7] = act.item(self._act_r)
-        out[8] = u
-        out[9] = X
-        out[10] = Y
-        out[11] = psi
-        out[12] = qp.item(self._qroll)
-        out[13] = self.road.curvature_at(s_cg)
+        args = self._oargs
+        if args is None:
+            args = self._oargs = (self._qpos[None], self._qvel[None], self._qacc[None], self._act[None],
+                                  *self.road.table, self._ls, self._hint, self._oix, self._yrow)
+        car_outputs(*args)
+        out[:] = self._yrow[0]
 
     def outputs(self, out: np.ndarray) -> None:
         if self._sensors_stale:

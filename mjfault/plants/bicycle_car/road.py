@@ -265,6 +265,31 @@ def _project(x, y, th, k, c, sn, ds, n, length, px, py, s):
 
 
 @physics_kernel
+def _curvature(k, ds, n, length, s):
+    """Road.curvature_at, compiled."""
+    if s <= 0.0 or s >= length:
+        return 0.0
+    i = int(s / ds)
+    if i >= n - 1:
+        i = n - 2
+    t = s / ds - i
+    return k[i] + t * (k[i + 1] - k[i])
+
+
+@physics_kernel
+def _nearest(x, y, px, py):
+    """The index of the node nearest to (px, py), the first of equals (numpy's argmin of the
+    same squared distances)."""
+    best, at = math.inf, 0
+    for i in range(x.shape[0]):
+        dx, dy = x[i] - px, y[i] - py
+        d = dx * dx + dy * dy
+        if d < best:
+            best, at = d, i
+    return at
+
+
+@physics_kernel
 def _vision(x, y, th, k, c, sn, ds, n, length, px, py, psi, look_ahead, s_guess):
     s, e = _project(x, y, th, k, c, sn, ds, n, length, px, py, s_guess)
     psi_l = (psi - _at(x, y, th, k, c, sn, ds, n, length, s)[2] + math.pi) % (2.0 * math.pi) - math.pi

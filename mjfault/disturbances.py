@@ -38,6 +38,7 @@ import numpy as np
 import scipy.linalg
 
 from mjfault.errors import ConfigError
+from mjfault.kernels import matvec
 from mjfault.kinds import PLANT_KINDS
 from mjfault.faults.profiles import check_keys, make_profile
 
@@ -170,6 +171,21 @@ class Disturbances:
     def apply(self, k: int) -> np.ndarray:
         values = self._values[k]
         if self._active:
-            np.dot(self._gains, values, out=self._inputs)
+            matvec(self._gains[None], self._values[k:k + 1], self._inputs[None])
             self._plant.set_disturbance_inputs(self._inputs)
         return values
+
+    @property
+    def active(self) -> bool:
+        """Whether the signals act on the plant (else they are only recorded)."""
+        return self._active
+
+    def input_table(self) -> np.ndarray:
+        """The plant's disturbance inputs at every control instant of the last ``reset``, (n, inputs):
+        what ``apply(k)`` hands the plant (the same row kernel)."""
+        n = self._values.shape[0]
+        out = np.zeros((n, self._gains.shape[0]))
+        if not self._active:
+            return out
+        matvec(np.repeat(self._gains[None], n, axis=0), self._values, out)
+        return out

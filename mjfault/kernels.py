@@ -16,9 +16,11 @@ in the written order, on every machine.
 
 from __future__ import annotations
 
+import math
+
 import numba
 
-__all__ = ["compiled", "matvec"]
+__all__ = ["compiled", "matvec", "norms"]
 
 
 def compiled(fn):
@@ -30,11 +32,22 @@ def compiled(fn):
 
 @compiled
 def matvec(A, x, out):
-    """``out[r] = A[r] @ x[r]`` for every row r: A (N, m, n), x (N, n), out (N, m); each
-    entry summed over j = 0 .. n-1 in order, from the first product."""
+    """``out[r] = A[r] @ x[r]`` for every row r: A (N, m, n), x (N, n), out (N, m), n >= 1
+    (unchecked: the callers' shapes are fixed at construction); each entry summed over
+    j = 0 .. n-1 in order, from the first product."""
     for r in range(A.shape[0]):
         for i in range(A.shape[1]):
             s = A[r, i, 0] * x[r, 0]
             for j in range(1, A.shape[2]):
                 s += A[r, i, j] * x[r, j]
             out[r, i] = s
+
+
+@compiled
+def norms(x, out):
+    """``out[r] = ||x[r]||`` (Euclidean) for every row r of x (N, m), m >= 1, squares summed in order."""
+    for r in range(x.shape[0]):
+        s = x[r, 0] * x[r, 0]
+        for j in range(1, x.shape[1]):
+            s += x[r, j] * x[r, j]
+        out[r] = math.sqrt(s)

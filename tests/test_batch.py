@@ -47,7 +47,7 @@ def test_every_run_of_a_batch_is_the_single_run(name, kind):
     cells = cells_for(name, kind)
     batch = BatchSession(cells=cells, plant_kind=kind)
     # the MJCF plants are stepped together (what is compared is the batched physics)
-    assert batch.engine == ("rollout" if kind == "mujoco" else "run by run: the nominal plant "
+    assert batch.engine == ("mujoco.batch" if kind == "mujoco" else "run by run: the nominal plant "
                             "integrates its own ODE")
     results = batch.run()
     for (scenario, seed), got in zip(cells, results):
@@ -77,7 +77,7 @@ def test_a_diverging_run_stops_alone_with_the_single_runs_report():
     healthy = load_scenario("flexible-link-healthy", duration=0.2)
     cells = [(healthy, 0), (stiff_link(0.05), 0), (healthy, 1)]
     batch = BatchSession(cells=cells, plant_kind="mujoco")
-    assert batch.engine == "rollout"
+    assert batch.engine == "mujoco.batch"
     results = batch.run()
     with pytest.raises(SimulationDiverged) as info:
         Session(cells[1][0], "mujoco", seed=0).run()
@@ -136,3 +136,71 @@ def test_per_step_physics_in_python_is_stepped_run_by_run(monkeypatch):
     results = batch.run()
     assert len(calls) == 2 * reference.physics_steps  # the override ran, every physics step
     assert_same_run(results[0], reference)
+
+
+# -- the vectorised control (mjfault.sim.vector) --------------------------------------------------
+VECTORISED = {"car-4ws-faults-apart-dry", "car-4ws-faults-together-dry", "car-4ws-faults-together-wet",
+              "car-4ws-healthy"}
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_which_batches_run_their_control_vectorised(name):
+    batch = BatchSession(load_scenario(name, duration=0.05), "mujoco", seeds=[0, 1])
+    if name in VECTORISED:
+        assert batch.control == "vectorised"
+    else:  # every other family says which part has no batched form
+        assert batch.control.startswith("run by run: ") and len(batch.control) > len("run by run: ")
+
+
+def test_the_reallocation_qp_runs_its_control_run_by_run():
+    scenario = load_scenario("car-4ws-faults-apart-dry", ["ftc=reallocation"], duration=0.05)
+    batch = BatchSession(scenario, "mujoco", seeds=[0])
+    assert batch.control == "run by run: controller: ftc = 'reallocation' solves a QP per run (osqp)"
+
+
+def vector_cells():
+    """4WS cells that share the structure and differ in every number a sweep varies."""
+    import copy
+
+    base = load_scenario("car-4ws-faults-apart-dry", duration=SHORT)
+    later = copy.deepcopy(base)
+    later["faults"][0].update(start=1.2, profile={"kind": "step", "value": 0.02})  # size and onset
+    later["faults"][2]["std"] = 5e-5  # noise level
+    other = copy.deepcopy(base)
+    other["observers"][0]["mu"] = 0.5  # another design (the stacked gains differ per run)
+    other["disturbances"][0]["profile"]["amplitude"] = 0.05
+    delayed = load_scenario("car-4ws-faults-apart-dry", duration=SHORT,
+                            values={"mismatch.mass": 1.2, "mismatch.actuator_delay": 0.02})
+    return [(base, 0), (later, 1), (other, 2), (delayed, 3), (base, 4)]
+
+
+def test_a_vectorised_batch_of_different_cells_is_each_single_run():
+    cells = vector_cells()
+    batch = BatchSession(cells=cells, plant_kind="mujoco")
+    assert batch.control == "vectorised"
+    for (scenario, seed), got in zip(cells, batch.run()):
+        assert_same_run(got, Session(scenario, "mujoco", seed=seed).run())
+
+
+def test_vectorised_runs_that_diverge_or_fail_a_check_stop_alone():
+    import copy
+
+    base = load_scenario("car-4ws-faults-apart-dry", duration=0.5)
+    gust = copy.deepcopy(base)  # a 1e13 N gust from 0.25 s: MuJoCo's qacc bound trips
+    gust["disturbances"][0]["profile"] = {"kind": "step", "value": 1.0}
+    gust["disturbances"][0]["acts_on"] = {"nominal": {"d": 1.0}, "mujoco": {"gust_force": 1e13}}
+    gust["disturbances"][0]["start"] = 0.25
+    huge = load_scenario("car-4ws-faults-apart-dry", ["initial_state.yaw_rate=2e10"], duration=0.5)
+    cells = [(base, 0), (gust, 0), (huge, 0), (base, 1)]
+    batch = BatchSession(cells=cells, plant_kind="mujoco")
+    assert batch.control == "vectorised"
+    results = batch.run()
+    for (scenario, seed), got in zip(cells, results):
+        try:
+            single = Session(scenario, "mujoco", seed=seed).run()
+        except SimulationDiverged as exc:
+            single = exc.partial
+        assert_same_run(got, single)
+    assert "mjWARN_BADQACC" in results[1].status and results[1].control_steps < 51
+    assert results[2].status.startswith("simulation diverged at t = 0 s on plant state/")
+    assert results[0].status == results[3].status == "ok"

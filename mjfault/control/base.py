@@ -46,6 +46,16 @@ class Controller(ABC):
     def reset(self) -> None:
         pass
 
+    @classmethod
+    def rows(cls, controllers, times):
+        """The batched engine's form of N runs' controllers (instances of this class, bound and
+        reset) over the control instants ``times``: an object with ``command(k, t, Y, estimates,
+        out)`` over (N, .) arrays (``estimates``: observer name -> EstimateRows) and ``signals``
+        (name -> (N,) array), computing row by row, bit for bit, what each instance computes;
+        or a string saying why there is none (the batch then runs its control instants run by
+        run)."""
+        return f"controller kind {getattr(cls, 'kind', cls.__name__)} has no batched form"
+
     @abstractmethod
     def command(self, t: float, y: np.ndarray, estimates, out: np.ndarray) -> None:
         """The commanded inputs into ``out``."""

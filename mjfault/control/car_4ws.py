@@ -234,6 +234,12 @@ class Car4WSController(Controller):
                        eps_abs=1e-10, eps_rel=1e-10, polishing=False, warm_starting=True, max_iter=10000)
         self._ready = True
 
+    @classmethod
+    def rows(cls, controllers, times):
+        if any(c.ftc != "none" for c in controllers):
+            return "ftc = 'reallocation' solves a QP per run (osqp)"
+        return Car4WSControllerRows(controllers, times)
+
     def _extend(self, n_more: int) -> None:
         """Grow the reference table by n_more control steps (rarely: in chunks)."""
         k0 = self._table.shape[0]
@@ -348,6 +354,56 @@ class Car4WSController(Controller):
         else:
             np.clip(x, lo, hi, out=u)
         return float(res.info.status_val)
+
+
+class Car4WSControllerRows:
+    """N runs' law (23) with ``ftc = "none"`` as rows (the reallocation solves a QP per run and
+    instant, which osqp does one at a time: those batches run their control run by run)."""
+
+    def __init__(self, controllers, times):
+        c0 = controllers[0]
+        present = [f is not None for f in c0._ff]
+        for c in controllers:
+            if [f is not None for f in c._ff] != present or c.iy != c0.iy or not np.array_equal(c.ii, c0.ii) \
+                    or c.observer != c0.observer or c.nu != c0.nu:
+                raise ConfigError("Car4WSController rows: the runs' controllers differ in structure")
+        n, N = len(times), len(controllers)
+        self.ii, self.iy, self.observer, self.present = c0.ii, c0.iy, c0.observer, present
+        self.M = np.stack([c.M for c in controllers])
+        self.limits = np.stack([c.limits for c in controllers])
+        # u_ff and r_ref at every instant, once per distinct feedforward (a batch's runs
+        # usually share one: the same profile at the same t gives the same number)
+        self.ff = np.zeros((n, N, 2))
+        self.r_ref = np.zeros((n, N))
+        tables = {}
+        for i, c in enumerate(controllers):
+            key = (c._ff_key, c._Phi.tobytes(), c._Gam.tobytes(), c._phi, c.dt)
+            if key not in tables:
+                c.reference(times[-1])  # the reference table through the last instant
+                ff = np.array([[f(t) if f is not None else 0.0 for f in c._ff] for t in times])
+                tables[key] = (ff, c._table[:n, 0].copy())
+            self.ff[:, i], self.r_ref[:, i] = tables[key]
+        self.xh, self.un, self.u = np.zeros((N, 2)), np.zeros((N, 2)), np.zeros((N, 2))
+        self.signals = {"r_ref": np.zeros(N), "yaw_error": np.zeros(N), "front_faulty": np.zeros(N),
+                        "rear_faulty": np.zeros(N), "qp_status": np.zeros(N)}
+
+    def command(self, k: int, t: float, Y, estimates, out) -> None:
+        est = estimates[self.observer]
+        xh, un = self.xh, self.un
+        xh[:, 0] = est.outputs["yaw_rate"]
+        xh[:, 1] = est.outputs["side_slip"]
+        matvec(self.M, xh, un)
+        np.negative(un, out=un)
+        for j in (0, 1):
+            if self.present[j]:
+                un[:, j] += self.ff[k, :, j]
+        np.clip(un, -self.limits, self.limits, out=self.u)
+        out[:] = 0.0
+        out[:, self.ii[0]] = self.u[:, 0]
+        out[:, self.ii[1]] = self.u[:, 1]
+        sig = self.signals
+        sig["r_ref"][:] = self.r_ref[k]
+        np.subtract(Y[:, self.iy], self.r_ref[k], out=sig["yaw_error"])
 
 
 @register_controller("car_4ws", ftc_modes=CAR_4WS_FTC_MODES)

@@ -59,7 +59,7 @@ from .profiles import as_float, get_float, make_profile
 
 __all__ = [
     "FaultCommon", "Fault", "ChannelFault", "ProfiledFault", "Bias", "LossOfEffectiveness", "Gain",
-    "Drift", "Freeze", "Float", "HardOver", "Intermittent", "ACTUATOR_KINDS",
+    "Drift", "Freeze", "Float", "HardOver", "Intermittent", "ACTUATOR_KINDS", "FaultRows",
 ]
 
 
@@ -115,6 +115,13 @@ class Fault:
 
     def is_active(self, t: float) -> bool:
         return self.start <= t < self.end
+
+    @classmethod
+    def rows(cls, faults, times) -> "FaultRows | str":
+        """The batched engine's form of this fault in N runs (one instance per run, the same
+        kind and channels), over the control instants ``times`` (Python floats); or why
+        there is none (the batch then runs its control instants run by run)."""
+        return f"fault kind {cls.__name__} has no batched form"
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(name={self.name!r}, port={self.port!r}, kind={self.kind!r}, "
@@ -192,8 +199,55 @@ class ProfiledFault(ChannelFault):
         self.profile = make_profile(spec["profile"], f"{common.where}.profile")
 
 
+    @classmethod
+    def rows(cls, faults, times):
+        if getattr(cls, "_row", None) is None:
+            return super().rows(faults, times)
+        values = [[f.profile(t) if f.start <= t < f.end else 0.0 for t in times] for f in faults]
+        return FaultRows(faults, times, cls._row, values, [f.weights for f in faults])
+
+
+class FaultRows:
+    """A fault of N runs as rows: ``apply(k, signal)`` on (N, channels) arrays at instant k.
+
+    What a run's fault does at each instant is fixed before the run: whether it acts
+    (``start <= t < end``), the value ``f`` it applies there (a profile of t, or a draw
+    of its own generator, in the single run's order) and its weights; ``op(column, w, f)``
+    is the kind's formula on one channel, the same float operations as its ``_act``.
+    """
+
+    def __init__(self, faults, times, op, values, weights):
+        f0 = faults[0]
+        for f in faults:
+            if type(f) is not type(f0) or f.index != f0.index:
+                raise ValueError("the runs' faults differ in kind or channels")
+        self.index, self.i0, self.op = f0.index, f0._i0, op
+        self.on = np.array([[f.start <= t < f.end for f in faults] for t in times])
+        self.episode = np.array([[f.episode[0] <= t < f.episode[1] for f in faults] for t in times])
+        v = np.asarray(values, dtype=float)
+        self.values = v.T if v.ndim == 2 else np.moveaxis(v, 0, 1)  # (n, N) or (n, N, channels)
+        self.w = np.array(weights, dtype=float)  # (N, channels)
+        self.true_value = np.zeros(len(faults))
+
+    def apply(self, k: int, signal: np.ndarray) -> None:
+        on, f = self.on[k], self.values[k]
+        clean0 = signal[:, self.i0].copy()
+        for c, i in enumerate(self.index):
+            col = signal[:, i]
+            fc = f if f.ndim == 1 else f[:, c]
+            signal[:, i] = np.where(on, self.op(col, self.w[:, c], fc), col)
+        self.true_value[:] = np.where(on, self._true(signal, clean0, f), 0.0)
+
+    def _true(self, signal, clean0, f):
+        return f if f.ndim == 1 else signal[:, self.i0] - clean0
+
+
 class Bias(ProfiledFault):
     """Additive fault, signal + w f(t) (seed 000 eq. (88)-(89), seed 004 section 4)."""
+
+    @staticmethod
+    def _row(col, w, f):
+        return col + w * f
 
     def _act(self, signal: np.ndarray, t: float) -> float:
         f = self.profile(t)
@@ -205,6 +259,10 @@ class Bias(ProfiledFault):
 class LossOfEffectiveness(ProfiledFault):
     """Multiplicative loss, signal (1 - w f(t)); f is the lost fraction."""
 
+    @staticmethod
+    def _row(col, w, f):
+        return col * (1.0 - w * f)
+
     def _act(self, signal: np.ndarray, t: float) -> float:
         f = self.profile(t)
         for i, w in self._iw:
@@ -214,6 +272,10 @@ class LossOfEffectiveness(ProfiledFault):
 
 class Gain(ProfiledFault):
     """Multiplicative gain, signal * (w f(t)); f is the gain."""
+
+    @staticmethod
+    def _row(col, w, f):
+        return col * (w * f)
 
     def _act(self, signal: np.ndarray, t: float) -> float:
         f = self.profile(t)

@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from .actuator import Bias, ChannelFault, Drift, FaultCommon, Freeze, Gain
+from .actuator import Bias, ChannelFault, Drift, FaultCommon, FaultRows, Freeze, Gain
 from .profiles import get_float, get_int, get_str
 
 __all__ = ["Noise", "Dropout", "Delay", "Quantization", "Spikes", "SENSOR_KINDS"]
@@ -55,6 +55,17 @@ class Noise(ChannelFault):
         self._scale = tuple((i, w * self.std) for i, w in self._iw)
         self._draw = np.empty(len(self.index))
 
+    @classmethod
+    def rows(cls, faults, times):
+        # the draws of a whole run at once: its generator gives the same numbers as one
+        # standard_normal(channels) per active sample (the single run's order)
+        n, nch = len(times), len(faults[0].index)
+        draws = np.zeros((len(faults), n, nch))
+        for j, f in enumerate(faults):
+            on = [f.start <= t < f.end for t in times]
+            draws[j, on] = f._rng.standard_normal((sum(on), nch))
+        return FaultRows(faults, times, _noise_row, draws, [[w * f.std for _, w in f._iw] for f in faults])
+
     def _act(self, signal: np.ndarray, t: float) -> float:
         self._rng.standard_normal(out=self._draw)
         # Python floats: element access on a list is ~5x cheaper than on an ndarray.
@@ -63,6 +74,10 @@ class Noise(ChannelFault):
         for (i, s), n in zip(self._scale, draw):
             signal[i] += s * n
         return float(signal[self._i0] - clean0)
+
+
+def _noise_row(col, scale, n):
+    return col + scale * n
 
 
 class Dropout(ChannelFault):

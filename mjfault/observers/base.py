@@ -34,6 +34,18 @@ class Estimate:
     outputs: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass
+class EstimateRows:
+    """:class:`Estimate` of N runs at one instant, for the batched engine: ``xhat`` (N, nx), each
+    dict value an (N,) array. Owned by the observer rows and overwritten at the next update."""
+
+    xhat: np.ndarray
+    faults: dict[str, np.ndarray] = field(default_factory=dict)
+    disturbances: dict[str, np.ndarray] = field(default_factory=dict)
+    residuals: dict[str, np.ndarray] = field(default_factory=dict)
+    outputs: dict[str, np.ndarray] = field(default_factory=dict)
+
+
 class Observer(ABC):
     """Runtime observer. Built from a synthesis ``Design``; no cvxpy here.
 
@@ -61,6 +73,15 @@ class Observer(ABC):
     output_estimates: tuple[str, ...] = ()
     # indices of the plant states its xhat estimates (None: all; the others are not scored)
     estimated_states: tuple[int, ...] | None = None
+
+    @classmethod
+    def rows(cls, observers) -> Any:
+        """The batched engine's form of N runs' observers (instances of this class with the same
+        structure): an object with ``reset(t, Y) -> EstimateRows`` and ``update(t, U, Y) ->
+        EstimateRows`` over (N, .) arrays that computes, row by row, bit for bit what each
+        instance computes; or a string saying why there is none (the batch then runs its
+        control instants run by run)."""
+        return f"observer kind {cls.__name__} has no batched update"
 
     @abstractmethod
     def reset(self, t0: float, y0: np.ndarray) -> Estimate:

@@ -36,9 +36,9 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.kernels import matvec
+from mjfault.kernels import compiled, matvec, norms
 from mjfault.linear import discretize
-from mjfault.observers.base import Estimate, Observer, register_observer
+from mjfault.observers.base import Estimate, EstimateRows, Observer, register_observer
 
 
 class Car4WSObserver(Observer):
@@ -155,6 +155,7 @@ class Car4WSObserver(Observer):
         self._rows = tuple(M[None] for M in (self.Phi, self.Gprev, self.G1, self.Cbar))
         self._xb, self._v, self._z = np.zeros((1, n)), np.zeros((1, 4 + p)), np.zeros((1, p))
         self._a, self._b, self._ez = np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, p))
+        self._c, self._res = np.array([[self.c0, self.c1]]), np.zeros(1)
         self.xbar, self.v, self.z, self.ez = self._xb[0], self._v[0], self._z[0], self._ez[0]
         if state_index is None:
             self.xhat = self.xbar[:2]
@@ -197,8 +198,9 @@ class Car4WSObserver(Observer):
     def _post(self) -> Estimate:
         matvec(self._rows[3], self._xb, self._ez)
         np.subtract(self.z, self.ez, out=self.ez)
+        norms(self._ez, self._res)
         est = self.est
-        est.residuals["output"] = math.sqrt(_sum_of_squares(self.ez.tolist()))
+        est.residuals["output"] = self._res.item(0)
         ff, fr = float(self.xbar[2]), float(self.xbar[3])
         est.faults[self._ff] = ff
         est.faults[self._fr] = fr
@@ -209,11 +211,7 @@ class Car4WSObserver(Observer):
         if self._si is not None:
             for i, j in self._si:
                 self.xhat[i] = self.xbar[j]
-        # phi(xhat_k) and z_k for the next step
-        s = math.sin(float(self.xbar[1]))
-        self.v[2] = self.c0 * s
-        self.v[3] = self.c1 * s
-        self.v[4:] = self.z
+        _next_held(self._xb, self._c, self._z, self._v)
         return est
 
     def reset(self, t0: float, y0, xbar0=None) -> Estimate:
@@ -246,12 +244,96 @@ class Car4WSObserver(Observer):
         return self._post()
 
 
-def _sum_of_squares(values) -> float:
-    """e_0^2 + e_1^2 + ... in order (the batch sums its columns in the same order)."""
-    s = 0.0
-    for e in values:
-        s += e * e
-    return s
+    @classmethod
+    def rows(cls, observers):
+        return Car4WSRows(observers)
+
+
+@compiled
+def _next_held(xbar, c, z, v):
+    """What the next step holds, per row: phi(xhat_k) = (c0, c1) sin(beta_hat_k) and z_k."""
+    for r in range(xbar.shape[0]):
+        s = math.sin(xbar[r, 1])
+        v[r, 2] = c[r, 0] * s
+        v[r, 3] = c[r, 1] * s
+        for j in range(z.shape[1]):
+            v[r, 4 + j] = z[r, j]
+
+
+class Car4WSRows:
+    """N runs' :class:`Car4WSObserver` as rows: the same kernels over (N, .) arrays, each run's
+    own design matrices (the runs may differ in design, not in structure)."""
+
+    def __init__(self, observers):
+        o0 = observers[0]
+        same = ("n", "p", "fault_names", "_si")
+        for o in observers:
+            if (any(getattr(o, k) != getattr(o0, k) for k in same) or o.xhat.shape != o0.xhat.shape
+                    or not np.array_equal(o.ii, o0.ii) or not _same(o.oi, o0.oi) or not _same(o.fm, o0.fm)):
+                raise ConfigError("Car4WSObserver rows: the runs' observers differ in structure")
+        N, n, p = len(observers), o0.n, o0.p
+        self.ii, self.oi, self.fm, self.p, self.n, self._si = o0.ii, o0.oi, o0.fm, p, n, o0._si
+        self.Phi, self.Gprev, self.G1, self.Cbar = (np.stack([o._rows[j][0] for o in observers]) for j in range(4))
+        self.c = np.array([[o.c0, o.c1] for o in observers])
+        self.xbar, self.v, self.z = np.zeros((N, n)), np.zeros((N, 4 + p)), np.zeros((N, p))
+        self.a, self.b, self.ez = np.zeros((N, n)), np.zeros((N, n)), np.zeros((N, p))
+        xhat = self.xbar[:, :2] if o0._si is None else np.full((N, o0.xhat.shape[0]), np.nan)
+        ff, fr = o0.fault_names
+        self.res = {"output": np.zeros(N), ff: np.zeros(N), fr: np.zeros(N)}
+        self.est = EstimateRows(xhat=xhat, faults={ff: self.xbar[:, 2], fr: self.xbar[:, 3]},
+                                residuals=self.res,
+                                outputs={"yaw_rate": self.xbar[:, 0], "side_slip": self.xbar[:, 1]})
+        self._ff, self._fr = ff, fr
+
+    def _take(self, Y, U=None) -> None:
+        z = self.z
+        if self.fm is not None:
+            z[:, 0] = Y[:, self.oi[0]]
+            z[:, 1] = Y[:, self.oi[1]]
+            if U is None:
+                z[:, 2] = z[:, 3] = 0.0
+            else:
+                z[:, 2] = Y[:, self.fm[0]] - U[:, self.ii[0]]
+                z[:, 3] = Y[:, self.fm[1]] - U[:, self.ii[1]]
+        elif self.oi is None:
+            z[:] = Y
+        else:
+            z[:] = Y[:, self.oi]
+
+    def _post(self) -> EstimateRows:
+        xbar, ez = self.xbar, self.ez
+        matvec(self.Cbar, xbar, ez)
+        np.subtract(self.z, ez, out=ez)
+        norms(ez, self.res["output"])
+        np.abs(xbar[:, 2], out=self.res[self._ff])
+        np.abs(xbar[:, 3], out=self.res[self._fr])
+        if self._si is not None:
+            for i, j in self._si:
+                self.est.xhat[:, i] = xbar[:, j]
+        _next_held(xbar, self.c, self.z, self.v)
+        return self.est
+
+    def reset(self, t0: float, Y) -> EstimateRows:
+        self._take(Y)
+        self.xbar[:] = 0.0
+        k = min(self.p, self.n)
+        self.xbar[:, :k] = self.z[:, :k]
+        return self._post()
+
+    def update(self, t: float, U, Y) -> EstimateRows:
+        self.v[:, 0] = U[:, self.ii[0]]
+        self.v[:, 1] = U[:, self.ii[1]]
+        matvec(self.Phi, self.xbar, self.a)
+        matvec(self.Gprev, self.v, self.b)
+        self.a += self.b
+        self._take(Y, U)
+        matvec(self.G1, self.z, self.b)
+        np.add(self.a, self.b, out=self.xbar)
+        return self._post()
+
+
+def _same(a, b) -> bool:
+    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
 
 
 # --------------------------------------------------------------------------- scenario interface

@@ -403,6 +403,14 @@ class MujocoPlant(Plant):
             args = self._kargs = self.kernel_args()
         self.physics_kernel(*args)
 
+    @classmethod
+    def rows(cls, plants, physics):
+        """The batched engine's I/O of N runs' plants on ``physics``' (N, .) state and control
+        arrays (``mjfault.sim.batch``): ``reset()``, ``outputs(alive, out)``,
+        ``disturbances(out)``, ``set_disturbance_inputs(inputs)``, the single run's numbers
+        bit for bit; or why there is none (the batch then runs its control run by run)."""
+        return f"{cls.__name__} has no batched outputs"
+
     def kernel_index(self) -> np.ndarray:
         """The model addresses ``physics_kernel`` reads (its ``index``): the same for every run."""
         return np.zeros(0, dtype=np.int64)

@@ -4,40 +4,38 @@ Each run keeps its own :class:`~mjfault.sim.runner.Session` (its faults, observe
 controller, seed, mismatch and result arrays, built and validated exactly as a single
 run's), and the batch advances them together, one control instant at a time:
 
-1. every run does its control instant (``Session._control``: sensors, faults,
-   observers, controller) and hands over the input its plant is to hold;
-2. the plants of all runs are stepped at once (below);
-3. every run does its bookkeeping (``Session._advanced``).
+1. the control instant of every run (sensors, faults, observers, controller), either
+   **vectorised** -- all runs at once over (N, .) arrays, each component in its batched
+   form (:mod:`mjfault.sim.vector`) -- or **run by run** (``Session._control``) when some
+   component has no batched form or the runs differ in structure (``control`` says which and
+   why);
+2. the plants of all runs stepped at once (below);
+3. every run's bookkeeping.
 
 **Plants.** MuJoCo plants whose per-step physics is a compiled kernel
-(:mod:`mjfault.plants.kernels`), or that have none, are stepped together: their
-states and user inputs are gathered into (N, .) arrays, and each physics step is
-the kernel over all N rows followed by one ``mujoco.rollout`` call over the N models
-(MuJoCo's own thread pool, ``threads`` threads); the states go back into each run's
-``mjData`` once per control period. ``mujoco.rollout`` sets a run's full physics
-state and user inputs and calls ``mj_step``, exactly what the single run does, and the
-kernel is the same compiled code the single run calls, elementwise over runs, so run i
-of a batch equals the single run with the same seed and overrides bit for bit
-(``tests/test_batch.py``, every shipped scenario). This needs a step to depend on
-the state alone: no constraint warm start (the hydraulic slider's MJCF disables it;
-the other models have no constraints) -- a model with both is stepped run by run.
+(:mod:`mjfault.plants.kernels`), or that have none, are stepped together by
+``mujoco.batch.Batch``: each run's whole integration state (``mjSTATE_INTEGRATION``: state,
+warm start, controls, applied forces, user data) is a row of the batch, and each physics
+step is the kernel over all N rows followed by one ``Batch.step`` over the N runs, each on
+its own model, on MuJoCo's threads (``threads``). ``Batch.step`` is ``mj_step`` on that row
+(bit-identical to a loop over one ``mjData`` per run, MuJoCo's documentation), and the kernel
+is the same compiled code the single run calls, elementwise over runs, so run i of a batch
+equals the single run with the same seed and overrides bit for bit (``tests/test_batch.py``,
+every shipped scenario, both control paths). Vectorised control reads and writes the rows
+directly (the forward dynamics for the outputs is ``Batch.forward`` of all runs); run-by-run
+control goes through each run's ``mjData`` once per control period.
 
-Stepped **run by run** (correct, not faster; the batch then only saves nothing): the
-nominal ODE plants, and MuJoCo plants with a Python ``custom_physics`` and no kernel.
-Observers, controllers and faults are updated run by run for now (each run's own
-objects, so equal by construction); their vectorised updates are issue 13's next step.
+Stepped **run by run** (correct, not faster): the nominal ODE plants, and MuJoCo plants with
+a Python ``custom_physics`` and no kernel (``engine`` says which and why).
 
-**Divergence.** MuJoCo's warnings live in the rollout threads' ``mjData``, not per run, so
-the batch watches every run's states after every physics step instead: a run is flagged
-when a state leaves MuJoCo's bound (NaN, Inf, |x| > 1e10) or a velocity changes faster than
-``ACCELERATION_FLAG`` (1e7, a thousandth of MuJoCo's own qacc bound: conservative, since
-flagging a healthy run only costs re-stepping it). Auto-reset is switched off in the batch's
-models so that a bad step is not silently replaced by the reset state. A flagged run is
-re-stepped over the period on its own plant (its ``mjData`` still holds the state before
-it): that is the single run's own stepping, which raises the single run's
-:class:`~mjfault.errors.SimulationDiverged` with the exact time and channel (the run stops
-with its partial result and status; the others go on), or, for a run flagged but healthy,
-gives the same state the batch computed.
+**Divergence.** After each period a run is flagged if MuJoCo raised a warning for it (its
+own counters in the batch; auto-reset is switched off in the batch's models so that a bad
+step is not silently replaced by the reset state), raised an error, or ended the period
+past MuJoCo's bound (NaN, Inf, |x| > 1e10 in qpos, qvel, act). A flagged run is re-stepped
+over the period on its own plant from the period's start: that is the single run's own
+stepping, which raises the single run's :class:`~mjfault.errors.SimulationDiverged` with the
+exact time and channel (the run stops with its partial result and status; the others go
+on), or, for a run flagged but healthy, gives the state the batch computed.
 """
 
 from __future__ import annotations
@@ -48,22 +46,22 @@ import time as _time
 
 import mujoco
 import numpy as np
-from mujoco import rollout as _rollout
+from mujoco import batch as _mjbatch
 
 from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.limits import MAX_SEED
 from mjfault.plants.base import MujocoPlant
 from mjfault.sim.result import SimResult
 from mjfault.sim.runner import DIVERGENCE_BOUND, Session
+from mjfault.sim.vector import vector_control
 
 __all__ = ["BatchSession", "MAX_BATCH"]
 
 MAX_BATCH = 4096  # runs per batch: a bound on memory, far above where batching stops paying
-ACCELERATION_FLAG = 1e7  # |d qvel / dt| that makes the batch re-step a run on its own (see above)
 
-_STATE = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
-_CONTROL = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
-               | mujoco.mjtState.mjSTATE_XFRC_APPLIED | mujoco.mjtState.mjSTATE_USERDATA)
+# a run's whole state for a step: MuJoCo's state, warm start, controls and user inputs
+_STATE = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+_SIZES = ("nq", "nv", "na", "nu", "nbody", "nuserdata", "nsensordata", "nmocap", "neq")
 # the structure every run of a batch must share (lock-step needs the same clock)
 _STRUCTURE = ("plant", "duration", "physics_dt", "control_dt")
 
@@ -97,8 +95,9 @@ class _RunByRun:
         return failed
 
 
-class _Rollout:
-    """MuJoCo plants stepped together: the physics kernel over all rows, then ``mujoco.rollout``."""
+class _Stepped:
+    """MuJoCo plants stepped together: the physics kernel over all rows, then one
+    ``mujoco.batch.Batch`` step of every run (MuJoCo's thread pool, each run on its own model)."""
 
     def __init__(self, sessions, threads: int):
         plants = [s.plant for s in sessions]
@@ -108,36 +107,29 @@ class _Rollout:
         self.n = n = len(plants)
         self.substeps = sessions[0].substeps
         m = first.model
-        self.state_size = mujoco.mj_stateSize(m, _STATE)
-        self.control_size = mujoco.mj_stateSize(m, _CONTROL)
         self.kernel = first.physics_kernel
         self.index = first.kernel_index()
-        self.S = np.zeros((n, self.state_size))
-        self.C = np.zeros((n, self.control_size))
         self.P = np.zeros((n, first.kernel_param_count))
         for i, plant in enumerate(plants):
             plant.bind_params(self.P[i:i + 1])  # the plant's parameters live in the batch's row
             # a bad step must leave its NaN/huge values for the checks, not MuJoCo's reset state
             plant.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
-        s, c = _layout(m, _STATE), _layout(m, _CONTROL)
-        f = mujoco.mjtState
-        self.qpos, self.qvel = self.S[:, s[f.mjSTATE_QPOS]], self.S[:, s[f.mjSTATE_QVEL]]
-        self.act = self.S[:, s[f.mjSTATE_ACT]]
-        self.ctrl, self.qfrc = self.C[:, c[f.mjSTATE_CTRL]], self.C[:, c[f.mjSTATE_QFRC_APPLIED]]
-        self.xfrc, self.userdata = self.C[:, c[f.mjSTATE_XFRC_APPLIED]], self.C[:, c[f.mjSTATE_USERDATA]]
-        # what the divergence checks read: qpos, qvel, act (bound) and qvel (rate)
-        self.checked = np.arange(s[f.mjSTATE_QPOS].start, s[f.mjSTATE_ACT].stop)
-        self.vel = np.arange(s[f.mjSTATE_QVEL].start, s[f.mjSTATE_QVEL].stop)
-        self.dv_flag = ACCELERATION_FLAG * float(m.opt.timestep)
-        self.bad = np.zeros(n, dtype=bool)
-        steps = self.substeps if self.kernel is None else 1  # no kernel: the period in one call
-        self.out = np.zeros((n, steps, self.state_size))
-        self.controls = np.zeros((n, steps, self.control_size))
         self.nthread = max(1, min(threads, n))
-        self.datas = [mujoco.MjData(m) for _ in range(self.nthread)]
-        self.pool = _rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
-        # one chunk per thread: rollout's default (N / 10 threads) costs ~40 % more at N = 64
-        self.chunk = -(-n // self.nthread)
+        self.sim = _mjbatch.Batch(m, n, nthread=self.nthread)
+        self.sim.set_models(self.models)
+        self.S = self.sim.state  # (N, mjSTATE_INTEGRATION): each run's state and user inputs
+        self.state_spec = self.control_spec = _STATE
+        lay, f = _layout(m, _STATE), mujoco.mjtState
+        self.qpos_start = lay[f.mjSTATE_QPOS].start
+        self.ctrl_sel = first._ctrl_sel  # where a plant's inputs sit in ctrl (the same layout for all runs)
+        # the kernel's fields: views of the state rows (a write is the run's state at the next step)
+        self.qpos, self.qvel, self.act, self.ctrl, self.qfrc, self.xfrc, self.userdata = (
+            self.S[:, lay[flag]] for flag in (f.mjSTATE_QPOS, f.mjSTATE_QVEL, f.mjSTATE_ACT, f.mjSTATE_CTRL,
+                                              f.mjSTATE_QFRC_APPLIED, f.mjSTATE_XFRC_APPLIED, f.mjSTATE_USERDATA))
+        self.qacc = self.sim.bind("qacc")  # after forward(): the current state's
+        # what the divergence checks read: qpos, qvel, act (bound)
+        self.checked = np.arange(lay[f.mjSTATE_QPOS].start, lay[f.mjSTATE_ACT].stop)
+        self.bad = np.zeros(n, dtype=bool)
 
     @staticmethod
     def accepts(sessions) -> str | None:
@@ -149,65 +141,81 @@ class _Rollout:
         if first._custom and not first._kernel_only:
             return f"{type(first).__name__} has its per-step physics in Python, not as a kernel"
         m0 = first.model
-        sizes = ("nq", "nv", "na", "nu", "nbody", "nuserdata", "nsensordata", "nmocap", "neq")
         for p in plants:
             m = p.model
-            if type(p) is not type(first) or any(getattr(m, k) != getattr(m0, k) for k in sizes):
+            if type(p) is not type(first) or mujoco.mj_stateSize(m, _STATE) != mujoco.mj_stateSize(m0, _STATE) \
+                    or any(getattr(m, k) != getattr(m0, k) for k in _SIZES):
                 return "the runs' models differ in size"
             if not np.array_equal(p.kernel_index(), first.kernel_index()):
                 return "the runs' models differ in layout"
-            constrained = m.njnt and (m.jnt_limited.any() or m.dof_frictionloss.any()) or m.neq
-            if constrained and not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_WARMSTART:
-                return "a constraint with warm start (the step depends on the previous step)"
         return None
 
+    def forward(self, runs) -> None:
+        """``mj_forward`` of the given runs at their current state (``qacc`` then holds theirs)."""
+        self.sim.forward(runs)
+
     def advance(self, runs, inputs) -> dict[int, SimulationDiverged]:
-        S, C = self.S, self.C
+        """Run-by-run control: each listed run's input and user fields from its own ``mjData``
+        into the batch, the period for all, the states back."""
+        S = self.S
         for i, u in zip(runs, inputs):
             p = self.plants[i]
             p._ctrl[p._ctrl_sel] = u
             mujoco.mj_getState(p.model, p.data, S[i], _STATE)
-            mujoco.mj_getState(p.model, p.data, C[i], _CONTROL)
-        bad = self.bad
-        bad[:] = False
-        if self.kernel is None:
-            self.controls[:] = C[:, None, :]
-            self._step(self.substeps)
-        else:
-            args = (self.qpos, self.qvel, self.act, self.ctrl, self.qfrc, self.xfrc, self.userdata,
-                    self.P, self.index)
-            for _ in range(self.substeps):
-                self.kernel(*args)
-                self.controls[:, 0, :] = C
-                self._step(1)
-        failed = {}
-        for i, u in zip(runs, inputs):
-            p = self.plants[i]
-            if bad[i]:
-                # its mjData still holds the state before the period: the single run's own
-                # stepping finds the exact time and channel (and raises)
-                try:
-                    p.advance(u, self.substeps)
-                except SimulationDiverged as exc:
-                    failed[i] = exc
-                continue
-            mujoco.mj_setState(p.model, p.data, S[i], _STATE)
-            mujoco.mj_setState(p.model, p.data, C[i], _CONTROL)
-            p._sensors_stale = True
+        alive = np.zeros(self.n, dtype=bool)
+        alive[list(runs)] = True
+        failed = self._period(alive, lambda i: inputs[list(runs).index(i)])
+        for i in runs:
+            if i not in failed:
+                p = self.plants[i]
+                mujoco.mj_setState(p.model, p.data, S[i], _STATE)
+                p._sensors_stale = True
         return failed
 
-    def _step(self, nstep: int) -> None:
-        S, out = self.S, self.out
-        before = S[:, self.vel]
-        self.pool.rollout(self.models, self.datas, S, self.controls, control_spec=_CONTROL,
-                          skip_checks=True, nstep=nstep, state=out, chunk_size=self.chunk)
+    def advance_rows(self, U: np.ndarray, alive: np.ndarray) -> dict[int, SimulationDiverged]:
+        """Every run holds its row of U over the period, from the batch's own arrays (the
+        vectorised control's path: nothing per run unless a run is flagged)."""
+        self.ctrl[:, self.ctrl_sel] = U
+        return self._period(alive, lambda i: U[i])
+
+    def _period(self, alive, input_of) -> dict[int, SimulationDiverged]:
+        """The period for every run; a flagged live run (a new MuJoCo warning, a state past
+        MuJoCo's bound, an error) is re-stepped on its own plant from the period's start, the
+        single run's stepping and error; a run out of the batch keeps its last state."""
+        S, sim = self.S, self.sim
+        S0 = S.copy()
+        warnings0 = sim.warning[:, :, 1].copy()
+        bad = self.bad
+        bad[:] = False
+        try:
+            if self.kernel is None:
+                sim.step(nstep=self.substeps)
+            else:
+                args = (self.qpos, self.qvel, self.act, self.ctrl, self.qfrc, self.xfrc, self.userdata,
+                        self.P, self.index)
+                for _ in range(self.substeps):
+                    self.kernel(*args)
+                    sim.step()
+        except _mjbatch.SimulationError as exc:  # those runs kept their state: re-stepped below
+            bad[exc.ids] = True
+        bad |= (sim.warning[:, :, 1] != warnings0).any(axis=1)
         with np.errstate(invalid="ignore"):
-            x = out[:, :, self.checked]
-            self.bad |= ~(np.abs(x) <= DIVERGENCE_BOUND).all(axis=(1, 2))
-            v = out[:, :, self.vel]
-            dv = v - (before[:, None, :] if nstep == 1 else np.concatenate([before[:, None, :], v[:, :-1]], axis=1))
-            self.bad |= ~(np.abs(dv) <= self.dv_flag).all(axis=(1, 2))
-        S[:] = out[:, -1, :]
+            bad |= ~(np.abs(S[:, self.checked]) <= DIVERGENCE_BOUND).all(axis=1)
+        failed = {}
+        for i in np.flatnonzero(bad & alive):
+            p = self.plants[i]
+            mujoco.mj_setState(p.model, p.data, S0[i], _STATE)
+            try:
+                p.advance(input_of(i), self.substeps)
+            except SimulationDiverged as exc:
+                failed[i] = exc
+                continue
+            mujoco.mj_getState(p.model, p.data, S[i], _STATE)
+        out = ~alive
+        for i in failed:
+            out[i] = True
+        S[out] = S0[out]
+        return failed
 
 
 class BatchSession:
@@ -217,8 +225,9 @@ class BatchSession:
     >>> batch = BatchSession(load_scenario("car-4ws-faults-apart-dry"), "mujoco", seeds=range(64))
     >>> results = batch.run()   # SimResult per run, in order; a diverged run's has its status
 
-    ``threads``: MuJoCo's rollout threads (default: the machine's cores). ``engine`` says how
-    the plants are stepped (``"rollout"`` or ``"run by run: <why>"``).
+    ``threads``: MuJoCo's batch threads (default: the machine's cores). ``engine`` says how
+    the plants are stepped (``"mujoco.batch"`` or ``"run by run: <why>"``), ``control`` how
+    the control instants run (``"vectorised"`` or ``"run by run: <why>"``).
     """
 
     def __init__(self, scenario: dict | None = None, plant_kind: str = "mujoco", seeds=None, *,
@@ -245,10 +254,17 @@ class BatchSession:
             raise ConfigError(f"BatchSession: threads = {threads!r}; allowed: an integer >= 1")
         self.plant_kind = plant_kind
         self.sessions = [Session(sc, plant_kind, seed=int(seed)) for sc, seed in cells]
-        why = _Rollout.accepts(self.sessions)
-        self.physics = _RunByRun(self.sessions) if why else _Rollout(self.sessions, threads)
-        self.engine = f"run by run: {why}" if why else "rollout"
+        why = _Stepped.accepts(self.sessions)
+        self.physics = _RunByRun(self.sessions) if why else _Stepped(self.sessions, threads)
+        self.engine = f"run by run: {why}" if why else "mujoco.batch"
         self.threads = getattr(self.physics, "nthread", 1)
+        if why:
+            self.control = "run by run: the plants are stepped run by run"
+        else:
+            for sess in self.sessions:
+                sess.reset()
+            vc = vector_control(self.sessions, self.physics)
+            self.control = f"run by run: {vc}" if isinstance(vc, str) else "vectorised"
 
     def __len__(self) -> int:
         return len(self.sessions)
@@ -258,13 +274,52 @@ class BatchSession:
         that diverged (or failed its finiteness checks) stops there with its partial result and
         its status, and the others go on. ``progress(k, n)`` as :meth:`Session.run`."""
         sessions = self.sessions
+        wall0 = _time.perf_counter()
         for s in sessions:
             s.reset()
+        if self.control == "vectorised":
+            results = self._run_vectorised(progress)
+        else:
+            results = self._run_by_run(progress)
+        wall = (_time.perf_counter() - wall0) / len(sessions)
+        for r in results:
+            r.wall_time_s = wall  # the batch's wall time, shared out
+        return results
+
+    def _run_vectorised(self, progress) -> list[SimResult]:
+        sessions, physics = self.sessions, self.physics
+        vc = vector_control(sessions, physics)
+        for i, s in enumerate(sessions):  # the batch's arrays hold the reset states from here on
+            mujoco.mj_getState(s.plant.model, s.plant.data, physics.S[i], _STATE)
+        vc.plant_rows.reset()
+        n = vc.n
+        results: list[SimResult | None] = [None] * len(sessions)
+        every = max(1, n // 100)
+        while True:
+            with np.errstate(all="ignore"):  # rows of runs already out of the batch may overflow
+                failed, U = vc.control()
+            for i, exc in failed.items():
+                results[i] = exc.partial
+            if U is None:
+                for i in np.flatnonzero(vc.alive):
+                    results[i] = vc.finish(i)
+                break
+            if not vc.alive.any():
+                break
+            for i, exc in physics.advance_rows(U, vc.alive).items():
+                results[i] = vc.fail(i, lambda s, e=exc: s._diverged(e), upto=vc.k).partial
+            if progress is not None and (vc.k % every == 0 or not vc.alive.any()):
+                progress(vc.k, n)
+        if progress is not None:
+            progress(n, n)
+        return results
+
+    def _run_by_run(self, progress) -> list[SimResult]:
+        sessions = self.sessions
         n = sessions[0].n
         results: list[SimResult | None] = [None] * len(sessions)
         active = list(range(len(sessions)))
         every = max(1, n // 100)
-        wall0 = _time.perf_counter()
         while active:
             runs, inputs = [], []
             for i in active:
@@ -291,9 +346,6 @@ class BatchSession:
             k = sessions[active[0]].k if active else n
             if progress is not None and (k % every == 0 or not active):
                 progress(k, n)
-        wall = (_time.perf_counter() - wall0) / len(sessions)
-        for r in results:
-            r.wall_time_s = wall  # the batch's wall time, shared out
         return results
 
 

@@ -111,8 +111,8 @@ O_QROLL = 6
 def car_outputs(qpos, qvel, qacc, act, rx, ry, rth, rk, rc, rsn, ds, n, length, ls, hint, ix, out):
     """The outputs (OUTPUT_NAMES order) of every run into out (N, 14), from qpos/qvel/qacc/act
     (qacc consistent with the forces: after the forward dynamics) and the road's table;
-    ``hint`` (N,): the last projection's arc length, NaN for none (then the nearest node),
-    replaced by this one's."""
+    ``ls`` (N,) the look-ahead distances; ``hint`` (N,): the last projection's arc length, NaN
+    for none (then the nearest node), replaced by this one's."""
     for i in range(qpos.shape[0]):
         psi = qpos[i, ix[I_QPSI]]
         c, s = math.cos(psi), math.sin(psi)
@@ -122,7 +122,7 @@ def car_outputs(qpos, qvel, qacc, act, rx, ry, rth, rk, rc, rsn, ds, n, length, 
         guess = hint[i]
         if guess != guess:
             guess = _nearest(rx, ry, X, Y) * ds
-        y_l, psi_l, s_cg, e = _vision(rx, ry, rth, rk, rc, rsn, ds, n, length, X, Y, psi, ls, guess)
+        y_l, psi_l, s_cg, e = _vision(rx, ry, rth, rk, rc, rsn, ds, n, length, X, Y, psi, ls[i], guess)
         hint[i] = s_cg
         out[i, 0] = qvel[i, ix[I_DPSI]]
         out[i, 1] = math.atan2(v, u)
@@ -138,6 +138,53 @@ def car_outputs(qpos, qvel, qacc, act, rx, ry, rth, rk, rc, rsn, ds, n, length, 
         out[i, 11] = psi
         out[i, 12] = qpos[i, ix[O_QROLL]]
         out[i, 13] = _curvature(rk, ds, n, length, s_cg)
+
+
+@physics_kernel
+def car_curvatures(rk, ds, n, length, s, out):
+    """The road curvature at arc length s[i] of every run into out (N,)."""
+    for i in range(s.shape[0]):
+        out[i] = _curvature(rk, ds, n, length, s[i])
+
+
+class CarRows:
+    """The batched engine's car I/O over N runs (``BicycleCarMujoco.rows``): outputs, plant
+    disturbances and the gust input on the batch's (N, .) state arrays, with the single run's
+    kernels; qacc from the batch's forward dynamics of all runs at once."""
+
+    def __init__(self, plants, physics):
+        self.plants, self.physics = plants, physics
+        self.road = plants[0].road
+        N = len(plants)
+        self.ls = np.array([p._ls for p in plants])
+        self.mu = np.array([p.mu for p in plants])
+        self.oix = plants[0].output_index()
+        self.hint = np.full(N, math.nan)
+        self.tires, self.curvature = np.zeros((N, 2)), np.zeros(N)
+
+    def reset(self) -> None:
+        self.hint[:] = math.nan
+
+    def outputs(self, alive, out: np.ndarray) -> None:
+        ph = self.physics
+        # the forces of the current state, as the single run's outputs() computes them
+        car_forces(ph.qpos, ph.qvel, ph.act, ph.ctrl, ph.qfrc, ph.xfrc, ph.userdata, ph.P, ph.index)
+        ph.forward(alive)
+        car_outputs(ph.qpos, ph.qvel, ph.qacc, ph.act, *self.road.table, self.ls, self.hint, self.oix, out)
+
+    def disturbances(self, out: np.ndarray) -> None:
+        """``disturbances()`` of every run (its order: gust, tyre forces, curvature, mu)."""
+        ph = self.physics
+        out[:, 0] = ph.userdata[:, 0]
+        car_tires(ph.qpos, ph.qvel, ph.act, ph.P, ph.index, self.tires)
+        out[:, 1:3] = self.tires
+        car_curvatures(self.road.table[3], *self.road.table[6:], self.hint, self.curvature)
+        out[:, 3] = self.curvature
+        out[:, 4] = self.mu
+
+    def set_disturbance_inputs(self, inputs: np.ndarray) -> None:
+        """``set_disturbance_inputs`` of every run: (N, 1) gust forces [N] (checked finite at reset)."""
+        self.physics.userdata[:, 0] = inputs[:, 0]
 
 
 @register_plant("bicycle_car")
@@ -397,6 +444,13 @@ class BicycleCarMujoco(MujocoPlant):
         return np.array([self._qpsi, self._dx, self._dy, self._dpsi, self._act_f, self._act_r, self._cmd_f,
                          self._cmd_r, self._srv_f, self._srv_r, 6 * self._body], dtype=np.int64)
 
+    @classmethod
+    def rows(cls, plants, physics):
+        road = plants[0].road
+        if any(p.road is not road for p in plants):
+            return "the runs drive on different roads"
+        return CarRows(plants, physics)
+
     def output_index(self) -> np.ndarray:
         """``car_outputs``' model addresses (the same for every run of one model)."""
         return np.array([self._qpsi, self._dx, self._dy, self._dpsi, self._act_f, self._act_r, self._qroll],
@@ -417,7 +471,7 @@ class BicycleCarMujoco(MujocoPlant):
         args = self._oargs
         if args is None:
             args = self._oargs = (self._qpos[None], self._qvel[None], self._qacc[None], self._act[None],
-                                  *self.road.table, self._ls, self._hint, self._oix, self._yrow)
+                                  *self.road.table, np.full(1, self._ls), self._hint, self._oix, self._yrow)
         car_outputs(*args)
         out[:] = self._yrow[0]
 

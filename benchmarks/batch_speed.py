@@ -10,21 +10,23 @@ Per plant (its scenario below, on MuJoCo), interleaved round by round (``mjfault
 ``bare``            a Python loop of ``mj_step`` on the plant's model, no custom physics;
 ``pipeline``        one ``Session.run()`` (the single-run pipeline, no recording);
 ``rollout N``       ``mujoco.rollout`` open loop over N copies of the model, MuJoCo's thread pool;
-``batch N``         ``BatchSession.run()`` of N seeds of the scenario, the same threads.
+``batch N``         ``BatchSession.run()`` of N seeds of the scenario, the same threads (its
+                    ``control``, vectorised or run by run, is recorded).
 
 Rates are physics steps per wall second, aggregated over runs; each measurement's duration is
-chosen so a round holds about the same number of steps (the sessions are built, designs and
-kernels compiled, before the first round). Ratios: ``pipeline / bare`` (issue 13: >= 0.25) and
-``batch N / rollout N`` (>= 0.5 for N >= 64). Also the memory a batch of 256 runs of 30 s
-allocates (its runs' arrays are preallocated at reset; the results copy them once more).
-Writes ``<out>/batch_speed.json``.
+chosen so a round holds about the same number of steps, and the batches at least
+``MIN_BATCH_DURATION`` of simulated time (a batch's ``run()`` includes resetting its runs, ~1 ms
+each, which a sweep's 10 s runs amortise). The sessions are built, designs and kernels
+compiled, before the first round. Ratios: ``pipeline / bare`` (issue 13: >= 0.25) and
+``batch N / rollout N`` (>= 0.5 for N >= 64). Also the peak memory of a batch of 256 car runs of
+30 s, run to the end in a process of its own. Writes ``<out>/batch_speed.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import resource
+import math
 import sys
 import time
 from pathlib import Path
@@ -42,13 +44,15 @@ from mjfault.sim.runner import Session
 SCENARIOS = {"bicycle_car": "car-4ws-faults-apart-dry", "hydraulic_slider": "hydraulic-slider-combined",
              "uav_longitudinal": "uav-model-1", "flexible_link": "flexible-link-paper"}
 STEPS_PER_ROUND = 120_000  # physics steps each measurement takes (per round), all runs together
+MIN_BATCH_DURATION = 2.0  # s of simulated time per run of a batch measurement
 TARGETS = {"pipeline_over_bare": 0.25, "batch_over_rollout_n64_plus": 0.5}
 
 
-def _duration(scenario: dict, runs: int) -> float:
-    """A whole number of control periods, about STEPS_PER_ROUND physics steps over all runs."""
+def _duration(scenario: dict, runs: int, least: float = 0.0) -> float:
+    """A whole number of control periods, about STEPS_PER_ROUND physics steps over all runs
+    and at least ``least`` seconds."""
     per_control = round(scenario["control_dt"] / scenario["physics_dt"])
-    controls = max(5, round(STEPS_PER_ROUND / runs / per_control))
+    controls = max(5, round(STEPS_PER_ROUND / runs / per_control), math.ceil(least / scenario["control_dt"]))
     return controls * scenario["control_dt"]
 
 
@@ -81,7 +85,7 @@ def measure(plant_name: str, sizes, repeats: int, threads: int) -> dict:
     timers["bare"], steps["bare"] = bare, bare_steps
 
     for n in sizes:
-        scenario = load_scenario(name, duration=_duration(base, n))
+        scenario = load_scenario(name, duration=_duration(base, n, MIN_BATCH_DURATION))
         batch = BatchSession(scenario, "mujoco", seeds=range(n), threads=threads)
         batch.run()
         nstep = batch.sessions[0].physics_steps
@@ -109,33 +113,44 @@ def measure(plant_name: str, sizes, repeats: int, threads: int) -> dict:
 
         timers[f"rollout {n}"], steps[f"rollout {n}"] = open_loop, n * nstep
         timers[f"batch {n}"], steps[f"batch {n}"] = batched, n * nstep
-        engine = batch.engine
+        engine, control = batch.engine, batch.control
 
     times = bench.interleave(timers, repeats)
     rates = {k: steps[k] / float(np.median(v)) for k, v in times.items()}
     ratios = {"pipeline_over_bare": rates["pipeline"] / rates["bare"]}
     for n in sizes:
         ratios[f"batch_over_rollout_n{n}"] = rates[f"batch {n}"] / rates[f"rollout {n}"]
-    return {"scenario": name, "engine": engine, "threads": batch.threads,
+    return {"scenario": name, "engine": engine, "control": control, "threads": batch.threads,
             "measurements": {k: {**bench.timing_stats(v), "physics_steps": steps[k],
                                  "steps_per_s_median": rates[k]} for k, v in times.items()},
             "ratios": ratios}
 
 
+_MEMORY_PROBE = """
+import resource, sys, time
+from mjfault.config import load_scenario
+from mjfault.sim.batch import BatchSession
+runs, duration = int(sys.argv[1]), float(sys.argv[2])
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+batch = BatchSession(load_scenario(sys.argv[3], values={"duration": duration}), "mujoco", seeds=range(runs))
+t0 = time.perf_counter()
+results = batch.run()
+wall = time.perf_counter() - t0
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(before * 1024, peak * 1024, sum(r.control_steps for r in results), wall, batch.control)
+"""
+
+
 def memory_of_a_batch(runs: int = 256, duration: float = 30.0) -> dict:
-    """What a batch of ``runs`` x ``duration`` s (car 4WS) allocates before it steps."""
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    scenario = load_scenario(SCENARIOS["bicycle_car"], values={"duration": duration})
-    batch = BatchSession(scenario, "mujoco", seeds=range(runs))
-    for s in batch.sessions:
-        s.reset()
-    arrays = sum(v.nbytes for s in batch.sessions for v in vars(s).values() if isinstance(v, np.ndarray))
-    arrays += sum(a.nbytes for s in batch.sessions for group in (s.est_state, s.est_faults, s.est_dist,
-                  s.residuals, s.est_outputs, s.alarms, s.controller_signals) for a in group.values())
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return {"runs": runs, "duration_s": duration, "run_arrays_bytes": arrays,
-            "results_copy_bytes": arrays, "peak_estimate_gib": 2 * arrays / 2**30,
-            "rss_growth_building_gib": (after - before) * 1024 / 2**30}
+    """The peak resident memory of a batch of ``runs`` x ``duration`` s (car 4WS), run to the end
+    with its results in a process of its own (ru_maxrss)."""
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-c", _MEMORY_PROBE, str(runs), str(duration), SCENARIOS["bicycle_car"]],
+                         check=True, capture_output=True, text=True).stdout.split()
+    before, peak, steps, wall = int(out[0]), int(out[1]), int(out[2]), float(out[3])
+    return {"runs": runs, "duration_s": duration, "control_steps": steps, "wall_s": wall,
+            "control": " ".join(out[4:]), "rss_before_gib": before / 2**30, "peak_rss_gib": peak / 2**30}
 
 
 def main(argv=None) -> int:
@@ -156,14 +171,16 @@ def main(argv=None) -> int:
     for plant in args.plants:
         doc["plants"][plant] = result = measure(plant, args.sizes, args.repeats, threads)
         r = result["ratios"]
-        print(f"{plant} ({result['scenario']}, {result['engine']}, {result['threads']} threads): "
+        print(f"{plant} ({result['scenario']}, {result['engine']}, control {result['control']}, "
+              f"{result['threads']} threads): "
               f"pipeline/bare {r['pipeline_over_bare']:.3f}; batch/rollout "
               + ", ".join(f"N={n} {r[f'batch_over_rollout_n{n}']:.3f}" for n in args.sizes), flush=True)
         for k, m in result["measurements"].items():
             print(f"    {k:12s} {m['steps_per_s_median'] / 1e3:8.1f} k steps/s")
     doc["memory"] = memory_of_a_batch()
-    print(f"memory: 256 x 30 s car 4WS runs allocate {doc['memory']['run_arrays_bytes'] / 2**30:.2f} GiB "
-          f"(peak with results ~{doc['memory']['peak_estimate_gib']:.2f} GiB)")
+    mem = doc["memory"]
+    print(f"memory: 256 x 30 s car 4WS runs, peak RSS {mem['peak_rss_gib']:.2f} GiB (process before the "
+          f"batch {mem['rss_before_gib']:.2f} GiB), {mem['wall_s']:.0f} s, control {mem['control']}")
     path = args.out / "batch_speed.json"
     bench.write_json_atomically(doc, path)
     print(f"wrote {path}")

@@ -116,8 +116,7 @@ class _Signal:
         if not on.any():
             return out
         if self.profile is not None:
-            out[on] = [self.profile(float(tk)) for tk in t[on]]
-            return out
+            return self.profile.sample(t.tolist(), self.start, self.end).copy()
         # instants on a uniform grid: w_{k+1} = expm(W dt) w_k from w(start) = w0
         idx = np.flatnonzero(on)
         w = scipy.linalg.expm(self.W * (t[idx[0]] - self.start)) @ self.w0

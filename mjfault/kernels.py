@@ -20,7 +20,7 @@ import math
 
 import numba
 
-__all__ = ["compiled", "matvec", "norms"]
+__all__ = ["compiled", "matvec", "norms", "solve"]
 
 
 def compiled(fn):
@@ -51,3 +51,40 @@ def norms(x, out):
         for j in range(1, x.shape[1]):
             s += x[r, j] * x[r, j]
         out[r] = math.sqrt(s)
+
+
+@compiled
+def solve(M, b, out, work):
+    """``out[r] = M[r]^-1 b[r]`` for every row r: M (N, n, n), b and out (N, n), ``work`` (n, n + 1)
+    scratch. n = 2 by Cramer's rule; larger n by Gaussian elimination with partial pivoting
+    (the first largest pivot), both in a fixed order."""
+    n = M.shape[1]
+    for r in range(M.shape[0]):
+        if n == 2:
+            a, c, d, e = M[r, 0, 0], M[r, 0, 1], M[r, 1, 0], M[r, 1, 1]
+            det = a * e - c * d
+            b0, b1 = b[r, 0], b[r, 1]
+            out[r, 0] = (e * b0 - c * b1) / det
+            out[r, 1] = (a * b1 - d * b0) / det
+            continue
+        for i in range(n):
+            for j in range(n):
+                work[i, j] = M[r, i, j]
+            work[i, n] = b[r, i]
+        for col in range(n):
+            piv, best = col, abs(work[col, col])
+            for i in range(col + 1, n):
+                if abs(work[i, col]) > best:
+                    piv, best = i, abs(work[i, col])
+            if piv != col:
+                for j in range(n + 1):
+                    work[col, j], work[piv, j] = work[piv, j], work[col, j]
+            for i in range(col + 1, n):
+                f = work[i, col] / work[col, col]
+                for j in range(col, n + 1):
+                    work[i, j] -= f * work[col, j]
+        for i in range(n - 1, -1, -1):
+            s = work[i, n]
+            for j in range(i + 1, n):
+                s -= work[i, j] * out[r, j]
+            out[r, i] = s / work[i, i]

@@ -140,7 +140,9 @@ def test_per_step_physics_in_python_is_stepped_run_by_run(monkeypatch):
 
 # -- the vectorised control (mjfault.sim.vector) --------------------------------------------------
 VECTORISED = {"car-4ws-faults-apart-dry", "car-4ws-faults-together-dry", "car-4ws-faults-together-wet",
-              "car-4ws-healthy"}
+              "car-4ws-healthy", "hydraulic-slider-actuator-fault", "hydraulic-slider-combined",
+              "hydraulic-slider-healthy", "hydraulic-slider-position-sensor-fault",
+              "hydraulic-slider-velocity-sensor-fault"}
 
 
 @pytest.mark.parametrize("name", scenario_names())

@@ -380,7 +380,7 @@ class Car4WSControllerRows:
             key = (c._ff_key, c._Phi.tobytes(), c._Gam.tobytes(), c._phi, c.dt)
             if key not in tables:
                 c.reference(times[-1])  # the reference table through the last instant
-                ff = np.array([[f(t) if f is not None else 0.0 for f in c._ff] for t in times])
+                ff = np.stack([np.zeros(len(times)) if f is None else f.sample(times) for f in c._ff], axis=1)
                 tables[key] = (ff, c._table[:n, 0].copy())
             self.ff[:, i], self.r_ref[:, i] = tables[key]
         self.xh, self.un, self.u = np.zeros((N, 2)), np.zeros((N, 2)), np.zeros((N, 2))

@@ -235,6 +235,10 @@ class PID(Controller):
             if switch is not None:
                 switch.reset()
 
+    @classmethod
+    def rows(cls, controllers, times):
+        return PIDRows(controllers, times)
+
     def command(self, t: float, y: np.ndarray, estimates, out: np.ndarray) -> None:
         yc = self._yc
         yc[:] = y
@@ -269,6 +273,88 @@ class PID(Controller):
                 u -= self.ka * _lookup(estimates, observer, "faults", name, self.where)
         out[:] = 0.0
         out[self.iu] = min(max(u, self.lo), self.hi)
+
+
+class _SwitchRows:
+    """:class:`_Compensation`'s decision over rows (the same comparisons, per run)."""
+
+    def __init__(self, switches):
+        self.residual = switches[0].residual
+        if any(sw.residual != self.residual for sw in switches):
+            raise ConfigError("PID rows: the runs' compensation switches read different residuals")
+        self.threshold, self.release, self.hold = (np.array([getattr(sw, k) for sw in switches])
+                                                   for k in ("threshold", "release", "hold"))
+        self.state = np.zeros(len(switches), dtype=bool)
+        self.quiet = np.full(len(switches), np.nan)  # quiet_since, NaN for None
+
+    def on(self, estimates, t: float) -> np.ndarray:
+        observer, name = self.residual
+        r = estimates[observer].residuals[name]
+        above = r > self.threshold
+        was = self.state
+        waiting = ~above & was
+        quiet = np.where(above | (waiting & (r > self.release)), np.nan, self.quiet)
+        quiet = np.where(waiting & ~(r > self.release) & np.isnan(quiet), t, quiet)
+        off = waiting & ~np.isnan(quiet) & (t - quiet >= self.hold)
+        self.state = above | (was & ~off)
+        self.quiet = np.where(off, np.nan, quiet)
+        return self.state
+
+
+class PIDRows:
+    """N runs' :class:`PID` as rows: every float operation of ``command``, elementwise per run."""
+
+    def __init__(self, pids, times):
+        p0 = pids[0]
+        same = ("iu", "iy", "iv", "ftc")
+        for p in pids:
+            if any(getattr(p, k) != getattr(p0, k) for k in same) or \
+                    (p.sensor is not None and p.sensor_map != p0.sensor_map) or \
+                    (p.actuator is not None and p.actuator_ref != p0.actuator_ref):
+                raise ConfigError("PID rows: the runs' controllers differ in structure")
+        self.iu, self.iy, self.iv = p0.iu, p0.iy, p0.iv
+        N = len(pids)
+        for k in ("kp", "ki", "kd", "tau", "lo", "hi", "dt"):
+            setattr(self, k, np.array([getattr(p, k) for p in pids], dtype=float))
+        self.ref = np.stack([p.reference.sample(times) for p in pids], axis=1)  # (n, N)
+        self.sensor = None if p0.sensor is None else _SwitchRows([p.sensor for p in pids])
+        self.sensor_map = getattr(p0, "sensor_map", [])
+        self.actuator = None if p0.actuator is None else _SwitchRows([p.actuator for p in pids])
+        if self.actuator is not None:
+            self.actuator_ref = p0.actuator_ref
+            self.ka = np.array([p.ka for p in pids])
+        self.integral, self.derivative = np.zeros(N), np.zeros(N)
+        self.e_prev, self.r_prev = np.zeros(N), np.zeros(N)
+        self.a = self.dt / (self.tau + self.dt)
+        self.signals = {}
+
+    def command(self, k: int, t: float, Y, estimates, out) -> None:
+        yc = Y.copy()
+        if self.sensor is not None:
+            on = self.sensor.on(estimates, t)
+            for index, (observer, name) in self.sensor_map:  # eq. (83): y_c = y - S f
+                yc[:, index] = np.where(on, yc[:, index] - estimates[observer].faults[name], yc[:, index])
+        reference = self.ref[k]
+        e = reference - yc[:, self.iy]
+        if self.iv is not None:
+            rate = np.zeros_like(e) if k == 0 else (reference - self.r_prev) / self.dt
+            raw = rate - yc[:, self.iv]
+        elif k == 0:
+            raw = np.zeros_like(e)
+        else:
+            raw = (e - self.e_prev) / self.dt
+        self.e_prev, self.r_prev = e, reference
+        self.derivative += self.a * (raw - self.derivative)
+        u = self.kp * e + self.ki * self.integral + self.kd * self.derivative
+        # integrate only while the output is not pushing further into a limit
+        go = ((u < self.hi) | (e < 0.0)) & ((u > self.lo) | (e > 0.0))
+        self.integral = np.where(go, self.integral + e * self.dt, self.integral)
+        if self.actuator is not None:
+            on = self.actuator.on(estimates, t)
+            observer, name = self.actuator_ref
+            u = np.where(on, u - self.ka * estimates[observer].faults[name], u)
+        out[:] = 0.0
+        out[:, self.iu] = np.minimum(np.maximum(u, self.lo), self.hi)
 
 
 @register_controller("pid", ftc_modes=FTC_MODES)

@@ -203,7 +203,7 @@ class ProfiledFault(ChannelFault):
     def rows(cls, faults, times):
         if getattr(cls, "_row", None) is None:
             return super().rows(faults, times)
-        values = [[f.profile(t) if f.start <= t < f.end else 0.0 for t in times] for f in faults]
+        values = [f.profile.sample(times, f.start, f.end) for f in faults]
         return FaultRows(faults, times, cls._row, values, [f.weights for f in faults])
 
 

@@ -47,6 +47,8 @@ import math
 from bisect import bisect_right
 from typing import Any, Callable
 
+import numpy as np
+
 from mjfault.errors import ConfigError
 from mjfault.limits import MAX_EXPRESSION_DEPTH, MAX_EXPRESSION_LENGTH, MAX_EXPRESSION_OPERATORS
 
@@ -306,15 +308,37 @@ def compile_expression(expr: Any, where: str) -> Callable[[float], float]:
 class Profile:
     """A scalar fault signal f(t) of absolute time t [s]. Subclasses define __call__."""
 
-    __slots__ = ()
+    __slots__ = ("key",)  # what it was built from (make_profile): equal keys, equal signals
     kind = ""
 
     def __call__(self, t: float) -> float:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def sample(self, times, start: float = -math.inf, end: float = math.inf) -> np.ndarray:
+        """f(t) at each of ``times`` (Python floats) with start <= t < end, 0 elsewhere (f is not
+        evaluated there), read-only. The same calls as one per instant; remembered per key and
+        grid, since the N runs of a batch (and the runs of a sweep) sample the same profiles."""
+        key = getattr(self, "key", None)
+        if key is not None:
+            key = (key, start, end, len(times), hash(tuple(times)))
+            hit = _SAMPLED.get(key)
+            if hit is not None:
+                return hit
+        out = np.array([self(t) if start <= t < end else 0.0 for t in times], dtype=float)
+        out.flags.writeable = False
+        if key is not None:
+            if len(_SAMPLED) >= 256:
+                _SAMPLED.clear()
+            _SAMPLED[key] = out
+        return out
+
+
     def __repr__(self) -> str:
         fields = ", ".join(f"{k}={getattr(self, k)!r}" for k in self.__slots__ if not k.startswith("_"))
         return f"{type(self).__name__}({fields})"
+
+
+_SAMPLED: dict = {}
 
 
 class StepProfile(Profile):
@@ -473,6 +497,12 @@ PROFILE_KINDS = tuple(_KEYS)
 
 def make_profile(spec: Any, where: str) -> Profile:
     """Build a profile from its TOML table (see the module docstring for the kinds)."""
+    profile = _make_profile(spec, where)
+    profile.key = repr(spec)  # TOML data: its repr determines the profile
+    return profile
+
+
+def _make_profile(spec: Any, where: str) -> Profile:
     if not isinstance(spec, dict):
         raise ConfigError(f"{where}: must be a table with a 'kind' key, got {spec!r}")
     kind = get_str(spec, "kind", where, choices=PROFILE_KINDS)

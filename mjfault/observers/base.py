@@ -193,3 +193,37 @@ class Selecting(Observer):
         self._u[0] = u[self.index]
         np.take(y, self.outputs, out=self._y)
         return self._widen(self.observer.update(t, self._u, self._y))
+
+    @classmethod
+    def rows(cls, observers):
+        inner = type(observers[0].observer).rows([o.observer for o in observers])
+        return inner if isinstance(inner, str) else SelectingRows(observers, inner)
+
+
+class SelectingRows:
+    """:class:`Selecting` over rows: the inner observers' rows on the design model's input and
+    outputs, the state estimate widened to the plant's states."""
+
+    def __init__(self, selecting, inner):
+        s0 = selecting[0]
+        for s in selecting:
+            if s.index != s0.index or not np.array_equal(s.outputs, s0.outputs) or s._states.tolist() != \
+                    s0._states.tolist() or s._xhat.shape != s0._xhat.shape:
+                raise ConfigError("Selecting rows: the runs' observers differ in structure")
+        N = len(selecting)
+        self.inner, self.index, self.outputs, self.states = inner, [s0.index], s0.outputs, s0._states
+        self.xhat = np.full((N, s0._xhat.shape[0]), np.nan)
+        self.est = None
+
+    def _widen(self, e):
+        if self.est is None:
+            self.est = EstimateRows(xhat=self.xhat, faults=e.faults, disturbances=e.disturbances,
+                                    residuals=e.residuals)
+        self.xhat[:, self.states] = e.xhat[:, :len(self.states)]
+        return self.est
+
+    def reset(self, t0, Y):
+        return self._widen(self.inner.reset(t0, Y[:, self.outputs]))
+
+    def update(self, t, U, Y):
+        return self._widen(self.inner.update(t, U[:, self.index], Y[:, self.outputs]))

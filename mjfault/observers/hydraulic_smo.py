@@ -5,27 +5,14 @@ Built from :func:`mjfault.synthesis.hydraulic_smo.design_hydraulic_smo`.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.observers.base import (Estimate, Observer, Selecting, register_observer, require_input,
-                                   spec_number)
+from mjfault.kernels import matvec, norms, solve
+from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, register_observer,
+                                   require_input, spec_number)
 from mjfault.linear import discretize
-
-
-def _solve_into(M: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """out = M^-1 b; the 2 x 2 case (this plant) in closed form, since
-    np.linalg.solve costs ~8 us per call and runs twice per control step."""
-    if M.shape == (2, 2):
-        a, c, d, e = M[0, 0], M[0, 1], M[1, 0], M[1, 1]
-        det = a * e - c * d
-        b0, b1 = b[0], b[1]
-        out[0] = (e * b0 - c * b1) / det
-        out[1] = (a * b1 - d * b0) / det
-    else:
-        out[:] = np.linalg.solve(M, b)
 
 
 class HydraulicSMO(Observer):
@@ -120,44 +107,32 @@ class HydraulicSMO(Observer):
         self.Bd = Bd[:, :q].copy()
         self.WL = Gam @ Lam  # Gamma Lam
         self.GU0 = Gam[:, m:] @ U0  # Gamma [0; I] U0
-        self.W = np.zeros((m + p, p))
         self.U0 = U0.copy()
         self.F2pinv = g["F2pinv"].copy()
         self.Tcinv = g["Tcinv"].copy()
         self.design = design
-        # preallocated buffers
-        self.z = np.zeros(m + p)
-        self.zpred = np.zeros(m + p)
-        self.w = np.zeros(q)
-        self.e = np.zeros(p)
-        self.U0e = np.zeros(p)
-        self.v = np.zeros(p)
-        self.rhs = np.zeros(m + p)
-        self.Msys = np.eye(m + p)
-        self.fa_vec = np.zeros(F2r := self.F2pinv.shape[0])
-        self._nf = F2r
-        self.xhat = np.zeros(self.n)
-        self.c = self.k / self.delta
+        self._nf = self.F2pinv.shape[0]
         self.iterations = int(iterations)
+        self._rows = SMORows([self])
+        self.xhat = self._rows.xhat[0]
         self.est = Estimate(xhat=self.xhat, faults={self.fault_name: 0.0},
                             residuals={self.fault_name: 0.0, "output": 0.0})
 
-    def _inject(self, y: np.ndarray) -> None:
-        """e, v (46) and fhat (50) at the current zhat and measurement y."""
-        np.subtract(y, self.z[self.m:], out=self.e)
-        np.dot(self.U0, self.e, out=self.U0e)
-        nu = math.sqrt(float(self.U0e @ self.U0e))
-        self.c = self.k / (nu + self.delta)
-        np.multiply(self.U0e, self.c, out=self.v)
-        np.dot(self.F2pinv, self.v, out=self.fa_vec)
+    @property
+    def z(self) -> np.ndarray:
+        """zhat, the observer's state in the coordinates of (16)-(17)."""
+        return self._rows.z[0]
+
+    @property
+    def c(self) -> float:
+        """The injection's current gain k / (||U0 e|| + delta)."""
+        return self._rows.c.item(0)
 
     def _fill(self) -> Estimate:
-        np.dot(self.Tcinv, self.z, out=self.xhat)
-        fa = float(self.fa_vec[0]) if self._nf == 1 else float(np.linalg.norm(self.fa_vec))
-        est = self.est
-        est.faults[self.fault_name] = fa
-        est.residuals[self.fault_name] = abs(fa)
-        est.residuals["output"] = math.sqrt(float(self.e @ self.e))
+        rows, est = self._rows, self.est
+        est.faults[self.fault_name] = rows.fa.item(0)
+        est.residuals[self.fault_name] = rows.res_fa.item(0)
+        est.residuals["output"] = rows.res_out.item(0)
         return est
 
     def reset(self, t0: float, y0: np.ndarray, xhat0: np.ndarray | None = None) -> Estimate:
@@ -165,34 +140,89 @@ class HydraulicSMO(Observer):
         y0 = np.asarray(y0, float)
         if y0.shape != (self.p,):
             raise ConfigError(f"HydraulicSMO.reset: y0 has shape {y0.shape}; allowed: ({self.p},)")
-        self.z[:] = 0.0
-        if xhat0 is not None:
-            self.z[:] = self.design.gains["Tc"] @ np.asarray(xhat0, float)
-        self.z[self.m:] = y0
-        self._inject(y0)
+        z0 = None if xhat0 is None else (self.design.gains["Tc"] @ np.asarray(xhat0, float))[None]
+        self._rows.reset(t0, y0[None], z0)
         return self._fill()
 
     def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:
-        q = self.q
-        self.w[:] = u[:q]
-        np.dot(self.Ad, self.z, out=self.zpred)
-        self.zpred += self.Bd @ self.w
-        M, W, m = self.Msys, self.W, self.m
+        self._rows.update(t, u.reshape(1, -1), y.reshape(1, -1))
+        return self._fill()
+
+    @classmethod
+    def rows(cls, observers):
+        return SMORows(observers)
+
+
+class SMORows:
+    """(18), (46), (50) and the implicit step above over rows of runs: the single observer is
+    its own row (N = 1), a batch stacks the runs' (the same computation, mjfault.kernels)."""
+
+    def __init__(self, smos):
+        o0 = smos[0]
+        shape = ("m", "p", "n", "q", "_nf", "iterations", "fault_name")
+        if any(getattr(o, k) != getattr(o0, k) for o in smos for k in shape):
+            raise ConfigError("HydraulicSMO rows: the runs' observers differ in structure")
+        self.m, self.p, self.n, self.q, self.iterations = o0.m, o0.p, o0.n, o0.q, o0.iterations
+        N, n, p = len(smos), o0.n, o0.p
+        for name in ("Ad", "Bd", "WL", "GU0", "U0", "F2pinv", "Tcinv"):
+            setattr(self, name, np.stack([getattr(o, name) for o in smos]))
+        self.k = np.array([o.k for o in smos])
+        self.delta = np.array([o.delta for o in smos])
+        self.z, self.zpred, self.tmp, self.rhs = (np.zeros((N, n)) for _ in range(4))
+        self.w = np.zeros((N, o0.q))
+        self.e, self.U0e, self.v = np.zeros((N, p)), np.zeros((N, p)), np.zeros((N, p))
+        self.nu, self.c = np.zeros(N), self.k / self.delta
+        self.fa_vec = np.zeros((N, o0._nf))
+        self.xhat = np.zeros((N, n))
+        self.W, self.M, self.work = np.zeros((N, n, p)), np.zeros((N, n, n)), np.zeros((n, n + 1))
+        self.fa, self.res_fa, self.res_out = np.zeros(N), np.zeros(N), np.zeros(N)
+        self.est = EstimateRows(xhat=self.xhat, faults={o0.fault_name: self.fa},
+                                residuals={o0.fault_name: self.res_fa, "output": self.res_out})
+
+    def _inject(self, y) -> None:
+        """e, v (46) and fhat (50) at the current zhat and measurement y."""
+        np.subtract(y, self.z[:, self.m:], out=self.e)
+        matvec(self.U0, self.e, self.U0e)
+        norms(self.U0e, self.nu)
+        np.divide(self.k, self.nu + self.delta, out=self.c)
+        np.multiply(self.U0e, self.c[:, None], out=self.v)
+        matvec(self.F2pinv, self.v, self.fa_vec)
+
+    def _fill(self) -> EstimateRows:
+        matvec(self.Tcinv, self.z, self.xhat)
+        if self.fa_vec.shape[1] == 1:
+            self.fa[:] = self.fa_vec[:, 0]
+        else:
+            norms(self.fa_vec, self.fa)
+        np.abs(self.fa, out=self.res_fa)
+        norms(self.e, self.res_out)
+        return self.est
+
+    def reset(self, t0: float, y0, z0=None) -> EstimateRows:
+        self.z[:] = 0.0 if z0 is None else z0
+        self.z[:, self.m:] = y0
+        self._inject(y0)
+        return self._fill()
+
+    def update(self, t: float, u, y) -> EstimateRows:
+        m, n = self.m, self.n
+        self.w[:] = u[:, :self.q]
+        matvec(self.Ad, self.z, self.zpred)
+        matvec(self.Bd, self.w, self.tmp)
+        self.zpred += self.tmp
+        W, M = self.W, self.M
         for _ in range(self.iterations):
-            # (I + W C2) z = zpred + W y,  W = Gamma (Lam + c [0; I] U0)
-            np.multiply(self.GU0, self.c, out=W)
+            np.multiply(self.GU0, self.c[:, None, None], out=W)
             W += self.WL
-            M[:, :] = 0.0
-            M.flat[:: M.shape[0] + 1] = 1.0
-            M[:, m:] += W
-            np.dot(W, y, out=self.rhs)
+            M[:] = 0.0
+            M[:, range(n), range(n)] = 1.0
+            M[:, :, m:] += W
+            matvec(W, y, self.rhs)
             self.rhs += self.zpred
-            _solve_into(M, self.rhs, self.z)
+            solve(M, self.rhs, self.z, self.work)
             self._inject(y)
         return self._fill()
 
-
-# -- scenario tables ---------------------------------------------------------------------------
 
 def hydraulic_smo_design(variant: str, rho_a: float):
     """The LMI design (memoised and cached by ``synthesis.common.lmi_design``)."""

@@ -5,12 +5,13 @@ Built from :func:`mjfault.synthesis.hydraulic_uio.design_hydraulic_uio`.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.observers.base import Estimate, Observer, Selecting, register_observer, require_input
+from mjfault.kernels import matvec, norms
+from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, register_observer,
+                                   require_input)
 from mjfault.linear import discretize
 
 
@@ -76,32 +77,27 @@ class HydraulicUIO(Observer):
         Aa = np.block([[Phi, K1], [np.zeros((self.p, n)), -(Y @ K1 + K2)]])
         Ba = np.vstack([Theta, np.zeros((self.p, self.q))])
         self.Ad, self.Bd = discretize(Aa, self.dt, zoh=Ba)[:2]
-        self.xe = np.zeros(n + self.p)
-        self.xe_tmp = np.zeros(n + self.p)
         self.H = g["H"].copy()
         self.Ybar = g["Ybar"].copy()
         self.Y = self.Ybar[:, :n].copy()
-        nb = n + s
-        self.chi = np.zeros(nb)
-        self.ey = np.zeros(self.p)
-        self.es = np.zeros(self.p)
+        self._rows = UIORows([self])
+        self.chi = self._rows.chi[0]
         self.xhat = self.chi[:n]
         self.fs = self.chi[n:]
         self.est = Estimate(xhat=self.xhat, faults={f: 0.0 for f in self.fault_names},
                             residuals={r: 0.0 for r in self.residual_names})
 
-    def _post(self, y: np.ndarray) -> Estimate:
-        n = self.n
-        self.chi[:n] = self.xe[:n]
-        np.dot(self.Y, self.xhat, out=self.es)
-        np.subtract(y, self.es, out=self.es)  # y - Y xhat = fhat_s + eps
-        np.subtract(self.es, self.xe[n:], out=self.fs)  # fhat_s = y - Y xhat - eps
-        self.ey[:] = self.xe[n:]
-        est = self.est
-        est.residuals["output"] = math.sqrt(float(self.ey @ self.ey))
-        est.residuals["sensor"] = math.sqrt(float(self.es @ self.es))
+    @property
+    def xe(self) -> np.ndarray:
+        """[xhat; eps], the exact-discretisation state."""
+        return self._rows.xe[0]
+
+    def _post(self) -> Estimate:
+        rows, est = self._rows, self.est
+        est.residuals["output"] = rows.res_out.item(0)
+        est.residuals["sensor"] = rows.res_sensor.item(0)
         for i, f in enumerate(self.fault_names):
-            v = float(self.fs[i])
+            v = self.fs.item(i)
             est.faults[f] = v
             est.residuals[f] = abs(v)
         return est
@@ -112,16 +108,70 @@ class HydraulicUIO(Observer):
         y0 = np.asarray(y0, float)
         if y0.shape != (self.p,):
             raise ConfigError(f"HydraulicUIO.reset: y0 has shape {y0.shape}; allowed: ({self.p},)")
-        self.xe[:] = 0.0
-        if xhat0 is not None:
-            self.xe[: self.n] = np.asarray(xhat0, float)
-        self.xe[self.n:] = y0 - self.Y @ self.xe[: self.n]
-        return self._post(y0)
+        x0 = None if xhat0 is None else np.asarray(xhat0, float)[None]
+        self._rows.reset(t0, y0[None], x0)
+        return self._post()
 
     def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:
-        np.dot(self.Ad, self.xe, out=self.xe_tmp)
-        self.xe_tmp += self.Bd @ u[: self.q]  # small (3x1) product
-        self.xe[:] = self.xe_tmp
+        self._rows.update(t, u.reshape(1, -1), y.reshape(1, -1))
+        return self._post()
+
+    @classmethod
+    def rows(cls, observers):
+        return UIORows(observers)
+
+
+class UIORows:
+    """The exact step of [xhat; eps] and the estimates of (53) over rows of runs: the single
+    observer is its own row (N = 1), a batch stacks the runs'."""
+
+    def __init__(self, uios):
+        o0 = uios[0]
+        if any((o.n, o.s, o.p, o.q, o.fault_names) != (o0.n, o0.s, o0.p, o0.q, o0.fault_names) for o in uios):
+            raise ConfigError("HydraulicUIO rows: the runs' observers differ in structure")
+        N, n, p, q = len(uios), o0.n, o0.p, o0.q
+        self.n, self.q = n, q
+        self.Ad, self.Bd, self.Y = (np.stack([getattr(o, k) for o in uios]) for k in ("Ad", "Bd", "Y"))
+        self.xe, self.tmp, self.tmp2 = (np.zeros((N, n + p)) for _ in range(3))
+        self.w = np.zeros((N, q))
+        self.chi = np.zeros((N, n + o0.s))
+        self.es, self.ey = np.zeros((N, p)), np.zeros((N, p))
+        self.res_out, self.res_sensor = np.zeros(N), np.zeros(N)
+        fs = self.chi[:, n:]
+        residuals = {"output": self.res_out, "sensor": self.res_sensor}
+        residuals.update({f: np.zeros(N) for f in o0.fault_names})
+        self.est = EstimateRows(xhat=self.chi[:, :n], faults={f: fs[:, i] for i, f in enumerate(o0.fault_names)},
+                                residuals=residuals)
+        self._names = o0.fault_names
+
+    def _post(self, y) -> EstimateRows:
+        n = self.n
+        xhat, fs = self.chi[:, :n], self.chi[:, n:]
+        xhat[:] = self.xe[:, :n]
+        matvec(self.Y, xhat, self.es)
+        np.subtract(y, self.es, out=self.es)  # y - Y xhat = fhat_s + eps
+        np.subtract(self.es, self.xe[:, n:], out=fs)  # fhat_s = y - Y xhat - eps
+        self.ey[:] = self.xe[:, n:]
+        norms(self.ey, self.res_out)
+        norms(self.es, self.res_sensor)
+        for i, f in enumerate(self._names):
+            np.abs(fs[:, i], out=self.est.residuals[f])
+        return self.est
+
+    def reset(self, t0: float, y0, x0=None) -> EstimateRows:
+        n = self.n
+        self.xe[:] = 0.0
+        if x0 is not None:
+            self.xe[:, :n] = x0
+        matvec(self.Y, self.xe[:, :n], self.es)
+        np.subtract(y0, self.es, out=self.xe[:, n:])
+        return self._post(y0)
+
+    def update(self, t: float, u, y) -> EstimateRows:
+        self.w[:] = u[:, :self.q]
+        matvec(self.Ad, self.xe, self.tmp)
+        matvec(self.Bd, self.w, self.tmp2)
+        np.add(self.tmp, self.tmp2, out=self.xe)
         return self._post(y)
 
 

@@ -405,10 +405,11 @@ class MujocoPlant(Plant):
 
     @classmethod
     def rows(cls, plants, physics):
-        """The batched engine's I/O of N runs' plants on ``physics``' (N, .) state and control
-        arrays (``mjfault.sim.batch``): ``reset()``, ``outputs(alive, out)``,
-        ``disturbances(out)``, ``set_disturbance_inputs(inputs)``, the single run's numbers
-        bit for bit; or why there is none (the batch then runs its control run by run)."""
+        """The batched engine's I/O of N runs' plants on ``physics``' (N, .) state arrays
+        (``mjfault.sim.batch``): an object with ``reset()``, ``outputs(alive, out)``,
+        ``disturbances(out)``, ``set_disturbance_inputs(inputs)`` giving the single run's
+        numbers bit for bit (:class:`MujocoRows` for outputs that are sensor readings); or why
+        there is none (the batch then runs its control run by run)."""
         return f"{cls.__name__} has no batched outputs"
 
     def kernel_index(self) -> np.ndarray:
@@ -737,3 +738,26 @@ class MujocoPlant(Plant):
             raise ConfigError(f"{here}: value {new.tolist()} is not finite")
         self._check_range(here, field, new, current.reshape(-1))
         return owner, key, current, new
+
+
+class MujocoRows:
+    """Batched I/O of plants whose outputs are MuJoCo sensor readings (``MujocoPlant.outputs``):
+    every run's forward dynamics in one call, then the same readings. A plant with
+    disturbances or disturbance inputs fills ``disturbances`` / ``set_disturbance_inputs``."""
+
+    def __init__(self, plants, physics):
+        self.plants, self.physics = plants, physics
+        self.out_idx = plants[0]._out_idx
+
+    def reset(self) -> None:
+        pass
+
+    def outputs(self, alive, out: np.ndarray) -> None:
+        self.physics.forward(alive)
+        np.take(self.physics.sensordata, self.out_idx, axis=1, out=out)
+
+    def disturbances(self, out: np.ndarray) -> None:  # pragma: no cover - the plants with some override it
+        raise NotImplementedError
+
+    def set_disturbance_inputs(self, inputs: np.ndarray) -> None:  # pragma: no cover - as above
+        raise NotImplementedError

@@ -198,7 +198,7 @@ from mjfault.errors import ConfigError  # noqa: E402
 from mjfault.mismatch import Knob  # noqa: E402
 from mjfault.models import model_path  # noqa: E402
 
-from .base import MujocoPlant, register_plant  # noqa: E402
+from .base import MujocoPlant, MujocoRows, register_plant  # noqa: E402
 from .kernels import KernelParam, physics_kernel  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
 
@@ -405,6 +405,10 @@ class HydraulicSliderMujoco(MujocoPlant):
     def kernel_index(self) -> np.ndarray:
         return np.array([self._dof, self._a1, self._a2, self._c1, self._c2, self._pump, self._cmd],
                         dtype=np.int64)
+
+    @classmethod
+    def rows(cls, plants, physics):
+        return HydraulicRows(plants, physics)
 
     def disturbances(self) -> dict[str, float]:
         """True friction force N_frc of eq. (3) [N] and leakage flow Q_i [m^3/s] now."""
@@ -652,3 +656,30 @@ class HydraulicSliderNominal(NominalPlant):
                   * math.tanh(v / FRICTION_REGULARIZATION))
         self._dist["friction_force"] = fr
         return self._dist
+
+
+@physics_kernel
+def friction_forces(v, coulomb, stribeck, v_s, out):
+    """:func:`friction_force` of every run i (v[i], ...) into out[i]."""
+    for i in range(v.shape[0]):
+        out[i] = 0.0 if v[i] == 0.0 else math.copysign(coulomb[i] + stribeck[i] * math.exp(-abs(v[i]) / v_s[i]),
+                                                       v[i])
+
+
+class HydraulicRows(MujocoRows):
+    """The slider's batched I/O: sensor outputs, and the friction force and leakage flow of
+    ``disturbances()`` for every run."""
+
+    def __init__(self, plants, physics):
+        super().__init__(plants, physics)
+        p0 = plants[0]
+        self.dof, self.a1, self.a2 = p0._dof, p0._a1, p0._a2
+        self.nc, self.ns, self.vs, self.ci = (np.array([getattr(p, k) for p in plants]) for k in
+                                              ("_nc", "_ns", "_vs", "_ci"))
+        self.friction = np.zeros(len(plants))
+
+    def disturbances(self, out: np.ndarray) -> None:
+        ph = self.physics
+        friction_forces(ph.qvel[:, self.dof], self.nc, self.ns, self.vs, self.friction)
+        out[:, 0] = self.friction
+        out[:, 1] = self.ci * (ph.act[:, self.a1] - ph.act[:, self.a2])

@@ -127,6 +127,7 @@ class _Stepped:
             self.S[:, lay[flag]] for flag in (f.mjSTATE_QPOS, f.mjSTATE_QVEL, f.mjSTATE_ACT, f.mjSTATE_CTRL,
                                               f.mjSTATE_QFRC_APPLIED, f.mjSTATE_XFRC_APPLIED, f.mjSTATE_USERDATA))
         self.qacc = self.sim.bind("qacc")  # after forward(): the current state's
+        self.sensordata = self.sim.bind("sensordata")
         # what the divergence checks read: qpos, qvel, act (bound)
         self.checked = np.arange(lay[f.mjSTATE_QPOS].start, lay[f.mjSTATE_ACT].stop)
         self.bad = np.zeros(n, dtype=bool)

@@ -61,6 +61,7 @@ import numpy as np
 
 from mjfault.control.base import Controller, register_controller
 from mjfault.errors import ConfigError
+from mjfault.kernels import matvec
 
 UAV_FTC_MODES = ("none", "fault-disturbance")
 _KEYS = {"kind", "model", "observer", "fault", "disturbance", "reaching_rate", "boundary_layer",
@@ -135,7 +136,8 @@ class UavSMC(Controller):
         self._limits_T = (0.0, THRUST_MAX)
         self._iy = np.array([output_names.index(n) for n in STATE_NAMES])
         self._iT, self._ie = input_names.index("thrust"), input_names.index("elevator")
-        self._x = np.zeros(4)
+        self._x2, self._s2 = np.zeros((1, 4)), np.zeros((1, 2))
+        self._x = self._x2[0]
         self.signals = {"s": 0.0, "sigma": 0.0, "theta_d": 0.0}
         self.dt = None
         self.reset()
@@ -146,6 +148,7 @@ class UavSMC(Controller):
         self.design = design
         self._G = g["G"][0]
         self._GA = (g["G"] @ design.A)[0]
+        self._G2 = np.stack([self._G, self._GA])[None]  # (1, 2, n): sigma and G A x in one row kernel
         self._H = float(g["H"][0, 0])
         self._B1P3B1 = float(g["B1P3B1"][0, 0])
         self.alpha = self.kappa / self._B1P3B1
@@ -180,6 +183,10 @@ class UavSMC(Controller):
         for key in self.signals:
             self.signals[key] = 0.0
 
+    @classmethod
+    def rows(cls, controllers, times):
+        return UavSMCRows(controllers, times)
+
     def command(self, t: float, y: np.ndarray, estimates, out: np.ndarray) -> None:
         x = self._x
         np.take(y, self._iy, out=x)
@@ -190,11 +197,12 @@ class UavSMC(Controller):
             est = estimates[self.observer]
             F_hat = est.faults[self.fault]
             d_hat = est.disturbances[self.disturbance]
-        sigma = float(self._G @ x)
+        matvec(self._G2, self._x2, self._s2)
+        sigma, GAx = self._s2.item(0), self._s2.item(1)
         phi = self.phi
         sat = sigma / phi if -phi < sigma < phi else math.copysign(1.0, sigma)
         H = self._H
-        du = (-self.kappa * sigma - float(self._GA @ x) - H * d_hat
+        du = (-self.kappa * sigma - GAx - H * d_hat
               - self.theta * abs(H) * sat - F_hat)
         de = min(max(self._de_trim + du, self._limits_de[0]), self._limits_de[1])
         # (23) with a dead zone: adapt only outside the boundary layer
@@ -211,6 +219,60 @@ class UavSMC(Controller):
         sig["s"] = sigma * self._B1P3B1
         sig["sigma"] = sigma
         sig["theta_d"] = self.theta
+
+
+class UavSMCRows:
+    """N runs' :class:`UavSMC` as rows: ``command``'s float operations elementwise per run."""
+
+    def __init__(self, controllers, times):
+        c0 = controllers[0]
+        same = ("ftc", "observer", "fault", "disturbance", "_iT", "_ie")
+        if any(getattr(c, k) != getattr(c0, k) for c in controllers for k in same) or \
+                any(not np.array_equal(c._iy, c0._iy) for c in controllers):
+            raise ConfigError("UavSMC rows: the runs' controllers differ in structure")
+        self.ftc, self.observer, self.fault, self.disturbance = c0.ftc, c0.observer, c0.fault, c0.disturbance
+        self.iy, self.iT, self.ie = c0._iy, c0._iT, c0._ie
+        col = lambda k: np.array([getattr(c, k) for c in controllers], dtype=float)  # noqa: E731
+        for k in ("_H", "_B1P3B1", "kappa", "phi", "h", "kp_T", "ki_T", "_T_trim", "_de_trim", "dt"):
+            setattr(self, k.lstrip("_"), col(k))
+        self.G2 = np.concatenate([c._G2 for c in controllers])
+        self.x_trim = np.stack([c._x_trim for c in controllers])
+        self.lo_de = np.array([c._limits_de[0] for c in controllers])
+        self.hi_de = np.array([c._limits_de[1] for c in controllers])
+        self.lo_T = np.array([c._limits_T[0] for c in controllers])
+        self.hi_T = np.array([c._limits_T[1] for c in controllers])
+        N = len(controllers)
+        self.x, self.s2 = np.zeros((N, 4)), np.zeros((N, 2))
+        self.theta, self.integral = np.zeros(N), np.zeros(N)
+        self.signals = {"s": np.zeros(N), "sigma": np.zeros(N), "theta_d": np.zeros(N)}
+
+    def command(self, k: int, t: float, Y, estimates, out) -> None:
+        np.subtract(Y[:, self.iy], self.x_trim, out=self.x)
+        if self.ftc == "none":
+            F_hat = d_hat = 0.0
+        else:
+            est = estimates[self.observer]
+            F_hat, d_hat = est.faults[self.fault], est.disturbances[self.disturbance]
+        matvec(self.G2, self.x, self.s2)
+        sigma, GAx = self.s2[:, 0], self.s2[:, 1]
+        phi, H = self.phi, self.H
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sat = np.where((-phi < sigma) & (sigma < phi), sigma / phi, np.copysign(1.0, sigma))
+        du = -self.kappa * sigma - GAx - H * d_hat - self.theta * np.abs(H) * sat - F_hat
+        de = np.minimum(np.maximum(self.de_trim + du, self.lo_de), self.hi_de)
+        # (23) with a dead zone: adapt only outside the boundary layer
+        self.theta = np.where(np.abs(sigma) > phi, self.theta + self.h * np.abs(H) * np.abs(sigma) * self.dt,
+                              self.theta)
+        err = -self.x[:, 0]  # airspeed error [m/s]
+        T = self.T_trim + self.kp_T * err + self.ki_T * self.integral
+        T_clipped = np.minimum(np.maximum(T, self.lo_T), self.hi_T)
+        self.integral = np.where(T == T_clipped, self.integral + err * self.dt, self.integral)
+        out[:, self.iT] = T_clipped
+        out[:, self.ie] = de
+        sig = self.signals
+        np.multiply(sigma, self.B1P3B1, out=sig["s"])
+        sig["sigma"][:] = sigma
+        sig["theta_d"][:] = self.theta
 
 
 @register_controller("uav_smc", ftc_modes=UAV_FTC_MODES)

@@ -34,7 +34,9 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
-from mjfault.observers.base import Estimate, Observer, register_observer, require_input, spec_number
+from mjfault.kernels import matvec
+from mjfault.observers.base import (Estimate, EstimateRows, Observer, register_observer, require_input,
+                                   spec_number)
 
 __all__ = ["CompositeObserver"]
 
@@ -91,42 +93,91 @@ class CompositeObserver(Observer):
         self._u_trim = float(u_trim)
         self._out = np.asarray(output_indices, dtype=int)
         self._iu = int(input_index)
-        self._z = np.zeros(nz)
-        self._x = np.zeros(n)
-        self._x_prev = np.zeros(n)
-        self._what = np.zeros(q)
-        self.xhat = np.full(nx_plant, np.nan)
+        self._nz, self._n, self._q, self._nx = nz, n, q, int(nx_plant)
+        self._fault, self._dist = fault_name, disturbance_name
+        self._rows = CompositeRows([self])
+        self.xhat = self._rows.xhat[0]
         self.est = Estimate(xhat=self.xhat, faults={fault_name: 0.0},
                             disturbances={disturbance_name: 0.0}, residuals={fault_name: 0.0})
-        self._fault, self._dist = fault_name, disturbance_name
-
-    def _measure(self, y) -> None:
-        np.take(y, self._out, out=self._x)
-        self._x -= self._x_trim
 
     def _publish(self) -> Estimate:
-        x = self._x
-        F = float(self._z[0] - self._L1 @ x)
-        np.subtract(self._z[1:], self._L2 @ x, out=self._what)
-        e = self.est
-        e.faults[self._fault] = F
-        e.disturbances[self._dist] = float(self._V @ self._what)
-        e.residuals[self._fault] = abs(F)
+        rows, e = self._rows, self.est
+        e.faults[self._fault] = rows.F.item(0)
+        e.disturbances[self._dist] = rows.d.item(0)
+        e.residuals[self._fault] = rows.res.item(0)
         return e
 
     def reset(self, t0: float, y0) -> Estimate:
         """F̂ = 0 and ŵ = 0 at t0: v = L1 x0, r = L2 x0."""
-        self._measure(y0)
-        self._z[0] = self._L1 @ self._x
-        self._z[1:] = self._L2 @ self._x
-        self._x_prev[:] = self._x
+        self._rows.reset(t0, np.asarray(y0, dtype=float).reshape(1, -1))
         return self._publish()
 
     def update(self, t: float, u, y) -> Estimate:
+        self._rows.update(t, np.asarray(u, dtype=float).reshape(1, -1), np.asarray(y, dtype=float).reshape(1, -1))
+        return self._publish()
+
+    @classmethod
+    def rows(cls, observers):
+        return CompositeRows(observers)
+
+
+class CompositeRows:
+    """The FDO/DO step and estimates over rows of runs: the single observer is its own row
+    (N = 1), a batch stacks the runs' (mjfault.kernels)."""
+
+    def __init__(self, observers):
+        o0 = observers[0]
+        shape = ("_nz", "_n", "_q", "_nx", "_iu", "_fault", "_dist")
+        if any(getattr(o, k) != getattr(o0, k) for o in observers for k in shape) or \
+                any(not np.array_equal(o._out, o0._out) for o in observers):
+            raise ConfigError("CompositeObserver rows: the runs' observers differ in structure")
+        N, n, q = len(observers), o0._n, o0._q
+        st = lambda k: np.stack([getattr(o, k) for o in observers])  # noqa: E731
+        self.Phi, self.G0, self.G1, self.L2, self.x_trim = st("_Phi"), st("_G0"), st("_G1"), st("_L2"), st("_x_trim")
+        self.Gu = st("_Gu")
+        self.L1, self.V = st("_L1")[:, None, :], st("_V")[:, None, :]  # (N, 1, n), (N, 1, q)
+        self.u_trim = np.array([o._u_trim for o in observers])
+        self.out, self.iu = o0._out, o0._iu
+        self.z, self.a, self.b = np.zeros((N, o0._nz)), np.zeros((N, o0._nz)), np.zeros((N, o0._nz))
+        self.x, self.x_prev = np.zeros((N, n)), np.zeros((N, n))
+        self.what, self.l2x, self.one = np.zeros((N, q)), np.zeros((N, q)), np.zeros((N, 1))
+        self.F, self.d, self.res = np.zeros(N), np.zeros(N), np.zeros(N)
+        self.xhat = np.full((N, o0._nx), np.nan)  # the state is measured, not estimated
+        self.est = EstimateRows(xhat=self.xhat, faults={o0._fault: self.F}, disturbances={o0._dist: self.d},
+                                residuals={o0._fault: self.res})
+
+    def _measure(self, y) -> None:
+        np.subtract(y[:, self.out], self.x_trim, out=self.x)
+
+    def _publish(self) -> EstimateRows:
+        matvec(self.L1, self.x, self.one)
+        np.subtract(self.z[:, 0], self.one[:, 0], out=self.F)
+        matvec(self.L2, self.x, self.l2x)
+        np.subtract(self.z[:, 1:], self.l2x, out=self.what)
+        matvec(self.V, self.what, self.one)
+        self.d[:] = self.one[:, 0]
+        np.abs(self.F, out=self.res)
+        return self.est
+
+    def reset(self, t0: float, y) -> EstimateRows:
         self._measure(y)
-        du = float(u[self._iu]) - self._u_trim
-        self._z = self._Phi @ self._z + self._G0 @ self._x_prev + self._G1 @ self._x + self._Gu * du
-        self._x_prev[:] = self._x
+        matvec(self.L1, self.x, self.one)
+        self.z[:, 0] = self.one[:, 0]
+        matvec(self.L2, self.x, self.l2x)
+        self.z[:, 1:] = self.l2x
+        self.x_prev[:] = self.x
+        return self._publish()
+
+    def update(self, t: float, u, y) -> EstimateRows:
+        self._measure(y)
+        du = u[:, self.iu] - self.u_trim
+        matvec(self.Phi, self.z, self.a)
+        matvec(self.G0, self.x_prev, self.b)
+        self.a += self.b
+        matvec(self.G1, self.x, self.b)
+        self.a += self.b
+        np.add(self.a, self.Gu * du[:, None], out=self.z)
+        self.x_prev[:] = self.x
         return self._publish()
 
 

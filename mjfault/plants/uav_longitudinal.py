@@ -464,6 +464,10 @@ class UavLongitudinalMujoco(MujocoPlant):
     def kernel_index(self) -> np.ndarray:
         return np.array([self._dx, self._dz, self._dp, self._qp, self._ae, 6 * self._body], dtype=np.int64)
 
+    @classmethod
+    def rows(cls, plants, physics):
+        return UavRows(plants, physics)
+
     def outputs(self, out: np.ndarray) -> None:
         V, _, a, q = self._air()
         out[0] = V
@@ -640,3 +644,39 @@ class UavLongitudinalNominal(NominalPlant):
             stepper=_nominal_stepper,
         )
         self.u_operating_point = np.array(u_op)
+
+
+@physics_kernel
+def uav_outputs(qpos, qvel, userdata, ix, out):
+    """``outputs()`` of every run into out (N, 4): airspeed, alpha, q, pitch [m/s, deg] from the
+    state and the wind (the float operations of ``_air``)."""
+    for i in range(qpos.shape[0]):
+        vx = qvel[i, ix[I_DX]] - userdata[i, 0]
+        vz = qvel[i, ix[I_DZ]] - userdata[i, 1]
+        V = math.sqrt(vx * vx + vz * vz)
+        gam = math.atan2(vz, vx)
+        out[i, 0] = V
+        out[i, 1] = (qpos[i, ix[I_QP]] - gam) * DEG
+        out[i, 2] = qvel[i, ix[I_DP]] * DEG
+        out[i, 3] = qpos[i, ix[I_QP]] * DEG
+
+
+class UavRows:
+    """The UAV's batched I/O: outputs from the state rows (no forward dynamics needed), the
+    wind as disturbance inputs and disturbances."""
+
+    def __init__(self, plants, physics):
+        self.physics, self.index = physics, plants[0].kernel_index()
+
+    def reset(self) -> None:
+        pass
+
+    def outputs(self, alive, out: np.ndarray) -> None:
+        ph = self.physics
+        uav_outputs(ph.qpos, ph.qvel, ph.userdata, self.index, out)
+
+    def disturbances(self, out: np.ndarray) -> None:
+        out[:, :2] = self.physics.userdata[:, :2]
+
+    def set_disturbance_inputs(self, inputs: np.ndarray) -> None:
+        self.physics.userdata[:, :2] = inputs[:, :2]

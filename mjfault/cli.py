@@ -212,7 +212,8 @@ def _cmd_sweep(args) -> int:
     from mjfault.sweep import read_table, run_sweep
 
     out = _out_dir(args.out)
-    path = run_sweep(args.file, out, executor=args.executor, workers=args.workers, address=args.address)
+    path = run_sweep(args.file, out, executor=args.executor, workers=args.workers, address=args.address,
+                     batch=args.batch)
     table = read_table(path)
     failed = sum(1 for s in table.column("status").to_pylist() if s != "ok")
     print(f"{table.num_rows} cells ({failed} not ok) in {path} and {path.with_suffix('.csv')}")
@@ -230,6 +231,8 @@ def _cmd_report(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from mjfault.sweep import BATCH
+
     parser = _Parser(prog="mjfault", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     sub.add_parser("list", help="one scenario per line: name, description").set_defaults(func=_cmd_list)
@@ -273,6 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--executor", choices=("serial", "process", "ray"), default="process")
     sweep.add_argument("--workers", type=int, default=None, help="parallel runs (default: the CPUs)")
     sweep.add_argument("--address", default=None, help="with --executor ray: a running cluster's address")
+    sweep.add_argument("--batch", type=int, default=BATCH,
+                       help=f"MuJoCo cells run together by the batched engine (default {BATCH}; 1: one by one)")
     sweep.set_defaults(func=_cmd_sweep)
 
     report = sub.add_parser("report", help="a sweep table over seeds: medians, intervals, plots")

@@ -139,8 +139,6 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
     written either way. ``progress(label, k, n)`` follows the run and the tracking reruns;
     ``say(text)`` is told what is about to happen (the reruns).
     """
-    from mjfault.record import write_run
-
     out_dir = Path(out_dir)
     if record:  # a bad --out must fail before the simulation, not after it
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -157,6 +155,16 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
         if session.k == 0:
             raise
         result, error = session.stop(f"stopped after t = {session.t[session.k - 1]:.6g} s: {exc}"), exc
+    return finish_run(scenario, plant_kind, out_dir, seed, session, result, error, record, progress, say)
+
+
+def finish_run(scenario: dict, plant_kind: str, out_dir: Path, seed, session: Session, result: SimResult,
+               error, record: bool = True, progress=None, say=None):
+    """The document (with the tracking reruns) and files of a finished run, as
+    :func:`run_and_write` returns them; ``error`` is what stopped the run (None: it finished),
+    also for the runs of a batch."""
+    from mjfault.record import write_run
+
     result.run_id = run_id(scenario, plant_kind, result.seed)
     doc = run_document(result)
     tracking = scenario["metrics"].get("tracking")

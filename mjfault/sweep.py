@@ -28,7 +28,10 @@ they differ from run to run, and the results table must not.
 
 Executors decide where a cell runs, never what it computes: ``serial``, ``process`` (a local
 process pool, the default) and ``ray`` (optional extra ``mjfault[ray]``; ``address`` joins a
-running cluster, else a local one is started on 127.0.0.1).
+running cluster, else a local one is started on 127.0.0.1). What they run are jobs: MuJoCo cells
+that share the plant and the clock go in batches of up to ``batch`` cells (``BATCH``, 32) through
+the batched engine (:mod:`mjfault.sim.batch`, whose run i is the single run bit for bit, so the
+table does not depend on the batch size either); nominal cells run alone.
 """
 
 from __future__ import annotations
@@ -55,6 +58,9 @@ _KEYS = {"name", "description", "scenario", "plants", "seeds", "set", "grid", "c
          "record"}
 _MAX_CELLS = 1_000_000
 _TABLE_EVERY_S = 5.0  # the table is rebuilt at most this often while cells finish (and at the end)
+# MuJoCo cells per batch: enough for the batched engine to pay (it reaches half of MuJoCo's own
+# rate from N ~ 64 on a plant whose control is vectorised), few enough that a pool stays busy
+BATCH = 32
 
 
 @dataclass(frozen=True)
@@ -223,7 +229,41 @@ def run_cell(sweep: Sweep, cell: Cell, out_dir: str | None) -> tuple[dict, dict]
     start = time.perf_counter()
     record_dir = Path(out_dir) / "recordings" / key if (out_dir and sweep.record) else Path(".")
     result, doc, _, error = run_and_write(scenario, cell.plant, record_dir, seed, record=sweep.record)
-    wall = time.perf_counter() - start
+    return _row(sweep, cell, scenario, key, seed, doc, error, time.perf_counter() - start)
+
+
+def run_batch(sweep: Sweep, cells: list[Cell], out_dir: str | None, threads: int | None = None) -> list:
+    """Run cells that share the plant kind and the clock as one batch
+    (:class:`mjfault.sim.batch.BatchSession`): [(row, timing), ...], each the row
+    :func:`run_cell` gives (run i of a batch is the single run bit for bit; the tracking
+    reruns stay single runs). Wall time is the batch's, shared out. If the batch cannot run
+    (an error outside the physics, e.g. a fault expression failing at some t), every cell
+    runs alone, which is what decides its result."""
+    from mjfault.pipeline import finish_run, run_id
+    from mjfault.sim.batch import BatchSession
+
+    scenarios = [cell_scenario(sweep, cell) for cell in cells]
+    seeds = [sc["seed"] if cell.seed is None else cell.seed for sc, cell in zip(scenarios, cells)]
+    start = time.perf_counter()
+    try:
+        batch = BatchSession(cells=list(zip(scenarios, seeds)), plant_kind=cells[0].plant, threads=threads)
+        results = batch.run()
+    except ConfigError:
+        return [run_cell(sweep, cell, out_dir) for cell in cells]
+    wall = (time.perf_counter() - start) / len(cells)
+    out = []
+    for cell, scenario, seed, session, result in zip(cells, scenarios, seeds, batch.sessions, results):
+        key = run_id(scenario, cell.plant, seed)
+        t0 = time.perf_counter()
+        record_dir = Path(out_dir) / "recordings" / key if (out_dir and sweep.record) else Path(".")
+        error = None if result.status == "ok" else result.status
+        _, doc, _, _ = finish_run(scenario, cell.plant, record_dir, seed, session, result, error,
+                                  record=sweep.record)
+        out.append(_row(sweep, cell, scenario, key, seed, doc, error, wall + time.perf_counter() - t0))
+    return out
+
+
+def _row(sweep: Sweep, cell: Cell, scenario: dict, key: str, seed: int, doc: dict, error, wall: float):
     row = {"cell": cell.index, "key": key, "scenario": scenario["name"], "plant": cell.plant, "seed": seed}
     row.update({f"set.{path}": value for path, value in cell.values})
     row["status"] = doc["status"]
@@ -237,13 +277,31 @@ def run_cell(sweep: Sweep, cell: Cell, out_dir: str | None) -> tuple[dict, dict]
                  "physics_steps": doc["physics_steps"], "error": None if error is None else str(error)}
 
 
-def _run_cell_job(job: tuple) -> tuple[dict, dict]:
-    """A process or Ray worker's entry: run the cell and keep its row file (the worker writes
-    it, so a killed driver loses no finished cell)."""
-    sweep, cell, out_dir = job
-    row, timing = run_cell(sweep, cell, out_dir)
-    _write_cell(Path(out_dir), row, timing)
-    return row, timing
+def _run_job(job: tuple) -> list:
+    """A process or Ray worker's entry: run the job's cells (one, or a batch) and keep their row
+    files (the worker writes them, so a killed driver loses no finished cell)."""
+    sweep, cells, out_dir, threads = job
+    done = [run_cell(sweep, cells[0], out_dir)] if len(cells) == 1 else run_batch(sweep, cells, out_dir, threads)
+    for row, timing in done:
+        _write_cell(Path(out_dir), row, timing)
+    return done
+
+
+def _jobs(sweep: Sweep, cells: list[Cell], scenarios: dict, out_dir: str, batch: int, threads: int) -> list:
+    """The cells to run as jobs: MuJoCo cells sharing the plant and the clock in batches of up to
+    ``batch`` (in cell order within each group), every other cell alone."""
+    groups: dict = {}
+    jobs = []
+    for cell in cells:
+        sc = scenarios[cell.index]
+        if cell.plant == "mujoco" and batch > 1:
+            groups.setdefault((sc["plant"], sc["duration"], sc["physics_dt"], sc["control_dt"]), []).append(cell)
+        else:
+            jobs.append((sweep, [cell], out_dir, threads))
+    for group in groups.values():
+        for i in range(0, len(group), batch):
+            jobs.append((sweep, group[i:i + batch], out_dir, threads))
+    return sorted(jobs, key=lambda job: job[1][0].index)
 
 
 # --- files --------------------------------------------------------------------------------------
@@ -348,7 +406,7 @@ def read_table(path: str | os.PathLike):
 
 def _serial(jobs: list, workers: int, address: str | None) -> Iterable:
     for job in jobs:
-        yield _run_cell_job(job)
+        yield _run_job(job)
 
 
 def _process(jobs: list, workers: int, address: str | None) -> Iterable:
@@ -358,7 +416,7 @@ def _process(jobs: list, workers: int, address: str | None) -> Iterable:
     # spawn: a fresh interpreter per worker (MuJoCo's global callbacks and thread pools do not
     # survive a fork cleanly); each imports mjfault once and runs many cells
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(_run_cell_job, job) for job in jobs]
+        futures = [pool.submit(_run_job, job) for job in jobs]
         try:
             for future in as_completed(futures):
                 yield future.result()
@@ -384,7 +442,7 @@ def _ray(jobs: list, workers: int, address: str | None) -> Iterable:
             # (Ray 2.61's gRPC servers still listen on every interface: see the README)
             ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1", **quiet)
     try:
-        remote = ray.remote(num_cpus=1)(_run_cell_job)
+        remote = ray.remote(num_cpus=1)(_run_job)
         pending = [remote.remote(job) for job in jobs]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
@@ -398,11 +456,14 @@ _EXECUTORS: dict[str, Callable] = {"serial": _serial, "process": _process, "ray"
 
 
 def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, executor: str = "process",
-              workers: int | None = None, address: str | None = None, progress: bool | None = None) -> Path:
+              workers: int | None = None, address: str | None = None, progress: bool | None = None,
+              batch: int = BATCH) -> Path:
     """Run every cell not done yet into ``out_dir``; the path of ``results.parquet``.
 
     Every cell's scenario is resolved and checked (and each distinct one built on its plant kind)
-    before any cell runs. ``progress``: a tqdm bar on stderr (None: when stderr is a terminal).
+    before any cell runs. MuJoCo cells that share the plant and the clock run as batches of up to
+    ``batch`` (1: every cell alone; the table is the same bit for bit either way); the executor
+    runs the jobs. ``progress``: a tqdm bar on stderr (None: when stderr is a terminal).
     """
     from mjfault.sim.runner import Session
 
@@ -412,18 +473,20 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
         raise ConfigError(f"executor = {executor!r}; allowed: {', '.join(EXECUTORS)}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError(f"workers = {workers!r}; allowed: an integer >= 1")
+    if isinstance(batch, bool) or not isinstance(batch, int) or not 1 <= batch <= 4096:
+        raise ConfigError(f"batch = {batch!r}; allowed: an integer 1..4096")
     workers = workers or os.cpu_count() or 1
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if not os.access(out, os.W_OK):
         raise ConfigError(f"output folder {out} is not writable")
     cells = sweep_cells(sweep)
-    keys, built = [], set()
+    keys, built, scenarios = [], set(), {}
     from mjfault.pipeline import run_id
 
     for cell in cells:
         try:
-            scenario = cell_scenario(sweep, cell)
+            scenario = scenarios[cell.index] = cell_scenario(sweep, cell)
             seed = scenario["seed"] if cell.seed is None else cell.seed
             if (cell.values, cell.plant) not in built:
                 Session(scenario, cell.plant, seed)
@@ -440,7 +503,9 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
         doc = _read_cell(out / "cells" / f"{key}.json", key)
         if doc is not None:
             finished[cell.index] = doc
-    todo = [(sweep, cell, str(out)) for cell in cells if cell.index not in finished]
+    # a pool's workers share the cores: each batch then steps on one thread
+    threads = 1 if executor != "serial" and workers > 1 else workers
+    todo = _jobs(sweep, [c for c in cells if c.index not in finished], scenarios, str(out), batch, threads)
 
     def rebuild():
         docs = [finished[i] for i in sorted(finished)]
@@ -453,9 +518,10 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
                disable=(not progress) if progress is not None else None)
     last = time.monotonic()
     try:
-        for row, timing in (_EXECUTORS[executor](todo, workers, address) if todo else ()):
-            finished[row["cell"]] = {"row": row, "timing": timing}
-            bar.update(1)
+        for done in (_EXECUTORS[executor](todo, workers, address) if todo else ()):
+            for row, timing in done:
+                finished[row["cell"]] = {"row": row, "timing": timing}
+            bar.update(len(done))
             if time.monotonic() - last > _TABLE_EVERY_S:
                 rebuild()
                 last = time.monotonic()

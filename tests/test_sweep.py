@@ -220,3 +220,22 @@ def test_report_summarises_the_table_over_seeds(serial, tmp_path, capsys):
     assert entry["low"] <= entry["median"] <= entry["high"]
     assert summarise(rows) == summary  # the same bytes every time: seeded per group and metric
     assert main(["report", str(tmp_path / "nothing.parquet")]) == 2
+
+
+MUJOCO_SWEEP = SWEEP.replace('plants = ["nominal"]', 'plants = ["mujoco"]').replace("duration = 3.0", "duration = 1.0")
+
+
+def test_mujoco_cells_in_batches_give_the_table_of_cells_one_by_one(tmp_path):
+    path = tmp_path / "t.toml"
+    path.write_text(MUJOCO_SWEEP)
+    run_sweep(path, tmp_path / "alone", executor="serial", progress=False, batch=1)
+    run_sweep(path, tmp_path / "batched", executor="serial", progress=False)  # one batch of 4
+    run_sweep(path, tmp_path / "pool", executor="process", workers=2, progress=False, batch=2)
+    assert _bytes(tmp_path / "batched") == _bytes(tmp_path / "alone")
+    assert _bytes(tmp_path / "pool") == _bytes(tmp_path / "alone")
+    assert read_table(tmp_path / "alone" / "results.parquet").num_rows == 4
+
+
+def test_a_bad_batch_size_is_refused(sweep_file, tmp_path):
+    with pytest.raises(ConfigError, match=r"batch = 0; allowed: an integer 1\.\.4096"):
+        run_sweep(sweep_file, tmp_path, executor="serial", progress=False, batch=0)

@@ -129,7 +129,7 @@ class _Stepped:
         self.qacc = self.sim.bind("qacc")  # after forward(): the current state's
         self.sensordata = self.sim.bind("sensordata")
         # what the divergence checks read: qpos, qvel, act (bound)
-        self.checked = np.arange(lay[f.mjSTATE_QPOS].start, lay[f.mjSTATE_ACT].stop)
+        self.checked = slice(lay[f.mjSTATE_QPOS].start, lay[f.mjSTATE_ACT].stop)
         self.bad = np.zeros(n, dtype=bool)
 
     def _shared_models(self, sessions) -> list:
@@ -199,7 +199,7 @@ class _Stepped:
         single run's stepping and error; a run out of the batch keeps its last state."""
         S, sim = self.S, self.sim
         S0 = S.copy()
-        warnings0 = sim.warning[:, :, 1].copy()
+        warnings0 = sim.warning[:, :, 1].sum(axis=1)  # MuJoCo's counts only grow
         bad = self.bad
         bad[:] = False
         try:
@@ -213,9 +213,9 @@ class _Stepped:
                     sim.step()
         except _mjbatch.SimulationError as exc:  # those runs kept their state: re-stepped below
             bad[exc.ids] = True
-        bad |= (sim.warning[:, :, 1] != warnings0).any(axis=1)
+        bad |= sim.warning[:, :, 1].sum(axis=1) != warnings0
         with np.errstate(invalid="ignore"):
-            bad |= ~(np.abs(S[:, self.checked]) <= DIVERGENCE_BOUND).all(axis=1)
+            bad |= ~(np.abs(S[:, self.checked]).max(axis=1) <= DIVERGENCE_BOUND)  # NaN: flagged too
         failed = {}
         for i in np.flatnonzero(bad & alive):
             p = self.plants[i]

@@ -116,6 +116,8 @@ class VectorControl:
         self.thresholds = {key: np.array([s.thresholds[key] for s in sessions]) for key in s0.thresholds}
         self.alarms = {key: np.zeros((n, N), dtype=bool) for key in s0.thresholds}
         self.signals = {key: np.full((n, N), np.nan) for key in s0._controller_signals}
+        self._scalars = [arr for est in self.est for group in ("faults", "disturbances", "outputs")
+                         for arr in est[group].values()]
         self.held = np.full((N, ny), np.nan)
         self.alive = np.ones(N, dtype=bool)
         self.k = 0
@@ -189,16 +191,15 @@ class VectorControl:
     def _check_finite(self, k: int, t: float, alive) -> dict:
         """Session._check_finite over rows: a run with a NaN/Inf or |value| > DIVERGENCE_BOUND
         is handed to its session, whose own check raises the single run's error."""
-        ok = np.ones(self.N, dtype=bool)
+        # the largest |value| of each run (NaN propagates through max and fails the bound)
+        worst = np.abs(self.state[k]).max(axis=1)
+        for arr in (self.u_cmd[k], self.u_applied[k], *(x[k][:, i] for x, i in zip(self.est_state, self.estimated)
+                                                         if i)):
+            np.maximum(worst, np.abs(arr).max(axis=1), out=worst)
+        for arr in self._scalars:
+            np.maximum(worst, np.abs(arr[k]), out=worst)
         with np.errstate(invalid="ignore"):
-            for arr in (self.state[k], self.u_cmd[k], self.u_applied[k]):
-                ok &= (np.abs(arr) <= DIVERGENCE_BOUND).all(axis=1)
-            for xhat, idx in zip(self.est_state, self.estimated):
-                ok &= (np.abs(xhat[k][:, idx]) <= DIVERGENCE_BOUND).all(axis=1)
-            for est in self.est:
-                for group in ("faults", "disturbances", "outputs"):
-                    for arr in est[group].values():
-                        ok &= np.abs(arr[k]) <= DIVERGENCE_BOUND
+            ok = worst <= DIVERGENCE_BOUND
         failed = {}
         for i in alive:
             if not ok[i]:

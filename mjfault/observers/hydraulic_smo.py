@@ -5,11 +5,13 @@ Built from :func:`mjfault.synthesis.hydraulic_smo.design_hydraulic_smo`.
 
 from __future__ import annotations
 
+import math
+
 
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.kernels import matvec, norms, solve
+from mjfault.kernels import compiled, solve
 from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, register_observer,
                                    require_input, spec_number)
 from mjfault.linear import discretize
@@ -168,10 +170,10 @@ class SMORows:
             setattr(self, name, np.stack([getattr(o, name) for o in smos]))
         self.k = np.array([o.k for o in smos])
         self.delta = np.array([o.delta for o in smos])
-        self.z, self.zpred, self.tmp, self.rhs = (np.zeros((N, n)) for _ in range(4))
+        self.z, self.zpred, self.rhs = (np.zeros((N, n)) for _ in range(3))
         self.w = np.zeros((N, o0.q))
         self.e, self.U0e, self.v = np.zeros((N, p)), np.zeros((N, p)), np.zeros((N, p))
-        self.nu, self.c = np.zeros(N), self.k / self.delta
+        self.c = self.k / self.delta
         self.fa_vec = np.zeros((N, o0._nf))
         self.xhat = np.zeros((N, n))
         self.W, self.M, self.work = np.zeros((N, n, p)), np.zeros((N, n, n)), np.zeros((n, n + 1))
@@ -179,49 +181,96 @@ class SMORows:
         self.est = EstimateRows(xhat=self.xhat, faults={o0.fault_name: self.fa},
                                 residuals={o0.fault_name: self.res_fa, "output": self.res_out})
 
-    def _inject(self, y) -> None:
-        """e, v (46) and fhat (50) at the current zhat and measurement y."""
-        np.subtract(y, self.z[:, self.m:], out=self.e)
-        matvec(self.U0, self.e, self.U0e)
-        norms(self.U0e, self.nu)
-        np.divide(self.k, self.nu + self.delta, out=self.c)
-        np.multiply(self.U0e, self.c[:, None], out=self.v)
-        matvec(self.F2pinv, self.v, self.fa_vec)
-
-    def _fill(self) -> EstimateRows:
-        matvec(self.Tcinv, self.z, self.xhat)
-        if self.fa_vec.shape[1] == 1:
-            self.fa[:] = self.fa_vec[:, 0]
-        else:
-            norms(self.fa_vec, self.fa)
-        np.abs(self.fa, out=self.res_fa)
-        norms(self.e, self.res_out)
-        return self.est
+    def _args(self):
+        return (self.Ad, self.Bd, self.WL, self.GU0, self.U0, self.F2pinv, self.Tcinv, self.k, self.delta,
+                self.m, self.iterations, self.z, self.zpred, self.rhs, self.e, self.U0e, self.c, self.v,
+                self.fa_vec, self.xhat, self.W, self.M, self.work, self.fa, self.res_fa, self.res_out)
 
     def reset(self, t0: float, y0, z0=None) -> EstimateRows:
         self.z[:] = 0.0 if z0 is None else z0
         self.z[:, self.m:] = y0
-        self._inject(y0)
-        return self._fill()
+        _smo_rows(*self._args(), self.w, y0, True)
+        return self.est
 
     def update(self, t: float, u, y) -> EstimateRows:
-        m, n = self.m, self.n
         self.w[:] = u[:, :self.q]
-        matvec(self.Ad, self.z, self.zpred)
-        matvec(self.Bd, self.w, self.tmp)
-        self.zpred += self.tmp
-        W, M = self.W, self.M
-        for _ in range(self.iterations):
-            np.multiply(self.GU0, self.c[:, None, None], out=W)
-            W += self.WL
-            M[:] = 0.0
-            M[:, range(n), range(n)] = 1.0
-            M[:, :, m:] += W
-            matvec(W, y, self.rhs)
-            self.rhs += self.zpred
-            solve(M, self.rhs, self.z, self.work)
-            self._inject(y)
-        return self._fill()
+        _smo_rows(*self._args(), self.w, y, False)
+        return self.est
+
+
+@compiled
+def _inject(r, m, y, z, e, U0, U0e, k, delta, c, v, F2pinv, fa_vec):
+    """Row r's e, v (46) and fhat (50) at its current zhat and measurement y."""
+    p = e.shape[1]
+    for i in range(p):
+        e[r, i] = y[r, i] - z[r, m + i]
+    for i in range(p):
+        s = U0[r, i, 0] * e[r, 0]
+        for j in range(1, p):
+            s += U0[r, i, j] * e[r, j]
+        U0e[r, i] = s
+    nu = U0e[r, 0] * U0e[r, 0]
+    for i in range(1, p):
+        nu += U0e[r, i] * U0e[r, i]
+    c[r] = k[r] / (math.sqrt(nu) + delta[r])
+    for i in range(p):
+        v[r, i] = U0e[r, i] * c[r]
+    for i in range(fa_vec.shape[1]):
+        s = F2pinv[r, i, 0] * v[r, 0]
+        for j in range(1, p):
+            s += F2pinv[r, i, j] * v[r, j]
+        fa_vec[r, i] = s
+
+
+@compiled
+def _smo_rows(Ad, Bd, WL, GU0, U0, F2pinv, Tcinv, k, delta, m, iterations, z, zpred, rhs, e, U0e, c, v,
+              fa_vec, xhat, W, M, work, fa, res_fa, res_out, w, y, first):
+    """Every row's step of the SMO above (or, ``first``, its start from the z already set): the
+    model part, ``iterations`` implicit corrections, then the estimates, in a fixed order."""
+    N, n, p = z.shape[0], z.shape[1], y.shape[1]
+    for r in range(N):
+        if not first:
+            for i in range(n):
+                s = Ad[r, i, 0] * z[r, 0]
+                for j in range(1, n):
+                    s += Ad[r, i, j] * z[r, j]
+                b = Bd[r, i, 0] * w[r, 0]
+                for j in range(1, w.shape[1]):
+                    b += Bd[r, i, j] * w[r, j]
+                zpred[r, i] = s + b
+            for _ in range(iterations):
+                for i in range(n):
+                    for j in range(p):
+                        W[r, i, j] = GU0[r, i, j] * c[r] + WL[r, i, j]
+                    for j in range(n):
+                        M[r, i, j] = 1.0 if i == j else 0.0
+                    for j in range(p):
+                        M[r, i, m + j] += W[r, i, j]
+                    s = W[r, i, 0] * y[r, 0]
+                    for j in range(1, p):
+                        s += W[r, i, j] * y[r, j]
+                    rhs[r, i] = s + zpred[r, i]
+                solve(M[r:r + 1], rhs[r:r + 1], z[r:r + 1], work)
+                _inject(r, m, y, z, e, U0, U0e, k, delta, c, v, F2pinv, fa_vec)
+        else:
+            _inject(r, m, y, z, e, U0, U0e, k, delta, c, v, F2pinv, fa_vec)
+        for i in range(n):
+            s = Tcinv[r, i, 0] * z[r, 0]
+            for j in range(1, n):
+                s += Tcinv[r, i, j] * z[r, j]
+            xhat[r, i] = s
+        if fa_vec.shape[1] == 1:
+            fa[r] = fa_vec[r, 0]
+        else:
+            s = fa_vec[r, 0] * fa_vec[r, 0]
+            for j in range(1, fa_vec.shape[1]):
+                s += fa_vec[r, j] * fa_vec[r, j]
+            fa[r] = math.sqrt(s)
+        res_fa[r] = abs(fa[r])
+        s = e[r, 0] * e[r, 0]
+        for j in range(1, p):
+            s += e[r, j] * e[r, j]
+        res_out[r] = math.sqrt(s)
 
 
 def hydraulic_smo_design(variant: str, rho_a: float):

@@ -5,11 +5,13 @@ Built from :func:`mjfault.synthesis.hydraulic_uio.design_hydraulic_uio`.
 
 from __future__ import annotations
 
+import math
+
 
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.kernels import matvec, norms
+from mjfault.kernels import compiled
 from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, register_observer,
                                    require_input)
 from mjfault.linear import discretize
@@ -132,47 +134,74 @@ class UIORows:
         N, n, p, q = len(uios), o0.n, o0.p, o0.q
         self.n, self.q = n, q
         self.Ad, self.Bd, self.Y = (np.stack([getattr(o, k) for o in uios]) for k in ("Ad", "Bd", "Y"))
-        self.xe, self.tmp, self.tmp2 = (np.zeros((N, n + p)) for _ in range(3))
+        self.xe, self.tmp = np.zeros((N, n + p)), np.zeros((N, n + p))
         self.w = np.zeros((N, q))
         self.chi = np.zeros((N, n + o0.s))
-        self.es, self.ey = np.zeros((N, p)), np.zeros((N, p))
-        self.res_out, self.res_sensor = np.zeros(N), np.zeros(N)
+        self.es = np.zeros((N, p))
+        self.res_out, self.res_sensor, self.res_f = np.zeros(N), np.zeros(N), np.zeros((N, o0.s))
         fs = self.chi[:, n:]
         residuals = {"output": self.res_out, "sensor": self.res_sensor}
-        residuals.update({f: np.zeros(N) for f in o0.fault_names})
+        residuals.update({f: self.res_f[:, i] for i, f in enumerate(o0.fault_names)})
         self.est = EstimateRows(xhat=self.chi[:, :n], faults={f: fs[:, i] for i, f in enumerate(o0.fault_names)},
                                 residuals=residuals)
         self._names = o0.fault_names
 
-    def _post(self, y) -> EstimateRows:
-        n = self.n
-        xhat, fs = self.chi[:, :n], self.chi[:, n:]
-        xhat[:] = self.xe[:, :n]
-        matvec(self.Y, xhat, self.es)
-        np.subtract(y, self.es, out=self.es)  # y - Y xhat = fhat_s + eps
-        np.subtract(self.es, self.xe[:, n:], out=fs)  # fhat_s = y - Y xhat - eps
-        self.ey[:] = self.xe[:, n:]
-        norms(self.ey, self.res_out)
-        norms(self.es, self.res_sensor)
-        for i, f in enumerate(self._names):
-            np.abs(fs[:, i], out=self.est.residuals[f])
-        return self.est
+    def _args(self):
+        return (self.Ad, self.Bd, self.Y, self.xe, self.tmp, self.chi, self.es, self.res_out, self.res_sensor,
+                self.res_f, self.n)
 
     def reset(self, t0: float, y0, x0=None) -> EstimateRows:
-        n = self.n
         self.xe[:] = 0.0
         if x0 is not None:
-            self.xe[:, :n] = x0
-        matvec(self.Y, self.xe[:, :n], self.es)
-        np.subtract(y0, self.es, out=self.xe[:, n:])
-        return self._post(y0)
+            self.xe[:, :self.n] = x0
+        _uio_rows(*self._args(), self.w, y0, True)
+        return self.est
 
     def update(self, t: float, u, y) -> EstimateRows:
         self.w[:] = u[:, :self.q]
-        matvec(self.Ad, self.xe, self.tmp)
-        matvec(self.Bd, self.w, self.tmp2)
-        np.add(self.tmp, self.tmp2, out=self.xe)
-        return self._post(y)
+        _uio_rows(*self._args(), self.w, y, False)
+        return self.est
+
+
+@compiled
+def _uio_rows(Ad, Bd, Y, xe, tmp, chi, es, res_out, res_sensor, res_f, n, w, y, first):
+    """Every row's exact step of [xhat; eps] (or, ``first``, eps(t0) = y0 - Y xhat0), then the
+    estimates of (53): fhat_s = y - Y xhat - eps and the residuals, in a fixed order."""
+    N, ne, p = xe.shape[0], xe.shape[1], y.shape[1]
+    for r in range(N):
+        if first:
+            for i in range(p):
+                s = Y[r, i, 0] * xe[r, 0]
+                for j in range(1, n):
+                    s += Y[r, i, j] * xe[r, j]
+                xe[r, n + i] = y[r, i] - s
+        else:
+            for i in range(ne):
+                s = Ad[r, i, 0] * xe[r, 0]
+                for j in range(1, ne):
+                    s += Ad[r, i, j] * xe[r, j]
+                b = Bd[r, i, 0] * w[r, 0]
+                for j in range(1, w.shape[1]):
+                    b += Bd[r, i, j] * w[r, j]
+                tmp[r, i] = s + b
+            for i in range(ne):
+                xe[r, i] = tmp[r, i]
+        for i in range(n):
+            chi[r, i] = xe[r, i]
+        so, ss = 0.0, 0.0
+        for i in range(p):
+            s = Y[r, i, 0] * chi[r, 0]
+            for j in range(1, n):
+                s += Y[r, i, j] * chi[r, j]
+            es[r, i] = y[r, i] - s  # y - Y xhat = fhat_s + eps
+            f = es[r, i] - xe[r, n + i]  # fhat_s = y - Y xhat - eps
+            chi[r, n + i] = f
+            res_f[r, i] = abs(f)
+            ey = xe[r, n + i]
+            so = ey * ey if i == 0 else so + ey * ey
+            ss = es[r, i] * es[r, i] if i == 0 else ss + es[r, i] * es[r, i]
+        res_out[r] = math.sqrt(so)
+        res_sensor[r] = math.sqrt(ss)
 
 
 # -- scenario tables ---------------------------------------------------------------------------

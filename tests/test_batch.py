@@ -142,7 +142,8 @@ def test_per_step_physics_in_python_is_stepped_run_by_run(monkeypatch):
 VECTORISED = {"car-4ws-faults-apart-dry", "car-4ws-faults-together-dry", "car-4ws-faults-together-wet",
               "car-4ws-healthy", "hydraulic-slider-actuator-fault", "hydraulic-slider-combined",
               "hydraulic-slider-healthy", "hydraulic-slider-position-sensor-fault",
-              "hydraulic-slider-velocity-sensor-fault", "uav-healthy", "uav-model-1", "uav-model-2"}
+              "hydraulic-slider-velocity-sensor-fault", "uav-healthy", "uav-model-1", "uav-model-2",
+              "flexible-link-healthy", "flexible-link-paper"}
 
 
 @pytest.mark.parametrize("name", scenario_names())

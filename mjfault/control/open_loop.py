@@ -52,6 +52,29 @@ class OpenLoop(Controller):
         for index, profile in self._profiles:
             out[index] = profile(t)
 
+    @classmethod
+    def rows(cls, controllers, times):
+        return OpenLoopRows(controllers, times)
+
+
+class OpenLoopRows:
+    """N runs' open-loop inputs: each profile sampled once over the run's instants."""
+
+    def __init__(self, controllers, times):
+        c0 = controllers[0]
+        index = [i for i, _ in c0._profiles]
+        if any([i for i, _ in c._profiles] != index for c in controllers):
+            raise ConfigError("OpenLoop rows: the runs' controllers drive different inputs")
+        self.index = index
+        self.table = np.stack([np.stack([p.sample(times) for _, p in c._profiles], axis=1)
+                               if c._profiles else np.zeros((len(times), 0)) for c in controllers], axis=1)
+        self.signals = {}
+
+    def command(self, k: int, t: float, Y, estimates, out) -> None:
+        out[:] = 0.0
+        for j, i in enumerate(self.index):
+            out[:, i] = self.table[k, :, j]
+
 
 @register_controller("none")
 def _none(spec, where, input_names, output_names, ftc, plant_kind):

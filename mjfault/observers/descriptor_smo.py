@@ -12,9 +12,11 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.kernels import compiled, matvec
 from mjfault.linear import discretize
-from mjfault.observers.base import Estimate, Observer, register_observer, require_input, spec_number
-from mjfault.observers.super_twisting import SuperTwistingObserver
+from mjfault.observers.base import (Estimate, EstimateRows, Observer, register_observer, require_input,
+                                   spec_number)
+from mjfault.observers.super_twisting import STORows, SuperTwistingObserver
 
 
 def phi_flexible_link(x: np.ndarray, u: float, out: np.ndarray) -> None:
@@ -89,26 +91,19 @@ class DescriptorSMO:
         D2 = ts.D2
         self.D2pinv = np.linalg.solve(D2.T @ D2, D2.T)
         nz = ds.S.shape[0]
-        # preallocated work and output buffers
-        self.z = np.zeros(nz)
-        self.xbar = np.zeros(nz)
-        self.w = np.zeros(self.q + self.m1 + self.nphi + self.ng)
-        self._tmp = np.zeros(nz)
-        self._tmp2 = np.zeros(nz)
-        self._ns = 0.0
-        self.s = np.zeros(self.ng)
-        self.nu1 = np.zeros(self.ng)
-        self.phi_buf = np.zeros(self.nphi)
-        self.yt = np.zeros(self.q + self.m1)
-        self.x1 = np.zeros(self.m1)
-        self.x12 = np.zeros(self.m1 + self.nm)
-        self.xorig = np.zeros(self.Tinv.shape[0])
-        self.fs = np.zeros(D2.shape[1])
-        self.beta = self.beta0
-        self._iy2 = slice(0, self.q)
-        self._iy1 = slice(self.q, self.q + self.m1)
-        self._iphi = slice(self.q + self.m1, self.q + self.m1 + self.nphi)
-        self._inu = slice(self.q + self.m1 + self.nphi, self.w.shape[0])
+        self.nz = nz
+        self.nw = self.q + self.m1 + self.nphi + self.ng
+        self.nfs = D2.shape[1]
+        self._rows = DSMORows([self])
+        rows = self._rows
+        self.z, self.xbar, self.w, self.s, self.nu1 = rows.z[0], rows.xbar[0], rows.w[0], rows.s[0], rows.nu1[0]
+        self.yt, self.x1, self.xorig, self.fs = rows.yt[0], rows.x1[0], rows.xorig[0], rows.fs[0]
+
+    beta = property(lambda self: self._rows.beta.item(0))
+
+    @beta.setter
+    def beta(self, value: float) -> None:
+        self._rows.beta[0] = value
 
     # views of the estimate
     @property
@@ -123,71 +118,159 @@ class DescriptorSMO:
     def D2fs(self) -> np.ndarray:
         return self.xbar[self.nm + self.r:]
 
-    def _measure(self, y: np.ndarray) -> None:
-        """[y1; y2] = H y and x1 = C11^-1 y1 (into preallocated buffers)."""
-        np.dot(self.H, y, out=self.yt)
-        np.dot(self.C11inv, self.yt[: self.m1], out=self.x1)
-
-    def _post(self) -> None:
-        """Estimate, s and nu1 at the current instant; fills w (but phi) for the next step."""
-        y2 = self.yt[self.m1:]
-        np.dot(self.SiL1, y2, out=self._tmp)
-        np.add(self.z, self._tmp, out=self.xbar)
-        np.dot(self.NC, self.z, out=self.s)  # s = N (Cbar xbar - y2) = N Cbar z
-        ns = math.sqrt(float(self.s @ self.s))
-        if self.bl > 0.0:
-            np.multiply(self.s, -self.beta, out=self.nu1)
-            self.nu1 /= (np.abs(self.s) + self.bl)
-        else:
-            np.sign(self.s, out=self.nu1)
-            self.nu1 *= -self.beta
-        self.x12[: self.m1] = self.x1
-        self.x12[self.m1:] = self.xbar[: self.nm]
-        np.dot(self.Tinv, self.x12, out=self.xorig)
-        w = self.w
-        w[self._iy2] = y2
-        w[self._iy1] = self.yt[: self.m1]
-        w[self._inu] = self.nu1
-        np.dot(self.D2pinv, self.xbar[self.nm + self.r:], out=self.fs)
-        self._ns = ns
-
-    def _adapt(self) -> None:
-        ns = self._ns
-        if self.beta > self.gamma:
-            self.beta += self.dt * self.alpha * ns * (1.0 if ns > self.eps else -1.0)
-        else:
-            self.beta += self.dt * self.gamma
-        # Euler can step past gamma when |s| < eps; (14) keeps beta >= gamma > 0.
-        if self.beta < self.gamma:
-            self.beta = self.gamma
-        elif self.beta > self.beta_max:
-            self.beta = self.beta_max
-
     def reset(self, y0: np.ndarray, xbar0: np.ndarray | None = None) -> None:
         """Start with x̂̄(0) = xbar0 (default 0, the paper's x̂(0) = 0)."""
-        self._measure(y0)
-        self.beta = self.beta0
-        y2 = self.yt[self.m1:]
-        np.dot(self.SiL1, y2, out=self._tmp)
-        if xbar0 is None:
-            np.negative(self._tmp, out=self.z)
-        else:
-            np.subtract(xbar0, self._tmp, out=self.z)
-        self._post()
+        self._rows.reset(np.asarray(y0, float).reshape(1, -1), None if xbar0 is None else
+                         np.asarray(xbar0, float).reshape(1, -1))
 
     def step(self, u_prev: float, y: np.ndarray) -> None:
         """z over [t_{k-1}, t_k] with w held from t_{k-1} (input u_prev), then the estimate at t_k.
 
         phi is evaluated at the t_{k-1} estimate (x1 = C11^-1 y1, x̂2) with u_prev.
         """
-        self.phi(self.xorig, u_prev, self.phi_buf)
-        self.w[self._iphi] = self.phi_buf
-        np.dot(self.Phi, self.z, out=self._tmp)
-        np.dot(self.Psi, self.w, out=self._tmp2)
-        np.add(self._tmp, self._tmp2, out=self.z)
-        self._adapt()
-        self._measure(y)
-        self._post()
+        if self.phi is not phi_flexible_link:  # another phi: evaluated here, then the kernel
+            buf = np.zeros(self.nphi)
+            self.phi(self.xorig, u_prev, buf)
+            self._rows.w[0, self._rows.iphi] = buf
+            self._rows.step(np.full(1, float(u_prev)), np.asarray(y, float).reshape(1, -1), phi=False)
+        else:
+            self._rows.step(np.full(1, float(u_prev)), np.asarray(y, float).reshape(1, -1))
+
+
+class DSMORows:
+    """(10)-(14) over rows of runs (one compiled kernel per step): the single SMO is its own row
+    (N = 1), a batch stacks the runs'. phi is seed 004's [u, sin(x3)] (``phi_flexible_link``)."""
+
+    _PARAMS = ("alpha", "eps", "gamma", "beta0", "bl", "beta_max", "dt")
+
+    def __init__(self, smos):
+        o0 = smos[0]
+        shape = ("nm", "r", "q", "m1", "nphi", "ng", "nz", "nw", "nfs")
+        if any(getattr(o, k) != getattr(o0, k) for o in smos for k in shape):
+            raise ConfigError("DescriptorSMO rows: the runs' observers differ in structure")
+        N = len(smos)
+        for k in shape:
+            setattr(self, k, getattr(o0, k))
+        for k in ("Phi", "Psi", "SiL1", "NC", "C11inv", "Tinv", "H", "D2pinv"):
+            setattr(self, k, np.stack([getattr(o, k) for o in smos]))
+        self.p = np.array([[getattr(o, k) for k in self._PARAMS] for o in smos])
+        q, m1, nphi = o0.q, o0.m1, o0.nphi
+        self.iphi = slice(q + m1, q + m1 + nphi)
+        self.z, self.xbar, self.tmp = (np.zeros((N, o0.nz)) for _ in range(3))
+        self.w = np.zeros((N, o0.nw))
+        self.s, self.nu1 = np.zeros((N, o0.ng)), np.zeros((N, o0.ng))
+        self.yt, self.x1 = np.zeros((N, q + m1)), np.zeros((N, m1))
+        self.x12, self.xorig = np.zeros((N, m1 + o0.nm)), np.zeros((N, o0.Tinv.shape[0]))
+        self.fs = np.zeros((N, o0.nfs))
+        self.beta, self.ns = self.p[:, 3].copy(), np.zeros(N)
+
+    def _args(self):
+        return (self.Phi, self.Psi, self.SiL1, self.NC, self.C11inv, self.Tinv, self.H, self.D2pinv, self.p,
+                self.nm, self.r, self.q, self.m1, self.nphi, self.z, self.xbar, self.tmp, self.w, self.s,
+                self.nu1, self.yt, self.x1, self.x12, self.xorig, self.fs, self.beta, self.ns)
+
+    def reset(self, y0, xbar0=None) -> None:
+        start = np.zeros_like(self.z) if xbar0 is None else xbar0
+        self.beta[:] = self.p[:, 3]
+        _dsmo_rows(*self._args(), np.zeros(self.z.shape[0]), y0, start, 0)
+
+    def step(self, u_prev, y, phi: bool = True) -> None:
+        _dsmo_rows(*self._args(), u_prev, y, self.z, 1 if phi else 2)
+
+
+@compiled
+def _dsmo_rows(Phi, Psi, SiL1, NC, C11inv, Tinv, H, D2pinv, p, nm, rr, q, m1, nphi, z, xbar, tmp, w, s, nu1,
+               yt, x1, x12, xorig, fs, beta, ns, u_prev, y, start, mode):
+    """Every row's SMO: ``mode`` 0 the start (z = start - S^-1 L1 y2), 1 a step with phi =
+    [u, sin(x3)] of the previous estimate, 2 a step with phi already in w; then measure y and
+    post (s, nu1 (12), w for the next step, fhat_s)."""
+    N, nz, nw = z.shape[0], z.shape[1], w.shape[1]
+    for r in range(N):
+        alpha, eps, gamma, bl, beta_max, dt = p[r, 0], p[r, 1], p[r, 2], p[r, 4], p[r, 5], p[r, 6]
+        if mode != 0:
+            if mode == 1:
+                w[r, q + m1] = u_prev[r]
+                w[r, q + m1 + 1] = math.sin(xorig[r, 2])
+            for i in range(nz):
+                a = Phi[r, i, 0] * z[r, 0]
+                for j in range(1, nz):
+                    a += Phi[r, i, j] * z[r, j]
+                b = Psi[r, i, 0] * w[r, 0]
+                for j in range(1, nw):
+                    b += Psi[r, i, j] * w[r, j]
+                tmp[r, i] = a + b
+            for i in range(nz):
+                z[r, i] = tmp[r, i]
+            # (14), Euler, kept in [gamma, beta_max]
+            nsr, bt = ns[r], beta[r]
+            if bt > gamma:
+                bt += dt * alpha * nsr * (1.0 if nsr > eps else -1.0)
+            else:
+                bt += dt * gamma
+            if bt < gamma:
+                bt = gamma
+            elif bt > beta_max:
+                bt = beta_max
+            beta[r] = bt
+        # measure: [y1; y2] = H y, x1 = C11^-1 y1
+        for i in range(yt.shape[1]):
+            a = H[r, i, 0] * y[r, 0]
+            for j in range(1, y.shape[1]):
+                a += H[r, i, j] * y[r, j]
+            yt[r, i] = a
+        for i in range(m1):
+            a = C11inv[r, i, 0] * yt[r, 0]
+            for j in range(1, m1):
+                a += C11inv[r, i, j] * yt[r, j]
+            x1[r, i] = a
+        # SiL1 y2
+        for i in range(nz):
+            a = SiL1[r, i, 0] * yt[r, m1]
+            for j in range(1, q):
+                a += SiL1[r, i, j] * yt[r, m1 + j]
+            tmp[r, i] = a
+        if mode == 0:
+            for i in range(nz):
+                z[r, i] = start[r, i] - tmp[r, i]
+        for i in range(nz):
+            xbar[r, i] = z[r, i] + tmp[r, i]
+        # post: s = N Cbar z, ||s||, nu1 (12)
+        sq = 0.0
+        for i in range(s.shape[1]):
+            a = NC[r, i, 0] * z[r, 0]
+            for j in range(1, nz):
+                a += NC[r, i, j] * z[r, j]
+            s[r, i] = a
+            sq = a * a if i == 0 else sq + a * a
+        for i in range(s.shape[1]):
+            si = s[r, i]
+            if bl > 0.0:
+                nu1[r, i] = si * -beta[r] / (abs(si) + bl)
+            else:
+                sign = si if si != si else (1.0 if si > 0.0 else (-1.0 if si < 0.0 else 0.0))
+                nu1[r, i] = sign * -beta[r]
+        for i in range(m1):
+            x12[r, i] = x1[r, i]
+        for i in range(nm):
+            x12[r, m1 + i] = xbar[r, i]
+        for i in range(xorig.shape[1]):
+            a = Tinv[r, i, 0] * x12[r, 0]
+            for j in range(1, x12.shape[1]):
+                a += Tinv[r, i, j] * x12[r, j]
+            xorig[r, i] = a
+        for i in range(q):
+            w[r, i] = yt[r, m1 + i]
+        for i in range(m1):
+            w[r, q + i] = yt[r, i]
+        for i in range(s.shape[1]):
+            w[r, q + m1 + nphi + i] = nu1[r, i]
+        off = nm + rr
+        for i in range(fs.shape[1]):
+            a = D2pinv[r, i, 0] * xbar[r, off]
+            for j in range(1, nz - off):
+                a += D2pinv[r, i, j] * xbar[r, off + j]
+            fs[r, i] = a
+        ns[r] = math.sqrt(sq)
 
 
 # Deviations from the paper's eps = 1e-4 / unbounded beta, measured on the
@@ -247,60 +330,99 @@ class FlexibleLinkObserver(Observer):
         self.x1_from = x1_from
         self.a_res = self.dt / (residual_tau + self.dt)
         self.phi = phi
-        self._x12 = np.zeros(ts.m1 + ts.A4.shape[0])
-        self._phi = np.zeros(design.ds.B2bar.shape[1])
-        self._xo = np.zeros(ts.Tinv.shape[0])
-        self.xhat = np.zeros(ts.Tinv.shape[0])
+        self._rows = FlexRows([self], self.smo._rows, self.sto._rows)
+        self.xhat = self._rows.xhat[0]
         self.est = Estimate(xhat=self.xhat, faults={"fa": 0.0, "fs": 0.0},
                             disturbances={"xi": 0.0}, residuals={"fa": 0.0, "fs": 0.0})
-        self._res_fa = 0.0
-        self._res_fs = 0.0
-        self._y1_prev = 0.0
 
     def _fill(self) -> Estimate:
-        smo, sto = self.smo, self.sto
-        m1 = smo.m1
-        if self.x1_from == "sto":
-            self._x12[0] = sto.x1
-        else:
-            self._x12[:m1] = smo.x1
-        self._x12[m1:] = smo.x2hat
-        np.dot(smo.Tinv, self._x12, out=self.xhat)
-        fs = float(smo.fs[0])
-        fa = sto.fa
-        e = self.est
-        e.faults["fa"] = fa
-        e.faults["fs"] = fs
-        e.disturbances["xi"] = float(smo.xihat[0])
-        e.residuals["fa"] = self._res_fa
-        e.residuals["fs"] = self._res_fs
+        rows, e = self._rows, self.est
+        e.faults["fa"] = rows.fa.item(0)
+        e.faults["fs"] = rows.fs.item(0)
+        e.disturbances["xi"] = rows.xi.item(0)
+        e.residuals["fa"] = rows.res_fa.item(0)
+        e.residuals["fs"] = rows.res_fs.item(0)
         return e
 
     def reset(self, t0: float, y0: np.ndarray, u0: np.ndarray | None = None) -> Estimate:
         """Estimates at t0 from y0 with x̂(0) = 0 (paper); ``u0`` is accepted and unused
         (phi is evaluated with the held input at each update)."""
-        y0 = np.asarray(y0, float)
-        self.smo.reset(y0)
-        self.sto.reset(0.0)
-        self._y1_prev = float(self.smo.yt[0])
-        self._res_fa = 0.0
-        self._res_fs = 0.0
+        self._rows.reset(t0, np.asarray(y0, float).reshape(1, -1))
         return self._fill()
 
     def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:
-        uk = float(u[self.iu])
+        self._rows.update(t, np.asarray(u, float).reshape(1, -1), np.asarray(y, float).reshape(1, -1))
+        return self._fill()
+
+    @classmethod
+    def rows(cls, observers):
+        if any(o.phi is not phi_flexible_link for o in observers):
+            return "a FlexibleLinkObserver with another phi has no batched update"
+        return FlexRows(observers)
+
+
+@compiled
+def _phi_rows(xo, u, out):
+    """phi_flexible_link of every row: [u, sin(x3)]."""
+    for r in range(xo.shape[0]):
+        out[r, 0] = u[r]
+        out[r, 1] = math.sin(xo[r, 2])
+
+
+class FlexRows:
+    """The SMO + STO scheme above over rows of runs (the SMO's and STO's rows, the composition
+    here): the single observer is its own row (N = 1), a batch stacks the runs'."""
+
+    def __init__(self, observers, smo_rows=None, sto_rows=None):
+        o0 = observers[0]
+        if any((o.x1_from, o.iu) != (o0.x1_from, o0.iu) for o in observers):
+            raise ConfigError("FlexibleLinkObserver rows: the runs' observers differ in structure")
+        self.smo = smo_rows or DSMORows([o.smo for o in observers])
+        self.sto = sto_rows or STORows([o.sto for o in observers])
+        N, nm, m1 = len(observers), o0.smo.nm, o0.smo.m1
+        self.nm, self.m1, self.iu, self.x1_from = nm, m1, o0.iu, o0.x1_from
+        self.Tinv = np.stack([o.smo.Tinv for o in observers])
+        self.a_res = np.array([o.a_res for o in observers])
+        self.x12, self.xo = np.zeros((N, m1 + nm)), np.zeros((N, self.Tinv.shape[1]))
+        self.phi = np.zeros((N, o0.smo.nphi))
+        self.xhat = np.zeros((N, self.Tinv.shape[1]))
+        self.y1_prev, self.res_fa, self.res_fs, self.fa, self.fs, self.xi = (np.zeros(N) for _ in range(6))
+        self.est = EstimateRows(xhat=self.xhat, faults={"fa": self.fa, "fs": self.fs},
+                                disturbances={"xi": self.xi}, residuals={"fa": self.res_fa, "fs": self.res_fs})
+
+    def _fill(self) -> EstimateRows:
+        smo, sto, m1 = self.smo, self.sto, self.m1
+        if self.x1_from == "sto":
+            self.x12[:, 0] = sto.x1
+        else:
+            self.x12[:, :m1] = smo.x1
+        self.x12[:, m1:] = smo.xbar[:, :self.nm]
+        matvec(self.Tinv, self.x12, self.xhat)
+        self.fs[:] = smo.fs[:, 0]
+        self.fa[:] = sto.fa
+        self.xi[:] = smo.xbar[:, self.nm]
+        return self.est
+
+    def reset(self, t0: float, y) -> EstimateRows:
+        self.smo.reset(y)
+        self.sto.reset(np.zeros(y.shape[0]))
+        self.y1_prev[:] = self.smo.yt[:, 0]
+        self.res_fa[:] = self.res_fs[:] = 0.0
+        return self._fill()
+
+    def update(self, t: float, u, y) -> EstimateRows:
         smo, sto = self.smo, self.sto
-        # STO step uses x2hat and y1 of t_{k-1}: take them before the SMO moves on.
-        self._x12[0] = sto.x1
-        self._x12[1:] = smo.x2hat
-        np.dot(smo.Tinv, self._x12, out=self._xo)
-        self.phi(self._xo, uk, self._phi)
-        sto.step(self._y1_prev, smo.x2hat, self._phi)
+        uk = u[:, self.iu].copy()
+        # the STO step uses x2hat and y1 of t_{k-1}: taken before the SMO moves on
+        self.x12[:, 0] = sto.x1
+        self.x12[:, 1:] = smo.xbar[:, :self.nm]
+        matvec(self.Tinv, self.x12, self.xo)
+        _phi_rows(self.xo, uk, self.phi)
+        sto.step(self.y1_prev, smo.xbar[:, :self.nm], self.phi)
         smo.step(uk, y)
-        self._y1_prev = float(smo.yt[0])
-        a = self.a_res
-        self._res_fa += a * (abs(sto.fa) - self._res_fa)
-        self._res_fs += a * (abs(float(smo.fs[0])) - self._res_fs)
+        self.y1_prev[:] = smo.yt[:, 0]
+        self.res_fa += self.a_res * (np.abs(sto.fa) - self.res_fa)
+        self.res_fs += self.a_res * (np.abs(smo.fs[:, 0]) - self.res_fs)
         return self._fill()
 
 

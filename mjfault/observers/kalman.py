@@ -12,26 +12,9 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
-from mjfault.observers.base import Estimate, Observer, register_observer, require_input, spec_number
-
-
-def _inv_spd_into(S: np.ndarray, out: np.ndarray) -> None:
-    """Inverse of a small symmetric matrix into ``out`` (closed form for 3x3, no allocation)."""
-    if S.shape == (3, 3):
-        a, b, c = S[0, 0], S[0, 1], S[0, 2]
-        d, e, f = S[1, 1], S[1, 2], S[2, 2]
-        A = d * f - e * e
-        B = c * e - b * f
-        Cc = b * e - c * d
-        det = a * A + b * B + c * Cc
-        out[0, 0] = A / det
-        out[0, 1] = out[1, 0] = B / det
-        out[0, 2] = out[2, 0] = Cc / det
-        out[1, 1] = (a * f - c * c) / det
-        out[1, 2] = out[2, 1] = (b * c - a * e) / det
-        out[2, 2] = (a * d - b * b) / det
-    else:
-        out[:] = np.linalg.inv(S)
+from mjfault.kernels import compiled
+from mjfault.observers.base import (Estimate, EstimateRows, Observer, register_observer, require_input,
+                                   spec_number)
 
 
 class AugmentedKalmanFilter(Observer):
@@ -104,83 +87,197 @@ class AugmentedKalmanFilter(Observer):
         self.p0 = float(p0)
         self.iu = int(input_index)
         self.a_res = dt / (residual_tau + dt)
-        # preallocated state and work arrays
-        self.z = np.zeros(nz)
-        self.P = np.eye(nz) * self.p0
-        self.J = self.F.copy()
-        self._zp = np.zeros(nz)
-        self._A = np.zeros((nz, nz))
-        self._Pp = np.zeros((nz, nz))
-        self._PHt = np.zeros((nz, ny))
-        self._Sm = np.zeros((ny, ny))
-        self._K = np.zeros((nz, ny))
-        self._KH = np.zeros((nz, nz))
-        self._inn = np.zeros(ny)
-        self._Si = np.zeros((ny, ny))
-        self._dz = np.zeros(nz)
-        self._I = np.eye(nz)
+        self.z_rows, self.P_rows = np.zeros((1, nz)), (np.eye(nz) * self.p0)[None].copy()
+        self.z, self.P = self.z_rows[0], self.P_rows[0]
+        self._rows = KalmanRows([self], (self.z_rows, self.P_rows))
         self.xhat = self.z[:n]
         self.est = Estimate(xhat=self.xhat, faults={"fa": 0.0, "fs": 0.0}, disturbances={},
                             residuals={"fa": 0.0, "fs": 0.0})
-        self._res = [0.0, 0.0]
-
-    def _correct(self, y: np.ndarray, Pp: np.ndarray) -> None:
-        np.dot(Pp, self.HT, out=self._PHt)
-        np.dot(self.H, self._PHt, out=self._Sm)
-        self._Sm += self.R
-        # K = P H^T S^-1; S is symmetric positive definite (ny x ny)
-        _inv_spd_into(self._Sm, self._Si)
-        np.dot(self._PHt, self._Si, out=self._K)
-        np.dot(self.H, self.z, out=self._inn)
-        np.subtract(y, self._inn, out=self._inn)
-        np.dot(self._K, self._inn, out=self._dz)
-        self.z += self._dz
-        # Joseph form would cost two more products; the simple form is kept
-        # symmetric explicitly instead.
-        np.dot(self._K, self.H, out=self._KH)
-        np.subtract(self._I, self._KH, out=self._KH)
-        np.dot(self._KH, Pp, out=self.P)
-        np.add(self.P, self.P.T, out=self._Pp)
-        np.multiply(self._Pp, 0.5, out=self.P)
 
     def _fill(self) -> Estimate:
-        n = self.n
-        e = self.est
-        fa, fs = float(self.z[n]), float(self.z[n + 1])
-        e.faults["fa"] = fa
-        e.faults["fs"] = fs
-        e.residuals["fa"] = self._res[0]
-        e.residuals["fs"] = self._res[1]
+        rows, e = self._rows, self.est
+        e.faults["fa"] = rows.fa.item(0)
+        e.faults["fs"] = rows.fs.item(0)
+        e.residuals["fa"] = rows.res_fa.item(0)
+        e.residuals["fs"] = rows.res_fs.item(0)
         return e
 
     def reset(self, t0: float, y0: np.ndarray, u0=None) -> Estimate:
         """x̂(0) = 0, f̂(0) = 0 (as the paper's observer), P(0) = p0 I, then correct with y0."""
-        self.z[:] = 0.0
-        self.P[:] = np.eye(self.nz) * self.p0
-        self._res[:] = [0.0, 0.0]
-        self._correct(np.asarray(y0, float), self.P.copy())
+        self._rows.reset(t0, np.asarray(y0, float).reshape(1, -1))
         return self._fill()
 
     def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:
-        uk = float(u[self.iu])
-        x3 = float(self.z[2])
-        # Jacobian of the held sin term with respect to theta_l
-        self.J[:, 2] = self.F[:, 2] + self.Gs * math.cos(x3)
-        np.dot(self.F, self.z, out=self._zp)
-        np.multiply(self.Gu, uk, out=self._dz)
-        self._zp += self._dz
-        np.multiply(self.Gs, math.sin(x3), out=self._dz)
-        self._zp += self._dz
-        self.z[:] = self._zp
-        np.dot(self.J, self.P, out=self._A)
-        np.dot(self._A, self.J.T, out=self._Pp)
-        self._Pp += self.Qd
-        self._correct(y, self._Pp)
-        a = self.a_res
-        n = self.n
-        self._res[0] += a * (abs(float(self.z[n])) - self._res[0])
-        self._res[1] += a * (abs(float(self.z[n + 1])) - self._res[1])
+        self._rows.update(t, np.asarray(u, float).reshape(1, -1), np.asarray(y, float).reshape(1, -1))
         return self._fill()
+
+    @classmethod
+    def rows(cls, observers):
+        return KalmanRows(observers)
+
+
+class KalmanRows:
+    """The EKF's predict and correct steps over rows of runs (one compiled kernel): the single
+    filter is its own row (N = 1), a batch stacks the runs'."""
+
+    def __init__(self, filters, state=None):
+        f0 = filters[0]
+        if any((f.n, f.nz, f.ny, f.iu) != (f0.n, f0.nz, f0.ny, f0.iu) for f in filters):
+            raise ConfigError("AugmentedKalmanFilter rows: the runs' filters differ in structure")
+        N, nz, ny = len(filters), f0.nz, f0.ny
+        if ny > nz:
+            raise ConfigError(f"AugmentedKalmanFilter rows: {ny} outputs for {nz} states; allowed: at most {nz}")
+        self.n, self.iu = f0.n, f0.iu
+        st = lambda k: np.stack([getattr(f, k) for f in filters])  # noqa: E731
+        self.F, self.Gu, self.Gs, self.H, self.Qd, self.R = st("F"), st("Gu"), st("Gs"), st("H"), st("Qd"), st("R")
+        self.p0 = np.array([f.p0 for f in filters])
+        self.a_res = np.array([f.a_res for f in filters])
+        self.z, self.P = state if state is not None else (np.zeros((N, nz)), np.zeros((N, nz, nz)))
+        self.work = np.zeros((6, nz, nz))
+        self.work_y = np.zeros((3, max(nz, ny), max(nz, ny)))
+        self.fa, self.fs, self.res_fa, self.res_fs = (np.zeros(N) for _ in range(4))
+        self.est = EstimateRows(xhat=self.z[:, :self.n], faults={"fa": self.fa, "fs": self.fs},
+                                residuals={"fa": self.res_fa, "fs": self.res_fs})
+
+    def _step(self, u, y, first: bool) -> EstimateRows:
+        _kalman_rows(self.F, self.Gu, self.Gs, self.H, self.Qd, self.R, self.a_res, self.n, self.iu,
+                     self.z, self.P, self.work, self.work_y, self.fa, self.fs, self.res_fa, self.res_fs,
+                     u, y, first)
+        return self.est
+
+    def reset(self, t0: float, y0) -> EstimateRows:
+        self.z[:] = 0.0
+        self.P[:] = np.eye(self.z.shape[1]) * self.p0[:, None, None]
+        self.res_fa[:] = self.res_fs[:] = 0.0
+        return self._step(np.zeros((self.z.shape[0], self.iu + 1)), y0, True)
+
+    def update(self, t: float, u, y) -> EstimateRows:
+        return self._step(u, y, False)
+
+
+@compiled
+def _mm(A, B, out, trans_b):
+    """out = A @ B (or A @ B.T), each entry summed over k in order from the first product."""
+    m, kk = A.shape[0], A.shape[1]
+    p = B.shape[0] if trans_b else B.shape[1]
+    for i in range(m):
+        for j in range(p):
+            s = A[i, 0] * (B[j, 0] if trans_b else B[0, j])
+            for k in range(1, kk):
+                s += A[i, k] * (B[j, k] if trans_b else B[k, j])
+            out[i, j] = s
+
+
+@compiled
+def _inv_small(S, out):
+    """Inverse of a small symmetric positive definite matrix: closed form for 3 x 3 (as the
+    single filter always had), Gauss-Jordan with partial pivoting otherwise."""
+    n = S.shape[0]
+    if n == 3:
+        a, b, c = S[0, 0], S[0, 1], S[0, 2]
+        d, e, f = S[1, 1], S[1, 2], S[2, 2]
+        A = d * f - e * e
+        B = c * e - b * f
+        Cc = b * e - c * d
+        det = a * A + b * B + c * Cc
+        out[0, 0] = A / det
+        out[0, 1] = out[1, 0] = B / det
+        out[0, 2] = out[2, 0] = Cc / det
+        out[1, 1] = (a * f - c * c) / det
+        out[1, 2] = out[2, 1] = (b * c - a * e) / det
+        out[2, 2] = (a * d - b * b) / det
+        return
+    W = np.zeros((n, 2 * n))
+    for i in range(n):
+        for j in range(n):
+            W[i, j] = S[i, j]
+        W[i, n + i] = 1.0
+    for col in range(n):
+        piv, best = col, abs(W[col, col])
+        for i in range(col + 1, n):
+            if abs(W[i, col]) > best:
+                piv, best = i, abs(W[i, col])
+        for j in range(2 * n):
+            W[col, j], W[piv, j] = W[piv, j], W[col, j]
+        d = W[col, col]
+        for j in range(2 * n):
+            W[col, j] /= d
+        for i in range(n):
+            if i != col:
+                f = W[i, col]
+                for j in range(2 * n):
+                    W[i, j] -= f * W[col, j]
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = W[i, n + j]
+
+
+@compiled
+def _kalman_rows(F, Gu, Gs, H, Qd, R, a_res, n, iu, z, P, work, work_y, fa, fs, res_fa, res_fs, u, y, first):
+    """Every row's EKF step (predict with the held input and sin(x3) and its Jacobian, then the
+    correction with y), or (``first``) the correction alone, then the estimates."""
+    N, nz, ny = z.shape[0], z.shape[1], y.shape[1]
+    J, A, Pp, KH = work[0], work[1], work[2], work[3]
+    for r in range(N):
+        if first:
+            for i in range(nz):
+                for j in range(nz):
+                    Pp[i, j] = P[r, i, j]
+        else:
+            uk, x3 = u[r, iu], z[r, 2]
+            c3, s3 = math.cos(x3), math.sin(x3)
+            for i in range(nz):
+                for j in range(nz):
+                    J[i, j] = F[r, i, j]
+                J[i, 2] = F[r, i, 2] + Gs[r, i] * c3
+            zp = work[4][0]
+            for i in range(nz):
+                s = F[r, i, 0] * z[r, 0]
+                for j in range(1, nz):
+                    s += F[r, i, j] * z[r, j]
+                zp[i] = (s + Gu[r, i] * uk) + Gs[r, i] * s3
+            for i in range(nz):
+                z[r, i] = zp[i]
+            _mm(J, P[r], A, False)
+            _mm(A, J, Pp, True)
+            for i in range(nz):
+                for j in range(nz):
+                    Pp[i, j] += Qd[r, i, j]
+        # correction: K = P- H^T (H P- H^T + R)^-1
+        PHt = work_y[0][:nz, :ny]
+        Sm = work_y[1][:ny, :ny]
+        Si = work_y[2][:ny, :ny]
+        _mm(Pp, H[r], PHt, True)
+        _mm(H[r], PHt, Sm, False)
+        for i in range(ny):
+            for j in range(ny):
+                Sm[i, j] += R[r, i, j]
+        _inv_small(Sm, Si)
+        K = work[5][:nz, :ny]
+        _mm(PHt, Si, K, False)
+        inn = work[4][1]
+        for i in range(ny):
+            s = H[r, i, 0] * z[r, 0]
+            for j in range(1, nz):
+                s += H[r, i, j] * z[r, j]
+            inn[i] = y[r, i] - s
+        for i in range(nz):
+            s = K[i, 0] * inn[0]
+            for j in range(1, ny):
+                s += K[i, j] * inn[j]
+            z[r, i] += s
+        _mm(K, H[r], KH, False)
+        for i in range(nz):
+            for j in range(nz):
+                KH[i, j] = (1.0 if i == j else 0.0) - KH[i, j]
+        _mm(KH, Pp, A, False)
+        for i in range(nz):
+            for j in range(nz):
+                P[r, i, j] = (A[i, j] + A[j, i]) * 0.5
+        fa[r], fs[r] = z[r, n], z[r, n + 1]
+        if not first:
+            res_fa[r] += a_res[r] * (abs(fa[r]) - res_fa[r])
+            res_fs[r] += a_res[r] * (abs(fs[r]) - res_fs[r])
 
 
 def _design(spec: dict, where: str, plant_kind: str, identify=None):

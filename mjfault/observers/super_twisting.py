@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.kernels import compiled
 
 
 class SuperTwistingObserver:
@@ -61,14 +62,18 @@ class SuperTwistingObserver:
         self.c11inv = 1.0 / float(C11[0, 0])
         self.omega1, self.omega2, self.eps1 = float(omega1), float(omega2), float(eps1)
         self.alpha_m, self.lam, self.k1_0, self.k1_max = float(alpha_m), float(lam), float(k1_0), float(k1_max)
+        self._rows = STORows([self])
         self.reset(0.0)
 
+    # the state lives in the rows (N = 1)
+    x1 = property(lambda self: self._rows.x1.item(0))
+    v = property(lambda self: self._rows.v.item(0))
+    k1 = property(lambda self: self._rows.k1.item(0))
+    e1 = property(lambda self: self._rows.e1.item(0))
+    fa = property(lambda self: self._rows.fa.item(0))
+
     def reset(self, x1_0: float = 0.0) -> None:
-        self.x1 = float(x1_0)
-        self.v = 0.0
-        self.k1 = self.k1_0
-        self.e1 = 0.0
-        self.fa = 0.0
+        self._rows.reset(np.full(1, float(x1_0)))
 
     def step(self, y1: float, x2hat: np.ndarray, phi: np.ndarray) -> float:
         """Advance by dt using the estimates and measurement of the previous instant.
@@ -76,18 +81,60 @@ class SuperTwistingObserver:
         ``y1`` is the measurement at that instant, ``x2hat`` the SMO estimate,
         ``phi`` = phi(xhat1, xhat2, u) (the caller evaluates it). Returns fhat_a.
         """
-        e1 = self.x1 - self.c11inv * y1
-        sg = 1.0 if e1 > 0.0 else (-1.0 if e1 < 0.0 else 0.0)
-        k1 = self.k1
-        nu2 = -k1 * math.sqrt(abs(e1)) * sg + self.v
-        dx1 = self.a1 * self.x1 + float(self.A2 @ x2hat) + float(self.B1 @ phi) + nu2
-        self.x1 += self.dt * dx1
-        self.v -= self.dt * self.lam * k1 * sg
-        if k1 > self.alpha_m:
-            k1 += self.dt * self.omega1 * (1.0 if abs(e1) > self.eps1 else -1.0)
-        else:
-            k1 += self.dt * self.omega2
-        self.k1 = min(k1, self.k1_max)
-        self.e1 = e1
-        self.fa = self.e1inv * self.v
+        self._rows.step(np.full(1, float(y1)), np.asarray(x2hat, float).reshape(1, -1),
+                        np.asarray(phi, float).reshape(1, -1))
         return self.fa
+
+
+class STORows:
+    """(21)-(23), (25) over rows of runs (one compiled kernel): the single observer is its own
+    row (N = 1), a batch stacks the runs'."""
+
+    _PARAMS = ("a1", "e1inv", "c11inv", "omega1", "omega2", "eps1", "alpha_m", "lam", "k1_0", "k1_max", "dt")
+
+    def __init__(self, observers):
+        o0 = observers[0]
+        if any(o.A2.shape != o0.A2.shape or o.B1.shape != o0.B1.shape for o in observers):
+            raise ConfigError("SuperTwistingObserver rows: the runs' observers differ in structure")
+        N = len(observers)
+        self.p = np.array([[getattr(o, k) for k in self._PARAMS] for o in observers])
+        self.A2, self.B1 = np.stack([o.A2 for o in observers]), np.stack([o.B1 for o in observers])
+        self.x1, self.v, self.k1, self.e1, self.fa = (np.zeros(N) for _ in range(5))
+
+    def reset(self, x1_0) -> None:
+        self.x1[:] = x1_0
+        self.v[:] = 0.0
+        self.k1[:] = self.p[:, 8]
+        self.e1[:] = 0.0
+        self.fa[:] = 0.0
+
+    def step(self, y1, x2hat, phi) -> None:
+        _sto_rows(self.p, self.A2, self.B1, self.x1, self.v, self.k1, self.e1, self.fa, y1, x2hat, phi)
+
+
+@compiled
+def _sto_rows(p, A2, B1, x1, v, k1s, e1s, fa, y1, x2hat, phi):
+    """Every row's explicit Euler step of the STO, the injection at the previous instant."""
+    for r in range(x1.shape[0]):
+        a1, e1inv, c11inv, omega1, omega2, eps1, alpha_m, lam, k1_max, dt = (
+            p[r, 0], p[r, 1], p[r, 2], p[r, 3], p[r, 4], p[r, 5], p[r, 6], p[r, 7], p[r, 9], p[r, 10])
+        e1 = x1[r] - c11inv * y1[r]
+        sg = 1.0 if e1 > 0.0 else (-1.0 if e1 < 0.0 else 0.0)
+        k1 = k1s[r]
+        nu2 = -k1 * math.sqrt(abs(e1)) * sg + v[r]
+        a2x2 = A2[r, 0] * x2hat[r, 0]
+        for j in range(1, A2.shape[1]):
+            a2x2 += A2[r, j] * x2hat[r, j]
+        b1phi = B1[r, 0] * phi[r, 0]
+        for j in range(1, B1.shape[1]):
+            b1phi += B1[r, j] * phi[r, j]
+        dx1 = a1 * x1[r] + a2x2 + b1phi + nu2
+        x1[r] += dt * dx1
+        v[r] -= dt * lam * k1 * sg
+        if k1 > alpha_m:
+            k1 += dt * omega1 * (1.0 if abs(e1) > eps1 else -1.0)
+        else:
+            k1 += dt * omega2
+        k1s[r] = k1 if not k1_max < k1 else k1_max
+        e1s[r] = e1
+        fa[r] = e1inv * v[r]

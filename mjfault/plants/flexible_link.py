@@ -154,7 +154,7 @@ import mujoco  # noqa: E402
 from mjfault.errors import ConfigError  # noqa: E402
 from mjfault.mismatch import Knob  # noqa: E402
 
-from .base import MujocoPlant, register_plant  # noqa: E402
+from .base import MujocoPlant, MujocoRows, register_plant  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
 
 from mjfault.models import model_path  # noqa: E402  (models/ ships as mjfault.models)
@@ -204,6 +204,10 @@ class FlexibleLinkMujoco(MujocoPlant):
         self._link_dof = int(self.model.jnt_dofadr[link])
         self._dof_damping = self.model.dof_damping
         self._dist = {"xi": 0.0}
+
+    @classmethod
+    def rows(cls, plants, physics):
+        return FlexibleLinkRows(plants, physics)
 
     def disturbances(self) -> dict[str, float]:
         """{"xi": -S_L/J_L omega_l} with the link damping the model has now (eq. 28)."""
@@ -353,3 +357,15 @@ class FlexibleLinkNominal(NominalPlant):
         # (equal to perturbation(omega_l, link_friction) at the nominal J_L).
         self._dist["xi"] = self._coef[5] * self._x[3]
         return self._dist
+
+
+class FlexibleLinkRows(MujocoRows):
+    """The link's batched I/O: sensor outputs, and xi of ``disturbances()`` for every run."""
+
+    def __init__(self, plants, physics):
+        super().__init__(plants, physics)
+        self.dof = plants[0]._link_dof
+        self.damping = np.array([float(p._dof_damping[self.dof]) for p in plants])
+
+    def disturbances(self, out: np.ndarray) -> None:
+        out[:, 0] = -self.damping / J_L * self.physics.qvel[:, self.dof]

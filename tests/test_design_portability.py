@@ -39,7 +39,7 @@ SCS_UNSOLVED = {"hydraulic_uio", "car_4ws_hinf", "car_lane_keeping"}
 # of the scenario tests, with their tolerances (wide enough for another solver path).
 HEADLINES = {
     ("flexible-link-paper", "nominal"): {"smo/fa": (0.0443, 0.05), "smo/fs": (0.517, 0.05)},
-    ("flexible-link-paper", "mujoco"): {"smo/fa": (0.205, 0.05), "smo/fs": (1.753, 0.05)},
+    ("flexible-link-paper", "mujoco"): {"smo/fa": (0.205, 0.05), "smo/fs": (1.754, 0.05)},
     ("hydraulic-slider-combined", "nominal"): {"smo/fa": (0.0316, 0.05), "uio/fp": (0.0388, 0.05),
                                                "uio/fv": (0.0169, 0.05)},
     ("uav-model-1", "nominal"): {"fdo/F": (0.0040, 0.05)},

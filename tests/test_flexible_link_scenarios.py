@@ -6,7 +6,7 @@ Measured values (seed 0, t in [1, 20] s; `mjfault run flexible-link-paper --plan
 run                smo/fa     smo/fs     kf/fa     kf/fs
 =================  =========  =========  ========  ========
 nominal (paper E)  0.0443     0.517      0.0589    0.166
-mujoco (motor E)   0.205      1.753      0.0203    0.0646
+mujoco (motor E)   0.205      1.754      0.0203    0.0646
 =================  =========  =========  ========  ========
 
 The runs are deterministic for a seed; the +-5 % bands leave room for libm and
@@ -73,7 +73,7 @@ def test_nominal_sensor_fault_meets_the_paper_target(runs):
 
 
 def test_mujoco_numbers(runs):
-    for estimate, measured in (("smo/fa", 0.205), ("smo/fs", 1.753), ("kf/fa", 0.0203),
+    for estimate, measured in (("smo/fa", 0.205), ("smo/fs", 1.754), ("kf/fa", 0.0203),
                                ("kf/fs", 0.0646)):
         assert nrmse(runs, ("paper", "mujoco"), estimate) == pytest.approx(measured, rel=0.05)
 

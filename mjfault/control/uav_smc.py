@@ -189,7 +189,7 @@ class UavSMC(Controller):
 
     def command(self, t: float, y: np.ndarray, estimates, out: np.ndarray) -> None:
         x = self._x
-        np.take(y, self._iy, out=x)
+        np.asarray(y, dtype=float).take(self._iy, out=x)
         x -= self._x_trim
         if self.ftc == "none":
             F_hat = d_hat = 0.0

@@ -186,12 +186,12 @@ class Selecting(Observer):
         return self.est
 
     def reset(self, t0, y0):
-        np.take(y0, self.outputs, out=self._y)
+        np.asarray(y0, dtype=float).take(self.outputs, out=self._y)
         return self._widen(self.observer.reset(t0, self._y))
 
     def update(self, t, u, y):
         self._u[0] = u[self.index]
-        np.take(y, self.outputs, out=self._y)
+        np.asarray(y, dtype=float).take(self.outputs, out=self._y)
         return self._widen(self.observer.update(t, self._u, self._y))
 
     @classmethod

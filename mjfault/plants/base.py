@@ -379,13 +379,13 @@ class MujocoPlant(Plant):
         z[:nq] = self._qpos
         z[nq:nq + nv] = self._qvel
         z[nq + nv:] = self._act
-        np.take(z, self._state_idx, out=out)
+        z.take(self._state_idx, out=out)
 
     def outputs(self, out: np.ndarray) -> None:
         if self._sensors_stale:
             mujoco.mj_forward(self.model, self.data)
             self._sensors_stale = False
-        np.take(self._sensordata, self._out_idx, out=out)
+        self._sensordata.take(self._out_idx, out=out)
 
     def custom_physics(self) -> None:
         """Per-physics-step forces/states MuJoCo does not model: the plant's ``physics_kernel``

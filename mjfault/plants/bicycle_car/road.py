@@ -60,13 +60,8 @@ class Road:
         self.heading = np.arctan(slope)
         self.curvature = curv2 / (1.0 + slope * slope) ** 1.5
         self.length = float(s[-1])
-        # plain lists for the scalar hot path
-        self._x, self._y = self.x.tolist(), self.y.tolist()
-        self._th, self._k = self.heading.tolist(), self.curvature.tolist()
-        self._c = np.cos(self.heading).tolist()
-        self._sn = np.sin(self.heading).tolist()
         self._n = n
-        # the same tables as arrays for the compiled projection (_vision)
+        # the tables of the compiled road functions (_at, _project, _vision), one copy of each
         self.table = (self.x, self.y, self.heading, self.curvature, np.cos(self.heading),
                       np.sin(self.heading), float(ds), n, self.length)
 
@@ -74,59 +69,21 @@ class Road:
         return f"Road({self.name!r}, length={self.length:.1f} m, ds={self.ds})"
 
     def at(self, s: float) -> tuple[float, float, float, float]:
-        """(x, y, heading, curvature) at arc length s [m]."""
-        n, ds = self._n, self.ds
-        if s <= 0.0 or s >= self.length:
-            i = 0 if s <= 0.0 else n - 1
-            d = s - i * ds
-            return (self._x[i] + d * self._c[i], self._y[i] + d * self._sn[i], self._th[i],
-                    0.0 if d != 0.0 else self._k[i])
-        i = int(s / ds)
-        if i >= n - 1:
-            i = n - 2
-        t = s / ds - i
-        t2, t3 = t * t, t * t * t
-        h00, h10, h01, h11 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2
-        j = i + 1
-        x = h00 * self._x[i] + h10 * ds * self._c[i] + h01 * self._x[j] + h11 * ds * self._c[j]
-        y = h00 * self._y[i] + h10 * ds * self._sn[i] + h01 * self._y[j] + h11 * ds * self._sn[j]
-        th = self._th[i] + t * (self._th[j] - self._th[i])
-        k = self._k[i] + t * (self._k[j] - self._k[i])
-        return x, y, th, k
+        """(x, y, heading, curvature) at arc length s [m] (the compiled ``_at``)."""
+        return _at(*self.table, float(s))
 
     def curvature_at(self, s: float) -> float:
         """rho_ref(s) [1/m] (0 beyond the ends)."""
-        if s <= 0.0 or s >= self.length:
-            return 0.0
-        i = int(s / self.ds)
-        if i >= self._n - 1:
-            i = self._n - 2
-        t = s / self.ds - i
-        return self._k[i] + t * (self._k[i + 1] - self._k[i])
+        return _curvature(self.curvature, self.ds, self._n, self.length, float(s))
 
     def project(self, px: float, py: float, s_guess: float | None = None) -> tuple[float, float]:
         """(s, e) of the point nearest to (px, py): arc length and signed offset (positive left).
 
         Newton on the orthogonality condition from ``s_guess`` (default: the
-        nearest node, a vectorised search).
+        nearest node).
         """
-        if s_guess is None:
-            k = int(np.argmin((self.x - px) ** 2 + (self.y - py) ** 2))
-            s = k * self.ds
-        else:
-            s = s_guess
-        e = 0.0
-        for _ in range(8):
-            x, y, th, kap = self.at(s)
-            c, sn = math.cos(th), math.sin(th)
-            dx, dy = px - x, py - y
-            along, e = dx * c + dy * sn, -dx * sn + dy * c
-            den = 1.0 - kap * e
-            step = along / (den if den > 0.1 else 0.1)
-            s += step
-            if abs(step) < 1e-10:
-                break
-        return s, e
+        s = _nearest(self.x, self.y, float(px), float(py)) * self.ds if s_guess is None else float(s_guess)
+        return _project(*self.table, float(px), float(py), s)
 
 
 def straight_road(length: float = 3000.0, ds: float = 0.5) -> Road:

@@ -126,24 +126,31 @@ def measure(plant_name: str, sizes, repeats: int, threads: int) -> dict:
             "ratios": ratios}
 
 
+# the peak resident set of this process since its exec (VmHWM; ru_maxrss would carry the
+# parent's peak across the fork), in bytes
 _MEMORY_PROBE = """
-import resource, sys, time
+import sys, time
+
+def hwm():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
+
 from mjfault.config import load_scenario
 from mjfault.sim.batch import BatchSession
 runs, duration = int(sys.argv[1]), float(sys.argv[2])
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+before = hwm()
 batch = BatchSession(load_scenario(sys.argv[3], values={"duration": duration}), "mujoco", seeds=range(runs))
 t0 = time.perf_counter()
 results = batch.run()
 wall = time.perf_counter() - t0
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(before * 1024, peak * 1024, sum(r.control_steps for r in results), wall, batch.control)
+print(before, hwm(), sum(r.control_steps for r in results), wall, batch.control)
 """
 
 
 def memory_of_a_batch(runs: int = 256, duration: float = 30.0) -> dict:
     """The peak resident memory of a batch of ``runs`` x ``duration`` s (car 4WS), run to the end
-    with its results in a process of its own (ru_maxrss)."""
+    with its results in a process of its own (Linux's VmHWM)."""
     import subprocess
 
     out = subprocess.run([sys.executable, "-c", _MEMORY_PROBE, str(runs), str(duration), SCENARIOS["bicycle_car"]],

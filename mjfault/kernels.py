@@ -20,7 +20,7 @@ import math
 
 import numba
 
-__all__ = ["compiled", "matvec", "norms", "solve"]
+__all__ = ["compiled", "dot", "mv", "matvec", "norms", "solve"]
 
 
 def compiled(fn):
@@ -31,26 +31,34 @@ def compiled(fn):
 
 
 @compiled
+def dot(a, b):
+    """a[0] b[0] + a[1] b[1] + ... summed in order from the first product (len(a) >= 1)."""
+    s = a[0] * b[0]
+    for j in range(1, a.shape[0]):
+        s += a[j] * b[j]
+    return s
+
+
+@compiled
+def mv(A, x, out):
+    """``out = A @ x`` for one row: A (m, n), x (n,), each entry a :func:`dot`."""
+    for i in range(A.shape[0]):
+        out[i] = dot(A[i], x)
+
+
+@compiled
 def matvec(A, x, out):
     """``out[r] = A[r] @ x[r]`` for every row r: A (N, m, n), x (N, n), out (N, m), n >= 1
-    (unchecked: the callers' shapes are fixed at construction); each entry summed over
-    j = 0 .. n-1 in order, from the first product."""
+    (unchecked: the callers' shapes are fixed at construction)."""
     for r in range(A.shape[0]):
-        for i in range(A.shape[1]):
-            s = A[r, i, 0] * x[r, 0]
-            for j in range(1, A.shape[2]):
-                s += A[r, i, j] * x[r, j]
-            out[r, i] = s
+        mv(A[r], x[r], out[r])
 
 
 @compiled
 def norms(x, out):
     """``out[r] = ||x[r]||`` (Euclidean) for every row r of x (N, m), m >= 1, squares summed in order."""
     for r in range(x.shape[0]):
-        s = x[r, 0] * x[r, 0]
-        for j in range(1, x.shape[1]):
-            s += x[r, j] * x[r, j]
-        out[r] = math.sqrt(s)
+        out[r] = math.sqrt(dot(x[r], x[r]))
 
 
 @compiled

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.kernels import compiled, matvec
+from mjfault.kernels import compiled, dot, matvec, mv
 from mjfault.linear import discretize
 from mjfault.observers.base import (Estimate, EstimateRows, Observer, register_observer, require_input,
                                    spec_number)
@@ -184,7 +184,7 @@ def _dsmo_rows(Phi, Psi, SiL1, NC, C11inv, Tinv, H, D2pinv, p, nm, rr, q, m1, np
     """Every row's SMO: ``mode`` 0 the start (z = start - S^-1 L1 y2), 1 a step with phi =
     [u, sin(x3)] of the previous estimate, 2 a step with phi already in w; then measure y and
     post (s, nu1 (12), w for the next step, fhat_s)."""
-    N, nz, nw = z.shape[0], z.shape[1], w.shape[1]
+    N, nz = z.shape[0], z.shape[1]
     for r in range(N):
         alpha, eps, gamma, bl, beta_max, dt = p[r, 0], p[r, 1], p[r, 2], p[r, 4], p[r, 5], p[r, 6]
         if mode != 0:
@@ -192,13 +192,7 @@ def _dsmo_rows(Phi, Psi, SiL1, NC, C11inv, Tinv, H, D2pinv, p, nm, rr, q, m1, np
                 w[r, q + m1] = u_prev[r]
                 w[r, q + m1 + 1] = math.sin(xorig[r, 2])
             for i in range(nz):
-                a = Phi[r, i, 0] * z[r, 0]
-                for j in range(1, nz):
-                    a += Phi[r, i, j] * z[r, j]
-                b = Psi[r, i, 0] * w[r, 0]
-                for j in range(1, nw):
-                    b += Psi[r, i, j] * w[r, j]
-                tmp[r, i] = a + b
+                tmp[r, i] = dot(Phi[r, i], z[r]) + dot(Psi[r, i], w[r])
             for i in range(nz):
                 z[r, i] = tmp[r, i]
             # (14), Euler, kept in [gamma, beta_max]
@@ -213,35 +207,16 @@ def _dsmo_rows(Phi, Psi, SiL1, NC, C11inv, Tinv, H, D2pinv, p, nm, rr, q, m1, np
                 bt = beta_max
             beta[r] = bt
         # measure: [y1; y2] = H y, x1 = C11^-1 y1
-        for i in range(yt.shape[1]):
-            a = H[r, i, 0] * y[r, 0]
-            for j in range(1, y.shape[1]):
-                a += H[r, i, j] * y[r, j]
-            yt[r, i] = a
-        for i in range(m1):
-            a = C11inv[r, i, 0] * yt[r, 0]
-            for j in range(1, m1):
-                a += C11inv[r, i, j] * yt[r, j]
-            x1[r, i] = a
-        # SiL1 y2
-        for i in range(nz):
-            a = SiL1[r, i, 0] * yt[r, m1]
-            for j in range(1, q):
-                a += SiL1[r, i, j] * yt[r, m1 + j]
-            tmp[r, i] = a
+        mv(H[r], y[r], yt[r])
+        mv(C11inv[r], yt[r, :m1], x1[r])
+        mv(SiL1[r], yt[r, m1:], tmp[r])  # S^-1 L1 y2
         if mode == 0:
             for i in range(nz):
                 z[r, i] = start[r, i] - tmp[r, i]
         for i in range(nz):
             xbar[r, i] = z[r, i] + tmp[r, i]
         # post: s = N Cbar z, ||s||, nu1 (12)
-        sq = 0.0
-        for i in range(s.shape[1]):
-            a = NC[r, i, 0] * z[r, 0]
-            for j in range(1, nz):
-                a += NC[r, i, j] * z[r, j]
-            s[r, i] = a
-            sq = a * a if i == 0 else sq + a * a
+        mv(NC[r], z[r], s[r])
         for i in range(s.shape[1]):
             si = s[r, i]
             if bl > 0.0:
@@ -253,24 +228,15 @@ def _dsmo_rows(Phi, Psi, SiL1, NC, C11inv, Tinv, H, D2pinv, p, nm, rr, q, m1, np
             x12[r, i] = x1[r, i]
         for i in range(nm):
             x12[r, m1 + i] = xbar[r, i]
-        for i in range(xorig.shape[1]):
-            a = Tinv[r, i, 0] * x12[r, 0]
-            for j in range(1, x12.shape[1]):
-                a += Tinv[r, i, j] * x12[r, j]
-            xorig[r, i] = a
+        mv(Tinv[r], x12[r], xorig[r])
         for i in range(q):
             w[r, i] = yt[r, m1 + i]
         for i in range(m1):
             w[r, q + i] = yt[r, i]
         for i in range(s.shape[1]):
             w[r, q + m1 + nphi + i] = nu1[r, i]
-        off = nm + rr
-        for i in range(fs.shape[1]):
-            a = D2pinv[r, i, 0] * xbar[r, off]
-            for j in range(1, nz - off):
-                a += D2pinv[r, i, j] * xbar[r, off + j]
-            fs[r, i] = a
-        ns[r] = math.sqrt(sq)
+        mv(D2pinv[r], xbar[r, nm + rr:], fs[r])
+        ns[r] = math.sqrt(dot(s[r], s[r]))
 
 
 # Deviations from the paper's eps = 1e-4 / unbounded beta, measured on the

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.kernels import compiled, solve
+from mjfault.kernels import compiled, dot, mv, solve
 from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, register_observer,
                                    require_input, spec_number)
 from mjfault.linear import discretize
@@ -204,22 +204,11 @@ def _inject(r, m, y, z, e, U0, U0e, k, delta, c, v, F2pinv, fa_vec):
     p = e.shape[1]
     for i in range(p):
         e[r, i] = y[r, i] - z[r, m + i]
-    for i in range(p):
-        s = U0[r, i, 0] * e[r, 0]
-        for j in range(1, p):
-            s += U0[r, i, j] * e[r, j]
-        U0e[r, i] = s
-    nu = U0e[r, 0] * U0e[r, 0]
-    for i in range(1, p):
-        nu += U0e[r, i] * U0e[r, i]
-    c[r] = k[r] / (math.sqrt(nu) + delta[r])
+    mv(U0[r], e[r], U0e[r])
+    c[r] = k[r] / (math.sqrt(dot(U0e[r], U0e[r])) + delta[r])
     for i in range(p):
         v[r, i] = U0e[r, i] * c[r]
-    for i in range(fa_vec.shape[1]):
-        s = F2pinv[r, i, 0] * v[r, 0]
-        for j in range(1, p):
-            s += F2pinv[r, i, j] * v[r, j]
-        fa_vec[r, i] = s
+    mv(F2pinv[r], v[r], fa_vec[r])
 
 
 @compiled
@@ -231,13 +220,7 @@ def _smo_rows(Ad, Bd, WL, GU0, U0, F2pinv, Tcinv, k, delta, m, iterations, z, zp
     for r in range(N):
         if not first:
             for i in range(n):
-                s = Ad[r, i, 0] * z[r, 0]
-                for j in range(1, n):
-                    s += Ad[r, i, j] * z[r, j]
-                b = Bd[r, i, 0] * w[r, 0]
-                for j in range(1, w.shape[1]):
-                    b += Bd[r, i, j] * w[r, j]
-                zpred[r, i] = s + b
+                zpred[r, i] = dot(Ad[r, i], z[r]) + dot(Bd[r, i], w[r])
             for _ in range(iterations):
                 for i in range(n):
                     for j in range(p):
@@ -246,31 +229,15 @@ def _smo_rows(Ad, Bd, WL, GU0, U0, F2pinv, Tcinv, k, delta, m, iterations, z, zp
                         M[r, i, j] = 1.0 if i == j else 0.0
                     for j in range(p):
                         M[r, i, m + j] += W[r, i, j]
-                    s = W[r, i, 0] * y[r, 0]
-                    for j in range(1, p):
-                        s += W[r, i, j] * y[r, j]
-                    rhs[r, i] = s + zpred[r, i]
+                    rhs[r, i] = dot(W[r, i], y[r]) + zpred[r, i]
                 solve(M[r:r + 1], rhs[r:r + 1], z[r:r + 1], work)
                 _inject(r, m, y, z, e, U0, U0e, k, delta, c, v, F2pinv, fa_vec)
         else:
             _inject(r, m, y, z, e, U0, U0e, k, delta, c, v, F2pinv, fa_vec)
-        for i in range(n):
-            s = Tcinv[r, i, 0] * z[r, 0]
-            for j in range(1, n):
-                s += Tcinv[r, i, j] * z[r, j]
-            xhat[r, i] = s
-        if fa_vec.shape[1] == 1:
-            fa[r] = fa_vec[r, 0]
-        else:
-            s = fa_vec[r, 0] * fa_vec[r, 0]
-            for j in range(1, fa_vec.shape[1]):
-                s += fa_vec[r, j] * fa_vec[r, j]
-            fa[r] = math.sqrt(s)
+        mv(Tcinv[r], z[r], xhat[r])
+        fa[r] = fa_vec[r, 0] if fa_vec.shape[1] == 1 else math.sqrt(dot(fa_vec[r], fa_vec[r]))
         res_fa[r] = abs(fa[r])
-        s = e[r, 0] * e[r, 0]
-        for j in range(1, p):
-            s += e[r, j] * e[r, j]
-        res_out[r] = math.sqrt(s)
+        res_out[r] = math.sqrt(dot(e[r], e[r]))
 
 
 def hydraulic_smo_design(variant: str, rho_a: float):

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.kernels import compiled
+from mjfault.kernels import compiled, dot
 from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, register_observer,
                                    require_input)
 from mjfault.linear import discretize
@@ -171,37 +171,21 @@ def _uio_rows(Ad, Bd, Y, xe, tmp, chi, es, res_out, res_sensor, res_f, n, w, y, 
     for r in range(N):
         if first:
             for i in range(p):
-                s = Y[r, i, 0] * xe[r, 0]
-                for j in range(1, n):
-                    s += Y[r, i, j] * xe[r, j]
-                xe[r, n + i] = y[r, i] - s
+                xe[r, n + i] = y[r, i] - dot(Y[r, i], xe[r, :n])
         else:
             for i in range(ne):
-                s = Ad[r, i, 0] * xe[r, 0]
-                for j in range(1, ne):
-                    s += Ad[r, i, j] * xe[r, j]
-                b = Bd[r, i, 0] * w[r, 0]
-                for j in range(1, w.shape[1]):
-                    b += Bd[r, i, j] * w[r, j]
-                tmp[r, i] = s + b
+                tmp[r, i] = dot(Ad[r, i], xe[r]) + dot(Bd[r, i], w[r])
             for i in range(ne):
                 xe[r, i] = tmp[r, i]
         for i in range(n):
             chi[r, i] = xe[r, i]
-        so, ss = 0.0, 0.0
         for i in range(p):
-            s = Y[r, i, 0] * chi[r, 0]
-            for j in range(1, n):
-                s += Y[r, i, j] * chi[r, j]
-            es[r, i] = y[r, i] - s  # y - Y xhat = fhat_s + eps
+            es[r, i] = y[r, i] - dot(Y[r, i], chi[r, :n])  # y - Y xhat = fhat_s + eps
             f = es[r, i] - xe[r, n + i]  # fhat_s = y - Y xhat - eps
             chi[r, n + i] = f
             res_f[r, i] = abs(f)
-            ey = xe[r, n + i]
-            so = ey * ey if i == 0 else so + ey * ey
-            ss = es[r, i] * es[r, i] if i == 0 else ss + es[r, i] * es[r, i]
-        res_out[r] = math.sqrt(so)
-        res_sensor[r] = math.sqrt(ss)
+        res_out[r] = math.sqrt(dot(xe[r, n:], xe[r, n:]))
+        res_sensor[r] = math.sqrt(dot(es[r], es[r]))
 
 
 # -- scenario tables ---------------------------------------------------------------------------

@@ -12,7 +12,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
-from mjfault.kernels import compiled
+from mjfault.kernels import compiled, dot
 from mjfault.observers.base import (Estimate, EstimateRows, Observer, register_observer, require_input,
                                    spec_number)
 
@@ -158,14 +158,11 @@ class KalmanRows:
 @compiled
 def _mm(A, B, out, trans_b):
     """out = A @ B (or A @ B.T), each entry summed over k in order from the first product."""
-    m, kk = A.shape[0], A.shape[1]
+    m = A.shape[0]
     p = B.shape[0] if trans_b else B.shape[1]
     for i in range(m):
         for j in range(p):
-            s = A[i, 0] * (B[j, 0] if trans_b else B[0, j])
-            for k in range(1, kk):
-                s += A[i, k] * (B[j, k] if trans_b else B[k, j])
-            out[i, j] = s
+            out[i, j] = dot(A[i], B[j] if trans_b else B[:, j])
 
 
 @compiled
@@ -232,10 +229,7 @@ def _kalman_rows(F, Gu, Gs, H, Qd, R, a_res, n, iu, z, P, work, work_y, fa, fs, 
                 J[i, 2] = F[r, i, 2] + Gs[r, i] * c3
             zp = work[4][0]
             for i in range(nz):
-                s = F[r, i, 0] * z[r, 0]
-                for j in range(1, nz):
-                    s += F[r, i, j] * z[r, j]
-                zp[i] = (s + Gu[r, i] * uk) + Gs[r, i] * s3
+                zp[i] = (dot(F[r, i], z[r]) + Gu[r, i] * uk) + Gs[r, i] * s3
             for i in range(nz):
                 z[r, i] = zp[i]
             _mm(J, P[r], A, False)
@@ -257,15 +251,9 @@ def _kalman_rows(F, Gu, Gs, H, Qd, R, a_res, n, iu, z, P, work, work_y, fa, fs, 
         _mm(PHt, Si, K, False)
         inn = work[4][1]
         for i in range(ny):
-            s = H[r, i, 0] * z[r, 0]
-            for j in range(1, nz):
-                s += H[r, i, j] * z[r, j]
-            inn[i] = y[r, i] - s
+            inn[i] = y[r, i] - dot(H[r, i], z[r])
         for i in range(nz):
-            s = K[i, 0] * inn[0]
-            for j in range(1, ny):
-                s += K[i, j] * inn[j]
-            z[r, i] += s
+            z[r, i] += dot(K[i], inn)
         _mm(K, H[r], KH, False)
         for i in range(nz):
             for j in range(nz):

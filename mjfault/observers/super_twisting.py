@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.kernels import compiled
+from mjfault.kernels import compiled, dot
 
 
 class SuperTwistingObserver:
@@ -122,13 +122,7 @@ def _sto_rows(p, A2, B1, x1, v, k1s, e1s, fa, y1, x2hat, phi):
         sg = 1.0 if e1 > 0.0 else (-1.0 if e1 < 0.0 else 0.0)
         k1 = k1s[r]
         nu2 = -k1 * math.sqrt(abs(e1)) * sg + v[r]
-        a2x2 = A2[r, 0] * x2hat[r, 0]
-        for j in range(1, A2.shape[1]):
-            a2x2 += A2[r, j] * x2hat[r, j]
-        b1phi = B1[r, 0] * phi[r, 0]
-        for j in range(1, B1.shape[1]):
-            b1phi += B1[r, j] * phi[r, j]
-        dx1 = a1 * x1[r] + a2x2 + b1phi + nu2
+        dx1 = a1 * x1[r] + dot(A2[r], x2hat[r]) + dot(B1[r], phi[r]) + nu2
         x1[r] += dt * dx1
         v[r] -= dt * lam * k1 * sg
         if k1 > alpha_m:

@@ -135,10 +135,7 @@ class VectorControl:
         self.plant_rows.outputs(alive, yc)
         ym = self.y_meas[k]
         ym[:] = yc
-        for j, rows in self.sensor_rows:
-            rows.apply(k, ym)
-            self.fault_values[k, :, j] = rows.true_value
-            self.fault_active[k, :, j] = rows.episode[k]
+        self._apply_faults(k, self.sensor_rows, ym)
         y = self._observed(ym)
         first = k == 0
         for o, rows, xhat, est in zip(s0.observers, self.observer_rows, self.est_state, self.est):
@@ -159,10 +156,7 @@ class VectorControl:
             arr[k] = self.controller_rows.signals[key]
         ua = self.u_applied[k]
         ua[:] = uc
-        for j, rows in self.actuator_rows:
-            rows.apply(k, ua)
-            self.fault_values[k, :, j] = rows.true_value
-            self.fault_active[k, :, j] = rows.episode[k]
+        self._apply_faults(k, self.actuator_rows, ua)
         dv = self.disturbance_values[k]
         dv[:, :self.ns] = self.dist_signals[k]
         if self.dist_inputs is not None:
@@ -177,6 +171,13 @@ class VectorControl:
         # an actuator delay (mismatch) hands the plant an older command
         rows = np.maximum(k - self.delay, 0)
         return failed, self.u_applied[rows, np.arange(self.N)]
+
+    def _apply_faults(self, k: int, port, signal: np.ndarray) -> None:
+        """One port's faults on ``signal`` (N, channels) in declaration order, recorded."""
+        for j, rows in port:
+            rows.apply(k, signal)
+            self.fault_values[k, :, j] = rows.true_value
+            self.fault_active[k, :, j] = rows.episode[k]
 
     def _observed(self, ym: np.ndarray) -> np.ndarray:
         """Session._observed over rows: a dropped (NaN) sample holds the channel's last finite value."""

@@ -20,7 +20,7 @@ import math
 
 import numba
 
-__all__ = ["compiled", "dot", "mv", "matvec", "norms", "solve"]
+__all__ = ["compiled", "dot", "mv", "matvec", "norms", "solve", "gather", "scatter"]
 
 
 def compiled(fn):
@@ -28,6 +28,20 @@ def compiled(fn):
     model (a division by zero gives inf/nan for the divergence checks, not an exception
     from inside a batch), no fast-math, so IEEE arithmetic is kept exactly."""
     return numba.njit(cache=True, error_model="numpy", nogil=True)(fn)
+
+
+@compiled
+def gather(src, index, out):
+    """``out[j] = src[index[j]]`` (``ndarray.take(out=)`` costs ~1.5 us of checks for a few entries)."""
+    for j in range(index.shape[0]):
+        out[j] = src[index[j]]
+
+
+@compiled
+def scatter(src, index, out):
+    """``out[index[j]] = src[j]`` for j < len(index)."""
+    for j in range(index.shape[0]):
+        out[index[j]] = src[j]
 
 
 @compiled

@@ -6,6 +6,7 @@ import pytest
 
 from mjfault.config import load_scenario, scenario_names
 from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.plants import mjc
 from mjfault.sim.batch import BatchSession
 from mjfault.sim.runner import Session
 
@@ -33,6 +34,15 @@ def assert_same_run(a, b):
                                                                     b.control_steps)
 
 
+def engine_of(name, kind):
+    """How a batch steps the plants: MuJoCo plants with per-step physics in one compiled period
+    (mjfault.plants.mjc), the flexible link (none) by mujoco.batch, the nominal ODEs run by run."""
+    if kind == "nominal":
+        return "run by run: the nominal plant integrates its own ODE"
+    compiled = load_scenario(name)["plant"] != "flexible_link" and mjc.FUNCTIONS is not None
+    return "compiled" if compiled else "mujoco.batch"
+
+
 def cells_for(name, kind):
     base = load_scenario(name, duration=SHORT)
     knob, value = (KNOB if kind == "mujoco" else NOMINAL_KNOB)[base["plant"]]
@@ -47,8 +57,7 @@ def test_every_run_of_a_batch_is_the_single_run(name, kind):
     cells = cells_for(name, kind)
     batch = BatchSession(cells=cells, plant_kind=kind)
     # the MJCF plants are stepped together (what is compared is the batched physics)
-    assert batch.engine == ("mujoco.batch" if kind == "mujoco" else "run by run: the nominal plant "
-                            "integrates its own ODE")
+    assert batch.engine == engine_of(name, kind)
     results = batch.run()
     for (scenario, seed), got in zip(cells, results):
         assert_same_run(got, Session(scenario, kind, seed=seed).run())

@@ -26,8 +26,10 @@ import numpy as np
 
 from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.kinds import PLANT_KINDS
+from mjfault.kernels import gather
 from mjfault.linear import LinearModel, signals
-from mjfault.plants.kernels import new_params
+from mjfault.plants import mjc
+from mjfault.plants.kernels import gather_state, new_params
 
 __all__ = ["Plant", "MujocoPlant", "PARAMETER_ELEMENTS", "PLANTS", "check_physics_dt", "register_plant"]
 
@@ -255,6 +257,9 @@ class MujocoPlant(Plant):
     # kernel_index() for its model addresses
     physics_kernel = None
     kernel_param_count = 0
+    # the same kernel and ``mj_step`` over a whole period in one compiled call
+    # (mjfault.plants.mjc; a staticmethod calling ``advance_loop`` with physics_kernel)
+    physics_advance = None
 
     def __init__(self, xml_path: str | PathLike, physics_dt: float | None = None):
         where = type(self).__name__
@@ -340,6 +345,7 @@ class MujocoPlant(Plant):
         if "_kp" not in self.__dict__:
             self._kp = new_params(self.kernel_param_count)
         self._kargs = None  # the kernel's arguments, bound on first use (the subclass sets its addresses)
+        self._aargs = None  # physics_advance's, likewise
         # C loop when the subclass adds no per-step physics; the kernel called directly unless a
         # subclass overrides custom_physics in Python (which then also runs in a batch, run by run)
         python_physics = type(self).custom_physics is not MujocoPlant.custom_physics
@@ -375,17 +381,13 @@ class MujocoPlant(Plant):
         self._warnings[:] = 0
 
     def state(self, out: np.ndarray) -> None:
-        z, nq, nv = self._z, self.model.nq, self.model.nv
-        z[:nq] = self._qpos
-        z[nq:nq + nv] = self._qvel
-        z[nq + nv:] = self._act
-        z.take(self._state_idx, out=out)
+        gather_state(self._qpos, self._qvel, self._act, self._state_idx, out)
 
     def outputs(self, out: np.ndarray) -> None:
         if self._sensors_stale:
             mujoco.mj_forward(self.model, self.data)
             self._sensors_stale = False
-        self._sensordata.take(self._out_idx, out=out)
+        gather(self._sensordata, self._out_idx, out)
 
     def custom_physics(self) -> None:
         """Per-physics-step forces/states MuJoCo does not model: the plant's ``physics_kernel``
@@ -423,12 +425,25 @@ class MujocoPlant(Plant):
                                                   d.xfrc_applied, d.userdata))
         return (*views, self._kp, self.kernel_index())
 
+    def advance_args(self) -> tuple:
+        """``physics_advance``'s arguments up to ``nsteps`` for this run alone (the addresses of its
+        model, data and fields, which live as long as they do), or () where it cannot run
+        (mjfault.plants.mjc)."""
+        if self.physics_advance is None or mjc.FUNCTIONS is None:
+            return ()
+        r = mjc.Runs([self.model], [self.data])
+        self._mjc_runs, self._moved = r, np.zeros(1, dtype=bool)
+        # the forward dynamics' copies go to rows of their own (this run reads its mjData)
+        self._aargs_tail = (r.qacc, r.sensordata, np.zeros((1, self.model.nv)), np.zeros((1, self.model.nsensordata)))
+        return (mjc.FUNCTIONS, r.ms, r.ds, r.fields, r.sizes, r.warnings, self._kp, self.kernel_index(),
+                self._saved[None], int(self._save_spec), np.zeros(1, dtype=np.intp))
+
     def bind_params(self, row: np.ndarray) -> None:
         """Keep the kernel's parameters in ``row`` ((1, P), a batch's row for this run), with
         their current values; the plant's attributes read and write it from now on."""
         row[...] = self._kp
         self._kp = row
-        self._kargs = None
+        self._kargs = self._aargs = None
 
     def advance(self, u: np.ndarray, nsteps: int) -> None:
         """Hold ``u`` for ``nsteps`` physics steps; SimulationDiverged on a bad state.
@@ -439,29 +454,39 @@ class MujocoPlant(Plant):
             raise ConfigError(f"{type(self).__name__}.advance: nsteps = {nsteps!r}; allowed: >= 1")
         m, d = self.model, self.data
         self._ctrl[self._ctrl_sel] = u
-        mujoco.mj_getState(m, d, self._saved, self._save_spec)
-        if self._kernel_only:
-            kernel = self.physics_kernel
-            args = self._kargs
-            if args is None:
-                args = self._kargs = self.kernel_args()
-            for _ in range(nsteps):
-                kernel(*args)
-                mujoco.mj_step(m, d)
-        elif self._custom:
-            for _ in range(nsteps):
-                self.custom_physics()
-                mujoco.mj_step(m, d)
-        else:
-            mujoco.mj_step(m, d, nsteps)
         self._sensors_stale = True
         # MuJoCo checks qpos/qvel (NaN, Inf, |x| > 1e10) at the start of each
         # step, so only the final state is unchecked: run the same checks on it
         # (0.3 us; act, which MuJoCo never checks, only if the model has any).
         # Test counters, not deltas: MuJoCo's own mj_resetData on a bad state
         # zeroes them before counting the new warning; reset() zeroes them too.
-        mujoco.mj_checkPos(m, d)
-        mujoco.mj_checkVel(m, d)
+        if self._kernel_only:
+            aargs = self._aargs
+            if aargs is None:
+                aargs = self._aargs = self.advance_args()
+            if aargs:  # save, steps, checks in one compiled call
+                self.physics_advance(*aargs, nsteps, False, self._moved, mjc.NO_FORWARD, *self._aargs_tail)
+            else:
+                kernel = self.physics_kernel
+                args = self._kargs
+                if args is None:
+                    args = self._kargs = self.kernel_args()
+                mujoco.mj_getState(m, d, self._saved, self._save_spec)
+                for _ in range(nsteps):
+                    kernel(*args)
+                    mujoco.mj_step(m, d)
+                mujoco.mj_checkPos(m, d)
+                mujoco.mj_checkVel(m, d)
+        else:
+            mujoco.mj_getState(m, d, self._saved, self._save_spec)
+            if self._custom:
+                for _ in range(nsteps):
+                    self.custom_physics()
+                    mujoco.mj_step(m, d)
+            else:
+                mujoco.mj_step(m, d, nsteps)
+            mujoco.mj_checkPos(m, d)
+            mujoco.mj_checkVel(m, d)
         if self._warnings.tobytes() != self._no_warnings or (
             self._has_act and not math.isfinite(sum(self._act.tolist()))
         ):
@@ -749,11 +774,15 @@ class MujocoRows:
         self.plants, self.physics = plants, physics
         self.out_idx = plants[0]._out_idx
 
+    # what the compiled engine's periods end with (mjfault.plants.mjc): these outputs' forward dynamics
+    forward_after_period = mjc.FORWARD_ONLY
+
     def reset(self) -> None:
         pass
 
     def outputs(self, alive, out: np.ndarray) -> None:
-        self.physics.forward(alive)
+        if not self.physics.outputs_current():
+            self.physics.forward(alive)
         np.take(self.physics.sensordata, self.out_idx, axis=1, out=out)
 
     def disturbances(self, out: np.ndarray) -> None:  # pragma: no cover - the plants with some override it

@@ -200,6 +200,7 @@ from mjfault.models import model_path  # noqa: E402
 
 from .base import MujocoPlant, MujocoRows, register_plant  # noqa: E402
 from .kernels import KernelParam, physics_kernel  # noqa: E402
+from .mjc import advance_rows, no_forces  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
 
 # the kernel's parameter row (HydraulicSliderMujoco's KernelParams) and model addresses
@@ -282,6 +283,14 @@ HYDRAULIC_FIELDS = {
 DRIVES = ("pressure", "speed")
 
 
+@physics_kernel
+def hydraulic_advance(fns, ms, ds, fields, sizes, warnings, params, index, states, spec, runs, nsteps, batch, moved,
+                         forward, qacc_at, sensordata_at, qacc, sensordata):
+    """A period of ``hydraulic_physics`` then ``mj_step`` for some runs in one call (mjfault.plants.mjc)."""
+    advance_rows(hydraulic_physics, no_forces, fns, ms, ds, fields, sizes, warnings, params, index, states, spec, runs,
+                 nsteps, batch, moved, forward, qacc_at, sensordata_at, qacc, sensordata)
+
+
 @register_plant("hydraulic_slider")
 class HydraulicSliderMujoco(MujocoPlant):
     r"""The MJCF ``models/hydraulic_slider/hydraulic_slider.xml`` as the true plant.
@@ -328,6 +337,7 @@ class HydraulicSliderMujoco(MujocoPlant):
                              (("hydraulic", HYDRAULIC_TARGET, "bulk_modulus", None),)),
     }
     physics_kernel = staticmethod(hydraulic_physics)
+    physics_advance = staticmethod(hydraulic_advance)
     kernel_param_count = 17
     _s1, _s2, _wmin, _wmax, _lo1, _hi1, _lo2, _hi2, _h, _qflow = (KernelParam(i) for i in (
         P_S1, P_S2, P_WMIN, P_WMAX, P_LO1, P_HI1, P_LO2, P_HI2, P_H, P_QFLOW))

@@ -30,12 +30,21 @@ import numpy as np
 
 from mjfault.kernels import compiled
 
-__all__ = ["KernelParam", "physics_kernel", "new_params"]
+__all__ = ["KernelParam", "physics_kernel", "new_params", "gather_state"]
 
 
 def physics_kernel(fn):
     """Compile a plant kernel (:func:`mjfault.kernels.compiled`)."""
     return compiled(fn)
+
+
+@compiled
+def gather_state(qpos, qvel, act, index, out):
+    """``out[j]`` = entry ``index[j]`` of [qpos, qvel, act] (a plant's state vector from its mjData)."""
+    nq, nv = qpos.shape[0], qvel.shape[0]
+    for j in range(index.shape[0]):
+        k = index[j]
+        out[j] = qpos[k] if k < nq else (qvel[k - nq] if k < nq + nv else act[k - nq - nv])
 
 
 def new_params(count: int) -> np.ndarray:

@@ -314,6 +314,7 @@ from mjfault.models import model_path  # noqa: E402
 
 from .base import MujocoPlant, register_plant  # noqa: E402
 from .kernels import physics_kernel  # noqa: E402
+from .mjc import advance_rows, no_forces  # noqa: E402
 from .nominal import NominalPlant  # noqa: E402
 
 I_DX, I_DZ, I_DP, I_QP, I_AE, I_XFRC = range(6)  # the kernel's model addresses
@@ -346,6 +347,14 @@ def uav_physics(qpos, qvel, act, ctrl, qfrc, xfrc, userdata, params, index):
         xfrc[i, o] = X * cg + Z * sg
         xfrc[i, o + 2] = X * sg - Z * cg
         xfrc[i, o + 4] = -Q * CHORD * cm
+
+
+@physics_kernel
+def uav_advance(fns, ms, ds, fields, sizes, warnings, params, index, states, spec, runs, nsteps, batch, moved,
+                   forward, qacc_at, sensordata_at, qacc, sensordata):
+    """A period of ``uav_physics`` then ``mj_step`` for some runs in one call (mjfault.plants.mjc)."""
+    advance_rows(uav_physics, no_forces, fns, ms, ds, fields, sizes, warnings, params, index, states, spec, runs,
+                 nsteps, batch, moved, forward, qacc_at, sensordata_at, qacc, sensordata)
 
 
 @register_plant("uav_longitudinal")
@@ -388,6 +397,7 @@ class UavLongitudinalMujoco(MujocoPlant):
         ("elevator", "act", "elevator"),
     )
     physics_kernel = staticmethod(uav_physics)
+    physics_advance = staticmethod(uav_advance)
     input_names = INPUT_NAMES
     output_names = ()  # resolved by the base as MuJoCo sensors: none; set after __init__
     disturbance_inputs = WIND_INPUTS

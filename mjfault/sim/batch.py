@@ -13,17 +13,22 @@ run's), and the batch advances them together, one control instant at a time:
 3. every run's bookkeeping.
 
 **Plants.** MuJoCo plants whose per-step physics is a compiled kernel
-(:mod:`mjfault.plants.kernels`), or that have none, are stepped together by
-``mujoco.batch.Batch``: each run's whole integration state (``mjSTATE_INTEGRATION``: state,
-warm start, controls, applied forces, user data) is a row of the batch, and each physics
-step is the kernel over all N rows followed by one ``Batch.step`` over the N runs, each on
-its own model, on MuJoCo's threads (``threads``). ``Batch.step`` is ``mj_step`` on that row
-(bit-identical to a loop over one ``mjData`` per run, MuJoCo's documentation), and the kernel
-is the same compiled code the single run calls, elementwise over runs, so run i of a batch
-equals the single run with the same seed and overrides bit for bit (``tests/test_batch.py``,
-every shipped scenario, both control paths). Vectorised control reads and writes the rows
-directly (the forward dynamics for the outputs is ``Batch.forward`` of all runs); run-by-run
-control goes through each run's ``mjData`` once per control period.
+(:mod:`mjfault.plants.kernels`) are stepped by the **compiled** engine: each run's whole
+integration state (``mjSTATE_INTEGRATION``: state, warm start, controls, applied forces, user
+data) is a row of the batch, and a period of one run is one compiled loop
+(:mod:`mjfault.plants.mjc`) that loads the row into the run's own ``mjData``, runs the kernel
+and ``mj_step`` once per physics step, and saves the state back (with the forward dynamics
+the next instant's outputs need); the runs are split over ``threads`` threads. Plants
+without per-step physics (the flexible link) are stepped by ``mujoco.batch.Batch`` on the
+same rows, one ``Batch.step`` per period, on MuJoCo's threads. Both are ``mj_step`` on each
+run's own state (``Batch.step`` is bit-identical to a loop over one ``mjData`` per run,
+MuJoCo's documentation), and the kernel is the same compiled code the single run calls, so
+run i of a batch equals the single run with the same seed and overrides bit for bit
+(``tests/test_batch.py``, every shipped scenario, both control paths; ``tests/test_mjc.py``,
+the two engines against each other). Where compiled code cannot reach MuJoCo's library
+(``mjc.FUNCTIONS`` is None), the kernel plants are stepped by ``mujoco.batch`` too, the
+kernel over all rows before each ``Batch.step``. Vectorised control reads and writes the
+rows directly; run-by-run control goes through each run's ``mjData`` once per control period.
 
 Stepped **run by run** (correct, not faster): the nominal ODE plants, and MuJoCo plants with
 a Python ``custom_physics`` and no kernel (``engine`` says which and why).
@@ -50,6 +55,7 @@ from mujoco import batch as _mjbatch
 
 from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.limits import MAX_SEED
+from mjfault.plants import mjc
 from mjfault.plants.base import MujocoPlant
 from mjfault.sim.result import SimResult
 from mjfault.sim.runner import DIVERGENCE_BOUND, Session
@@ -169,6 +175,12 @@ class _Stepped:
         """``mj_forward`` of the given runs at their current state (``qacc`` then holds theirs)."""
         self.sim.forward(runs)
 
+    def fuse_outputs(self, forward: int) -> None:
+        """(:class:`_Compiled` ends its periods with the outputs' forward dynamics; not this engine.)"""
+
+    def outputs_current(self) -> bool:
+        return False
+
     def advance(self, runs, inputs) -> dict[int, SimulationDiverged]:
         """Run-by-run control: each listed run's input and user fields from its own ``mjData``
         into the batch, the period for all, the states back."""
@@ -193,15 +205,10 @@ class _Stepped:
         self.ctrl[:, self.ctrl_sel] = U
         return self._period(alive, lambda i: U[i])
 
-    def _period(self, alive, input_of) -> dict[int, SimulationDiverged]:
-        """The period for every run; a flagged live run (a new MuJoCo warning, a state past
-        MuJoCo's bound, an error) is re-stepped on its own plant from the period's start, the
-        single run's stepping and error; a run out of the batch keeps its last state."""
-        S, sim = self.S, self.sim
-        S0 = S.copy()
+    def _step_all(self, alive, bad) -> None:
+        """The period of every run on the batch's rows; ``bad`` flags those MuJoCo warned about."""
+        sim = self.sim
         warnings0 = sim.warning[:, :, 1].sum(axis=1)  # MuJoCo's counts only grow
-        bad = self.bad
-        bad[:] = False
         try:
             if self.kernel is None:
                 sim.step(nstep=self.substeps)
@@ -214,6 +221,16 @@ class _Stepped:
         except _mjbatch.SimulationError as exc:  # those runs kept their state: re-stepped below
             bad[exc.ids] = True
         bad |= sim.warning[:, :, 1].sum(axis=1) != warnings0
+
+    def _period(self, alive, input_of) -> dict[int, SimulationDiverged]:
+        """The period for every run; a flagged live run (a new MuJoCo warning, a state past
+        MuJoCo's bound, an error) is re-stepped on its own plant from the period's start, the
+        single run's stepping and error; a run out of the batch keeps its last state."""
+        S = self.S
+        S0 = S.copy()
+        bad = self.bad
+        bad[:] = False
+        self._step_all(alive, bad)
         with np.errstate(invalid="ignore"):
             bad |= ~(np.abs(S[:, self.checked]).max(axis=1) <= DIVERGENCE_BOUND)  # NaN: flagged too
         failed = {}
@@ -233,6 +250,115 @@ class _Stepped:
         return failed
 
 
+class _Compiled(_Stepped):
+    """MuJoCo plants with a compiled period (``physics_advance``, mjfault.plants.mjc): each run's
+    period is its kernel and ``mj_step`` in one compiled loop on the run's own ``mjData`` (its
+    plant's), the runs split over ``threads`` threads. The rows stay the runs' truth between
+    periods, as in :class:`_Stepped`: each period starts from a run's row and leaves its state
+    there, and ``forward`` computes from the rows. Against ``Batch.step`` once per physics step
+    this saves a state copy in and out per run and physics step, and a round of the thread pool
+    per physics step: the batch steps at about ``rollout``'s rate."""
+
+    def __init__(self, sessions, threads: int):
+        plants = [s.plant for s in sessions]
+        first = plants[0]
+        self.plants = plants
+        self.models = [p.model for p in plants]
+        self.n = n = len(plants)
+        self.substeps = sessions[0].substeps
+        m = first.model
+        self.kernel = first.physics_kernel
+        self.advance_fn = first.physics_advance
+        self.index = first.kernel_index()
+        self.P = np.zeros((n, first.kernel_param_count))
+        for i, plant in enumerate(plants):
+            plant.bind_params(self.P[i:i + 1])
+            plant.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+        self.nthread = max(1, min(threads, n))
+        self.runs = mjc.Runs(self._shared_models(sessions), [p.data for p in plants])
+        self.S = np.zeros((n, mujoco.mj_stateSize(m, _STATE)))
+        self.state_spec = self.control_spec = _STATE
+        lay, f = _layout(m, _STATE), mujoco.mjtState
+        self.qpos_start = lay[f.mjSTATE_QPOS].start
+        self.ctrl_sel = first._ctrl_sel
+        self.qpos, self.qvel, self.act, self.ctrl, self.qfrc, self.xfrc, self.userdata = (
+            self.S[:, lay[flag]] for flag in (f.mjSTATE_QPOS, f.mjSTATE_QVEL, f.mjSTATE_ACT, f.mjSTATE_CTRL,
+                                              f.mjSTATE_QFRC_APPLIED, f.mjSTATE_XFRC_APPLIED, f.mjSTATE_USERDATA))
+        self.qacc = np.zeros((n, m.nv))
+        self.sensordata = np.zeros((n, m.nsensordata))
+        self.checked = slice(lay[f.mjSTATE_QPOS].start, lay[f.mjSTATE_ACT].stop)
+        self.bad = np.zeros(n, dtype=bool)
+        self.fuse, self.current = mjc.NO_FORWARD, False
+
+    @staticmethod
+    def accepts(sessions) -> str | None:
+        first = sessions[0].plant
+        if getattr(first, "physics_advance", None) is None or not first._kernel_only:
+            return f"{type(first).__name__} has no compiled period"
+        if mjc.FUNCTIONS is None:
+            return "MuJoCo's library is not reachable from compiled code here"
+        return _Stepped.accepts(sessions)
+
+    def _on_threads(self, fn, runs: np.ndarray) -> None:
+        """fn(chunk) for contiguous chunks of runs, one per thread, the first on this thread (each
+        run's numbers do not depend on which thread or chunk computes them)."""
+        size = -(-runs.size // self.nthread)
+        if size == 0:
+            return
+        if size == runs.size:
+            fn(runs)
+            return
+        pool = _pool()
+        futures = [pool.submit(fn, runs[j:j + size]) for j in range(size, runs.size, size)]
+        fn(runs[:size])
+        for future in futures:
+            future.result()
+
+    def forward(self, runs) -> None:
+        r = self.runs
+        self._on_threads(lambda c: mjc.forward_rows(mjc.FUNCTIONS, r.ms, r.ds, r.qacc, r.sensordata, self.S,
+                                                    _STATE, c, self.qacc, self.sensordata),
+                         np.asarray(runs, dtype=np.intp))
+
+    def fuse_outputs(self, forward: int) -> None:
+        """End every period with what the next instant's outputs need (``mjc.FORCES_FORWARD``: the
+        plant's forces of the final state and the forward dynamics; ``FORWARD_ONLY``; ``NO_FORWARD``),
+        on the threads that stepped the runs, instead of a round of its own."""
+        self.fuse = forward
+
+    def outputs_current(self) -> bool:
+        """Whether qacc and sensordata (and the forces) already are those of every live run's
+        current state: after a period that ended with them and re-stepped no run (once)."""
+        current, self.current = self.current, False
+        return current
+
+    def _step_all(self, alive, bad) -> None:
+        r, fn, fuse = self.runs, self.advance_fn, self.fuse
+        self._on_threads(lambda c: fn(mjc.FUNCTIONS, r.ms, r.ds, r.fields, r.sizes, r.warnings, self.P,
+                                      self.index, self.S, _STATE, c, self.substeps, True, bad, fuse,
+                                      r.qacc, r.sensordata, self.qacc, self.sensordata),
+                         np.flatnonzero(alive))
+
+    def _period(self, alive, input_of) -> dict[int, SimulationDiverged]:
+        failed = super()._period(alive, input_of)
+        # a re-stepped run's rows came from its own plant, without the period's ending
+        self.current = self.fuse != mjc.NO_FORWARD and not (self.bad & alive).any()
+        return failed
+
+
+_POOL = None
+
+
+def _pool():
+    """The threads of compiled batches (daemon threads of one shared pool, sized to the cores)."""
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 1), thread_name_prefix="mjfault-batch")
+    return _POOL
+
+
 class BatchSession:
     """N runs in lock-step: one scenario with N seeds, or N (scenario, seed) cells that share
     the plant and the clock (``duration``, ``physics_dt``, ``control_dt``).
@@ -240,9 +366,10 @@ class BatchSession:
     >>> batch = BatchSession(load_scenario("car-4ws-faults-apart-dry"), "mujoco", seeds=range(64))
     >>> results = batch.run()   # SimResult per run, in order; a diverged run's has its status
 
-    ``threads``: MuJoCo's batch threads (default: the machine's cores). ``engine`` says how
-    the plants are stepped (``"mujoco.batch"`` or ``"run by run: <why>"``), ``control`` how
-    the control instants run (``"vectorised"`` or ``"run by run: <why>"``).
+    ``threads``: the threads that step the plants (default: the machine's cores). ``engine``
+    says how the plants are stepped (``"compiled"``, ``"mujoco.batch"`` or ``"run by run:
+    <why>"``, module docstring), ``control`` how the control instants run (``"vectorised"`` or
+    ``"run by run: <why>"``).
     """
 
     def __init__(self, scenario: dict | None = None, plant_kind: str = "mujoco", seeds=None, *,
@@ -270,8 +397,12 @@ class BatchSession:
         self.plant_kind = plant_kind
         self.sessions = [Session(sc, plant_kind, seed=int(seed)) for sc, seed in cells]
         why = _Stepped.accepts(self.sessions)
-        self.physics = _RunByRun(self.sessions) if why else _Stepped(self.sessions, threads)
-        self.engine = f"run by run: {why}" if why else "mujoco.batch"
+        if why:
+            self.physics, self.engine = _RunByRun(self.sessions), f"run by run: {why}"
+        elif _Compiled.accepts(self.sessions) is None:
+            self.physics, self.engine = _Compiled(self.sessions, threads), "compiled"
+        else:
+            self.physics, self.engine = _Stepped(self.sessions, threads), "mujoco.batch"
         self.threads = getattr(self.physics, "nthread", 1)
         if why:
             self.control = "run by run: the plants are stepped run by run"
@@ -307,6 +438,8 @@ class BatchSession:
         for i, s in enumerate(sessions):  # the batch's arrays hold the reset states from here on
             mujoco.mj_getState(s.plant.model, s.plant.data, physics.S[i], _STATE)
         vc.plant_rows.reset()
+        physics.fuse_outputs(getattr(vc.plant_rows, "forward_after_period", mjc.NO_FORWARD))
+        physics.outputs_current()  # none yet: the first instant computes its own
         n = vc.n
         results: list[SimResult | None] = [None] * len(sessions)
         every = max(1, n // 100)

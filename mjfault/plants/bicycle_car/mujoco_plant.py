@@ -13,6 +13,7 @@ from mjfault.models import model_path
 
 from ..base import MujocoPlant, register_plant
 from ..kernels import KernelParam, physics_kernel
+from ..mjc import FORCES_FORWARD, advance_rows
 from .design import identified_4ws
 from .road import _curvature, _nearest, _vision, make_road
 from .vehicle import (DISTURBANCE_INPUTS, INPUT_NAMES, ROAD_TARGET, MIN_SPEED, OUTPUT_NAMES,
@@ -165,11 +166,15 @@ class CarRows:
     def reset(self) -> None:
         self.hint[:] = math.nan
 
+    # what the compiled engine's periods end with (mjfault.plants.mjc): these outputs' forces and forward
+    forward_after_period = FORCES_FORWARD
+
     def outputs(self, alive, out: np.ndarray) -> None:
         ph = self.physics
-        # the forces of the current state, as the single run's outputs() computes them
-        car_forces(ph.qpos, ph.qvel, ph.act, ph.ctrl, ph.qfrc, ph.xfrc, ph.userdata, ph.P, ph.index)
-        ph.forward(alive)
+        if not ph.outputs_current():
+            # the forces of the current state, as the single run's outputs() computes them
+            car_forces(ph.qpos, ph.qvel, ph.act, ph.ctrl, ph.qfrc, ph.xfrc, ph.userdata, ph.P, ph.index)
+            ph.forward(alive)
         car_outputs(ph.qpos, ph.qvel, ph.qacc, ph.act, *self.road.table, self.ls, self.hint, self.oix, out)
 
     def disturbances(self, out: np.ndarray) -> None:
@@ -185,6 +190,14 @@ class CarRows:
     def set_disturbance_inputs(self, inputs: np.ndarray) -> None:
         """``set_disturbance_inputs`` of every run: (N, 1) gust forces [N] (checked finite at reset)."""
         self.physics.userdata[:, 0] = inputs[:, 0]
+
+
+@physics_kernel
+def car_advance(fns, ms, ds, fields, sizes, warnings, params, index, states, spec, runs, nsteps, batch, moved,
+                   forward, qacc_at, sensordata_at, qacc, sensordata):
+    """A period of ``car_physics`` then ``mj_step`` for some runs in one call (mjfault.plants.mjc)."""
+    advance_rows(car_physics, car_forces, fns, ms, ds, fields, sizes, warnings, params, index, states, spec, runs,
+                 nsteps, batch, moved, forward, qacc_at, sensordata_at, qacc, sensordata)
 
 
 @register_plant("bicycle_car")
@@ -259,6 +272,7 @@ class BicycleCarMujoco(MujocoPlant):
     disturbance_inputs = DISTURBANCE_INPUTS
 
     physics_kernel = staticmethod(car_physics)
+    physics_advance = staticmethod(car_advance)
     kernel_param_count = 20
     _a, _b, _lw, _mass, _kv, _v_ref = (KernelParam(i) for i in (P_A, P_B, P_LW, P_MASS, P_KV, P_VREF))
     _Bf, _Cf, _Df, _Ef = (KernelParam(i) for i in (P_BF, P_CF, P_DF, P_EF))
@@ -477,11 +491,19 @@ class BicycleCarMujoco(MujocoPlant):
 
     def outputs(self, out: np.ndarray) -> None:
         if self._sensors_stale:
-            args = self._kargs
-            if args is None:
-                args = self._kargs = self.kernel_args()
-            car_forces(*args)  # forces of the current state (the physics kernel rewrites them before a step)
-            mujoco.mj_forward(self.model, self.data)
+            # forces of the current state (the physics kernel rewrites them before a step), then
+            # the forward dynamics: in one compiled call where there is one (no step)
+            aargs = self._aargs
+            if aargs is None:
+                aargs = self._aargs = self.advance_args()
+            if aargs:
+                car_advance(*aargs, 0, False, self._moved, FORCES_FORWARD, *self._aargs_tail)
+            else:
+                args = self._kargs
+                if args is None:
+                    args = self._kargs = self.kernel_args()
+                car_forces(*args)
+                mujoco.mj_forward(self.model, self.data)
             self._sensors_stale = False
         self._compute_outputs(out)
 

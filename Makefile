@@ -12,6 +12,9 @@ $(VENV)/.installed: pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --constraint $(LOCK) pip
 	$(PY) -m pip install --quiet --constraint $(LOCK) -e '.[test]'
+	@# the editable package's bytecode: where PYTHONDONTWRITEBYTECODE is set, Python would
+	@# otherwise compile its ~60 modules at every start (~0.3 s of each `mjfault` command)
+	$(PY) -m compileall -q mjfault
 	touch $@
 
 install: $(VENV)/.installed

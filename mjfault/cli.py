@@ -9,10 +9,12 @@ traceback ever reaches stderr.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import sys
 import tempfile
+import threading
 import time
 import traceback
 import warnings
@@ -106,7 +108,24 @@ def _cmd_list(args) -> int:
     return 0
 
 
+def _prefetch(module: str) -> threading.Thread:
+    """Import ``module`` on a thread of its own while the command goes on. The recording's
+    rerun import (~0.8 s) then overlaps building and running the simulation, which spends most
+    of its time in MuJoCo, numba's kernels and LLVM, all without the GIL; the command's own
+    import of the module waits for this one (Python's import locks)."""
+    def load():
+        try:
+            importlib.import_module(module)
+        except Exception:  # noqa: BLE001 - the command's own import of it reports the error
+            pass
+
+    thread = threading.Thread(target=load, name=f"import {module}")
+    thread.start()
+    return thread
+
+
 def _cmd_run(args) -> int:
+    _prefetch("mjfault.record")
     from mjfault.config import load_scenario
     from mjfault.pipeline import check_every_plant_kind, run_and_write
 

@@ -76,7 +76,7 @@ import numpy as np
 
 from mjfault.control.base import Controller, register_controller
 from mjfault.errors import ConfigError
-from mjfault.kernels import matvec
+from mjfault.kernels import compiled, dot, matvec
 from mjfault.linear import discretize
 
 CAR_4WS_FTC_MODES = ("none", "reallocation")
@@ -170,7 +170,11 @@ class Car4WSController(Controller):
         # preallocated
         self._xh2, self._un2 = np.zeros((1, 2)), np.zeros((1, 2))  # rows for the row kernels
         self._xh, self._unom = self._xh2[0], self._un2[0]
-        self._u = np.zeros(2)
+        self._ffv2, self._u2 = np.zeros((1, 2)), np.zeros((1, 2))
+        self._ffv, self._u = self._ffv2[0], self._u2[0]
+        self._out2 = np.zeros((1, self.nu))
+        self._lim2 = self.limits[None]
+        self._present = np.array([f is not None for f in self._ff])
         self._uprev = np.zeros(2)
         self._fd = np.zeros(2)
         self._hold = np.zeros(2)
@@ -283,32 +287,34 @@ class Car4WSController(Controller):
         if not self._ready:
             raise ConfigError("Car4WSController: no design (check_references / setup not called)")
         est = estimates[self.observer]
-        xh, un = self._xh, self._unom
+        xh, ffv = self._xh, self._ffv
         xh[0] = est.outputs["yaw_rate"]
         xh[1] = est.outputs["side_slip"]
-        matvec(self._M3, self._xh2, self._un2)
-        np.negative(un, out=un)
-        if self._ff[0] is not None:
-            un[0] += self._ff[0](t)
-        if self._ff[1] is not None:
-            un[1] += self._ff[1](t)
-        u, lim, sig = self._u, self.limits, self.signals
+        f0, f1 = self._ff
+        if f0 is not None:
+            ffv[0] = f0(t)
+        if f1 is not None:
+            ffv[1] = f1(t)
+        u, sig = self._u, self.signals
         status = 0.0
         if self.ftc == "reallocation":
+            _law_rows(self._M3, self._xh2, self._ffv2, self._present, self._lim2, self.ii, self._un2,
+                      self._u2, self._out2, False)
             ff, fr = est.faults[self._front_name], est.faults[self._rear_name]
-            status = self._reallocate(un, (ff, fr))
+            status = self._reallocate(self._unom, (ff, fr))
+            out[:] = 0.0
+            out[self.ii[0]] = u[0]
+            out[self.ii[1]] = u[1]
         else:
-            np.clip(un, -lim, lim, out=u)
-        out[:] = 0.0
-        out[self.ii[0]] = u[0]
-        out[self.ii[1]] = u[1]
+            _law_rows(self._M3, self._xh2, self._ffv2, self._present, self._lim2, self.ii, self._un2,
+                      self._u2, out.reshape(1, -1), True)
         self._uprev[:] = u
         k = int(round(t / self.dt))
         if k >= self._table.shape[0]:
             self._extend(_TABLE_CHUNK)
-        r_ref = float(self._table[k, 0])
+        r_ref = self._table.item(k, 0)
         sig["r_ref"] = r_ref
-        sig["yaw_error"] = float(y[self.iy]) - r_ref
+        sig["yaw_error"] = y.item(self.iy) - r_ref
         sig["front_faulty"] = 1.0 if self._diag[0] else 0.0
         sig["rear_faulty"] = 1.0 if self._diag[1] else 0.0
         sig["qp_status"] = status
@@ -368,7 +374,7 @@ class Car4WSControllerRows:
                     or c.observer != c0.observer or c.nu != c0.nu:
                 raise ConfigError("Car4WSController rows: the runs' controllers differ in structure")
         n, N = len(times), len(controllers)
-        self.ii, self.iy, self.observer, self.present = c0.ii, c0.iy, c0.observer, present
+        self.ii, self.iy, self.observer, self.present = c0.ii, c0.iy, c0.observer, np.array(present)
         self.M = np.stack([c.M for c in controllers])
         self.limits = np.stack([c.limits for c in controllers])
         # u_ff and r_ref at every instant, once per distinct feedforward (a batch's runs
@@ -389,21 +395,33 @@ class Car4WSControllerRows:
 
     def command(self, k: int, t: float, Y, estimates, out) -> None:
         est = estimates[self.observer]
-        xh, un = self.xh, self.un
+        xh = self.xh
         xh[:, 0] = est.outputs["yaw_rate"]
         xh[:, 1] = est.outputs["side_slip"]
-        matvec(self.M, xh, un)
-        np.negative(un, out=un)
-        for j in (0, 1):
-            if self.present[j]:
-                un[:, j] += self.ff[k, :, j]
-        np.clip(un, -self.limits, self.limits, out=self.u)
-        out[:] = 0.0
-        out[:, self.ii[0]] = self.u[:, 0]
-        out[:, self.ii[1]] = self.u[:, 1]
+        _law_rows(self.M, xh, self.ff[k], self.present, self.limits, self.ii, self.un, self.u, out, True)
         sig = self.signals
         sig["r_ref"][:] = self.r_ref[k]
         np.subtract(Y[:, self.iy], self.r_ref[k], out=sig["yaw_error"])
+
+
+@compiled
+def _law_rows(M, xh, ff, present, limits, ii, un, u, out, clip):
+    """Law (23) per row: u_nom = u_ff - M xhat (u_ff added where ``present``); with ``clip``,
+    u = u_nom clipped to +-limits (NaN kept, as np.clip does) and the command ``out`` =
+    u at the steering inputs ``ii``, 0 elsewhere."""
+    for r in range(xh.shape[0]):
+        for i in range(2):
+            un[r, i] = -dot(M[r, i], xh[r])
+            if present[i]:
+                un[r, i] += ff[r, i]
+        if clip:
+            for i in range(2):
+                v, lo, hi = un[r, i], -limits[r, i], limits[r, i]
+                u[r, i] = v if v != v else (lo if v < lo else (hi if v > hi else v))
+            for j in range(out.shape[1]):
+                out[r, j] = 0.0
+            out[r, ii[0]] = u[r, 0]
+            out[r, ii[1]] = u[r, 1]
 
 
 @register_controller("car_4ws", ftc_modes=CAR_4WS_FTC_MODES)

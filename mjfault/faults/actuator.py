@@ -228,14 +228,26 @@ class FaultRows:
         self.values = v.T if v.ndim == 2 else np.moveaxis(v, 0, 1)  # (n, N) or (n, N, channels)
         self.w = np.array(weights, dtype=float)  # (N, channels)
         self.true_value = np.zeros(len(faults))
+        # channels once each: all of them in one operation (elementwise, so the same numbers)
+        self._cols = list(self.index) if len(set(self.index)) == len(self.index) else None
+        self.values_2d = self.values if self.values.ndim == 3 else self.values[:, :, None]
+        self.any_on, self.all_on = self.on.any(axis=1), self.on.all(axis=1)
 
     def apply(self, k: int, signal: np.ndarray) -> None:
+        if not self.any_on[k]:  # acting in no run: nothing changes
+            self.true_value[:] = 0.0
+            return
         on, f = self.on[k], self.values[k]
         clean0 = signal[:, self.i0].copy()
-        for c, i in enumerate(self.index):
-            col = signal[:, i]
-            fc = f if f.ndim == 1 else f[:, c]
-            signal[:, i] = np.where(on, self.op(col, self.w[:, c], fc), col)
+        if self._cols is None:
+            for c, i in enumerate(self.index):
+                col = signal[:, i]
+                fc = f if f.ndim == 1 else f[:, c]
+                signal[:, i] = np.where(on, self.op(col, self.w[:, c], fc), col)
+        else:
+            cols = signal[:, self._cols]
+            new = self.op(cols, self.w, self.values_2d[k])
+            signal[:, self._cols] = new if self.all_on[k] else np.where(on[:, None], new, cols)
         self.true_value[:] = np.where(on, self._true(signal, clean0, f), 0.0)
 
     def _true(self, signal, clean0, f):

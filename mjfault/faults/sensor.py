@@ -42,6 +42,9 @@ from .profiles import get_float, get_int, get_str
 __all__ = ["Noise", "Dropout", "Delay", "Quantization", "Spikes", "SENSOR_KINDS"]
 
 
+NOISE_BLOCK = 256  # samples of noise drawn at once
+
+
 class Noise(ChannelFault):
     """White Gaussian measurement noise, std ``w * std`` on each channel."""
 
@@ -53,7 +56,11 @@ class Noise(ChannelFault):
         super().__init__(common, spec)
         self.std = get_float(spec, "std", common.where, lo=0.0, lo_open=True)
         self._scale = tuple((i, w * self.std) for i, w in self._iw)
-        self._draw = np.empty(len(self.index))
+        self._clear()
+
+    def _clear(self) -> None:
+        self._block: list = []  # the next samples' draws, drawn NOISE_BLOCK samples at a time
+        self._next = 0
 
     @classmethod
     def rows(cls, faults, times):
@@ -67,9 +74,15 @@ class Noise(ChannelFault):
         return FaultRows(faults, times, _noise_row, draws, [[w * f.std for _, w in f._iw] for f in faults])
 
     def _act(self, signal: np.ndarray, t: float) -> float:
-        self._rng.standard_normal(out=self._draw)
+        # a generator fills an array in order, so a block of samples is the same numbers as
+        # one standard_normal(channels) per sample; the fault's generator serves nothing else
+        k = self._next
+        if k == len(self._block):
+            self._block = self._rng.standard_normal((NOISE_BLOCK, len(self.index))).tolist()
+            k = 0
+        self._next = k + 1
         # Python floats: element access on a list is ~5x cheaper than on an ndarray.
-        draw = self._draw.tolist()
+        draw = self._block[k]
         clean0 = signal[self._i0]
         for (i, s), n in zip(self._scale, draw):
             signal[i] += s * n

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.kernels import gather, scatter
 
 
 @dataclass
@@ -182,16 +183,16 @@ class Selecting(Observer):
         if self.est is None or self.est.faults is not inner.faults:
             self.est = Estimate(xhat=self._xhat, faults=inner.faults,
                                 disturbances=inner.disturbances, residuals=inner.residuals)
-        self._xhat[self._states] = inner.xhat[: len(self._states)]
+        scatter(inner.xhat, self._states, self._xhat)
         return self.est
 
     def reset(self, t0, y0):
-        np.asarray(y0, dtype=float).take(self.outputs, out=self._y)
+        gather(np.asarray(y0, dtype=float), self.outputs, self._y)
         return self._widen(self.observer.reset(t0, self._y))
 
     def update(self, t, u, y):
         self._u[0] = u[self.index]
-        np.asarray(y, dtype=float).take(self.outputs, out=self._y)
+        gather(np.asarray(y, dtype=float), self.outputs, self._y)
         return self._widen(self.observer.update(t, self._u, self._y))
 
     @classmethod

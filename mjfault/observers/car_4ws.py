@@ -36,7 +36,7 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.kernels import compiled, matvec, norms
+from mjfault.kernels import compiled, dot, mv
 from mjfault.linear import discretize
 from mjfault.observers.base import Estimate, EstimateRows, Observer, register_observer
 
@@ -150,15 +150,7 @@ class Car4WSObserver(Observer):
         self.Gprev = np.hstack([Gw, G0 - G1])
         self.G1 = G1
         self.Cbar = Cbar.copy()
-        # preallocated buffers: (1, .) rows for the row kernels (mjfault.kernels: one batch row),
-        # the 1-D attributes are views of them
-        self._rows = tuple(M[None] for M in (self.Phi, self.Gprev, self.G1, self.Cbar))
-        self._xb, self._v, self._z = np.zeros((1, n)), np.zeros((1, 4 + p)), np.zeros((1, p))
-        self._a, self._b, self._ez = np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, p))
-        self._c, self._res = np.array([[self.c0, self.c1]]), np.zeros(1)
-        self.xbar, self.v, self.z, self.ez = self._xb[0], self._v[0], self._z[0], self._ez[0]
         if state_index is None:
-            self.xhat = self.xbar[:2]
             self._si = None
             self.estimated_states = (0, 1)
         else:
@@ -166,171 +158,159 @@ class Car4WSObserver(Observer):
             if nx is None or len(si) != 2 or max(si) >= int(nx) or min(si) < -1:
                 raise ConfigError(f"Car4WSObserver: state_index = {state_index!r} (nx {nx!r}); allowed: "
                                   "2 indices in [-1, nx)")
-            self.xhat = np.full(int(nx), np.nan)
             self._si = [(i, j) for j, i in enumerate(si) if i >= 0]
             self.estimated_states = tuple(i for i, _ in self._si)
+            self._nx = int(nx)
+        # the single observer is its own row (N = 1): one computation for a run and a batch
+        self._r = Car4WSRows([self])
+        self.xbar, self.z = self._r.xbar[0], self._r.z[0]
+        self.xhat = self._r.est.xhat[0]
         self.est = Estimate(xhat=self.xhat, faults={f: 0.0 for f in self.fault_names},
                             residuals={r: 0.0 for r in self.residual_names},
                             outputs={"yaw_rate": 0.0, "side_slip": 0.0})
         self._ff, self._fr = fn
 
-    def _take(self, y, u=None) -> np.ndarray:
+    def _row(self, y) -> np.ndarray:
         y = np.asarray(y, dtype=float)
-        if self.fm is not None:
-            z = self.z
-            z[0] = y[self.oi[0]]
-            z[1] = y[self.oi[1]]
-            if u is None:  # reset: no command yet
-                z[2] = z[3] = 0.0
-            else:  # the previous instant's applied minus commanded steering
-                z[2] = y[self.fm[0]] - u[self.ii[0]]
-                z[3] = y[self.fm[1]] - u[self.ii[1]]
-            return z
-        if self.oi is None:
-            if y.shape != (self.p,):
-                raise ConfigError(f"Car4WSObserver: y has shape {y.shape}; allowed: ({self.p},)"
-                                  " (or give output_index)")
-            self.z[:] = y
-        else:
-            self.z[:] = y[self.oi]
-        return self.z
+        if self.oi is None and y.shape != (self.p,):
+            raise ConfigError(f"Car4WSObserver: y has shape {y.shape}; allowed: ({self.p},)"
+                              " (or give output_index)")
+        return y.reshape(1, -1)
 
-    def _post(self) -> Estimate:
-        matvec(self._rows[3], self._xb, self._ez)
-        np.subtract(self.z, self.ez, out=self.ez)
-        norms(self._ez, self._res)
-        est = self.est
-        est.residuals["output"] = self._res.item(0)
-        ff, fr = float(self.xbar[2]), float(self.xbar[3])
+    def _fill(self) -> Estimate:
+        r, est = self._r, self.est
+        est.residuals["output"] = r.res_out.item(0)
+        ff, fr = r.xbar.item(0, 2), r.xbar.item(0, 3)
         est.faults[self._ff] = ff
         est.faults[self._fr] = fr
-        est.residuals[self._ff] = abs(ff)
-        est.residuals[self._fr] = abs(fr)
-        est.outputs["yaw_rate"] = float(self.xbar[0])
-        est.outputs["side_slip"] = float(self.xbar[1])
-        if self._si is not None:
-            for i, j in self._si:
-                self.xhat[i] = self.xbar[j]
-        _next_held(self._xb, self._c, self._z, self._v)
+        est.residuals[self._ff] = r.res_f.item(0)
+        est.residuals[self._fr] = r.res_r.item(0)
+        est.outputs["yaw_rate"] = r.xbar.item(0, 0)
+        est.outputs["side_slip"] = r.xbar.item(0, 1)
         return est
 
     def reset(self, t0: float, y0, xbar0=None) -> Estimate:
         """xbar_hat(t0) = xbar0, default [y0 (yaw rate, side slip); 0, 0] (C = I) or, for
         ``paper_identity``, z0 itself."""
-        z = self._take(y0)
-        if xbar0 is None:
-            self.xbar[:] = 0.0
-            k = min(self.p, self.n)
-            self.xbar[:k] = z[:k]
-        else:
+        if xbar0 is not None:
             xb = np.asarray(xbar0, dtype=float)
             if xb.shape != (self.n,):
                 raise ConfigError(f"Car4WSObserver.reset: xbar0 has shape {xb.shape}; "
                                   f"allowed: ({self.n},)")
-            self.xbar[:] = xb
-        return self._post()
+            self._r.reset(t0, self._row(y0), xb[None])
+        else:
+            self._r.reset(t0, self._row(y0))
+        return self._fill()
 
     def update(self, t: float, u, y) -> Estimate:
         """Advance over [t_{k-1}, t_k] with u = u_{k-1} held, z ramping to y_k."""
-        self.v[0] = u[self.ii[0]]
-        self.v[1] = u[self.ii[1]]
-        Phi, Gprev, G1, _ = self._rows
-        matvec(Phi, self._xb, self._a)
-        matvec(Gprev, self._v, self._b)
-        self._a += self._b
-        self._take(y, u)
-        matvec(G1, self._z, self._b)
-        np.add(self._a, self._b, out=self._xb)
-        return self._post()
-
+        self._r.update(t, np.asarray(u, dtype=float).reshape(1, -1), self._row(y))
+        return self._fill()
 
     @classmethod
     def rows(cls, observers):
         return Car4WSRows(observers)
 
 
+# what the kernel does at an instant
+_UPDATE, _RESET, _RESET_GIVEN = 0, 1, 2
+
+
 @compiled
-def _next_held(xbar, c, z, v):
-    """What the next step holds, per row: phi(xhat_k) = (c0, c1) sin(beta_hat_k) and z_k."""
+def _hinf_rows(Phi, Gprev, G1, Cbar, c, ii, oi, fm, xbar, v, z, a, b, ez, res_out, res_f, res_r, U, Y, mode):
+    """Every row's step of the observer above: ``_UPDATE`` advances over the last period with
+    U held; ``_RESET`` starts from z (xbar = [z; 0] up to n), ``_RESET_GIVEN`` from the xbar set.
+    ``oi`` empty: z is Y itself; ``fm`` not empty: paper_identity's fault measurements, the
+    road-wheel angles in Y minus the commands in U (0 at a reset)."""
+    n, p = xbar.shape[1], z.shape[1]
     for r in range(xbar.shape[0]):
+        if mode == _UPDATE:
+            v[r, 0] = U[r, ii[0]]
+            v[r, 1] = U[r, ii[1]]
+            mv(Phi[r], xbar[r], a[r])
+            mv(Gprev[r], v[r], b[r])
+            for i in range(n):
+                a[r, i] += b[r, i]
+        if fm.shape[0] > 0:
+            z[r, 0] = Y[r, oi[0]]
+            z[r, 1] = Y[r, oi[1]]
+            if mode == _UPDATE:  # the previous instant's applied minus commanded steering
+                z[r, 2] = Y[r, fm[0]] - U[r, ii[0]]
+                z[r, 3] = Y[r, fm[1]] - U[r, ii[1]]
+            else:  # no command yet
+                z[r, 2] = 0.0
+                z[r, 3] = 0.0
+        elif oi.shape[0] == 0:
+            for j in range(p):
+                z[r, j] = Y[r, j]
+        else:
+            for j in range(p):
+                z[r, j] = Y[r, oi[j]]
+        if mode == _UPDATE:
+            mv(G1[r], z[r], b[r])
+            for i in range(n):
+                xbar[r, i] = a[r, i] + b[r, i]
+        elif mode == _RESET:
+            for i in range(n):
+                xbar[r, i] = z[r, i] if i < p else 0.0
+        # the residuals, then what the next step holds: phi(xhat_k) = (c0, c1) sin(beta_hat_k), z_k
+        mv(Cbar[r], xbar[r], ez[r])
+        for j in range(p):
+            ez[r, j] = z[r, j] - ez[r, j]
+        res_out[r] = math.sqrt(dot(ez[r], ez[r]))
+        res_f[r] = abs(xbar[r, 2])
+        res_r[r] = abs(xbar[r, 3])
         s = math.sin(xbar[r, 1])
         v[r, 2] = c[r, 0] * s
         v[r, 3] = c[r, 1] * s
-        for j in range(z.shape[1]):
+        for j in range(p):
             v[r, 4 + j] = z[r, j]
 
 
 class Car4WSRows:
-    """N runs' :class:`Car4WSObserver` as rows: the same kernels over (N, .) arrays, each run's
-    own design matrices (the runs may differ in design, not in structure)."""
+    """N runs' :class:`Car4WSObserver` as rows of one compiled step (the single observer is its
+    own row), each run's own design matrices (the runs may differ in design, not in structure)."""
 
     def __init__(self, observers):
         o0 = observers[0]
         same = ("n", "p", "fault_names", "_si")
         for o in observers:
-            if (any(getattr(o, k) != getattr(o0, k) for k in same) or o.xhat.shape != o0.xhat.shape
+            if (any(getattr(o, k) != getattr(o0, k) for k in same) or getattr(o, "_nx", None) != getattr(o0, "_nx", None)
                     or not np.array_equal(o.ii, o0.ii) or not _same(o.oi, o0.oi) or not _same(o.fm, o0.fm)):
                 raise ConfigError("Car4WSObserver rows: the runs' observers differ in structure")
         N, n, p = len(observers), o0.n, o0.p
-        self.ii, self.oi, self.fm, self.p, self.n, self._si = o0.ii, o0.oi, o0.fm, p, n, o0._si
-        self.Phi, self.Gprev, self.G1, self.Cbar = (np.stack([o._rows[j][0] for o in observers]) for j in range(4))
+        self._si = o0._si
+        none = np.zeros(0, dtype=np.intp)
+        self._index = (o0.ii, none if o0.oi is None else o0.oi, none if o0.fm is None else o0.fm)
+        self.Phi, self.Gprev, self.G1, self.Cbar = (np.stack([getattr(o, k) for o in observers])
+                                                   for k in ("Phi", "Gprev", "G1", "Cbar"))
         self.c = np.array([[o.c0, o.c1] for o in observers])
         self.xbar, self.v, self.z = np.zeros((N, n)), np.zeros((N, 4 + p)), np.zeros((N, p))
         self.a, self.b, self.ez = np.zeros((N, n)), np.zeros((N, n)), np.zeros((N, p))
-        xhat = self.xbar[:, :2] if o0._si is None else np.full((N, o0.xhat.shape[0]), np.nan)
+        self.res_out, self.res_f, self.res_r = np.zeros(N), np.zeros(N), np.zeros(N)
+        xhat = self.xbar[:, :2] if o0._si is None else np.full((N, o0._nx), np.nan)
         ff, fr = o0.fault_names
-        self.res = {"output": np.zeros(N), ff: np.zeros(N), fr: np.zeros(N)}
         self.est = EstimateRows(xhat=xhat, faults={ff: self.xbar[:, 2], fr: self.xbar[:, 3]},
-                                residuals=self.res,
+                                residuals={"output": self.res_out, ff: self.res_f, fr: self.res_r},
                                 outputs={"yaw_rate": self.xbar[:, 0], "side_slip": self.xbar[:, 1]})
-        self._ff, self._fr = ff, fr
+        self._args = (self.Phi, self.Gprev, self.G1, self.Cbar, self.c, *self._index, self.xbar, self.v,
+                      self.z, self.a, self.b, self.ez, self.res_out, self.res_f, self.res_r)
 
-    def _take(self, Y, U=None) -> None:
-        z = self.z
-        if self.fm is not None:
-            z[:, 0] = Y[:, self.oi[0]]
-            z[:, 1] = Y[:, self.oi[1]]
-            if U is None:
-                z[:, 2] = z[:, 3] = 0.0
-            else:
-                z[:, 2] = Y[:, self.fm[0]] - U[:, self.ii[0]]
-                z[:, 3] = Y[:, self.fm[1]] - U[:, self.ii[1]]
-        elif self.oi is None:
-            z[:] = Y
-        else:
-            z[:] = Y[:, self.oi]
-
-    def _post(self) -> EstimateRows:
-        xbar, ez = self.xbar, self.ez
-        matvec(self.Cbar, xbar, ez)
-        np.subtract(self.z, ez, out=ez)
-        norms(ez, self.res["output"])
-        np.abs(xbar[:, 2], out=self.res[self._ff])
-        np.abs(xbar[:, 3], out=self.res[self._fr])
+    def _step(self, U, Y, mode) -> EstimateRows:
+        _hinf_rows(*self._args, U, Y, mode)
         if self._si is not None:
             for i, j in self._si:
-                self.est.xhat[:, i] = xbar[:, j]
-        _next_held(xbar, self.c, self.z, self.v)
+                self.est.xhat[:, i] = self.xbar[:, j]
         return self.est
 
-    def reset(self, t0: float, Y) -> EstimateRows:
-        self._take(Y)
-        self.xbar[:] = 0.0
-        k = min(self.p, self.n)
-        self.xbar[:, :k] = self.z[:, :k]
-        return self._post()
+    def reset(self, t0: float, Y, xbar0=None) -> EstimateRows:
+        if xbar0 is None:
+            return self._step(Y, Y, _RESET)
+        self.xbar[:] = xbar0
+        return self._step(Y, Y, _RESET_GIVEN)
 
     def update(self, t: float, U, Y) -> EstimateRows:
-        self.v[:, 0] = U[:, self.ii[0]]
-        self.v[:, 1] = U[:, self.ii[1]]
-        matvec(self.Phi, self.xbar, self.a)
-        matvec(self.Gprev, self.v, self.b)
-        self.a += self.b
-        self._take(Y, U)
-        matvec(self.G1, self.z, self.b)
-        np.add(self.a, self.b, out=self.xbar)
-        return self._post()
-
+        return self._step(U, Y, _UPDATE)
 
 def _same(a, b) -> bool:
     return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))

@@ -30,6 +30,7 @@ from mjfault.control import make_controller
 from mjfault.disturbances import Disturbances
 from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.faults.injector import FaultInjector
+from mjfault.kernels import compiled
 from mjfault.kinds import PLANT_KINDS, per_plant_value
 from mjfault.limits import MAX_RUN_BYTES, MAX_SEED
 from mjfault.mismatch import apply_mismatch
@@ -237,12 +238,20 @@ class Session:
         self.disturbances.reset(self.t)
         self.disturbance_names = (*self.disturbances.names, *plant.disturbances())
         self.disturbance_values = np.full((n, len(self.disturbance_names)), np.nan)
-        self.est_state = {o.name: np.full((n, nx), np.nan) for o in self.observers}
-        self.est_faults = {f"{o.name}/{f}": np.full(n, np.nan) for o in self.observers for f in o.fault_names}
-        self.est_dist = {f"{o.name}/{d}": np.full(n, np.nan) for o in self.observers for d in o.disturbance_names}
+        # every estimate the divergence checks read, in two blocks (one compiled check per
+        # instant): the observers' state estimates (n, observers, nx), and the scalar estimates
+        # (n, m), whose columns are the per-name arrays
+        self._xhat_block = np.full((n, len(self.observers), nx), np.nan)
+        self.est_state = {o.name: self._xhat_block[:, j] for j, o in enumerate(self.observers)}
+        scalars = [(group, f"{o.name}/{key}") for o in self.observers
+                   for group, keys in (("faults", o.fault_names), ("disturbances", o.disturbance_names),
+                                       ("outputs", o.output_estimates)) for key in keys]
+        self._scalar_block = np.full((n, len(scalars)), np.nan)
+        self.est_faults, self.est_dist, self.est_outputs = {}, {}, {}
+        for j, (group, key) in enumerate(scalars):
+            {"faults": self.est_faults, "disturbances": self.est_dist,
+             "outputs": self.est_outputs}[group][key] = self._scalar_block[:, j]
         self.residuals = {f"{o.name}/{r}": np.full(n, np.nan) for o in self.observers for r in o.residual_names}
-        self.est_outputs = {f"{o.name}/{y}": np.full(n, np.nan) for o in self.observers
-                            for y in o.output_estimates}
         self.alarms = {key: np.zeros(n, dtype=bool) for key in self.thresholds}
         # a controller may publish internal signals (dict ``signals``, fixed keys)
         self._controller_signals = self.controller.signals
@@ -263,9 +272,9 @@ class Session:
         # an observer may estimate only some plant states (its design model's); the rest stay NaN
         self._estimated = {o.name: list(range(nx) if o.estimated_states is None else o.estimated_states)
                            for o in self.observers}
-        self._finite_estimates = [(self.est_state[name], None if idx == list(range(nx)) else tuple(idx))
-                                  for name, idx in self._estimated.items()]
-        self._finite_scalars = [*self.est_faults.values(), *self.est_dist.values(), *self.est_outputs.values()]
+        self._estimated_mask = np.zeros((len(self.observers), nx), dtype=bool)
+        for j, o in enumerate(self.observers):
+            self._estimated_mask[j, self._estimated[o.name]] = True
         self.k = 0
         self.physics_steps = 0
         self._wall = 0.0
@@ -358,17 +367,10 @@ class Session:
     def _check_finite(self, k: int, t: float) -> None:
         """Stop on NaN/Inf or |value| > DIVERGENCE_BOUND (MuJoCo's own bound) in the
         state, the inputs or any estimate, so both plants fail alike."""
-        # fast path: the sum of every |value| (a bound on each; NaN and Inf propagate) from
-        # Python floats, which for rows of a few entries beats numpy's reductions by ~10 us a step
-        total = 0.0
-        for arr in (self.state, self.u_cmd, self.u_applied):
-            total += sum(map(abs, arr[k].tolist()))
-        for arr, pick in self._finite_estimates:
-            row = arr[k].tolist()
-            total += sum(map(abs, row)) if pick is None else sum(abs(row[i]) for i in pick)
-        for arr in self._finite_scalars:
-            total += abs(arr.item(k))
-        if total <= DIVERGENCE_BOUND:  # also False for NaN
+        # fast path: the sum of every |value| (a bound on each; NaN and Inf propagate), one
+        # compiled call; only past the bound are the values looked at one by one
+        if _abs_sum(k, self.state, self.u_cmd, self.u_applied, self._xhat_block, self._estimated_mask,
+                    self._scalar_block) <= DIVERGENCE_BOUND:  # also False for NaN
             return
         estimates = {**self.est_faults, **self.est_dist, **self.est_outputs}
         checks = [("plant state", self.plant.state_names, self.state[k]),
@@ -437,6 +439,20 @@ class Session:
                     progress(self.k, self.n)
             progress(self.n, self.n)
         return self.result()
+
+
+@compiled
+def _abs_sum(k, state, u_cmd, u_applied, xhat, estimated, scalars):
+    """The sum of |value| over row k of the checked arrays (the estimated states only)."""
+    total = 0.0
+    for arr in (state, u_cmd, u_applied, scalars):
+        for j in range(arr.shape[1]):
+            total += abs(arr[k, j])
+    for o in range(xhat.shape[1]):
+        for j in range(xhat.shape[2]):
+            if estimated[o, j]:
+                total += abs(xhat[k, o, j])
+    return total
 
 
 def design_records(observers) -> dict:

@@ -149,7 +149,8 @@ def test_per_step_physics_in_python_is_stepped_run_by_run(monkeypatch):
 
 # -- the vectorised control (mjfault.sim.vector) --------------------------------------------------
 VECTORISED = {"car-4ws-faults-apart-dry", "car-4ws-faults-together-dry", "car-4ws-faults-together-wet",
-              "car-4ws-healthy", "hydraulic-slider-actuator-fault", "hydraulic-slider-combined",
+              "car-4ws-healthy", "car-healthy", "car-lane-keeping-sensor-faults",
+              "hydraulic-slider-actuator-fault", "hydraulic-slider-combined",
               "hydraulic-slider-healthy", "hydraulic-slider-position-sensor-fault",
               "hydraulic-slider-velocity-sensor-fault", "uav-healthy", "uav-model-1", "uav-model-2",
               "flexible-link-healthy", "flexible-link-paper"}
@@ -216,3 +217,17 @@ def test_vectorised_runs_that_diverge_or_fail_a_check_stop_alone():
     assert "mjWARN_BADQACC" in results[1].status and results[1].control_steps < 51
     assert results[2].status.startswith("simulation diverged at t = 0 s on plant state/")
     assert results[0].status == results[3].status == "ok"
+
+
+def test_lane_keeping_rows_cover_its_options():
+    # the TS observer's start and schedule options and the controller without FTC, as rows
+    name = "car-lane-keeping-sensor-faults"
+    cells = [(load_scenario(name, duration=0.6), 0),
+             (load_scenario(name, ["ftc=false"], duration=0.6), 1),
+             (load_scenario(name, ["observers.0.initial=measured"], duration=0.6), 2),
+             (load_scenario(name, ["observers.0.schedule=estimated"], duration=0.6), 3)]
+    for scenario, seed in cells:  # each option its own batch (they differ in structure)
+        batch = BatchSession(cells=[(scenario, seed), (scenario, seed + 10)], plant_kind="mujoco")
+        assert batch.control == "vectorised"
+        for s, got in zip((seed, seed + 10), batch.run()):
+            assert_same_run(got, Session(scenario, "mujoco", seed=s).run())

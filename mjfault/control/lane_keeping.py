@@ -197,6 +197,56 @@ class LaneKeepingController(Controller):
         out[:] = 0.0
         out[self.iu] = min(max(total, self.lo), self.hi)
 
+    @classmethod
+    def rows(cls, controllers, times):
+        return LaneKeepingControllerRows(controllers)
+
+
+class LaneKeepingControllerRows:
+    """N runs' :class:`LaneKeepingController` as rows: every float operation of ``command``,
+    elementwise per run."""
+
+    def __init__(self, controllers):
+        c0 = controllers[0]
+        for c in controllers:
+            if (c.iu, c.ipsi, c.iy, c.estimates) != (c0.iu, c0.ipsi, c0.iy, c0.estimates):
+                raise ConfigError("LaneKeepingController rows: the runs' controllers differ in structure")
+        self.iu, self.ipsi, self.iy, self.estimates = c0.iu, c0.ipsi, c0.iy, c0.estimates
+        N = len(controllers)
+        for k in ("sigma", "kp", "ki", "kd", "tau", "lo", "hi", "dt"):
+            setattr(self, k, np.array([getattr(c, k) for c in controllers], dtype=float))
+        self.a = self.dt / (self.tau + self.dt)
+        # (integral, derivative, previous error) of the nominal and the fault channel
+        self._nominal = [np.zeros(N), np.zeros(N), np.zeros(N)]
+        self._fault = [np.zeros(N), np.zeros(N), np.zeros(N)]
+        self.signals = {k: np.zeros(N) for k in ("u_nominal", "u_ftc", "eps", "f_eps")}
+
+    def _pid(self, s, e, first: bool):
+        raw = np.zeros_like(e) if first else (e - s[2]) / self.dt
+        s[2] = e
+        s[1] = s[1] + self.a * (raw - s[1])
+        return self.kp * e + self.ki * s[0] + self.kd * s[1]
+
+    def command(self, k: int, t: float, Y, estimates, out) -> None:
+        eps = Y[:, self.iy] + self.sigma * Y[:, self.ipsi]
+        u = self._pid(self._nominal, eps, k == 0)
+        if self.estimates is not None:
+            (o1, n1), (o2, n2) = self.estimates
+            f_eps = -(estimates[o2].faults[n2] + self.sigma * estimates[o1].faults[n1])  # eq. (19)
+            uf = self._pid(self._fault, f_eps, k == 0)
+        else:
+            f_eps, uf = np.zeros_like(eps), np.zeros_like(eps)
+        sig = self.signals
+        sig["u_nominal"][:], sig["u_ftc"][:], sig["eps"][:], sig["f_eps"][:] = u, uf, eps, f_eps
+        total = u + uf
+        e_tot = eps + f_eps
+        go = ~(((total >= self.hi) & (self.ki * e_tot > 0)) | ((total <= self.lo) & (self.ki * e_tot < 0)))
+        self._nominal[0] = np.where(go, self._nominal[0] + eps * self.dt, self._nominal[0])
+        if self.estimates is not None:
+            self._fault[0] = np.where(go, self._fault[0] + f_eps * self.dt, self._fault[0])
+        out[:] = 0.0
+        out[:, self.iu] = np.minimum(np.maximum(total, self.lo), self.hi)
+
 
 @register_controller("lane_keeping", ftc_modes=(False, True))
 def _lane_keeping(spec, where, input_names, output_names, ftc, plant_kind):

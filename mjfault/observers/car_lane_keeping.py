@@ -30,9 +30,10 @@ import math
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.observers.base import Estimate, Observer, register_observer
+from mjfault.kernels import compiled, dot, mv
+from mjfault.observers.base import Estimate, EstimateRows, Observer, register_observer
 from mjfault.linear import discretize
-from mjfault.plants.bicycle_car import VEHICLES, ts_membership
+from mjfault.plants.bicycle_car import TS_A, TS_B, TS_C, VEHICLES
 
 SCHEDULES = ("measured", "estimated")
 X_CHANNELS = ("plant", "exogenous")
@@ -223,38 +224,25 @@ class LaneKeepingObserver(Observer):
         if r != 2:
             raise ConfigError(f"{where}: the design has {r} rules; this observer blends 2 (eq. 8, nl = 1)")
         self._dAd, self._dBd = Ad[0] - Ad[1], Bd[0] - Bd[1]
+        self._Ad1, self._Bd1 = Ad[1], Bd[1]
         self.C = C.copy()
         self.Cpinv = np.linalg.pinv(C)
         self.Fpinv = np.linalg.solve(F.T @ F, F.T)  # (F^T F)^-1 F^T of (19)
         self.iy_beta = model.output_names.index("beta") if "beta" in model.output_names else None
         self.iy_r = model.output_names.index("yaw_rate") if "yaw_rate" in model.output_names else None
         self.lpf = 1.0 - math.exp(-self.dt / residual_tau) if residual_tau > 0 else 1.0
-        # preallocated state and buffers
-        self.xe = np.zeros(nb)  # [x-hat; eps]
-        self._t1 = np.zeros(nb)
-        self._t2 = np.zeros(nb)
-        self._w = np.zeros(B.shape[2])  # [steer, rho]
-        self._Ah = np.zeros((nb, nb))
-        self._Bh = np.zeros((nb, B.shape[2]))
-        self.xhat = np.zeros(n)
-        self.fbar = np.zeros(p)
-        self.fhat = np.zeros(q)
-        self._es = np.zeros(p)
-        self.y_prev = np.zeros(p + 1)
-        self.h = np.zeros(r)
         if output_index is None:
             self._iy = None
         else:
-            self._iy = np.asarray(output_index, dtype=int).reshape(-1)
+            self._iy = np.asarray(output_index, dtype=np.intp).reshape(-1)
             if self._iy.shape != (p + 1,) or (self._iy < 0).any():
                 raise ConfigError(f"{where}: output_index = {output_index!r}; allowed: {p + 1} positions "
                                   f"of {model.output_names} + ('rho_ref',) in the plant's outputs")
-        self._ysel = np.zeros(p + 1)
         # fault-free output estimates C x-hat under the plant's output names
         self.output_estimates = tuple(OUTPUT_OF_STATE[o] for o in model.output_names)
         self._out_rows = tuple(model.state_names.index(o) for o in model.output_names)
         if plant_state_names is None:
-            self._xplant = self.xhat
+            self._xplant = np.zeros(n)  # x-hat itself, once the row exists
             self._map = ()
             self.estimated_states = tuple(range(n))
         else:
@@ -262,51 +250,40 @@ class LaneKeepingObserver(Observer):
             self._map = tuple((names.index(s), i) for i, s in enumerate(model.state_names) if s in names)
             self.estimated_states = tuple(j for j, _ in self._map)
             self._xplant = np.full(len(names), np.nan)
+        # the single observer is its own row (N = 1): one computation for a run and a batch
+        self._r = LaneKeepingRows([self])
+        r0 = self._r
+        self.xe, self.xhat, self.fbar, self.fhat, self.y_prev, self.h = (
+            getattr(r0, k)[0] for k in ("xe", "xhat", "fbar", "fhat", "y_prev", "h"))
+        self._xplant = r0.est.xhat[0]
         self.est = Estimate(xhat=self._xplant, faults={f: 0.0 for f in fault_names},
                             residuals={k: 0.0 for k in self.residual_names},
                             outputs={o: 0.0 for o in self.output_estimates})
 
-    def _select(self, y) -> np.ndarray:
-        """The observer's (p + 1) measurements out of ``y`` (the plant's outputs with output_index)."""
-        if self._iy is None:
-            return self._check_y(y)
+    def _row(self, y) -> np.ndarray:
+        """``y`` as a (1, .) row, checked: the plant's outputs (with output_index) or the
+        observer's (p + 1) measurements."""
         y = np.asarray(y, float)
-        if y.ndim != 1 or y.shape[0] <= self._iy.max():
+        if self._iy is None:
+            if y.shape != (self.p + 1,):
+                raise ConfigError(f"LaneKeepingObserver: y has shape {y.shape}; allowed: ({self.p + 1},) "
+                                  f"= {self.model.output_names} + ('rho_ref',)")
+        elif y.ndim != 1 or y.shape[0] <= self._iy.max():
             raise ConfigError(f"LaneKeepingObserver: y has shape {y.shape}; allowed: the plant's outputs "
                               f"(positions {self._iy.tolist()} are read)")
-        np.take(y, self._iy, out=self._ysel)
-        return self._ysel
+        return y.reshape(1, -1)
 
-    def _check_y(self, y) -> np.ndarray:
-        y = np.asarray(y, float)
-        if y.shape != (self.p + 1,):
-            raise ConfigError(f"LaneKeepingObserver: y has shape {y.shape}; allowed: ({self.p + 1},) "
-                              f"= {self.model.output_names} + ('rho_ref',)")
-        return y
-
-    def _post(self, y: np.ndarray, first: bool) -> Estimate:
-        n, p = self.n, self.p
-        self.xhat[:] = self.xe[:n]
-        np.dot(self.C, self.xhat, out=self._es)
-        np.subtract(y[:p], self._es, out=self._es)  # y - C x-hat
-        np.add(self._es, self.xe[n:], out=self.fbar)  # f-bar-hat = y - C x-hat + eps
-        np.dot(self.Fpinv, self.fbar, out=self.fhat)
-        est = self.est
-        for j, i in self._map:
-            self._xplant[j] = self.xhat[i]
+    def _fill(self) -> Estimate:
+        r, est = self._r, self.est
         outs = est.outputs
         for o, i in zip(self.output_estimates, self._out_rows):
-            outs[o] = self.xhat.item(i)
+            outs[o] = r.xhat.item(0, i)
         res = est.residuals
-        a = 1.0 if first else self.lpf
-        res["output"] = math.sqrt(float(self.xe[n:] @ self.xe[n:]))
-        es = math.sqrt(float(self._es @ self._es))
-        res["sensor"] += a * (es - res["sensor"])
+        res["output"] = r.res_out.item(0)
+        res["sensor"] = r.res_sensor.item(0)
         for i, f in enumerate(self.fault_names):
-            v = float(self.fhat[i])
-            est.faults[f] = v
-            res[f] += a * (abs(v) - res[f])
-        self.y_prev[:] = y
+            est.faults[f] = r.fhat.item(0, i)
+            res[f] = r.res_f.item(0, i)
         return est
 
     def reset(self, t0: float, y0, xhat0=None) -> Estimate:
@@ -320,50 +297,157 @@ class LaneKeepingObserver(Observer):
         synthesis): an error in x-hat(t0) is never corrected, and one of psi_L makes
         y_L drift at V times it. With "measured" the first sample's noise is that
         error (1e-3 rad of psi_L noise: 0.02 m/s of y_L drift at 20 m/s)."""
-        y0 = self._select(y0)
-        n, p = self.n, self.p
-        if xhat0 is None:
-            if self.initial == "measured":
-                self.xe[:n] = self.Cpinv @ y0[:p]
-            else:
-                self.xe[:n] = 0.0
-        else:
+        y = self._row(y0)
+        if xhat0 is not None:
             x0 = np.asarray(xhat0, float)
-            if x0.shape != (n,):
-                raise ConfigError(f"LaneKeepingObserver.reset: xhat0 has shape {x0.shape}; allowed: ({n},)")
-            self.xe[:n] = x0
-        self.xe[n:] = 0.0 if (xhat0 is None and self.initial == "operating_point") else \
-            self.C @ self.xe[:n] - y0[:p]
-        for k in self.est.residuals:
-            self.est.residuals[k] = 0.0
-        return self._post(y0, first=True)
-
-    def memberships_at(self, y: np.ndarray, steer: float) -> np.ndarray:
-        """h_j for the step ending at y (written into self.h)."""
-        if self.schedule == "measured":
-            beta = 0.5 * (self.y_prev[self.iy_beta] + y[self.iy_beta])
-            rate = 0.5 * (self.y_prev[self.iy_r] + y[self.iy_r])
-        else:
-            beta, rate = self.xe[0], self.xe[1]
-        self.h[0], self.h[1] = ts_membership(abs(steer - beta - self.lf_over_V * rate))
-        return self.h
+            if x0.shape != (self.n,):
+                raise ConfigError(f"LaneKeepingObserver.reset: xhat0 has shape {x0.shape}; allowed: ({self.n},)")
+            x0 = x0[None]
+        self._r.reset(t0, y, x0 if xhat0 is not None else None)
+        return self._fill()
 
     def update(self, t: float, u, y) -> Estimate:
-        if self._iy is not None:
-            np.take(y, self._iy, out=self._ysel)
-            y = self._ysel
-        elif y.shape != self.y_prev.shape:
-            self._check_y(y)
-        steer = float(u[self.iu])
-        h = self.memberships_at(y, steer)
-        self._w[0] = steer
-        self._w[1] = 0.5 * (self.y_prev[self.p] + y[self.p])
-        # h1 M1 + h2 M2 = M2 + h1 (M1 - M2), no temporaries (h1 + h2 = 1)
-        np.multiply(self._dAd, h[0], out=self._Ah)
-        self._Ah += self.Ad[1]
-        np.multiply(self._dBd, h[0], out=self._Bh)
-        self._Bh += self.Bd[1]
-        np.dot(self._Ah, self.xe, out=self._t1)
-        np.dot(self._Bh, self._w, out=self._t2)
-        np.add(self._t1, self._t2, out=self.xe)
-        return self._post(y, first=False)
+        self._r.update(t, np.asarray(u, dtype=float).reshape(1, -1), self._row(y))
+        return self._fill()
+
+    @classmethod
+    def rows(cls, observers):
+        return LaneKeepingRows(observers)
+
+
+# how the kernel below starts x-hat at a reset (or advances it)
+_UPDATE, _RESET_MEASURED, _RESET_ZERO, _RESET_GIVEN = range(4)
+_TS = np.array([*TS_A, *TS_B, *TS_C])  # the memberships' constants, handed to the kernel at run time
+
+
+@compiled
+def _membership(x, ts):
+    """h_1, h_2 of (11)-(12) (``ts_membership``, the same operations) at |alpha_f| = x."""
+    x = abs(x)
+    xi1 = 1.0 / (1.0 + abs((x - ts[4]) / ts[0]) ** (2.0 * ts[2]))
+    xi2 = 1.0 / (1.0 + abs((x - ts[5]) / ts[1]) ** (2.0 * ts[3]))
+    s = xi1 + xi2
+    return xi1 / s, xi2 / s
+
+
+@compiled
+def _ts_rows(Ad1, dAd, Bd1, dBd, C, Cpinv, Fpinv, lfv, lpf, ts, iy, ib, ir, iu, measured, xe, y_prev, h, w,
+             Ah, Bh, t1, t2, xhat, es, fbar, fhat, res_out, res_sensor, res_f, ysel, U, Y, mode):
+    """Every row's step of the observer above (``_UPDATE``: u held, the memberships at the step's
+    mean premise, the blended exact discretisation) or start (``_RESET_*``), then the estimates
+    and the residuals; ``iy`` empty: Y holds the observer's measurements themselves."""
+    nb, n, p, q = xe.shape[1], xhat.shape[1], es.shape[1], fhat.shape[1]
+    for r in range(xe.shape[0]):
+        for j in range(p + 1):
+            ysel[r, j] = Y[r, iy[j]] if iy.shape[0] > 0 else Y[r, j]
+        y = ysel[r]
+        if mode == _UPDATE:
+            steer = U[r, iu]
+            if measured:
+                beta = 0.5 * (y_prev[r, ib] + y[ib])
+                rate = 0.5 * (y_prev[r, ir] + y[ir])
+            else:
+                beta, rate = xe[r, 0], xe[r, 1]
+            h0, h1 = _membership(abs(steer - beta - lfv[r] * rate), ts)
+            h[r, 0], h[r, 1] = h0, h1
+            w[r, 0] = steer
+            w[r, 1] = 0.5 * (y_prev[r, p] + y[p])
+            # h1 M1 + h2 M2 = M2 + h1 (M1 - M2) (h1 + h2 = 1)
+            for i in range(nb):
+                for j in range(nb):
+                    Ah[r, i, j] = dAd[r, i, j] * h0 + Ad1[r, i, j]
+                for j in range(w.shape[1]):
+                    Bh[r, i, j] = dBd[r, i, j] * h0 + Bd1[r, i, j]
+            mv(Ah[r], xe[r], t1[r])
+            mv(Bh[r], w[r], t2[r])
+            for i in range(nb):
+                xe[r, i] = t1[r, i] + t2[r, i]
+        else:
+            if mode == _RESET_MEASURED:
+                mv(Cpinv[r], y[:p], xhat[r])
+                for i in range(n):
+                    xe[r, i] = xhat[r, i]
+            elif mode == _RESET_ZERO:
+                for i in range(n):
+                    xe[r, i] = 0.0
+            if mode == _RESET_ZERO:
+                for i in range(p):
+                    xe[r, n + i] = 0.0
+            else:  # eps(t0) = C x-hat(t0) - y0
+                mv(C[r], xe[r, :n], es[r])
+                for i in range(p):
+                    xe[r, n + i] = es[r, i] - y[i]
+            res_sensor[r] = 0.0
+            for i in range(q):
+                res_f[r, i] = 0.0
+        for i in range(n):
+            xhat[r, i] = xe[r, i]
+        mv(C[r], xhat[r], es[r])
+        for i in range(p):
+            es[r, i] = y[i] - es[r, i]  # y - C x-hat
+            fbar[r, i] = es[r, i] + xe[r, n + i]  # f-bar-hat = y - C x-hat + eps
+        mv(Fpinv[r], fbar[r], fhat[r])
+        a = lpf[r] if mode == _UPDATE else 1.0
+        res_out[r] = math.sqrt(dot(xe[r, n:], xe[r, n:]))
+        e = math.sqrt(dot(es[r], es[r]))
+        res_sensor[r] += a * (e - res_sensor[r])
+        for i in range(q):
+            res_f[r, i] += a * (abs(fhat[r, i]) - res_f[r, i])
+        for j in range(p + 1):
+            y_prev[r, j] = y[j]
+
+
+class LaneKeepingRows:
+    """N runs' :class:`LaneKeepingObserver` as rows of one compiled step (the single observer is
+    its own row), each run's own design matrices (the runs may differ in design, not in
+    structure)."""
+
+    def __init__(self, observers):
+        o0 = observers[0]
+        same = ("n", "p", "q", "r", "iu", "schedule", "initial", "fault_names", "_map", "iy_beta", "iy_r",
+                "output_estimates", "_out_rows")
+        for o in observers:
+            if any(getattr(o, k) != getattr(o0, k) for k in same) or (o._iy is None) != (o0._iy is None) or (
+                    o._iy is not None and not np.array_equal(o._iy, o0._iy)) or o._xplant.shape != o0._xplant.shape:
+                raise ConfigError("LaneKeepingObserver rows: the runs' observers differ in structure")
+        N, n, p, q = len(observers), o0.n, o0.p, o0.q
+        nb, nw = o0.Ad.shape[1], o0.Bd.shape[2]
+        self.initial = o0.initial
+        self._map = o0._map
+        self.Ad1, self.dAd, self.Bd1, self.dBd = (np.stack([getattr(o, k) for o in observers]) for k in (
+            "_Ad1", "_dAd", "_Bd1", "_dBd"))
+        self.C, self.Cpinv, self.Fpinv = (np.stack([getattr(o, k) for o in observers]) for k in ("C", "Cpinv", "Fpinv"))
+        self.lfv = np.array([o.lf_over_V for o in observers])
+        self.lpf = np.array([o.lpf for o in observers])
+        self.xe, self.t1, self.t2 = np.zeros((N, nb)), np.zeros((N, nb)), np.zeros((N, nb))
+        self.Ah, self.Bh, self.w = np.zeros((N, nb, nb)), np.zeros((N, nb, nw)), np.zeros((N, nw))
+        self.xhat, self.es, self.fbar, self.fhat = np.zeros((N, n)), np.zeros((N, p)), np.zeros((N, p)), np.zeros((N, q))
+        self.y_prev, self.ysel, self.h = np.zeros((N, p + 1)), np.zeros((N, p + 1)), np.zeros((N, 2))
+        self.res_out, self.res_sensor, self.res_f = np.zeros(N), np.zeros(N), np.zeros((N, q))
+        xplant = self.xhat if not o0._map else np.full((N, o0._xplant.shape[0]), np.nan)
+        self.est = EstimateRows(
+            xhat=xplant, faults={f: self.fhat[:, i] for i, f in enumerate(o0.fault_names)},
+            residuals={"output": self.res_out, "sensor": self.res_sensor,
+                       **{f: self.res_f[:, i] for i, f in enumerate(o0.fault_names)}},
+            outputs={o: self.xhat[:, i] for o, i in zip(o0.output_estimates, o0._out_rows)})
+        iy = np.zeros(0, dtype=np.intp) if o0._iy is None else o0._iy
+        self._args = (self.Ad1, self.dAd, self.Bd1, self.dBd, self.C, self.Cpinv, self.Fpinv, self.lfv, self.lpf,
+                      _TS, iy, -1 if o0.iy_beta is None else o0.iy_beta, -1 if o0.iy_r is None else o0.iy_r,
+                      o0.iu, o0.schedule == "measured", self.xe, self.y_prev, self.h, self.w, self.Ah, self.Bh,
+                      self.t1, self.t2, self.xhat, self.es, self.fbar, self.fhat, self.res_out, self.res_sensor,
+                      self.res_f, self.ysel)
+
+    def _step(self, U, Y, mode) -> EstimateRows:
+        _ts_rows(*self._args, U, Y, mode)
+        for j, i in self._map:
+            self.est.xhat[:, j] = self.xhat[:, i]
+        return self.est
+
+    def reset(self, t0: float, Y, xhat0=None) -> EstimateRows:
+        if xhat0 is not None:
+            self.xe[:, :self.xhat.shape[1]] = xhat0
+            return self._step(Y, Y, _RESET_GIVEN)
+        return self._step(Y, Y, _RESET_MEASURED if self.initial == "measured" else _RESET_ZERO)
+
+    def update(self, t: float, U, Y) -> EstimateRows:
+        return self._step(U, Y, _UPDATE)

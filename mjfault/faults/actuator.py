@@ -229,7 +229,9 @@ class FaultRows:
         self.w = np.array(weights, dtype=float)  # (N, channels)
         self.true_value = np.zeros(len(faults))
         # channels once each: all of them in one operation (elementwise, so the same numbers)
-        self._cols = list(self.index) if len(set(self.index)) == len(self.index) else None
+        idx = list(self.index)
+        self._cols = None if len(set(idx)) != len(idx) else (
+            slice(idx[0], idx[-1] + 1) if idx == list(range(idx[0], idx[0] + len(idx))) else idx)
         self.values_2d = self.values if self.values.ndim == 3 else self.values[:, :, None]
         self.any_on, self.all_on = self.on.any(axis=1), self.on.all(axis=1)
 

@@ -40,6 +40,7 @@ __all__ = ["FUNCTIONS", "Runs", "advance_rows", "forward_rows", "no_forces"]
 _NAMES = ("mj_step", "mj_getState", "mj_setState", "mj_checkPos", "mj_checkVel", "mj_forward")
 STEP, GET_STATE, SET_STATE, CHECK_POS, CHECK_VEL, FORWARD = range(len(_NAMES))
 NWARNING = int(mujoco.mjtWarning.mjNWARNING)
+BOUND = float(mujoco.mjMAXVAL)  # MuJoCo's bound on qpos / qvel in its own checks (the runner's too)
 
 
 def _functions() -> np.ndarray | None:
@@ -154,8 +155,9 @@ def advance_rows(kernel, forces, fns, ms, ds, fields, sizes, warnings, params, i
     ``batch`` false (a single run), the state before the period is saved into states[i] (a
     replay's start) and MuJoCo's checks of the final qpos / qvel follow; ``batch`` true, the
     run starts from states[i] (what the batch's vectorised control wrote) and leaves its final
-    state there, and ``moved[i]`` says whether MuJoCo raised a warning during the period
-    (``nsteps`` = 0: no period, nothing saved or checked). Then, for the outputs, ``forward``: ``FORCES_FORWARD`` the plant's ``forces`` of the
+    state there, and ``moved[i]`` says whether MuJoCo raised a warning during the period or the
+    final qpos, qvel, act are past ``BOUND`` (``nsteps`` = 0: no period, nothing saved or checked).
+    Then, for the outputs, ``forward``: ``FORCES_FORWARD`` the plant's ``forces`` of the
     final state (before the state is saved) and ``mj_forward``, ``FORWARD_ONLY`` the latter, each
     run's qacc and sensordata copied into those rows; ``NO_FORWARD`` neither."""
     row = states.strides[0]
@@ -182,6 +184,8 @@ def advance_rows(kernel, forces, fns, ms, ds, fields, sizes, warnings, params, i
             kernel(qpos, qvel, act, ctrl, qfrc, xfrc, userdata, p, index)
             _call_md(fns[STEP], m, d)
         moved[i] = _warning_count(warnings[i]) != before
+        if batch:  # also a state past the bound (NaN, Inf, |x| > BOUND), which a warning may not mark
+            moved[i] = moved[i] or _past(qpos[0]) or _past(qvel[0]) or _past(act[0])
         if not batch and nsteps > 0:
             _call_md(fns[CHECK_POS], m, d)
             _call_md(fns[CHECK_VEL], m, d)
@@ -191,6 +195,14 @@ def advance_rows(kernel, forces, fns, ms, ds, fields, sizes, warnings, params, i
             _call_state(fns[GET_STATE], m, d, state, spec)
         if forward != NO_FORWARD:
             _forward(fns, m, d, qacc_at[i], sensordata_at[i], qacc[i], sensordata[i], nv, ns)
+
+
+@numba.njit(nogil=True)
+def _past(x):
+    for v in x:
+        if not abs(v) <= BOUND:
+            return True
+    return False
 
 
 @numba.njit(nogil=True)

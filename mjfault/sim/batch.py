@@ -137,6 +137,7 @@ class _Stepped:
         # what the divergence checks read: qpos, qvel, act (bound)
         self.checked = slice(lay[f.mjSTATE_QPOS].start, lay[f.mjSTATE_ACT].stop)
         self.bad = np.zeros(n, dtype=bool)
+        self._S0 = np.zeros_like(self.S)
 
     def _shared_models(self, sessions) -> list:
         """The model each run is stepped on: runs whose models are identical (MuJoCo's binary
@@ -177,6 +178,10 @@ class _Stepped:
 
     def fuse_outputs(self, forward: int) -> None:
         """(:class:`_Compiled` ends its periods with the outputs' forward dynamics; not this engine.)"""
+
+    def by_blocks(self, fn) -> None:
+        """fn(rows) for blocks of the batch's rows (a slice each) that together cover it: here one."""
+        fn(slice(None))
 
     def outputs_current(self) -> bool:
         return False
@@ -221,20 +226,29 @@ class _Stepped:
         except _mjbatch.SimulationError as exc:  # those runs kept their state: re-stepped below
             bad[exc.ids] = True
         bad |= sim.warning[:, :, 1].sum(axis=1) != warnings0
+        with np.errstate(invalid="ignore"):
+            bad |= ~(np.abs(self.S[:, self.checked]).max(axis=1) <= DIVERGENCE_BOUND)  # NaN: flagged too
 
     def _period(self, alive, input_of) -> dict[int, SimulationDiverged]:
         """The period for every run; a flagged live run (a new MuJoCo warning, a state past
         MuJoCo's bound, an error) is re-stepped on its own plant from the period's start, the
         single run's stepping and error; a run out of the batch keeps its last state."""
-        S = self.S
-        S0 = S.copy()
-        bad = self.bad
+        S, S0, bad = self.S, self._S0, self.bad
+        np.copyto(S0, S)  # the period's start: a re-stepped run's, and a finished run's state
         bad[:] = False
         self._step_all(alive, bad)
-        with np.errstate(invalid="ignore"):
-            bad |= ~(np.abs(S[:, self.checked]).max(axis=1) <= DIVERGENCE_BOUND)  # NaN: flagged too
-        failed = {}
-        for i in np.flatnonzero(bad & alive):
+        failed = self._restep(np.flatnonzero(bad & alive), input_of)
+        out = ~alive  # mujoco.batch stepped every run: those out of the batch keep their state
+        for i in failed:
+            out[i] = True
+        S[out] = S0[out]
+        return failed
+
+    def _restep(self, flagged, input_of) -> dict[int, SimulationDiverged]:
+        """Each flagged run's period again on its own plant from its start: the single run's
+        stepping, and its error."""
+        S, S0, failed = self.S, self._S0, {}
+        for i in flagged:
             p = self.plants[i]
             mujoco.mj_setState(p.model, p.data, S0[i], _STATE)
             try:
@@ -243,10 +257,6 @@ class _Stepped:
                 failed[i] = exc
                 continue
             mujoco.mj_getState(p.model, p.data, S[i], _STATE)
-        out = ~alive
-        for i in failed:
-            out[i] = True
-        S[out] = S0[out]
         return failed
 
 
@@ -288,6 +298,7 @@ class _Compiled(_Stepped):
         self.sensordata = np.zeros((n, m.nsensordata))
         self.checked = slice(lay[f.mjSTATE_QPOS].start, lay[f.mjSTATE_ACT].stop)
         self.bad = np.zeros(n, dtype=bool)
+        self._S0 = np.zeros_like(self.S)
         self.fuse, self.current = mjc.NO_FORWARD, False
 
     @staticmethod
@@ -311,6 +322,19 @@ class _Compiled(_Stepped):
         pool = _pool()
         futures = [pool.submit(fn, runs[j:j + size]) for j in range(size, runs.size, size)]
         fn(runs[:size])
+        for future in futures:
+            future.result()
+
+    def by_blocks(self, fn) -> None:
+        """fn(rows) for contiguous blocks of the batch's rows, one per thread (a compiled, GIL-free
+        fn over rows then runs in parallel; each row's numbers are its own)."""
+        size = -(-self.n // self.nthread)
+        if size >= self.n:
+            fn(slice(None))
+            return
+        pool = _pool()
+        futures = [pool.submit(fn, slice(j, j + size)) for j in range(size, self.n, size)]
+        fn(slice(0, size))
         for future in futures:
             future.result()
 
@@ -340,9 +364,16 @@ class _Compiled(_Stepped):
                          np.flatnonzero(alive))
 
     def _period(self, alive, input_of) -> dict[int, SimulationDiverged]:
-        failed = super()._period(alive, input_of)
+        S, S0, bad = self.S, self._S0, self.bad
+        np.copyto(S0, S)  # the period's start, for a run re-stepped on its own plant
+        bad[:] = False
+        self._step_all(alive, bad)  # only the live runs: the others keep their rows
+        flagged = np.flatnonzero(bad & alive)
+        failed = self._restep(flagged, input_of) if flagged.size else {}
+        for i in failed:
+            S[i] = S0[i]
         # a re-stepped run's rows came from its own plant, without the period's ending
-        self.current = self.fuse != mjc.NO_FORWARD and not (self.bad & alive).any()
+        self.current = self.fuse != mjc.NO_FORWARD and not flagged.size
         return failed
 
 

@@ -27,9 +27,30 @@ from __future__ import annotations
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.kernels import compiled
 from mjfault.sim.runner import DIVERGENCE_BOUND
 
 __all__ = ["VectorControl", "vector_control"]
+
+
+@compiled
+def _worst_rows(k, state, u_cmd, u_applied, xhat, estimated, scalars, out):
+    """The largest |value| of each run at instant k over the checked arrays (the estimated
+    states only); a NaN, once met, stays (nothing compares greater than it)."""
+    for r in range(state.shape[1]):
+        worst = 0.0
+        for arr in (state, u_cmd, u_applied, scalars):
+            for j in range(arr.shape[2]):
+                v = abs(arr[k, r, j])
+                if v > worst or v != v:
+                    worst = v
+        for o in range(xhat.shape[2]):
+            for j in range(xhat.shape[3]):
+                if estimated[o, j]:
+                    v = abs(xhat[k, r, o, j])
+                    if v > worst or v != v:
+                        worst = v
+        out[r] = worst
 
 
 def _signature(s) -> tuple:
@@ -106,18 +127,27 @@ class VectorControl:
         self.ns = self.dist_signals.shape[2]
         self.disturbance_values = np.full((n, N, len(s0.disturbance_names)), np.nan)
         self._plant_dist = np.zeros((N, len(s0.disturbance_names) - self.ns))
-        self.est_state = [np.full((n, N, nx), np.nan) for _ in s0.observers]
+        # what the checks read in blocks (one compiled check per instant), as the single run
+        # keeps them: the state estimates (n, N, observers, nx) and the scalar estimates
+        # (n, N, m), whose slices are the per-observer and per-name arrays
+        self._xhat_block = np.full((n, N, len(s0.observers), nx), np.nan)
+        self.est_state = [self._xhat_block[:, :, j] for j in range(len(s0.observers))]
         self.estimated = [list(range(nx)) if o.estimated_states is None else list(o.estimated_states)
                           for o in s0.observers]
-        self.est = [{g: {key: np.full((n, N), np.nan) for key in names} for g, names in
-                     (("faults", o.fault_names), ("disturbances", o.disturbance_names),
-                      ("outputs", o.output_estimates), ("residuals", o.residual_names))}
-                    for o in s0.observers]
+        self._estimated_mask = np.zeros((len(s0.observers), nx), dtype=bool)
+        for j, idx in enumerate(self.estimated):
+            self._estimated_mask[j, idx] = True
+        groups = [(("faults", o.fault_names), ("disturbances", o.disturbance_names),
+                   ("outputs", o.output_estimates)) for o in s0.observers]
+        self._scalar_block = np.full((n, N, sum(len(names) for g in groups for _, names in g)), np.nan)
+        columns = iter(range(self._scalar_block.shape[2]))
+        self.est = [{**{g: {key: self._scalar_block[:, :, next(columns)] for key in names} for g, names in og},
+                     "residuals": {key: np.full((n, N), np.nan) for key in o.residual_names}}
+                    for o, og in zip(s0.observers, groups)]
         self.thresholds = {key: np.array([s.thresholds[key] for s in sessions]) for key in s0.thresholds}
         self.alarms = {key: np.zeros((n, N), dtype=bool) for key in s0.thresholds}
         self.signals = {key: np.full((n, N), np.nan) for key in s0._controller_signals}
-        self._scalars = [arr for est in self.est for group in ("faults", "disturbances", "outputs")
-                         for arr in est[group].values()]
+        self._worst = np.zeros(N)
         self.held = np.full((N, ny), np.nan)
         self.alive = np.ones(N, dtype=bool)
         self.k = 0
@@ -192,19 +222,15 @@ class VectorControl:
     def _check_finite(self, k: int, t: float, alive) -> dict:
         """Session._check_finite over rows: a run with a NaN/Inf or |value| > DIVERGENCE_BOUND
         is handed to its session, whose own check raises the single run's error."""
-        # the largest |value| of each run (NaN propagates through max and fails the bound)
-        worst = np.abs(self.state[k]).max(axis=1)
-        for arr in (self.u_cmd[k], self.u_applied[k], *(x[k][:, i] for x, i in zip(self.est_state, self.estimated)
-                                                         if i)):
-            np.maximum(worst, np.abs(arr).max(axis=1), out=worst)
-        for arr in self._scalars:
-            np.maximum(worst, np.abs(arr[k]), out=worst)
+        _worst_rows(k, self.state, self.u_cmd, self.u_applied, self._xhat_block, self._estimated_mask,
+                    self._scalar_block, self._worst)
         with np.errstate(invalid="ignore"):
-            ok = worst <= DIVERGENCE_BOUND
+            bad = ~(self._worst <= DIVERGENCE_BOUND)  # NaN fails the bound too
         failed = {}
-        for i in alive:
-            if not ok[i]:
-                failed[i] = self.fail(i, lambda s: s._check_finite(k, t), upto=k + 1)
+        if bad.any():
+            for i in alive:
+                if bad[i]:
+                    failed[i] = self.fail(i, lambda s: s._check_finite(k, t), upto=k + 1)
         return failed
 
     def fail(self, i: int, check, upto: int):

@@ -18,7 +18,8 @@ chosen so a round holds about the same number of steps, and the batches at least
 ``MIN_BATCH_DURATION`` of simulated time (a batch's ``run()`` includes resetting its runs, ~1 ms
 each, which a sweep's 10 s runs amortise). The sessions are built, designs and kernels
 compiled, before the first round. Ratios: ``pipeline / bare`` (issue 13: >= 0.25) and
-``batch N / rollout N`` (>= 0.5 for N >= 64). Also the peak memory of a batch of 256 car runs of
+``batch N / rollout N`` (>= 0.5 for N >= 64). Also a batch whose control runs run by run (the
+4WS reallocation's QP) against its single pipeline, and the peak memory of a batch of 256 car runs of
 30 s, run to the end in a process of its own. Writes ``<out>/batch_speed.json``.
 """
 
@@ -126,6 +127,38 @@ def measure(plant_name: str, sizes, repeats: int, threads: int) -> dict:
             "ratios": ratios}
 
 
+# a batch whose control has no batched form (ftc = "reallocation" solves a QP per run and instant)
+FALLBACK = ("car-4ws-faults-apart-dry", ["ftc=reallocation"], 16)
+
+
+def measure_fallback(repeats: int, threads: int) -> dict:
+    """A batch that runs its control run by run (the plants still stepped together) against the
+    single pipeline of the same scenario: what the fallback costs or gains."""
+    name, overrides, n = FALLBACK
+    base = load_scenario(name, overrides)
+    single = Session(load_scenario(name, overrides, duration=_duration(base, 1)), "mujoco")
+    single.run()
+    batch = BatchSession(load_scenario(name, overrides, duration=_duration(base, n, MIN_BATCH_DURATION)),
+                         "mujoco", seeds=range(n), threads=threads)
+    batch.run()
+
+    def pipeline() -> float:
+        t0 = time.perf_counter()
+        single.run()
+        return time.perf_counter() - t0
+
+    def batched() -> float:
+        t0 = time.perf_counter()
+        batch.run()
+        return time.perf_counter() - t0
+
+    steps = {"pipeline": single.physics_steps, f"batch {n}": n * batch.sessions[0].physics_steps}
+    times = bench.interleave({"pipeline": pipeline, f"batch {n}": batched}, repeats)
+    rates = {k: steps[k] / float(np.median(v)) for k, v in times.items()}
+    return {"scenario": name, "overrides": overrides, "runs": n, "engine": batch.engine, "control": batch.control,
+            "rates": rates, "batch_over_pipeline": rates[f"batch {n}"] / rates["pipeline"]}
+
+
 # the peak resident set of this process since its exec (VmHWM; ru_maxrss would carry the
 # parent's peak across the fork), in bytes
 _MEMORY_PROBE = """
@@ -184,6 +217,9 @@ def main(argv=None) -> int:
               + ", ".join(f"N={n} {r[f'batch_over_rollout_n{n}']:.3f}" for n in args.sizes), flush=True)
         for k, m in result["measurements"].items():
             print(f"    {k:12s} {m['steps_per_s_median'] / 1e3:8.1f} k steps/s")
+    doc["fallback"] = fb = measure_fallback(args.repeats, threads)
+    print(f"fallback ({fb['scenario']} {' '.join(fb['overrides'])}, {fb['runs']} runs, control {fb['control']}): "
+          f"batch / pipeline {fb['batch_over_pipeline']:.3f}", flush=True)
     doc["memory"] = memory_of_a_batch()
     mem = doc["memory"]
     print(f"memory: 256 x 30 s car 4WS runs, peak RSS {mem['peak_rss_gib']:.2f} GiB (process before the "

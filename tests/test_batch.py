@@ -86,7 +86,10 @@ def test_a_diverging_run_stops_alone_with_the_single_runs_report():
     healthy = load_scenario("flexible-link-healthy", duration=0.2)
     cells = [(healthy, 0), (stiff_link(0.05), 0), (healthy, 1)]
     batch = BatchSession(cells=cells, plant_kind="mujoco")
-    assert batch.engine == "mujoco.batch"
+    # run 1 has a fault the others have not (a parameter fault, which has no batched form either):
+    # the runs run one after another
+    assert batch.engine == "run by run: its control runs run by run"
+    assert batch.control.startswith("run by run: run 1 differs from run 0")
     results = batch.run()
     with pytest.raises(SimulationDiverged) as info:
         Session(cells[1][0], "mujoco", seed=0).run()
@@ -195,25 +198,33 @@ def test_a_vectorised_batch_of_different_cells_is_each_single_run():
         assert_same_run(got, Session(scenario, "mujoco", seed=seed).run())
 
 
-def test_vectorised_runs_that_diverge_or_fail_a_check_stop_alone():
+def with_gust(base):
+    """The car scenario ``base`` with a 1e13 N gust from 0.25 s: MuJoCo's qacc bound trips."""
     import copy
 
+    gust = copy.deepcopy(base)
+    gust["disturbances"][0].update(profile={"kind": "step", "value": 1.0}, start=0.25,
+                                   acts_on={"nominal": {"d": 1.0}, "mujoco": {"gust_force": 1e13}})
+    return gust
+
+
+def single_or_partial(scenario, seed):
+    try:
+        return Session(scenario, "mujoco", seed=seed).run()
+    except SimulationDiverged as exc:
+        return exc.partial
+
+
+def test_vectorised_runs_that_diverge_or_fail_a_check_stop_alone():
     base = load_scenario("car-4ws-faults-apart-dry", duration=0.5)
-    gust = copy.deepcopy(base)  # a 1e13 N gust from 0.25 s: MuJoCo's qacc bound trips
-    gust["disturbances"][0]["profile"] = {"kind": "step", "value": 1.0}
-    gust["disturbances"][0]["acts_on"] = {"nominal": {"d": 1.0}, "mujoco": {"gust_force": 1e13}}
-    gust["disturbances"][0]["start"] = 0.25
+    gust = with_gust(base)
     huge = load_scenario("car-4ws-faults-apart-dry", ["initial_state.yaw_rate=2e10"], duration=0.5)
     cells = [(base, 0), (gust, 0), (huge, 0), (base, 1)]
     batch = BatchSession(cells=cells, plant_kind="mujoco")
     assert batch.control == "vectorised"
     results = batch.run()
     for (scenario, seed), got in zip(cells, results):
-        try:
-            single = Session(scenario, "mujoco", seed=seed).run()
-        except SimulationDiverged as exc:
-            single = exc.partial
-        assert_same_run(got, single)
+        assert_same_run(got, single_or_partial(scenario, seed))
     assert "mjWARN_BADQACC" in results[1].status and results[1].control_steps < 51
     assert results[2].status.startswith("simulation diverged at t = 0 s on plant state/")
     assert results[0].status == results[3].status == "ok"

@@ -4,7 +4,6 @@ bindings loaded, not a second copy."""
 
 import sys
 
-import numpy as np
 import pytest
 
 from mjfault.config import load_scenario
@@ -12,7 +11,7 @@ from mjfault.plants import mjc
 from mjfault.sim.batch import BatchSession
 from mjfault.sim.runner import Session
 
-from test_batch import assert_same_run
+from test_batch import assert_same_run, single_or_partial, with_gust
 
 # every plant with per-step physics (a kernel); the flexible link has none
 SCENARIOS = ["car-4ws-faults-apart-dry", "hydraulic-slider-combined", "uav-model-1"]
@@ -57,24 +56,13 @@ def test_the_compiled_batch_engine_is_the_mujoco_batch_engine(name, monkeypatch)
 
 
 @needs_functions
-def test_a_compiled_batch_with_run_by_run_control_stops_a_diverging_run_alone():
-    import copy
-
-    from mjfault.errors import SimulationDiverged
-
+def test_a_batch_with_run_by_run_control_runs_alone_and_stops_a_diverging_run_alone():
     base = load_scenario("car-4ws-faults-apart-dry", ["ftc=reallocation"], duration=0.5)
-    gust = copy.deepcopy(base)  # a 1e13 N gust from 0.25 s: MuJoCo's qacc bound trips
-    gust["disturbances"][0].update(profile={"kind": "step", "value": 1.0}, start=0.25,
-                                   acts_on={"nominal": {"d": 1.0}, "mujoco": {"gust_force": 1e13}})
-    cells = [(base, 0), (gust, 0), (base, 1)]
+    cells = [(base, 0), (with_gust(base), 0), (base, 1)]
     batch = BatchSession(cells=cells, plant_kind="mujoco")
-    assert batch.engine == "compiled" and batch.control.startswith("run by run")
+    assert batch.engine == "run by run: its control runs run by run" and batch.physics is None
     results = batch.run()
     for (scenario, seed), got in zip(cells, results):
-        try:
-            single = Session(scenario, "mujoco", seed=seed).run()
-        except SimulationDiverged as exc:
-            single = exc.partial
-        assert_same_run(got, single)
+        assert_same_run(got, single_or_partial(scenario, seed))
     assert "mjWARN_BADQACC" in results[1].status
     assert results[0].status == results[2].status == "ok"

@@ -2,15 +2,18 @@
 
 Each run keeps its own :class:`~mjfault.sim.runner.Session` (its faults, observers,
 controller, seed, mismatch and result arrays, built and validated exactly as a single
-run's), and the batch advances them together, one control instant at a time:
+run's). When every component of the runs has a batched form and the runs share their
+structure, the batch advances them together, one control instant at a time:
 
-1. the control instant of every run (sensors, faults, observers, controller), either
-   **vectorised** -- all runs at once over (N, .) arrays, each component in its batched
-   form (:mod:`mjfault.sim.vector`) -- or **run by run** (``Session._control``) when some
-   component has no batched form or the runs differ in structure (``control`` says which and
-   why);
+1. the control instant of every run (sensors, faults, observers, controller) **vectorised**:
+   all runs at once over (N, .) arrays, each component in its batched form
+   (:mod:`mjfault.sim.vector`);
 2. the plants of all runs stepped at once (below);
 3. every run's bookkeeping.
+
+Otherwise (``control`` says which part has no batched form, or that the runs differ) the runs
+run one after another, each its own Session: stepping their plants together while each run's
+control ran in Python was slower than that (measured, :meth:`BatchSession._run_alone`).
 
 **Plants.** MuJoCo plants whose per-step physics is a compiled kernel
 (:mod:`mjfault.plants.kernels`) are stepped by the **compiled** engine: each run's whole
@@ -27,11 +30,11 @@ run i of a batch equals the single run with the same seed and overrides bit for 
 (``tests/test_batch.py``, every shipped scenario, both control paths; ``tests/test_mjc.py``,
 the two engines against each other). Where compiled code cannot reach MuJoCo's library
 (``mjc.FUNCTIONS`` is None), the kernel plants are stepped by ``mujoco.batch`` too, the
-kernel over all rows before each ``Batch.step``. Vectorised control reads and writes the
-rows directly; run-by-run control goes through each run's ``mjData`` once per control period.
+kernel over all rows before each ``Batch.step``. The vectorised control reads and writes the
+rows directly.
 
-Stepped **run by run** (correct, not faster): the nominal ODE plants, and MuJoCo plants with
-a Python ``custom_physics`` and no kernel (``engine`` says which and why).
+Run **run by run** (correct, not faster): the nominal ODE plants, and MuJoCo plants with a
+Python ``custom_physics`` and no kernel (``engine`` says which and why).
 
 **Divergence.** After each period a run is flagged if MuJoCo raised a warning for it (its
 own counters in the batch; auto-reset is switched off in the batch's models so that a bad
@@ -59,7 +62,7 @@ from mjfault.plants import mjc
 from mjfault.plants.base import MujocoPlant
 from mjfault.sim.result import SimResult
 from mjfault.sim.runner import DIVERGENCE_BOUND, Session
-from mjfault.sim.vector import vector_control
+from mjfault.sim.vector import vector_control, why_not_vectorised
 
 __all__ = ["BatchSession", "MAX_BATCH"]
 
@@ -84,35 +87,26 @@ def _layout(model, spec: int) -> dict[int, slice]:
     return out
 
 
-class _RunByRun:
-    """Plants that step themselves (nominal ODEs, Python custom physics)."""
-
-    def __init__(self, sessions):
-        self.plants = [s.plant for s in sessions]
-        self.substeps = sessions[0].substeps
-
-    def advance(self, runs, inputs) -> dict[int, SimulationDiverged]:
-        failed = {}
-        for i, u in zip(runs, inputs):
-            try:
-                self.plants[i].advance(u, self.substeps)
-            except SimulationDiverged as exc:
-                failed[i] = exc
-        return failed
-
-
 class _Stepped:
     """MuJoCo plants stepped together: the physics kernel over all rows, then one
     ``mujoco.batch.Batch`` step of every run (MuJoCo's thread pool, each run on its own model)."""
 
     def __init__(self, sessions, threads: int):
+        self._bind(sessions, threads)
+        self.sim = _mjbatch.Batch(self.models[0], self.n, nthread=self.nthread)
+        self.sim.set_models(self._shared_models(sessions))
+        self._rows(self.sim.state)  # (N, mjSTATE_INTEGRATION): each run's state and user inputs
+        self.qacc = self.sim.bind("qacc")  # after forward(): the current state's
+        self.sensordata = self.sim.bind("sensordata")
+
+    def _bind(self, sessions, threads: int) -> None:
+        """The runs' plants, their kernel, and their parameters in the batch's rows."""
         plants = [s.plant for s in sessions]
         first = plants[0]
         self.plants = plants
         self.models = [p.model for p in plants]
         self.n = n = len(plants)
         self.substeps = sessions[0].substeps
-        m = first.model
         self.kernel = first.physics_kernel
         self.index = first.kernel_index()
         self.P = np.zeros((n, first.kernel_param_count))
@@ -121,23 +115,22 @@ class _Stepped:
             # a bad step must leave its NaN/huge values for the checks, not MuJoCo's reset state
             plant.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         self.nthread = max(1, min(threads, n))
-        self.sim = _mjbatch.Batch(m, n, nthread=self.nthread)
-        self.sim.set_models(self._shared_models(sessions))
-        self.S = self.sim.state  # (N, mjSTATE_INTEGRATION): each run's state and user inputs
-        self.state_spec = self.control_spec = _STATE
-        lay, f = _layout(m, _STATE), mujoco.mjtState
-        self.qpos_start = lay[f.mjSTATE_QPOS].start
         self.ctrl_sel = first._ctrl_sel  # where a plant's inputs sit in ctrl (the same layout for all runs)
+        self.bad = np.zeros(n, dtype=bool)
+
+    def _rows(self, S: np.ndarray) -> None:
+        """The state rows S and the views of them the kernel and the checks read."""
+        self.S = S
+        self.state_spec = self.control_spec = _STATE
+        lay, f = _layout(self.models[0], _STATE), mujoco.mjtState
+        self.qpos_start = lay[f.mjSTATE_QPOS].start
         # the kernel's fields: views of the state rows (a write is the run's state at the next step)
         self.qpos, self.qvel, self.act, self.ctrl, self.qfrc, self.xfrc, self.userdata = (
-            self.S[:, lay[flag]] for flag in (f.mjSTATE_QPOS, f.mjSTATE_QVEL, f.mjSTATE_ACT, f.mjSTATE_CTRL,
-                                              f.mjSTATE_QFRC_APPLIED, f.mjSTATE_XFRC_APPLIED, f.mjSTATE_USERDATA))
-        self.qacc = self.sim.bind("qacc")  # after forward(): the current state's
-        self.sensordata = self.sim.bind("sensordata")
+            S[:, lay[flag]] for flag in (f.mjSTATE_QPOS, f.mjSTATE_QVEL, f.mjSTATE_ACT, f.mjSTATE_CTRL,
+                                         f.mjSTATE_QFRC_APPLIED, f.mjSTATE_XFRC_APPLIED, f.mjSTATE_USERDATA))
         # what the divergence checks read: qpos, qvel, act (bound)
         self.checked = slice(lay[f.mjSTATE_QPOS].start, lay[f.mjSTATE_ACT].stop)
-        self.bad = np.zeros(n, dtype=bool)
-        self._S0 = np.zeros_like(self.S)
+        self._S0 = np.zeros_like(S)
 
     def _shared_models(self, sessions) -> list:
         """The model each run is stepped on: runs whose models are identical (MuJoCo's binary
@@ -179,30 +172,8 @@ class _Stepped:
     def fuse_outputs(self, forward: int) -> None:
         """(:class:`_Compiled` ends its periods with the outputs' forward dynamics; not this engine.)"""
 
-    def by_blocks(self, fn) -> None:
-        """fn(rows) for blocks of the batch's rows (a slice each) that together cover it: here one."""
-        fn(slice(None))
-
     def outputs_current(self) -> bool:
         return False
-
-    def advance(self, runs, inputs) -> dict[int, SimulationDiverged]:
-        """Run-by-run control: each listed run's input and user fields from its own ``mjData``
-        into the batch, the period for all, the states back."""
-        S = self.S
-        for i, u in zip(runs, inputs):
-            p = self.plants[i]
-            p._ctrl[p._ctrl_sel] = u
-            mujoco.mj_getState(p.model, p.data, S[i], _STATE)
-        alive = np.zeros(self.n, dtype=bool)
-        alive[list(runs)] = True
-        failed = self._period(alive, lambda i: inputs[list(runs).index(i)])
-        for i in runs:
-            if i not in failed:
-                p = self.plants[i]
-                mujoco.mj_setState(p.model, p.data, S[i], _STATE)
-                p._sensors_stale = True
-        return failed
 
     def advance_rows(self, U: np.ndarray, alive: np.ndarray) -> dict[int, SimulationDiverged]:
         """Every run holds its row of U over the period, from the batch's own arrays (the
@@ -270,35 +241,13 @@ class _Compiled(_Stepped):
     per physics step: the batch steps at about ``rollout``'s rate."""
 
     def __init__(self, sessions, threads: int):
-        plants = [s.plant for s in sessions]
-        first = plants[0]
-        self.plants = plants
-        self.models = [p.model for p in plants]
-        self.n = n = len(plants)
-        self.substeps = sessions[0].substeps
-        m = first.model
-        self.kernel = first.physics_kernel
-        self.advance_fn = first.physics_advance
-        self.index = first.kernel_index()
-        self.P = np.zeros((n, first.kernel_param_count))
-        for i, plant in enumerate(plants):
-            plant.bind_params(self.P[i:i + 1])
-            plant.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
-        self.nthread = max(1, min(threads, n))
-        self.runs = mjc.Runs(self._shared_models(sessions), [p.data for p in plants])
-        self.S = np.zeros((n, mujoco.mj_stateSize(m, _STATE)))
-        self.state_spec = self.control_spec = _STATE
-        lay, f = _layout(m, _STATE), mujoco.mjtState
-        self.qpos_start = lay[f.mjSTATE_QPOS].start
-        self.ctrl_sel = first._ctrl_sel
-        self.qpos, self.qvel, self.act, self.ctrl, self.qfrc, self.xfrc, self.userdata = (
-            self.S[:, lay[flag]] for flag in (f.mjSTATE_QPOS, f.mjSTATE_QVEL, f.mjSTATE_ACT, f.mjSTATE_CTRL,
-                                              f.mjSTATE_QFRC_APPLIED, f.mjSTATE_XFRC_APPLIED, f.mjSTATE_USERDATA))
-        self.qacc = np.zeros((n, m.nv))
-        self.sensordata = np.zeros((n, m.nsensordata))
-        self.checked = slice(lay[f.mjSTATE_QPOS].start, lay[f.mjSTATE_ACT].stop)
-        self.bad = np.zeros(n, dtype=bool)
-        self._S0 = np.zeros_like(self.S)
+        self._bind(sessions, threads)
+        self.advance_fn = sessions[0].plant.physics_advance
+        self.runs = mjc.Runs(self._shared_models(sessions), [p.data for p in self.plants])
+        m = self.models[0]
+        self._rows(np.zeros((self.n, mujoco.mj_stateSize(m, _STATE))))
+        self.qacc = np.zeros((self.n, m.nv))
+        self.sensordata = np.zeros((self.n, m.nsensordata))
         self.fuse, self.current = mjc.NO_FORWARD, False
 
     @staticmethod
@@ -322,19 +271,6 @@ class _Compiled(_Stepped):
         pool = _pool()
         futures = [pool.submit(fn, runs[j:j + size]) for j in range(size, runs.size, size)]
         fn(runs[:size])
-        for future in futures:
-            future.result()
-
-    def by_blocks(self, fn) -> None:
-        """fn(rows) for contiguous blocks of the batch's rows, one per thread (a compiled, GIL-free
-        fn over rows then runs in parallel; each row's numbers are its own)."""
-        size = -(-self.n // self.nthread)
-        if size >= self.n:
-            fn(slice(None))
-            return
-        pool = _pool()
-        futures = [pool.submit(fn, slice(j, j + size)) for j in range(size, self.n, size)]
-        fn(slice(0, size))
         for future in futures:
             future.result()
 
@@ -399,8 +335,8 @@ class BatchSession:
 
     ``threads``: the threads that step the plants (default: the machine's cores). ``engine``
     says how the plants are stepped (``"compiled"``, ``"mujoco.batch"`` or ``"run by run:
-    <why>"``, module docstring), ``control`` how the control instants run (``"vectorised"`` or
-    ``"run by run: <why>"``).
+    <why>"``, module docstring), ``control`` how the control instants run (``"vectorised"``, or
+    ``"run by run: <why>"``: then the runs run one after another).
     """
 
     def __init__(self, scenario: dict | None = None, plant_kind: str = "mujoco", seeds=None, *,
@@ -428,20 +364,19 @@ class BatchSession:
         self.plant_kind = plant_kind
         self.sessions = [Session(sc, plant_kind, seed=int(seed)) for sc, seed in cells]
         why = _Stepped.accepts(self.sessions)
+        for sess in self.sessions:
+            sess.reset()
+        vc = None if why else why_not_vectorised(self.sessions)  # before an engine binds the plants
+        self.physics = None
         if why:
-            self.physics, self.engine = _RunByRun(self.sessions), f"run by run: {why}"
+            self.engine, self.control = f"run by run: {why}", "run by run: the plants are stepped run by run"
+        elif vc is not None:
+            self.engine, self.control = "run by run: its control runs run by run", f"run by run: {vc}"
         elif _Compiled.accepts(self.sessions) is None:
-            self.physics, self.engine = _Compiled(self.sessions, threads), "compiled"
+            self.physics, self.engine, self.control = _Compiled(self.sessions, threads), "compiled", "vectorised"
         else:
-            self.physics, self.engine = _Stepped(self.sessions, threads), "mujoco.batch"
+            self.physics, self.engine, self.control = _Stepped(self.sessions, threads), "mujoco.batch", "vectorised"
         self.threads = getattr(self.physics, "nthread", 1)
-        if why:
-            self.control = "run by run: the plants are stepped run by run"
-        else:
-            for sess in self.sessions:
-                sess.reset()
-            vc = vector_control(self.sessions, self.physics)
-            self.control = f"run by run: {vc}" if isinstance(vc, str) else "vectorised"
 
     def __len__(self) -> int:
         return len(self.sessions)
@@ -457,7 +392,7 @@ class BatchSession:
         if self.control == "vectorised":
             results = self._run_vectorised(progress)
         else:
-            results = self._run_by_run(progress)
+            results = self._run_alone(progress)
         wall = (_time.perf_counter() - wall0) / len(sessions)
         for r in results:
             r.wall_time_s = wall  # the batch's wall time, shared out
@@ -493,38 +428,18 @@ class BatchSession:
             progress(n, n)
         return results
 
-    def _run_by_run(self, progress) -> list[SimResult]:
-        sessions = self.sessions
-        n = sessions[0].n
-        results: list[SimResult | None] = [None] * len(sessions)
-        active = list(range(len(sessions)))
-        every = max(1, n // 100)
-        while active:
-            runs, inputs = [], []
-            for i in active:
-                try:
-                    u = sessions[i]._control()
-                except SimulationDiverged as exc:
-                    results[i] = exc.partial
-                    continue
-                if u is None:
-                    results[i] = sessions[i].result()
-                else:
-                    runs.append(i)
-                    inputs.append(u)
-            failed = self.physics.advance(runs, inputs) if runs else {}
-            for i in runs:
-                if i in failed:
-                    try:
-                        sessions[i]._diverged(failed[i])
-                    except SimulationDiverged as exc:
-                        results[i] = exc.partial
-                else:
-                    sessions[i]._advanced()
-            active = [i for i in runs if i not in failed]
-            k = sessions[active[0]].k if active else n
-            if progress is not None and (k % every == 0 or not active):
-                progress(k, n)
+    def _run_alone(self, progress) -> list[SimResult]:
+        """The runs one after another, each its own Session: a batch whose control runs run by run
+        gains nothing from stepping its plants together (benchmarks/batch_speed.py: 16 runs of the
+        4WS reallocation stepped together ran at 0.79 of the single pipeline's rate)."""
+        results, n = [], self.sessions[0].n
+        for j, s in enumerate(self.sessions):
+            try:
+                results.append(s.run())
+            except SimulationDiverged as exc:
+                results.append(exc.partial)
+            if progress is not None:
+                progress(round(n * (j + 1) / len(self.sessions)), n)
         return results
 
 

@@ -30,7 +30,7 @@ from mjfault.errors import ConfigError
 from mjfault.kernels import compiled
 from mjfault.sim.runner import DIVERGENCE_BOUND
 
-__all__ = ["VectorControl", "vector_control"]
+__all__ = ["VectorControl", "vector_control", "why_not_vectorised"]
 
 
 @compiled
@@ -66,6 +66,18 @@ def _signature(s) -> tuple:
 
 def vector_control(sessions, physics) -> "VectorControl | str":
     """The batched control of ``sessions`` (reset) stepped by ``physics``, or why not."""
+    parts = _parts(sessions, physics)
+    return parts if isinstance(parts, str) else VectorControl(sessions, physics, parts)
+
+
+def why_not_vectorised(sessions) -> str | None:
+    """Why ``sessions`` (reset) cannot run their control vectorised, or None (no engine needed)."""
+    parts = _parts(sessions, None)
+    return parts if isinstance(parts, str) else None
+
+
+def _parts(sessions, physics) -> "dict | str":
+    """Every component's batched form (the plant's I/O on ``physics``), or why there is none."""
     s0 = sessions[0]
     sig = _signature(s0)
     for j, s in enumerate(sessions):
@@ -84,7 +96,7 @@ def vector_control(sessions, physics) -> "VectorControl | str":
     for name, part in parts.items():
         if isinstance(part, str):
             return f"{name}: {part}"
-    return VectorControl(sessions, physics, parts)
+    return parts
 
 
 class VectorControl:

@@ -175,9 +175,7 @@ class CarRows:
             # the forces of the current state, as the single run's outputs() computes them
             car_forces(ph.qpos, ph.qvel, ph.act, ph.ctrl, ph.qfrc, ph.xfrc, ph.userdata, ph.P, ph.index)
             ph.forward(alive)
-        table = self.road.table  # the road projections cost a few us per run: in blocks on threads
-        ph.by_blocks(lambda b: car_outputs(ph.qpos[b], ph.qvel[b], ph.qacc[b], ph.act[b], *table, self.ls[b],
-                                           self.hint[b], self.oix, out[b]))
+        car_outputs(ph.qpos, ph.qvel, ph.qacc, ph.act, *self.road.table, self.ls, self.hint, self.oix, out)
 
     def disturbances(self, out: np.ndarray) -> None:
         """``disturbances()`` of every run (its order: gust, tyre forces, curvature, mu)."""

@@ -258,7 +258,7 @@ class MujocoPlant(Plant):
     physics_kernel = None
     kernel_param_count = 0
     # the same kernel and ``mj_step`` over a whole period in one compiled call
-    # (mjfault.plants.mjc; a staticmethod calling ``advance_loop`` with physics_kernel)
+    # (mjfault.plants.mjc; a staticmethod calling ``advance_rows`` with physics_kernel)
     physics_advance = None
 
     def __init__(self, xml_path: str | PathLike, physics_dt: float | None = None):
@@ -432,7 +432,7 @@ class MujocoPlant(Plant):
         if self.physics_advance is None or mjc.FUNCTIONS is None:
             return ()
         r = mjc.Runs([self.model], [self.data])
-        self._mjc_runs, self._moved = r, np.zeros(1, dtype=bool)
+        self._moved = np.zeros(1, dtype=bool)
         # the forward dynamics' copies go to rows of their own (this run reads its mjData)
         self._aargs_tail = (r.qacc, r.sensordata, np.zeros((1, self.model.nv)), np.zeros((1, self.model.nsensordata)))
         return (mjc.FUNCTIONS, r.ms, r.ds, r.fields, r.sizes, r.warnings, self._kp, self.kernel_index(),

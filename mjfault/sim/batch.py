@@ -209,7 +209,7 @@ class _Stepped:
         bad[:] = False
         self._step_all(alive, bad)
         failed = self._restep(np.flatnonzero(bad & alive), input_of)
-        out = ~alive  # mujoco.batch stepped every run: those out of the batch keep their state
+        out = ~alive  # mujoco.batch steps every run: those out of the batch keep their state
         for i in failed:
             out[i] = True
         S[out] = S0[out]
@@ -300,16 +300,9 @@ class _Compiled(_Stepped):
                          np.flatnonzero(alive))
 
     def _period(self, alive, input_of) -> dict[int, SimulationDiverged]:
-        S, S0, bad = self.S, self._S0, self.bad
-        np.copyto(S0, S)  # the period's start, for a run re-stepped on its own plant
-        bad[:] = False
-        self._step_all(alive, bad)  # only the live runs: the others keep their rows
-        flagged = np.flatnonzero(bad & alive)
-        failed = self._restep(flagged, input_of) if flagged.size else {}
-        for i in failed:
-            S[i] = S0[i]
+        failed = super()._period(alive, input_of)
         # a re-stepped run's rows came from its own plant, without the period's ending
-        self.current = self.fuse != mjc.NO_FORWARD and not flagged.size
+        self.current = self.fuse != mjc.NO_FORWARD and not (self.bad & alive).any()
         return failed
 
 
@@ -317,7 +310,7 @@ _POOL = None
 
 
 def _pool():
-    """The threads of compiled batches (daemon threads of one shared pool, sized to the cores)."""
+    """The threads of compiled batches (one pool for all of them, sized to the cores)."""
     global _POOL
     if _POOL is None:
         from concurrent.futures import ThreadPoolExecutor
@@ -364,8 +357,6 @@ class BatchSession:
         self.plant_kind = plant_kind
         self.sessions = [Session(sc, plant_kind, seed=int(seed)) for sc, seed in cells]
         why = _Stepped.accepts(self.sessions)
-        for sess in self.sessions:
-            sess.reset()
         vc = None if why else why_not_vectorised(self.sessions)  # before an engine binds the plants
         self.physics = None
         if why:

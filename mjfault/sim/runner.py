@@ -241,16 +241,18 @@ class Session:
         # every estimate the divergence checks read, in two blocks (one compiled check per
         # instant): the observers' state estimates (n, observers, nx), and the scalar estimates
         # (n, m), whose columns are the per-name arrays
+        # (the batch keeps its rows in the same blocks, mjfault.sim.vector)
         self._xhat_block = np.full((n, len(self.observers), nx), np.nan)
         self.est_state = {o.name: self._xhat_block[:, j] for j, o in enumerate(self.observers)}
-        scalars = [(group, f"{o.name}/{key}") for o in self.observers
-                   for group, keys in (("faults", o.fault_names), ("disturbances", o.disturbance_names),
-                                       ("outputs", o.output_estimates)) for key in keys]
-        self._scalar_block = np.full((n, len(scalars)), np.nan)
+        # (observer position, group, name) of each scalar estimate, in the block's column order
+        self._scalar_columns = [(j, group, key) for j, o in enumerate(self.observers)
+                                for group, keys in (("faults", o.fault_names), ("disturbances", o.disturbance_names),
+                                                    ("outputs", o.output_estimates)) for key in keys]
+        self._scalar_block = np.full((n, len(self._scalar_columns)), np.nan)
         self.est_faults, self.est_dist, self.est_outputs = {}, {}, {}
-        for j, (group, key) in enumerate(scalars):
+        for c, (j, group, key) in enumerate(self._scalar_columns):
             {"faults": self.est_faults, "disturbances": self.est_dist,
-             "outputs": self.est_outputs}[group][key] = self._scalar_block[:, j]
+             "outputs": self.est_outputs}[group][f"{self.observers[j].name}/{key}"] = self._scalar_block[:, c]
         self.residuals = {f"{o.name}/{r}": np.full(n, np.nan) for o in self.observers for r in o.residual_names}
         self.alarms = {key: np.zeros(n, dtype=bool) for key in self.thresholds}
         # a controller may publish internal signals (dict ``signals``, fixed keys)
@@ -275,6 +277,10 @@ class Session:
         self._estimated_mask = np.zeros((len(self.observers), nx), dtype=bool)
         for j, o in enumerate(self.observers):
             self._estimated_mask[j, self._estimated[o.name]] = True
+        # the checked arrays as one run's rows of a batch, (n, 1, .), for worst_rows
+        self._checked = tuple(a[:, None] for a in (self.state, self.u_cmd, self.u_applied, self._xhat_block,
+                                                   self._scalar_block))
+        self._worst = np.zeros(1)
         self.k = 0
         self.physics_steps = 0
         self._wall = 0.0
@@ -367,10 +373,11 @@ class Session:
     def _check_finite(self, k: int, t: float) -> None:
         """Stop on NaN/Inf or |value| > DIVERGENCE_BOUND (MuJoCo's own bound) in the
         state, the inputs or any estimate, so both plants fail alike."""
-        # fast path: the sum of every |value| (a bound on each; NaN and Inf propagate), one
-        # compiled call; only past the bound are the values looked at one by one
-        if _abs_sum(k, self.state, self.u_cmd, self.u_applied, self._xhat_block, self._estimated_mask,
-                    self._scalar_block) <= DIVERGENCE_BOUND:  # also False for NaN
+        # fast path: the largest |value| in one compiled call (NaN kept); only past the bound
+        # are the values looked at one by one
+        state, u_cmd, u_applied, xhat, scalars = self._checked
+        worst_rows(k, state, u_cmd, u_applied, xhat, self._estimated_mask, scalars, self._worst)
+        if self._worst.item(0) <= DIVERGENCE_BOUND:  # also False for NaN
             return
         estimates = {**self.est_faults, **self.est_dist, **self.est_outputs}
         checks = [("plant state", self.plant.state_names, self.state[k]),
@@ -442,17 +449,24 @@ class Session:
 
 
 @compiled
-def _abs_sum(k, state, u_cmd, u_applied, xhat, estimated, scalars):
-    """The sum of |value| over row k of the checked arrays (the estimated states only)."""
-    total = 0.0
-    for arr in (state, u_cmd, u_applied, scalars):
-        for j in range(arr.shape[1]):
-            total += abs(arr[k, j])
-    for o in range(xhat.shape[1]):
-        for j in range(xhat.shape[2]):
-            if estimated[o, j]:
-                total += abs(xhat[k, o, j])
-    return total
+def worst_rows(k, state, u_cmd, u_applied, xhat, estimated, scalars, out):
+    """``out[r]`` = the largest |value| of run r at instant k over the checked arrays (n, N, .)
+    (of ``xhat`` (n, N, observers, nx) the ``estimated`` states only); a NaN, once met, stays
+    (nothing compares greater than it). A single run is a batch of one."""
+    for r in range(state.shape[1]):
+        worst = 0.0
+        for arr in (state, u_cmd, u_applied, scalars):
+            for j in range(arr.shape[2]):
+                v = abs(arr[k, r, j])
+                if v > worst or v != v:
+                    worst = v
+        for o in range(xhat.shape[2]):
+            for j in range(xhat.shape[3]):
+                if estimated[o, j]:
+                    v = abs(xhat[k, r, o, j])
+                    if v > worst or v != v:
+                        worst = v
+        out[r] = worst
 
 
 def design_records(observers) -> dict:

@@ -27,30 +27,9 @@ from __future__ import annotations
 import numpy as np
 
 from mjfault.errors import ConfigError
-from mjfault.kernels import compiled
-from mjfault.sim.runner import DIVERGENCE_BOUND
+from mjfault.sim.runner import DIVERGENCE_BOUND, worst_rows
 
 __all__ = ["VectorControl", "vector_control", "why_not_vectorised"]
-
-
-@compiled
-def _worst_rows(k, state, u_cmd, u_applied, xhat, estimated, scalars, out):
-    """The largest |value| of each run at instant k over the checked arrays (the estimated
-    states only); a NaN, once met, stays (nothing compares greater than it)."""
-    for r in range(state.shape[1]):
-        worst = 0.0
-        for arr in (state, u_cmd, u_applied, scalars):
-            for j in range(arr.shape[2]):
-                v = abs(arr[k, r, j])
-                if v > worst or v != v:
-                    worst = v
-        for o in range(xhat.shape[2]):
-            for j in range(xhat.shape[3]):
-                if estimated[o, j]:
-                    v = abs(xhat[k, r, o, j])
-                    if v > worst or v != v:
-                        worst = v
-        out[r] = worst
 
 
 def _signature(s) -> tuple:
@@ -71,7 +50,9 @@ def vector_control(sessions, physics) -> "VectorControl | str":
 
 
 def why_not_vectorised(sessions) -> str | None:
-    """Why ``sessions`` (reset) cannot run their control vectorised, or None (no engine needed)."""
+    """Why ``sessions`` cannot run their control vectorised, or None (resets them; no engine needed)."""
+    for s in sessions:
+        s.reset()
     parts = _parts(sessions, None)
     return parts if isinstance(parts, str) else None
 
@@ -139,23 +120,17 @@ class VectorControl:
         self.ns = self.dist_signals.shape[2]
         self.disturbance_values = np.full((n, N, len(s0.disturbance_names)), np.nan)
         self._plant_dist = np.zeros((N, len(s0.disturbance_names) - self.ns))
-        # what the checks read in blocks (one compiled check per instant), as the single run
-        # keeps them: the state estimates (n, N, observers, nx) and the scalar estimates
-        # (n, N, m), whose slices are the per-observer and per-name arrays
+        # what the checks read in the blocks of the single run (Session), with a batch axis: the
+        # state estimates (n, N, observers, nx) and the scalar estimates (n, N, m), whose slices
+        # are the per-observer and per-name arrays
         self._xhat_block = np.full((n, N, len(s0.observers), nx), np.nan)
         self.est_state = [self._xhat_block[:, :, j] for j in range(len(s0.observers))]
-        self.estimated = [list(range(nx)) if o.estimated_states is None else list(o.estimated_states)
-                          for o in s0.observers]
-        self._estimated_mask = np.zeros((len(s0.observers), nx), dtype=bool)
-        for j, idx in enumerate(self.estimated):
-            self._estimated_mask[j, idx] = True
-        groups = [(("faults", o.fault_names), ("disturbances", o.disturbance_names),
-                   ("outputs", o.output_estimates)) for o in s0.observers]
-        self._scalar_block = np.full((n, N, sum(len(names) for g in groups for _, names in g)), np.nan)
-        columns = iter(range(self._scalar_block.shape[2]))
-        self.est = [{**{g: {key: self._scalar_block[:, :, next(columns)] for key in names} for g, names in og},
-                     "residuals": {key: np.full((n, N), np.nan) for key in o.residual_names}}
-                    for o, og in zip(s0.observers, groups)]
+        self._estimated_mask = s0._estimated_mask
+        self._scalar_block = np.full((n, N, len(s0._scalar_columns)), np.nan)
+        self.est = [{"faults": {}, "disturbances": {}, "outputs": {},
+                     "residuals": {key: np.full((n, N), np.nan) for key in o.residual_names}} for o in s0.observers]
+        for c, (j, group, key) in enumerate(s0._scalar_columns):
+            self.est[j][group][key] = self._scalar_block[:, :, c]
         self.thresholds = {key: np.array([s.thresholds[key] for s in sessions]) for key in s0.thresholds}
         self.alarms = {key: np.zeros((n, N), dtype=bool) for key in s0.thresholds}
         self.signals = {key: np.full((n, N), np.nan) for key in s0._controller_signals}
@@ -234,8 +209,8 @@ class VectorControl:
     def _check_finite(self, k: int, t: float, alive) -> dict:
         """Session._check_finite over rows: a run with a NaN/Inf or |value| > DIVERGENCE_BOUND
         is handed to its session, whose own check raises the single run's error."""
-        _worst_rows(k, self.state, self.u_cmd, self.u_applied, self._xhat_block, self._estimated_mask,
-                    self._scalar_block, self._worst)
+        worst_rows(k, self.state, self.u_cmd, self.u_applied, self._xhat_block, self._estimated_mask,
+                   self._scalar_block, self._worst)
         with np.errstate(invalid="ignore"):
             bad = ~(self._worst <= DIVERGENCE_BOUND)  # NaN fails the bound too
         failed = {}

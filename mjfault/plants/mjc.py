@@ -34,7 +34,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-__all__ = ["FUNCTIONS", "Runs", "advance_rows", "forward_rows", "no_forces"]
+__all__ = ["FUNCTIONS", "Runs", "advance_rows", "no_forces"]
 
 # the order of FUNCTIONS' addresses
 _NAMES = ("mj_step", "mj_getState", "mj_setState", "mj_checkPos", "mj_checkVel", "mj_forward")
@@ -156,7 +156,8 @@ def advance_rows(kernel, forces, fns, ms, ds, fields, sizes, warnings, params, i
     replay's start) and MuJoCo's checks of the final qpos / qvel follow; ``batch`` true, the
     run starts from states[i] (what the batch's vectorised control wrote) and leaves its final
     state there, and ``moved[i]`` says whether MuJoCo raised a warning during the period or the
-    final qpos, qvel, act are past ``BOUND`` (``nsteps`` = 0: no period, nothing saved or checked).
+    final qpos, qvel, act are past ``BOUND``. ``nsteps`` = 0: no period (a single run saves and
+    checks nothing; a batch's rows are loaded and saved), only what ``forward`` asks for.
     Then, for the outputs, ``forward``: ``FORCES_FORWARD`` the plant's ``forces`` of the
     final state (before the state is saved) and ``mj_forward``, ``FORWARD_ONLY`` the latter, each
     run's qacc and sensordata copied into those rows; ``NO_FORWARD`` neither."""
@@ -214,20 +215,6 @@ def _forward(fns, m, d, qacc_at, sensordata_at, qacc, sensordata, nv, ns):
     sd = numba.carray(_doubles(sensordata_at), (ns,))
     for k in range(ns):
         sensordata[k] = sd[k]
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def forward_rows(fns, ms, ds, qacc_at, sensordata_at, states, spec, runs, qacc, sensordata):
-    """``mj_forward`` of each run i in ``runs`` at the state states[i]; its qacc and sensordata
-    into those rows."""
-    row = states.strides[0]
-    base = states.ctypes.data
-    nv, ns = qacc.shape[1], sensordata.shape[1]
-    for j in range(runs.shape[0]):
-        i = runs[j]
-        m, d = ms[i], ds[i]
-        _call_state(fns[SET_STATE], m, d, base + i * row, spec)
-        _forward(fns, m, d, qacc_at[i], sensordata_at[i], qacc[i], sensordata[i], nv, ns)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

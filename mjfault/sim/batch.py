@@ -275,9 +275,11 @@ class _Compiled(_Stepped):
             future.result()
 
     def forward(self, runs) -> None:
-        r = self.runs
-        self._on_threads(lambda c: mjc.forward_rows(mjc.FUNCTIONS, r.ms, r.ds, r.qacc, r.sensordata, self.S,
-                                                    _STATE, c, self.qacc, self.sensordata),
+        # the period's function with no step: each row loaded, its forward dynamics, the row saved
+        r, fn, scratch = self.runs, self.advance_fn, np.zeros(self.n, dtype=bool)
+        self._on_threads(lambda c: fn(mjc.FUNCTIONS, r.ms, r.ds, r.fields, r.sizes, r.warnings, self.P,
+                                      self.index, self.S, _STATE, c, 0, True, scratch, mjc.FORWARD_ONLY,
+                                      r.qacc, r.sensordata, self.qacc, self.sensordata),
                          np.asarray(runs, dtype=np.intp))
 
     def fuse_outputs(self, forward: int) -> None:

@@ -335,8 +335,14 @@ class BatchSession:
     """
 
     def __init__(self, scenario: dict | None = None, plant_kind: str = "mujoco", seeds=None, *,
-                 cells=None, threads: int | None = None):
-        if (cells is None) == (scenario is None):
+                 cells=None, threads: int | None = None, sessions=None):
+        if sessions is not None:  # built elsewhere (the native vector env's episodes)
+            if scenario is not None or cells is not None:
+                raise ConfigError("BatchSession: give sessions, or a scenario with seeds, or cells, not several")
+            sessions = list(sessions)
+            cells = [(s.scenario, s.seed) for s in sessions]
+            plant_kind = sessions[0].plant_kind if sessions else plant_kind
+        if sessions is None and (cells is None) == (scenario is None):
             raise ConfigError("BatchSession: give a scenario with seeds, or cells = [(scenario, seed), ...]")
         if cells is None:
             seeds = [scenario["seed"]] if seeds is None else list(seeds)
@@ -357,7 +363,9 @@ class BatchSession:
         if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
             raise ConfigError(f"BatchSession: threads = {threads!r}; allowed: an integer >= 1")
         self.plant_kind = plant_kind
-        self.sessions = [Session(sc, plant_kind, seed=int(seed)) for sc, seed in cells]
+        if sessions is not None and any(s.plant_kind != plant_kind for s in sessions):
+            raise ConfigError("BatchSession: sessions of different plant kinds; allowed: one kind per batch")
+        self.sessions = sessions or [Session(sc, plant_kind, seed=int(seed)) for sc, seed in cells]
         why = _Stepped.accepts(self.sessions)
         vc = None if why else why_not_vectorised(self.sessions)  # before an engine binds the plants
         self.physics = None
@@ -392,34 +400,73 @@ class BatchSession:
         return results
 
     def _run_vectorised(self, progress) -> list[SimResult]:
+        self.start()
+        n = self.n
+        every = max(1, n // 100)
+        while self.step():
+            if progress is not None and (self._vc.k % every == 0 or not self._vc.alive.any()):
+                progress(self._vc.k, n)
+        if progress is not None:
+            progress(n, n)
+        return self.results
+
+    # -- stepping (the native vector env): start(), observe(), step(U) ---------------------------
+    @property
+    def n(self) -> int:
+        return self.sessions[0].n
+
+    def start(self) -> None:
+        """Begin the runs (sessions reset) for stepping them together. ``results[i]`` is run
+        i's result once it ended (its partial result if it diverged), else None."""
+        if self.control != "vectorised":
+            raise ConfigError(f"BatchSession.start: the runs cannot be stepped together ({self.control}); "
+                              "step their sessions one by one")
         sessions, physics = self.sessions, self.physics
-        vc = vector_control(sessions, physics)
+        for s in sessions:
+            s.reset()
+        self._vc = vc = vector_control(sessions, physics)
         for i, s in enumerate(sessions):  # the batch's arrays hold the reset states from here on
             mujoco.mj_getState(s.plant.model, s.plant.data, physics.S[i], _STATE)
         vc.plant_rows.reset()
         physics.fuse_outputs(getattr(vc.plant_rows, "forward_after_period", mjc.NO_FORWARD))
         physics.outputs_current()  # none yet: the first instant computes its own
-        n = vc.n
-        results: list[SimResult | None] = [None] * len(sessions)
-        every = max(1, n // 100)
-        while True:
+        self.results: list[SimResult | None] = [None] * len(sessions)
+
+    @property
+    def rows(self):
+        """The runs' rows (:class:`~mjfault.sim.vector.VectorControl`: (n, N, .) arrays, ``k``,
+        ``alive``) while stepping."""
+        return self._vc
+
+    def observe(self) -> None:
+        """Steps 1-4 at the current instant for every live run (``Session.observe`` over rows):
+        ``rows.held`` (N, ny) is what each controller sees, ``rows.estimates`` the observers'."""
+        vc = self._vc
+        if not vc._sensed:
             with np.errstate(all="ignore"):  # rows of runs already out of the batch may overflow
-                failed, U = vc.control()
-            for i, exc in failed.items():
-                results[i] = exc.partial
-            if U is None:
-                for i in np.flatnonzero(vc.alive):
-                    results[i] = vc.finish(i)
-                break
-            if not vc.alive.any():
-                break
-            for i, exc in physics.advance_rows(U, vc.alive).items():
-                results[i] = vc.fail(i, lambda s, e=exc: s._diverged(e), upto=vc.k).partial
-            if progress is not None and (vc.k % every == 0 or not vc.alive.any()):
-                progress(vc.k, n)
-        if progress is not None:
-            progress(n, n)
-        return results
+                vc.sense()
+
+    def step(self, U=None) -> bool:
+        """One control instant of every live run (``U`` (N, nu): outside commands in place of the
+        scenario controllers'); False once no run goes on. A run that diverges stops with its
+        single run's report in ``results``; the others go on."""
+        vc, physics, results = self._vc, self.physics, self.results
+        if vc.k >= vc.n or not vc.alive.any():
+            return False
+        with np.errstate(all="ignore"):
+            failed, U = vc.control(U)
+        for i, exc in failed.items():
+            results[i] = exc.partial
+        if U is None:
+            for i in np.flatnonzero(vc.alive):
+                results[i] = vc.finish(i)
+            vc.alive[:] = False
+            return False
+        if not vc.alive.any():
+            return False
+        for i, exc in physics.advance_rows(U, vc.alive).items():
+            results[i] = vc.fail(i, lambda s, e=exc: s._diverged(e), upto=vc.k).partial
+        return bool(vc.alive.any())
 
     def _run_alone(self, progress) -> list[SimResult]:
         """The runs one after another, each its own Session: a batch whose control runs run by run

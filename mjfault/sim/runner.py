@@ -61,6 +61,19 @@ class ObserverContext:
     identify: Callable[..., Any] | None = None
 
 
+@dataclass(frozen=True)
+class Observation:
+    """What a controller at control instant ``k`` (time ``t``) may know: ``y``, the measured
+    outputs (sensor faults applied; a dropped sample holds its last finite value, as the
+    scenario's controller sees them), and ``estimates``, observer name -> its
+    :class:`~mjfault.observers.base.Estimate`. The arrays are the session's own."""
+
+    k: int
+    t: float
+    y: np.ndarray
+    estimates: dict
+
+
 def identifier(scenario: dict, plant_kind: str) -> Callable[..., Any]:
     """``identify(kind, **params)`` of :class:`ObserverContext` for a scenario and plant kind."""
     from mjfault.config import plant_options_for
@@ -82,11 +95,17 @@ class Session:
     >>> session.reset()
     >>> while session.step(): pass
     >>> result = session.result()
+
+    With a controller of your own: ``seen = session.observe()`` (the measured outputs and the
+    observers' estimates at t_k), then ``session.step(u)`` (u: the commanded inputs, which the
+    actuator faults act on and the plant holds until t_{k+1}).
     """
 
     def __init__(self, scenario: dict, plant_kind: str = "mujoco", seed: int | None = None):
         from mjfault.observers.registry import make_observer
 
+        if hasattr(scenario, "resolved"):  # an mjfault.Scenario (the API's, validated)
+            scenario = scenario.resolved()
         if plant_kind not in PLANT_KINDS:
             raise ConfigError(f"plant kind {plant_kind!r}; allowed: {', '.join(PLANT_KINDS)}")
         where = scenario.get("_where", scenario["name"])
@@ -286,13 +305,19 @@ class Session:
         self._wall = 0.0
         self._status = "ok"
         self._started = False
+        self._sensed = None  # the Observation of instant k once sensed, until its step
 
-    def step(self) -> bool:
-        """Simulate one control instant; False once the run is complete."""
+    def step(self, u=None) -> bool:
+        """Simulate one control instant; False once the run is complete.
+
+        ``u``: the commanded inputs at this instant (``input_names`` order) from a controller
+        outside the session, in place of the scenario's own; it goes through the actuator
+        faults like the scenario controller's command. Read what such a controller may know at
+        this instant with :meth:`observe` first."""
         if self.k >= self.n:
             return False
         wall0 = _time.perf_counter()
-        u = self._control()
+        u = self._control(u)
         if u is not None:
             try:
                 self.plant.advance(u, self.substeps)
@@ -302,6 +327,18 @@ class Session:
             self._advanced()
         self._wall += _time.perf_counter() - wall0
         return self.k < self.n
+
+    def observe(self) -> "Observation":
+        """Steps 1-4 at the current instant t_k (parameter faults, sensors, sensor faults,
+        observers, alarms), done once per instant: what a controller at t_k may know. The next
+        :meth:`step` takes its command. The arrays are the session's own, valid until that step."""
+        if self.k >= self.n:
+            raise ConfigError(f"Session.observe: the run is complete ({self.n} instants)")
+        if self._sensed is None:
+            wall0 = _time.perf_counter()
+            self._sense()
+            self._wall += _time.perf_counter() - wall0
+        return self._sensed
 
     def _diverged(self, exc: SimulationDiverged) -> None:
         """The plant failed over the last interval: the run ends with what it has."""
@@ -313,10 +350,8 @@ class Session:
         self.physics_steps += self.substeps
         self._u_prev[:] = self.u_cmd[self.k - 1]
 
-    def _control(self):
-        """Steps 1-5 of the module docstring at t_k; the input the plant is to hold next (None
-        after the last instant). Everything but the physics, which the batched engine steps
-        for many runs at once."""
+    def _sense(self) -> None:
+        """Steps 1-4 of the module docstring at t_k."""
         k, t, plant, injector = self.k, self._times[self.k], self.plant, self.injector
         injector.apply_parameters(t)
         plant.state(self.state[k])
@@ -338,9 +373,22 @@ class Session:
                 array[k] = value
                 if threshold is not None:
                     alarm[k] = value > threshold
-        self.controller.command(t, y, estimates, self.u_cmd[k])
-        for key, value in self._controller_signals.items():
-            self.controller_signals[key][k] = value
+        self._sensed = Observation(k, t, y, estimates)
+
+    def _control(self, u_outside=None):
+        """Steps 1-5 of the module docstring at t_k; the input the plant is to hold next (None
+        after the last instant). Everything but the physics, which the batched engine steps
+        for many runs at once. ``u_outside``: the command of a controller outside the session."""
+        if self._sensed is None:
+            self._sense()
+        k, t, plant, injector = self.k, self._times[self.k], self.plant, self.injector
+        if u_outside is None:
+            self.controller.command(t, self._y_held, self._estimates, self.u_cmd[k])
+            for key, value in self._controller_signals.items():
+                self.controller_signals[key][k] = value
+        else:
+            self._command(u_outside, self.u_cmd[k])  # (a bad command raises: t_k stays sensed)
+        self._sensed = None
         injector.apply_actuators(t, self.u_cmd[k], self.u_applied[k])
         self.fault_values[k] = injector.true_values
         self.fault_active[k] = injector.active
@@ -357,6 +405,19 @@ class Session:
             return None
         # an actuator delay (mismatch) hands the plant an older command
         return self.u_applied[k - self._delay if k >= self._delay else 0]
+
+    def _command(self, u, out: np.ndarray) -> None:
+        """An outside controller's command into ``out``: exactly one number per input (no
+        broadcasting: a nominal plant's fault input would silently get the command too); a NaN
+        or Inf is the run's divergence, found by the checks like the scenario controller's."""
+        if np.shape(u) != out.shape:
+            raise ConfigError(f"Session.step: u of shape {np.shape(u)}; allowed: {out.shape[0]} numbers "
+                              f"({', '.join(self.plant.input_names)})")
+        try:
+            out[:] = u
+        except (TypeError, ValueError):
+            raise ConfigError(f"Session.step: u = {u!r}; allowed: {out.shape[0]} numbers "
+                              f"({', '.join(self.plant.input_names)})") from None
 
     def _observed(self, y_meas: np.ndarray) -> np.ndarray:
         """The measurement the observers get: a dropped (NaN) sample holds the

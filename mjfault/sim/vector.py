@@ -139,11 +139,20 @@ class VectorControl:
         self.alive = np.ones(N, dtype=bool)
         self.k = 0
         self.estimates: dict = {}
+        self._sensed = False  # instant k sensed, its command not yet taken
 
     # -- one instant ---------------------------------------------------------------------------
-    def control(self):
+    def control(self, u_outside=None):
         """Steps 1-5 at t_k for every live run; (failed runs {i: SimulationDiverged}, the inputs
-        (N, nu) the plants hold next, or None after the last instant)."""
+        (N, nu) the plants hold next, or None after the last instant). ``u_outside`` (N, nu):
+        the commands of a controller outside the sessions, in place of the scenario's."""
+        if not self._sensed:
+            self.sense()
+        self._sensed = False
+        return self._act(u_outside)
+
+    def sense(self) -> None:
+        """Steps 1-4 at t_k for every live run (``Session.observe`` over rows), once per instant."""
         k, t, ph = self.k, self.times[self.k], self.physics
         s0 = self.sessions[0]
         alive = np.flatnonzero(self.alive)
@@ -167,10 +176,19 @@ class VectorControl:
                 full = f"{o.name}/{key}"
                 if full in self.alarms:
                     self.alarms[full][k] = arr[k] > self.thresholds[full]
+        self._y = y
+        self._sensed = True
+
+    def _act(self, u_outside):
+        k, t = self.k, self.times[self.k]
+        alive = np.flatnonzero(self.alive)
         uc = self.u_cmd[k]
-        self.controller_rows.command(k, t, y, self.estimates, uc)
-        for key, arr in self.signals.items():
-            arr[k] = self.controller_rows.signals[key]
+        if u_outside is None:
+            self.controller_rows.command(k, t, self._y, self.estimates, uc)
+            for key, arr in self.signals.items():
+                arr[k] = self.controller_rows.signals[key]
+        else:
+            uc[:] = u_outside
         ua = self.u_applied[k]
         ua[:] = uc
         self._apply_faults(k, self.actuator_rows, ua)
@@ -254,6 +272,18 @@ class VectorControl:
         s.k = upto
         s._started = upto > 0
         s.physics_steps = s.substeps * max(0, upto - 1)
+
+    def stop(self, i: int, upto: int, reason: str):
+        """Run i leaves the batch after instant upto - 1 for a reason outside the physics (an
+        outside controller's safe set); its result so far, with ``reason`` as its status."""
+        self.alive[i] = False
+        self._sync(i, upto)
+        return self.sessions[i].stop(reason)
+
+    def result_of(self, i: int, upto: int):
+        """Run i's result through instant upto - 1 (its rows copied into its session)."""
+        self._sync(i, upto)
+        return self.sessions[i].result()
 
     def finish(self, i: int):
         """Run i's result once it has done every instant."""

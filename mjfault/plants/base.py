@@ -115,6 +115,10 @@ class Plant(ABC):
     output_names: tuple[str, ...] = ()
     # exogenous inputs a scenario's [[disturbances]] may drive (mjfault.disturbances)
     disturbance_inputs: tuple[str, ...] = ()
+    # inputs that are no actuator: where an actuator fault enters a paper's model (its E or F
+    # column), held at 0 by every controller; an outside controller (the gymnasium envs) does
+    # not command them
+    fault_inputs: tuple[str, ...] = ()
     # name -> unit of every state, input, output and disturbance input (LinearModel's units)
     units: dict[str, str] = {}
     physics_dt: float = 0.0
@@ -124,6 +128,12 @@ class Plant(ABC):
     linearization_excludes: str = ""
     # name -> mjfault.mismatch.Knob: the scenario's [mismatch] table (documented in the model README)
     mismatch_knobs: dict = {}
+
+    def input_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) of each input, ``input_names`` order: the range the plant clamps a
+        command to (-inf, inf where it clamps none)."""
+        n = len(self.input_names)
+        return np.full(n, -np.inf), np.full(n, np.inf)
 
     @property
     @abstractmethod
@@ -370,6 +380,14 @@ class MujocoPlant(Plant):
     @property
     def time(self) -> float:
         return self.data.time
+
+    def input_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """The actuators' ``ctrlrange`` where ``ctrllimited`` (MuJoCo clamps ``ctrl`` to it)."""
+        m = self.model
+        limited = m.actuator_ctrllimited[self._ctrl_idx].astype(bool)
+        low = np.where(limited, m.actuator_ctrlrange[self._ctrl_idx, 0], -np.inf)
+        high = np.where(limited, m.actuator_ctrlrange[self._ctrl_idx, 1], np.inf)
+        return low, high
 
     def reset(self, x0: np.ndarray | None = None) -> None:
         m, d = self.model, self.data

@@ -334,6 +334,7 @@ class FlexibleLinkNominal(NominalPlant):
         self.fault_distribution = fault_distribution
         model = design_model(fault_distribution)
         self.units = {**UNITS, FAULT_INPUT: model.fault_units}
+        self.fault_inputs = (FAULT_INPUT,)
         e = tuple(float(v) for v in model.E[:, 0])
         self.E = model.E[:, 0].copy()
         super().__init__(

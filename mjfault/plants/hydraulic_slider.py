@@ -630,6 +630,7 @@ class HydraulicSliderNominal(NominalPlant):
         self.fault_distribution = fault_distribution
         model = design_model(fault_distribution)
         self.units = {**UNITS, FAULT_INPUT: model.fault_units}
+        self.fault_inputs = (FAULT_INPUT,)
         self.F = model.F[:, 0].copy()
         F = model.F
         generic = self._generic_step

@@ -131,12 +131,13 @@ def output_stem(scenario_name: str, plant_kind: str, seed: int | None = None) ->
 
 
 def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | None = None,
-                  record: bool = True, progress=None, say=None):
+                  record: bool = True, progress=None, say=None, tracking: bool = True):
     """Run to the end (or to a divergence) and write rrd/npz/json.
 
     Returns (result, document, paths, error) where error is the
     SimulationDiverged that stopped the run, if any; the partial result is
-    written either way. ``progress(label, k, n)`` follows the run and the tracking reruns;
+    written either way. ``tracking``: rerun the other FTC modes of ``metrics.tracking`` for the
+    document's tracking table. ``progress(label, k, n)`` follows the run and the tracking reruns;
     ``say(text)`` is told what is about to happen (the reruns).
     """
     out_dir = Path(out_dir)
@@ -155,11 +156,12 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
         if session.k == 0:
             raise
         result, error = session.stop(f"stopped after t = {session.t[session.k - 1]:.6g} s: {exc}"), exc
-    return finish_run(scenario, plant_kind, out_dir, seed, session, result, error, record, progress, say)
+    return finish_run(scenario, plant_kind, out_dir, seed, session, result, error, record, progress, say,
+                      tracking)
 
 
 def finish_run(scenario: dict, plant_kind: str, out_dir: Path, seed, session: Session, result: SimResult,
-               error, record: bool = True, progress=None, say=None):
+               error, record: bool = True, progress=None, say=None, tracking: bool = True):
     """The document (with the tracking reruns) and files of a finished run, as
     :func:`run_and_write` returns them; ``error`` is what stopped the run (None: it finished),
     also for the runs of a batch."""
@@ -167,7 +169,7 @@ def finish_run(scenario: dict, plant_kind: str, out_dir: Path, seed, session: Se
 
     result.run_id = run_id(scenario, plant_kind, result.seed)
     doc = run_document(result)
-    tracking = scenario["metrics"].get("tracking")
+    tracking = scenario["metrics"].get("tracking") if tracking else None
     if tracking is not None and error is None:
         try:
             doc["tracking"] = compare_modes(scenario, plant_kind, seed, session, result, tracking,

@@ -20,6 +20,8 @@ matplotlib.use("Agg")  # headless: no display on CI or servers
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from matplotlib.figure import Figure  # noqa: E402
+
 from mjfault.errors import ConfigError  # noqa: E402
 from mjfault.record import read_npz  # noqa: E402
 
@@ -37,7 +39,7 @@ def _limits(true: np.ndarray, estimates) -> tuple[float, float]:
     return lo - pad, hi + pad
 
 
-def _faults_figure(result, path: Path) -> Path:
+def faults_figure(result) -> Figure:
     panels = [(f"fault {name}", result.faults_true[name], _estimates_of(result.faults_est, name))
               for name in result.faults_true if _estimates_of(result.faults_est, name)]
     panels += [(f"disturbance {name}", result.disturbances_true[name],
@@ -70,10 +72,10 @@ def _faults_figure(result, path: Path) -> Path:
         axes[-1, c].set_xlabel("t [s]")
     fig.suptitle(f"{result.scenario} [{result.plant}]: faults and their estimates "
                  "(start-up transients clipped)")
-    return _save(fig, path)
+    return fig
 
 
-def _states_figure(result, path: Path) -> Path:
+def states_figure(result) -> Figure:
     nx = len(result.state_names)
     fig, axes = plt.subplots(nx, 2, figsize=(11, 2.2 * nx), sharex=True, squeeze=False)
     for i, name in enumerate(result.state_names):
@@ -90,10 +92,10 @@ def _states_figure(result, path: Path) -> Path:
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
     fig.suptitle(f"{result.scenario} [{result.plant}]: states, estimates and estimation errors")
-    return _save(fig, path)
+    return fig
 
 
-def _residuals_figure(result, path: Path) -> Path | None:
+def residuals_figure(result) -> Figure | None:
     if not result.residuals:
         return None
     thresholds = {d["residual"]: d["threshold"] for d in result.metrics_config.get("detection", [])}
@@ -110,10 +112,10 @@ def _residuals_figure(result, path: Path) -> Path | None:
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(f"{result.scenario} [{result.plant}]: residuals and alarms")
-    return _save(fig, path)
+    return fig
 
 
-def _control_figure(result, path: Path) -> Path:
+def control_figure(result) -> Figure:
     panels = [(f"output {name}", [("clean", result.y_clean[:, j], "k"), ("measured", result.y_meas[:, j], "C0")])
               for j, name in enumerate(result.output_names)]
     panels += [(f"input {name}", [("commanded", result.u_cmd[:, j], "C0"), ("applied", result.u_applied[:, j], "C3")])
@@ -128,10 +130,10 @@ def _control_figure(result, path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(f"{result.scenario} [{result.plant}]: outputs, inputs and controller signals")
-    return _save(fig, path)
+    return fig
 
 
-def _path_figure(result, path: Path) -> Path | None:
+def path_figure(result) -> Figure | None:
     names = result.output_names
     if "x" not in names or "y" not in names:
         return None
@@ -143,10 +145,29 @@ def _path_figure(result, path: Path) -> Path | None:
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=7)
     fig.suptitle(f"{result.scenario} [{result.plant}]: path in the plane")
-    return _save(fig, path)
+    return fig
 
 
-def _save(fig, path: Path) -> Path:
+FIGURES = ("faults", "states", "residuals", "control", "path")
+
+
+def figures(result) -> dict[str, Figure]:
+    """Every figure a run has, by name (``FIGURES`` order; ``residuals`` and ``path`` only where
+    the run has residuals / planar outputs): matplotlib Figures, not yet saved. Close them
+    (``matplotlib.pyplot.close(fig)``) when done, or save them with :func:`save_figure`."""
+    makers = {"faults": faults_figure, "states": states_figure, "residuals": residuals_figure,
+              "control": control_figure, "path": path_figure}
+    out = {}
+    for name in FIGURES:
+        fig = makers[name](result)
+        if fig is not None:
+            out[name] = fig
+    return out
+
+
+def save_figure(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` as PNG to ``path`` (a temporary name, then renamed) and close it."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.tight_layout()
@@ -158,22 +179,15 @@ def _save(fig, path: Path) -> Path:
 
 def plot_runs(npz_files, out_dir: Path) -> list[Path]:
     """Write the figures of every run; return the paths written."""
-    written = []
     results = []
     for npz in npz_files:  # every file is read and checked before any figure is written
         result = read_npz(npz)
         if result.n < 2:
             raise ConfigError(f"{npz}: {result.n} sample(s); a figure needs at least 2")
         results.append((npz, result))
+    written = []
     for npz, result in results:
         stem = Path(npz).name.removesuffix(".npz")
-        written.append(_faults_figure(result, out_dir / f"{stem}.faults.png"))
-        written.append(_states_figure(result, out_dir / f"{stem}.states.png"))
-        residuals = _residuals_figure(result, out_dir / f"{stem}.residuals.png")
-        if residuals is not None:
-            written.append(residuals)
-        written.append(_control_figure(result, out_dir / f"{stem}.control.png"))
-        planar = _path_figure(result, out_dir / f"{stem}.path.png")
-        if planar is not None:
-            written.append(planar)
+        for name, fig in figures(result).items():
+            written.append(save_figure(fig, out_dir / f"{stem}.{name}.png"))
     return written

@@ -1,0 +1,122 @@
+"""gymnasium environments: one per plant, registered under ``mjfault/`` on import.
+
+>>> import gymnasium as gym
+>>> import mjfault.envs  # registers the ids below
+>>> env = gym.make("mjfault/HydraulicSlider-v0", plant="nominal", observer_outputs=True)
+
+Each id is a :class:`~mjfault.envs.env.FaultEnv` of a shipped scenario with a fault
+distribution (:mod:`mjfault.envs.faults`), a tracking objective and a safe set; every keyword
+of ``FaultEnv`` can be passed to ``gym.make`` (``faults="scenario"`` runs the scenario's own
+faults). ``gym.make_vec(id, n, vectorization_mode="vector_entry_point")`` (or
+:class:`FaultVectorEnv`) runs n episodes on the batched engine. ``ENVS`` holds the table the
+README prints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+
+from .env import FaultEnv, ScenarioController, Tracking
+from .faults import FaultCandidate, FaultDistribution
+from .recording import RecordEpisodes
+from .vector import FaultVectorEnv
+
+__all__ = ["ENVS", "FaultEnv", "FaultCandidate", "FaultDistribution", "FaultVectorEnv", "RecordEpisodes",
+           "ScenarioController", "Tracking", "register_envs"]
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    scenario: str
+    faults: FaultDistribution
+    tracking: Tracking | None  # None: the scenario's metrics.tracking
+    safe_error: float  # |tracking error| beyond it ends the episode (the tracked signal's unit)
+    outputs: tuple[str, ...] | None = None  # the sensors observed (None: all the plant's)
+
+
+# Magnitudes: the ranges of the scenario's own faults (each scenario file gives their source);
+# onsets inside each scenario's run, after its observers' start-up transients.
+ENVS: dict[str, EnvSpec] = {
+    "HydraulicSlider-v0": EnvSpec(
+        "hydraulic-slider-combined",
+        FaultDistribution((FaultCandidate("fa", "actuator", ("load_pressure",), 5e3, 2.5e4),
+                           FaultCandidate("fp", "sensor", ("position",), 2e-3, 6e-3),
+                           FaultCandidate("fv", "sensor", ("velocity",), 2e-3, 6e-3)), onset=(1.0, 12.0)),
+        None, 0.05),
+    "FlexibleLink-v0": EnvSpec(
+        "flexible-link-paper",
+        FaultDistribution((FaultCandidate("fa", "actuator", {"mujoco": ("motor",), "nominal": ("fault_input",)},
+                                          0.2, 2.0),
+                           FaultCandidate("fs", "sensor", {"mujoco": ("theta_m", "omega_l"),
+                                                           "nominal": ("omega_m", "omega_l")}, 0.5, 1.5,
+                                          weights=(0.1, 0.2))), onset=(1.0, 15.0)),
+        Tracking("state", "theta_l", "healthy"), 2.0),
+    "Car4WS-v0": EnvSpec(
+        "car-4ws-faults-apart-dry",
+        FaultDistribution((FaultCandidate("f_front", "actuator", ("steer_front",), 0.005, 0.02),
+                           FaultCandidate("f_rear", "actuator", ("steer_rear",), 0.003, 0.01)), onset=(1.0, 7.0)),
+        None, 0.3, ("yaw_rate", "side_slip")),  # seed 002 measures these two only
+    "CarLaneKeeping-v0": EnvSpec(
+        "car-lane-keeping-sensor-faults",
+        FaultDistribution((FaultCandidate("f_psiL", "sensor", ("psi_L",), 0.3, 1.0),
+                           FaultCandidate("f_yL", "sensor", ("y_L",), 0.2, 0.6)), onset=(0.5, 10.0)),
+        None, 3.0, ("side_slip", "yaw_rate", "psi_L", "y_L")),  # seed 001's measured outputs
+    "UAVLongitudinal-v0": EnvSpec(
+        "uav-model-1",
+        FaultDistribution((FaultCandidate("F", "actuator", ("elevator",), 0.5, 2.0),), onset=(5.0, 20.0)),
+        Tracking("output", "pitch", "healthy"), 20.0),
+}
+
+
+def table_rows() -> list[str]:
+    """The README's environment table, one markdown row per id (``tests/test_envs.py`` holds the
+    README to it)."""
+    rows = []
+    for name, spec in ENVS.items():
+        env = _make(name)()
+        unit = env.units.get(env.tracking.name, "?")
+        reference = {"controller": "the controller's reference", "zero": "0",
+                     "healthy": "the fault-free run's"}[env.tracking.reference]
+        actions = ", ".join(f"{a} [{lo:g}, {hi:g}] {env.units.get(a, '')}".rstrip()
+                            for a, lo, hi in zip(env.action_names, env.action_space.low, env.action_space.high))
+        rows.append(f"| `mjfault/{name}` | `{spec.scenario}` | {', '.join(env.observed_outputs)} | {actions} | "
+                    f"{env.tracking.signal} {env.tracking.name} [{unit}] - {reference} | {spec.faults.describe(env.units)} | "
+                    f"{spec.safe_error:g} {unit} |")
+        env.close()
+    return rows
+
+
+def _make(env_id: str):
+    spec = ENVS[env_id]
+
+    def make(**kwargs) -> FaultEnv:
+        kwargs.setdefault("faults", spec.faults)
+        kwargs.setdefault("tracking", spec.tracking)
+        kwargs.setdefault("safe_error", spec.safe_error)
+        kwargs.setdefault("outputs", spec.outputs)
+        return FaultEnv(spec.scenario, **kwargs)
+
+    return make
+
+
+def _make_vector(env_id: str):
+    def make(num_envs: int = 1, **kwargs):
+        from .vector import FaultVectorEnv
+
+        return FaultVectorEnv(f"mjfault/{env_id}", num_envs, **kwargs)
+
+    return make
+
+
+def register_envs() -> None:
+    """Register every id of ``ENVS`` as ``mjfault/<id>`` (again: no-op); ``gym.make_vec(id, n,
+    vectorization_mode="vector_entry_point")`` gives the native vector env on the batched engine."""
+    for env_id in ENVS:
+        full = f"mjfault/{env_id}"
+        if full not in gym.registry:
+            gym.register(full, entry_point=_make(env_id), vector_entry_point=_make_vector(env_id))
+
+
+register_envs()

@@ -1,0 +1,420 @@
+"""A scenario as a gymnasium environment, its controller supplied from outside.
+
+One episode is one run of the scenario (:class:`~mjfault.sim.runner.Session`) on one plant
+kind, with the episode's faults (:mod:`mjfault.envs.faults`). At control instant t_k the agent
+sees what the scenario's controller would see and commands the inputs; the actuator faults
+act on the command and the plant holds it until t_{k+1}:
+
+* **action**: the commanded inputs, the plant's actuators (``action_names``; not a paper's
+  fault input, which stays 0), a Box with the actuators' ranges (the MJCF ``ctrlrange``, for
+  both plant kinds). A command outside it is not clipped by the env: the MuJoCo plant clamps
+  it as in any run, the nominal ODE takes it as the paper's model would.
+* **observation**: the measured outputs (sensor faults and noise applied; a dropped sample
+  holds its last finite value, as the scenario's controller sees it; ``outputs``: which of the
+  plant's sensors, default all, the registered ids the paper's measured ones), and with
+  ``observer_outputs=True`` also every observer's fault, disturbance and output estimates and
+  residuals, and with ``observe_reference=True`` the tracking reference at t_k (last), float64
+  (``observation_names``).
+* **reward**: minus the tracking error at the new instant, -|e(t_{k+1})| in the tracked
+  signal's unit: e = (the tracked state or clean output) - (its reference). The tracked signal
+  and reference come from the scenario's ``metrics.tracking`` (a state against the
+  controller's reference, or an output against 0) or from the environment's ``tracking``:
+  ``Tracking(signal, name, "healthy")`` scores against the fault-free run of the same scenario
+  under its own controller (computed once per environment).
+* **terminated**: the run diverged (NaN/Inf, a MuJoCo warning, a value past 1e10: the
+  session's own checks), the observation is NaN, Inf or past 1e10 (the observation box), or
+  |e| left the safe set
+  ``safe_error``; ``info["reason"]`` says which, and ``step`` never raises for it.
+* **truncated**: the scenario's duration is reached (its last control instant).
+* **info**: ``t``; ``faults`` and ``faults_active``, the true fault values over the step just
+  taken (every fault of the episode, by name; zeros at reset); ``y_clean``, the clean sensors
+  at the new instant; ``residuals`` and ``alarms`` by ``"<observer>/<residual>"``;
+  ``reference`` and ``tracking_error`` at the new instant; at reset also ``faults_drawn``, the episode's acting fault tables (none:
+  a healthy episode), and ``seed``, the run's seed.
+
+``reset(seed=s)`` seeds the episode: with ``faults="scenario"`` the run is the scenario's
+run with seed s (``mjfault run NAME --seed s``); with a :class:`FaultDistribution` the faults
+are drawn from the generator seeded by s, and the run's seed is s. Without a seed, both come
+from the environment's generator. ``options={"faults": [tables]}`` fixes one episode's faults.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from mjfault.api import Scenario, load
+from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.kinds import PLANT_KINDS
+from mjfault.limits import MAX_SEED
+from mjfault.sim.runner import DIVERGENCE_BOUND, Session
+
+from .faults import FaultDistribution
+
+__all__ = ["FaultEnv", "Tracking", "ScenarioController"]
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """What the reward scores: ``signal`` ``"state"`` or ``"output"`` (clean), ``name`` the
+    plant's state or output, ``reference`` ``"controller"`` (the scenario controller's
+    ``reference(t)``), ``"zero"`` or ``"healthy"`` (the fault-free run's own signal)."""
+
+    signal: str
+    name: str
+    reference: str
+
+    def __post_init__(self):
+        if self.signal not in ("state", "output") or self.reference not in ("controller", "zero", "healthy"):
+            raise ConfigError(f"Tracking({self.signal!r}, {self.name!r}, {self.reference!r}); allowed: "
+                              "signal 'state' or 'output', reference 'controller', 'zero' or 'healthy'")
+
+
+def _scenario_tracking(scenario: dict) -> Tracking | None:
+    table = scenario["metrics"].get("tracking")
+    if table is None:
+        return None
+    if "state" in table:
+        return Tracking("state", table["state"], "controller")
+    return Tracking("output", table["output"], "zero")
+
+
+class FaultEnv(gym.Env):
+    """Module docstring. ``scenario``: a name, a TOML path or a :class:`~mjfault.api.Scenario`;
+    ``overrides``: as :func:`mjfault.load`; ``plant``: ``"mujoco"`` or ``"nominal"``."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, scenario: str | Scenario = "hydraulic-slider-combined", plant: str = "mujoco", *,
+                 faults: str | FaultDistribution = "scenario", observer_outputs: bool = False,
+                 observe_reference: bool = False, outputs=None, tracking: Tracking | None = None, safe_error: float | None = None,
+                 divergence_reward: float = 0.0, overrides=None, render_mode: str | None = None,
+                 width: int = 480, height: int = 360):
+        if plant not in PLANT_KINDS:
+            raise ConfigError(f"FaultEnv: plant = {plant!r}; allowed: {', '.join(PLANT_KINDS)}")
+        if not (faults == "scenario" or isinstance(faults, FaultDistribution)):
+            raise ConfigError(f"FaultEnv: faults = {faults!r}; allowed: 'scenario' or a FaultDistribution")
+        if render_mode not in (None, "rgb_array"):
+            raise ConfigError(f"FaultEnv: render_mode = {render_mode!r}; allowed: None, 'rgb_array'")
+        if render_mode is not None and plant != "mujoco":
+            raise ConfigError("FaultEnv: render_mode = 'rgb_array' draws the MJCF model; the nominal plant "
+                              "is an ODE with no geometry (use plant = 'mujoco')")
+        if safe_error is not None and not safe_error > 0:
+            raise ConfigError(f"FaultEnv: safe_error = {safe_error!r}; allowed: None or a number > 0")
+        self.scenario = load(scenario, overrides)
+        self.plant_kind = plant
+        self.faults = faults
+        self.observer_outputs = bool(observer_outputs)
+        self.observe_reference = bool(observe_reference)
+        self.safe_error = None if safe_error is None else float(safe_error)
+        self.divergence_reward = float(divergence_reward)
+        self.render_mode = render_mode
+        self._size = (int(height), int(width))
+        base = self.scenario.resolved()
+        self.control_dt, self.duration = base["control_dt"], base["duration"]  # [s]: a step, an episode
+        self.tracking = tracking or _scenario_tracking(base)
+        if self.tracking is None:
+            raise ConfigError(f"FaultEnv: scenario {self.scenario.name!r} has no metrics.tracking; give "
+                              "tracking = Tracking(signal, name, reference) for the reward")
+        # a session of the scenario as it is: the names and spaces every episode shares
+        probe = Session(base, plant)
+        p = probe.plant
+        self.state_names, self.output_names, self.input_names = p.state_names, p.output_names, p.input_names
+        self.units = dict(p.units)  # name -> unit of every state, input and output
+        names = p.state_names if self.tracking.signal == "state" else p.output_names
+        if self.tracking.name not in names:
+            raise ConfigError(f"FaultEnv: tracking {self.tracking.signal} {self.tracking.name!r}; the plant's "
+                              f"{self.tracking.signal}s: {', '.join(names)}")
+        self._tracked = names.index(self.tracking.name)
+        observed = p.output_names if outputs is None else tuple(outputs)
+        unknown = [n for n in observed if n not in p.output_names]
+        if unknown or not observed:
+            raise ConfigError(f"FaultEnv: outputs = {outputs!r}; allowed: some of the plant's outputs "
+                              f"({', '.join(p.output_names)})")
+        self.observed_outputs = observed
+        self._out_index = np.array([p.output_names.index(n) for n in observed], dtype=np.intp)
+        self.action_names = tuple(n for n in p.input_names if n not in p.fault_inputs)
+        index = [p.input_names.index(n) for n in self.action_names]
+        # (a slice where the actuators are the first inputs: no fancy indexing per step)
+        self._action_index = (slice(0, len(index)) if index == list(range(len(index)))
+                              else np.array(index, dtype=np.intp))
+        low, high = self._limits(base, p)
+        self.action_space = gym.spaces.Box(low, high, dtype=np.float64)
+        self.observation_names = tuple(self._observation_names(probe))
+        # the session's own divergence bound: a value past it ends the episode
+        self.observation_space = gym.spaces.Box(-DIVERGENCE_BOUND, DIVERGENCE_BOUND,
+                                                (len(self.observation_names),), np.float64)
+        self._healthy = self._healthy_reference() if self.tracking.reference == "healthy" else None
+        self.session: Session | None = None
+        self._done = True
+        self._renderer = None
+        self._render_data = None
+        self.episode_faults: list[dict] = []
+
+    # -- construction --------------------------------------------------------------------------
+    def _limits(self, scenario: dict, plant) -> tuple[np.ndarray, np.ndarray]:
+        """The actuators' ranges: the MJCF's, also for the nominal plant (the same actuators)."""
+        from mjfault.config import plant_options_for
+        from mjfault.plants import make_plant
+
+        if plant.kind == "mujoco":
+            low, high = plant.input_limits()
+            names = plant.input_names
+        else:
+            true = make_plant(scenario["plant"], "mujoco", scenario["physics_dt"],
+                              **plant_options_for(scenario, "mujoco"))
+            low, high = true.input_limits()
+            names = true.input_names
+        lo = np.array([low[names.index(n)] if n in names else -np.inf for n in self.action_names])
+        hi = np.array([high[names.index(n)] if n in names else np.inf for n in self.action_names])
+        return lo, hi
+
+    def _observation_names(self, session: Session) -> list[str]:
+        names = [f"y/{n}" for n in self.observed_outputs]
+        if self.observer_outputs:
+            session.reset()  # the estimate blocks and their column order
+            label = {"faults": "fault_estimate", "disturbances": "disturbance_estimate",
+                     "outputs": "output_estimate"}
+            names += [f"{label[group]}/{session.observers[j].name}/{key}"
+                      for j, group, key in session._scalar_columns]
+            names += [f"residual/{key}" for key in session.residuals]
+        if self.observe_reference:
+            names.append(f"reference/{self.tracking.name}")
+        return names
+
+    def _healthy_reference(self) -> np.ndarray:
+        """The tracked signal of the fault-free run (no fault, no noise) under the scenario's
+        own controller: the trajectory an FTC policy should keep the faulted plant on."""
+        healthy = self.scenario.override(faults=[]).resolved()
+        try:
+            result = Session(healthy, self.plant_kind).run()
+        except SimulationDiverged as exc:
+            raise ConfigError(f"FaultEnv: the fault-free run of {self.scenario.name!r} diverged, so it "
+                              f"is no reference: {exc}") from None
+        signal = result.state if self.tracking.signal == "state" else result.y_clean
+        return signal[:, self._tracked].copy()
+
+    # -- episodes ------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None and not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)
+                                     and 0 <= seed <= MAX_SEED):
+            raise ConfigError(f"FaultEnv.reset: seed = {seed!r}; allowed: an integer 0..2**63-1")
+        super().reset(seed=seed)
+        return self._adopt(*self._episode(self.np_random, seed, options))
+
+    def _adopt(self, session: Session, reference: np.ndarray, run_seed: int, faults: list[dict]):
+        """Begin the episode of ``session`` (from :meth:`_episode`): reset's (obs, info)."""
+        self.session, self._reference, self.episode_faults = session, reference, faults
+        s = session
+        self._u = np.zeros(len(self.input_names))
+        self._track_array = s.state if self.tracking.signal == "state" else s.y_clean
+        # (name, array) pairs the info reads at an instant, resolved once per episode
+        self._fault_names = tuple(s.injector.names)
+        self._residual_pairs = list(s.residuals.items())
+        self._alarm_pairs = list(s.alarms.items())
+        s.observe()
+        self._done = False
+        self._obs = self._observation()
+        info = self._info(0, at_reset=True)
+        info["faults_drawn"] = [dict(f) for f in self.episode_faults]
+        info["seed"] = run_seed
+        return self._obs.copy(), info
+
+    def _clone(self) -> "FaultEnv":
+        """Another env of the same construction (spaces, tracking reference), no episode yet."""
+        import copy
+
+        other = copy.copy(self)
+        other.session, other._renderer, other._render_data, other._done = None, None, None, True
+        other._np_random = None
+        return other
+
+    def _episode(self, rng: np.random.Generator, seed: int | None, options: dict | None):
+        """A new episode's (session, reset; the tracking reference (n,); the run's seed; its acting
+        fault tables): its faults drawn from ``rng`` (module docstring). The native vector env
+        builds its runs here."""
+        run_seed = int(seed) if seed is not None else int(rng.integers(MAX_SEED))
+        options = options or {}
+        unknown = sorted(set(options) - {"faults"})
+        if unknown:
+            raise ConfigError(f"FaultEnv.reset: option {unknown[0]!r}; allowed: faults")
+        base = self.scenario.resolved()
+        if "faults" in options:
+            drawn = list(options["faults"])
+        elif self.faults == "scenario":
+            drawn = None
+        else:
+            drawn = self.faults.draw(rng, self.plant_kind, base["duration"])
+        if drawn is None:
+            scenario = base
+            faults = [f for f in base["faults"]]
+        else:
+            keep = self.faults.keep if isinstance(self.faults, FaultDistribution) else ("noise",)
+            kept = [f for f in base["faults"] if f.get("kind") in keep]
+            scenario = self.scenario.override(faults=kept + drawn).resolved()
+            faults = FaultDistribution.acting(drawn, base["duration"]) if "faults" not in options else drawn
+        s = Session(scenario, self.plant_kind, seed=run_seed)
+        s.reset()
+        tr = self.tracking
+        if tr.reference == "controller":
+            ref = s.controller.reference
+            if ref is None:
+                raise ConfigError(f"FaultEnv: tracking reference 'controller': controller kind "
+                                  f"{scenario['controller']['kind']!r} has no reference")
+            reference = np.array([ref(t) for t in s._times])
+        elif tr.reference == "zero":
+            reference = np.zeros(s.n)
+        else:
+            reference = self._healthy
+        return s, reference, run_seed, faults
+
+    def _observation(self) -> np.ndarray:
+        s = self.session
+        y = s._y_held[self._out_index]  # (a new array)
+        if not (self.observer_outputs or self.observe_reference):
+            return y
+        k = s.k
+        parts = [y]
+        if self.observer_outputs:
+            parts += [s._scalar_block[k], [a[k] for _, a in self._residual_pairs]]
+        if self.observe_reference:
+            parts.append(self._reference[k:k + 1])
+        return np.concatenate(parts)
+
+    def _info(self, k: int, at_reset: bool = False) -> dict:
+        s = self.session
+        names = self._fault_names
+        if at_reset:
+            faults, active = dict.fromkeys(names, 0.0), dict.fromkeys(names, False)
+        else:
+            faults = dict(zip(names, s.fault_values[k - 1].tolist()))
+            active = dict(zip(names, s.fault_active[k - 1].tolist()))
+        return {"t": s._times[k], "faults": faults, "faults_active": active, "y_clean": s.y_clean[k].copy(),
+                "residuals": {key: a.item(k) for key, a in self._residual_pairs},
+                "alarms": {key: bool(a.item(k)) for key, a in self._alarm_pairs},
+                "reference": self._reference.item(k),
+                "tracking_error": self._track_array.item(k, self._tracked) - self._reference.item(k)}
+
+    def step(self, action):
+        if self._done:
+            raise ConfigError("FaultEnv.step: the episode is over (terminated or truncated); call reset()")
+        s = self.session
+        u = self._u
+        try:
+            if np.shape(action) != self.action_space.shape:  # no broadcasting of a wrong shape
+                raise ValueError
+            u[self._action_index] = action
+        except (TypeError, ValueError):
+            raise ConfigError(f"FaultEnv.step: action of shape {np.shape(action)}; allowed: "
+                              f"{len(self.action_names)} numbers ({', '.join(self.action_names)})") from None
+        try:
+            s.step(u)
+        except SimulationDiverged as exc:
+            return self._end(str(exc))
+        k = s.k
+        s.observe()
+        obs = self._observation()
+        info = self._info(k)
+        error = info["tracking_error"]
+        values = obs.tolist()
+        # finite (fsum is NaN or Inf with any of them) and inside the box
+        if not (math.isfinite(math.fsum(values)) and -DIVERGENCE_BOUND <= min(values)
+                and max(values) <= DIVERGENCE_BOUND):
+            j = int(np.flatnonzero(~(np.abs(obs) <= DIVERGENCE_BOUND))[0])
+            return self._end(f"observation {self.observation_names[j]} = {obs[j]!r} at t = {s._times[k]:.6g} s "
+                             f"is NaN, Inf or larger than {DIVERGENCE_BOUND:g}", info)
+        if not math.isfinite(error):
+            return self._end(f"tracking error on {self.tracking.name} is not finite at t = {s._times[k]:.6g} s", info)
+        self._obs = obs
+        reward = -abs(error)
+        if self.safe_error is not None and -reward > self.safe_error:
+            self._done = True
+            info["reason"] = (f"left the safe set at t = {s._times[k]:.6g} s: |{self.tracking.name} error| = "
+                              f"{-reward:.6g} > {self.safe_error:g}")
+            s.stop(info["reason"])  # the episode's result says why it ended
+            return obs, reward, True, False, info
+        truncated = k >= s.n - 1
+        self._done = truncated
+        # (obs is a new array each step; the env keeps it only to return it again on divergence)
+        return obs, reward, False, truncated, info
+
+    def _end(self, reason: str, info: dict | None = None):
+        """A diverged episode: the last finite observation, ``terminated`` and why."""
+        self._done = True
+        s = self.session
+        if info is None:
+            info = {"t": s._times[min(s.k, s.n - 1)]}
+        else:  # (a divergence has set the session's status already)
+            s.stop(reason)
+        info["reason"] = reason
+        return self._obs.copy(), self.divergence_reward, True, False, info
+
+    def episode_result(self):
+        """The episode so far as a :class:`~mjfault.sim.result.SimResult` (every instant at which
+        an action was taken; the recording wrapper writes it)."""
+        if self.session is None:
+            raise ConfigError("FaultEnv.episode_result: no episode yet; call reset()")
+        return self.session.result()
+
+    # -- rendering -----------------------------------------------------------------------------
+    def render(self):
+        if self.render_mode != "rgb_array" or self.session is None:
+            return None
+        import mujoco
+
+        plant = self.session.plant
+        if self._renderer is None:
+            height, width = self._size
+            self._renderer = mujoco.Renderer(plant.model, height, width)
+            self._render_data = mujoco.MjData(plant.model)
+            self._camera = camera = mujoco.MjvCamera()
+            camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+            camera.trackbodyid = 1
+            camera.distance = 3.0 * float(plant.model.stat.extent)
+            camera.elevation, camera.azimuth = -20.0, 90.0
+        # a copy of the state, so drawing never touches the plant's own mjData
+        d = self._render_data
+        d.qpos[:], d.qvel[:] = plant.data.qpos, plant.data.qvel
+        if plant.model.na:
+            d.act[:] = plant.data.act
+        mujoco.mj_forward(plant.model, d)
+        self._renderer.update_scene(d, self._camera)
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close()
+
+
+class ScenarioController:
+    """The scenario's own controller as an outside policy of a :class:`FaultEnv`: built from
+    the scenario's ``[controller]`` table and FTC mode, bound to the episode's observers,
+    commanding from what :meth:`~mjfault.sim.runner.Session.observe` gives at each instant.
+    ``policy(obs, info) -> action``; call :meth:`reset` after each ``env.reset``."""
+
+    def __init__(self, env: FaultEnv):
+        self.env = env.unwrapped
+        self.controller = None
+
+    def reset(self) -> None:
+        from mjfault.control import make_controller
+
+        s = self.env.session
+        scenario = s.scenario
+        c = make_controller(scenario["controller"], "ScenarioController", s.plant.input_names,
+                            s.plant.output_names, ftc=scenario.get("ftc", "none"), plant_kind=s.plant_kind)
+        c.bind(s.control_dt)
+        c.check_references(s.observers)
+        c.reset()
+        self.controller = c
+        self._u = np.zeros(len(s.plant.input_names))
+
+    def __call__(self, obs, info) -> np.ndarray:
+        seen = self.env.session.observe()
+        self.controller.command(seen.t, seen.y, seen.estimates, self._u)
+        return self._u[self.env._action_index].copy()

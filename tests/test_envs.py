@@ -1,0 +1,303 @@
+"""The gymnasium environments (mjfault.envs): the checker, determinism, divergence, the scenario's
+own controller plugged in from outside, recording, rendering and vector envs."""
+
+import json
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import mjfault
+import mjfault.envs
+from mjfault.envs import ENVS, FaultEnv, RecordEpisodes, ScenarioController
+
+IDS = [f"mjfault/{name}" for name in ENVS]
+
+
+def _episode(env, seed, policy=None, steps=None):
+    """(observations, rewards, terminated, truncated, infos) of one episode."""
+    obs, info = env.reset(seed=seed)
+    if policy is not None:
+        policy.reset()
+    else:
+        env.action_space.seed(seed)
+    out = [[obs], [], [], [], [info]]
+    k = 0
+    while steps is None or k < steps:
+        action = policy(obs, info) if policy is not None else env.action_space.sample()
+        obs, reward, terminated, truncated, info = env.step(action)
+        for lst, v in zip(out, (obs, reward, terminated, truncated, info)):
+            lst.append(v)
+        k += 1
+        if terminated or truncated:
+            break
+    return out
+
+
+@pytest.mark.parametrize("observer_outputs", [False, True])
+@pytest.mark.parametrize("env_id", IDS)
+def test_check_env_passes(env_id, observer_outputs):
+    """With and without the observers' outputs (and the reference) in the observation."""
+    env = gym.make(env_id, observer_outputs=observer_outputs, observe_reference=observer_outputs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the checker's warnings are failures too, but for its
+        # advice to normalise the action box: the box is the actuators' physical range, on
+        # purpose (gymnasium.wrappers.RescaleAction normalises it, README)
+        warnings.filterwarnings("ignore", message=".*recommend using a symmetric and normalized space")
+        check_env(env.unwrapped, skip_render_check=True)
+    u = env.unwrapped
+    assert env.observation_space.shape == (len(u.observation_names),)
+    assert env.action_space.shape == (len(u.action_names),)
+    assert np.all(np.isfinite(env.action_space.low)) and np.all(env.action_space.low < env.action_space.high)
+    if observer_outputs:
+        assert any(n.startswith("residual/") for n in u.observation_names)
+        assert u.observation_names[-1] == f"reference/{u.tracking.name}"
+    env.close()
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "nominal"])
+@pytest.mark.parametrize("env_id", IDS)
+def test_same_seed_same_episode_bit_for_bit(env_id, plant):
+    a, b = (_episode(gym.make(env_id, plant=plant, observer_outputs=True), seed=7, steps=300) for _ in range(2))
+    for x, y in zip(a[0], b[0]):
+        assert x.tobytes() == y.tobytes()
+    assert np.array(a[1]).tobytes() == np.array(b[1]).tobytes()
+    assert a[4][0]["faults_drawn"] == b[4][0]["faults_drawn"]
+    for x, y in zip(a[4][1:], b[4][1:]):
+        assert x["faults"] == y["faults"] and x["y_clean"].tobytes() == y["y_clean"].tobytes()
+    other = _episode(gym.make(env_id, plant=plant, observer_outputs=True), seed=8, steps=300)
+    assert other[4][0]["seed"] != a[4][0]["seed"]
+
+
+def test_faults_are_drawn_per_episode_and_act_on_the_plant():
+    env = gym.make("mjfault/Car4WS-v0")
+    drawn = []
+    for seed in range(12):
+        _, info = env.reset(seed=seed)
+        drawn.append(info["faults_drawn"])
+        assert list(info["faults"]) == ["noise", "f_front", "f_rear"]  # every episode, every candidate
+    names = {f[0]["name"] for f in drawn if f}
+    assert names == {"f_front", "f_rear"}  # both candidates occur
+    assert any(not f for f in drawn)  # and healthy episodes
+    shapes = {f[0]["profile"]["kind"] for f in drawn if f}
+    assert shapes == {"step", "exponential"}
+    for f in drawn:
+        if f:
+            assert 1.0 <= f[0]["start"] <= 7.0
+            m = abs(f[0]["profile"]["value"])
+            assert (0.005 <= m <= 0.02) if f[0]["name"] == "f_front" else (0.003 <= m <= 0.01)
+    # an abrupt fault acts: after its onset the applied steering differs from the command by it
+    seed = next(s for s, f in enumerate(drawn) if f and f[0]["profile"]["kind"] == "step")
+    fault = drawn[seed][0]
+    policy = ScenarioController(env)
+    _episode(env, seed, policy)
+    r = env.unwrapped.episode_result()
+    channel = r.input_names.index(fault["channels"][0])
+    after = r.t >= fault["start"] + 1e-9
+    np.testing.assert_array_equal(r.u_applied[after, channel], r.u_cmd[after, channel] + fault["profile"]["value"])
+    assert np.all(r.u_applied[~after, channel] == r.u_cmd[~after, channel])
+    assert r.faults_true[fault["name"]][after][0] == fault["profile"]["value"]
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "nominal"])
+def test_nan_and_divergence_terminate_with_a_reason(plant):
+    env = gym.make("mjfault/HydraulicSlider-v0", plant=plant)
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.zeros(1))
+    obs, reward, terminated, truncated, info = env.step(np.array([np.nan]))
+    assert terminated and not truncated
+    assert "diverged" in info["reason"] and "control/commanded" in info["reason"]
+    assert env.observation_space.contains(obs)
+    with pytest.raises(mjfault.ConfigError, match="call reset"):
+        env.step(np.zeros(1))
+    # a plant driven past its bounds (a huge command) ends the episode the same way
+    env.reset(seed=0)
+    for _ in range(2000):
+        obs, reward, terminated, truncated, info = env.step(np.array([1e300]))
+        if terminated or truncated:
+            break
+    assert terminated and info["reason"]
+    assert env.observation_space.contains(obs)
+
+
+def test_leaving_the_safe_set_terminates():
+    env = gym.make("mjfault/CarLaneKeeping-v0", plant="nominal", safe_error=0.05)
+    env.reset(seed=1)
+    for _ in range(1500):
+        _, _, terminated, truncated, info = env.step(np.array([0.3, 0.0]))
+        if terminated or truncated:
+            break
+    assert terminated and "safe set" in info["reason"]
+
+
+SCENARIO_ENVS = [(e.scenario, plant) for e in ENVS.values() for plant in ("mujoco", "nominal")]
+
+
+@pytest.mark.parametrize(("scenario", "plant"), SCENARIO_ENVS)
+def test_the_scenarios_own_controller_from_outside_reproduces_the_run(scenario, plant):
+    """An episode with the scenario's faults, driven by its own controller built outside the
+    env, is the run of ``mjfault run`` (the API's run, the same pipeline): to 1e-12 (in fact
+    bit for bit: the same operations in the same order)."""
+    run = mjfault.run(scenario, plant=plant, seed=0)
+    env = FaultEnv(scenario, plant, faults="scenario", tracking=mjfault.envs.Tracking("state", run.state_names[0], "zero"))
+    out = _episode(env, seed=0, policy=ScenarioController(env))
+    assert out[3][-1] and not any(out[2])
+    s = env.session
+    n = run.n
+    assert s.k == n - 1  # every instant sensed; the last takes no action
+    for name in ("state", "y_clean", "y_meas"):
+        np.testing.assert_allclose(getattr(s, name)[:n], getattr(run, name), rtol=0, atol=1e-12)
+    for name in ("u_cmd", "u_applied"):
+        np.testing.assert_allclose(getattr(s, name)[:n - 1], getattr(run, name)[:n - 1], rtol=0, atol=1e-12)
+    for key, v in run.faults_est.items():
+        np.testing.assert_allclose(s.est_faults[key][:n], v, rtol=0, atol=1e-12)
+    for key, v in run.residuals.items():
+        np.testing.assert_allclose(s.residuals[key][:n], v, rtol=0, atol=1e-12)
+    # the observation is the measured output the controller saw, at every instant
+    ny = len(run.output_names)
+    seen = np.array(out[0])[:, :ny]
+    finite = np.isfinite(run.y_meas)
+    assert np.array_equal(seen[finite], run.y_meas[finite])
+    assert env.observation_names[:ny] == tuple(f"y/{n}" for n in run.output_names)
+
+
+def test_the_cli_run_is_the_env_episode(tmp_path):
+    """Against the files ``mjfault run`` writes, for one scenario."""
+    name = "car-4ws-faults-apart-dry"
+    subprocess.run([sys.executable, "-m", "mjfault.cli", "run", name, "--plant", "nominal", "--out",
+                    str(tmp_path)], check=True, capture_output=True)
+    recorded = mjfault.read_npz(tmp_path / f"{name}.nominal.npz")
+    env = FaultEnv(name, "nominal")
+    _episode(env, seed=0, policy=ScenarioController(env))
+    n = recorded.n
+    np.testing.assert_allclose(env.session.state[:n], recorded.state, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(env.session.u_applied[:n - 1], recorded.u_applied[:n - 1], rtol=0, atol=1e-12)
+
+
+def test_record_episodes_writes_runs_inspect_reads(tmp_path):
+    env = RecordEpisodes(gym.make("mjfault/Car4WS-v0", plant="nominal"), tmp_path)
+    _episode(env, seed=3, policy=ScenarioController(env))
+    env.reset(seed=4)
+    for _ in range(10):
+        env.step(np.zeros(2))
+    env.close()  # the second, unfinished episode is written too
+    assert len(env.paths) == 2
+    first = mjfault.read_rrd(env.paths[0]["rrd"])
+    npz = mjfault.read_npz(env.paths[0]["npz"])
+    assert npz.n == 1000 and first.result.n == npz.n
+    assert mjfault.read_npz(env.paths[1]["npz"]).n == 10
+    out = subprocess.run([sys.executable, "-m", "mjfault.cli", "inspect", str(env.paths[0]["rrd"])],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
+RENDER = """
+import json, gymnasium as gym, numpy as np, mjfault.envs
+env = gym.make("mjfault/Car4WS-v0", render_mode="rgb_array", width=160, height=120)
+env.reset(seed=0)
+env.step(np.zeros(2))
+frame = env.render()
+print(json.dumps([list(frame.shape), str(frame.dtype), float(frame.std())]))
+env.close()
+"""
+
+
+def test_render_rgb_array():
+    """In a process of its own: MuJoCo picks its OpenGL backend when it is imported (MUJOCO_GL;
+    EGL where there is no display, as on CI)."""
+    import os
+
+    env = dict(os.environ)
+    if not env.get("DISPLAY"):
+        env.setdefault("MUJOCO_GL", "egl")
+    out = subprocess.run([sys.executable, "-c", RENDER], capture_output=True, text=True, env=env)
+    if out.returncode != 0:
+        last = (out.stderr.strip().splitlines() or ["?"])[-1]
+        if "GL" in out.stderr or "EGL" in out.stderr or "display" in out.stderr.lower():
+            pytest.skip(f"MuJoCo's renderer has no OpenGL context here (MUJOCO_GL={env.get('MUJOCO_GL')}): {last}")
+        raise AssertionError(out.stderr)
+    shape, dtype, std = json.loads(out.stdout.strip().splitlines()[-1])
+    assert shape == [120, 160, 3] and dtype == "uint8"
+    assert std > 1.0  # a scene, not a blank frame
+    with pytest.raises(mjfault.ConfigError, match="no geometry"):
+        gym.make("mjfault/Car4WS-v0", plant="nominal", render_mode="rgb_array")
+
+
+@pytest.mark.parametrize("vector", ["sync", "async"])
+def test_gymnasium_vector_envs(vector):
+    make = [lambda: gym.make("mjfault/UAVLongitudinal-v0", plant="nominal", observer_outputs=True)] * 2
+    envs = gym.vector.SyncVectorEnv(make) if vector == "sync" else gym.vector.AsyncVectorEnv(make)
+    obs, infos = envs.reset(seed=[5, 6])
+    assert obs.shape == (2, envs.single_observation_space.shape[0])
+    single = gym.make("mjfault/UAVLongitudinal-v0", plant="nominal", observer_outputs=True)
+    first, _ = single.reset(seed=6)
+    assert obs[1].tobytes() == first.tobytes()
+    envs.action_space.seed(0)
+    for _ in range(20):
+        obs, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
+    assert np.all(np.isfinite(obs)) and rewards.shape == (2,)
+    envs.close()
+
+
+def test_bad_env_arguments_are_one_line_errors():
+    for kwargs, needle in (({"plant": "ode"}, "plant = 'ode'"), ({"faults": "random"}, "faults = 'random'"),
+                           ({"render_mode": "human"}, "render_mode"), ({"safe_error": -1.0}, "safe_error")):
+        with pytest.raises(mjfault.ConfigError, match=needle):
+            gym.make("mjfault/Car4WS-v0", **kwargs)
+    env = gym.make("mjfault/Car4WS-v0")
+    env.reset(seed=0)
+    with pytest.raises(mjfault.ConfigError, match="2 numbers"):
+        env.step(np.zeros(3))
+    with pytest.raises(mjfault.ConfigError, match="no metrics.tracking"):
+        FaultEnv("uav-model-1")
+
+
+def _sine_actions(space, n, steps):
+    lo, hi = space.low, space.high
+    mid = (lo + hi) / 2
+    return [np.stack([mid + 0.02 * (hi - lo) * np.sin(0.01 * k + i) for i in range(n)]) for k in range(steps)]
+
+
+@pytest.mark.parametrize(("env_id", "plant", "steps"), [("mjfault/Car4WS-v0", "mujoco", 1000),
+                                                        ("mjfault/FlexibleLink-v0", "mujoco", 300),
+                                                        ("mjfault/HydraulicSlider-v0", "nominal", 300)])
+def test_native_vector_env_is_the_single_envs_bit_for_bit(env_id, plant, steps):
+    """Sub-env i of the native vector env (the batched engine: compiled, mujoco.batch; one by one
+    on the nominal plant) is the single env's episode with seed 11 + i and the same actions."""
+    N = 3
+    venv = gym.make_vec(env_id, N, plant=plant, observer_outputs=True, observe_reference=True)
+    assert isinstance(venv, mjfault.envs.FaultVectorEnv)
+    obs, infos = venv.reset(seed=11)
+    drawn = infos["faults_drawn"]
+    assert venv.engine.startswith("batch" if plant == "mujoco" else "one by one")
+    actions = _sine_actions(venv.single_action_space, N, steps)
+    seen, rewards, done = [obs], [], []
+    for a in actions:
+        obs, r, terminated, truncated, infos = venv.step(a)
+        seen.append(obs), rewards.append(r), done.append(terminated | truncated)
+        if (terminated | truncated).all():
+            break
+    if env_id == "mjfault/Car4WS-v0":
+        assert done[-1].all() and len(done) == 1000  # the whole episode, truncated together
+    for i in range(N):
+        env = gym.make(env_id, plant=plant, observer_outputs=True, observe_reference=True)
+        o, info = env.reset(seed=11 + i)
+        assert o.tobytes() == seen[0][i].tobytes() and info["faults_drawn"] == drawn[i]
+        for k in range(len(rewards)):
+            o, r, terminated, truncated, info = env.step(actions[k][i])
+            assert o.tobytes() == seen[k + 1][i].tobytes(), (i, k)
+            assert np.float64(r).tobytes() == rewards[k][i].tobytes(), (i, k)
+            assert (terminated or truncated) == done[k][i]
+            if terminated or truncated:
+                break
+        single, batched = env.unwrapped.episode_result(), venv.episode_result(i)
+        assert single.n == batched.n and single.state.tobytes() == batched.state.tobytes()
+    with pytest.raises(mjfault.ConfigError, match="reset_mask"):
+        venv.reset(options={"reset_mask": np.array([True, False, True])})
+    venv.close()
+

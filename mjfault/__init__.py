@@ -11,7 +11,7 @@ __version__ = "0.1.0"
 # name -> module: imported on first use, so that ``import mjfault.<module>`` (every command
 # of the CLI) does not pay for the API's imports
 _EXPORTS = {
-    "load": "mjfault.api", "run": "mjfault.api", "scenarios": "mjfault.api", "replace": "mjfault.api",
+    "load": "mjfault.api", "run": "mjfault.api", "scenario_names": "mjfault.api", "replace": "mjfault.api",
     "Scenario": "mjfault.api", "Run": "mjfault.api",
     "Session": "mjfault.sim.runner", "Observation": "mjfault.sim.runner",
     "SimResult": "mjfault.sim.result", "BatchSession": "mjfault.sim.batch",

@@ -30,12 +30,7 @@ from mjfault.errors import ConfigError
 from mjfault.kinds import PLANT_KINDS
 from mjfault.sim.result import SimResult
 
-__all__ = ["Scenario", "Run", "load", "replace", "run", "scenarios"]
-
-
-def scenarios() -> list[str]:
-    """The names of the shipped scenarios (``mjfault list``)."""
-    return scenario_names()
+__all__ = ["Scenario", "Run", "load", "replace", "run", "scenario_names"]
 
 
 class replace(dict):  # noqa: N801 - used like a function: mjfault.replace({...})
@@ -129,7 +124,7 @@ def _overrides(mapping: Mapping | None, keys: Mapping, where: str) -> dict:
 
 def load(scenario: str | os.PathLike, overrides: Mapping[str, Any] | None = None, /,
          **keys: Any) -> Scenario:
-    """A shipped scenario by name (``mjfault.scenarios()``) or a TOML file by path, with
+    """A shipped scenario by name (``mjfault.scenario_names()``) or a TOML file by path, with
     overrides (module docstring), validated like the file."""
     if isinstance(scenario, Scenario):
         return scenario.override(overrides, **keys)

@@ -56,6 +56,9 @@ from .faults import FaultDistribution
 
 __all__ = ["FaultEnv", "Tracking", "ScenarioController"]
 
+# (healthy run id, signal, index) -> the fault-free run's tracked signal (FaultEnv._healthy_reference)
+_HEALTHY: dict[tuple, np.ndarray] = {}
+
 
 @dataclass(frozen=True)
 class Tracking:
@@ -143,6 +146,7 @@ class FaultEnv(gym.Env):
                               else np.array(index, dtype=np.intp))
         low, high = self._limits(base, p)
         self.action_space = gym.spaces.Box(low, high, dtype=np.float64)
+        self._action_shape = self.action_space.shape
         self.observation_names = tuple(self._observation_names(probe))
         # the session's own divergence bound: a value past it ends the episode
         self.observation_space = gym.spaces.Box(-DIVERGENCE_BOUND, DIVERGENCE_BOUND,
@@ -187,15 +191,25 @@ class FaultEnv(gym.Env):
 
     def _healthy_reference(self) -> np.ndarray:
         """The tracked signal of the fault-free run (no fault, no noise) under the scenario's
-        own controller: the trajectory an FTC policy should keep the faulted plant on."""
+        own controller: the trajectory an FTC policy should keep the faulted plant on. Computed
+        once per scenario, plant kind and tracked signal in a process (a vector env's copies
+        share it)."""
+        from mjfault.pipeline import run_id
+
         healthy = self.scenario.override(faults=[]).resolved()
-        try:
-            result = Session(healthy, self.plant_kind).run()
-        except SimulationDiverged as exc:
-            raise ConfigError(f"FaultEnv: the fault-free run of {self.scenario.name!r} diverged, so it "
-                              f"is no reference: {exc}") from None
-        signal = result.state if self.tracking.signal == "state" else result.y_clean
-        return signal[:, self._tracked].copy()
+        key = (run_id(healthy, self.plant_kind, healthy["seed"]), self.tracking.signal, self._tracked)
+        if key not in _HEALTHY:
+            try:
+                result = Session(healthy, self.plant_kind).run()
+            except SimulationDiverged as exc:
+                raise ConfigError(f"FaultEnv: the fault-free run of {self.scenario.name!r} diverged, so it "
+                                  f"is no reference: {exc}") from None
+            signal = result.state if self.tracking.signal == "state" else result.y_clean
+            if len(_HEALTHY) >= 32:  # a bound, for a process that builds envs of many scenarios
+                _HEALTHY.pop(next(iter(_HEALTHY)))
+            _HEALTHY[key] = signal[:, self._tracked].copy()
+            _HEALTHY[key].flags.writeable = False
+        return _HEALTHY[key]
 
     # -- episodes ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -213,8 +227,7 @@ class FaultEnv(gym.Env):
         self._track_array = s.state if self.tracking.signal == "state" else s.y_clean
         # (name, array) pairs the info reads at an instant, resolved once per episode
         self._fault_names = tuple(s.injector.names)
-        self._residual_pairs = list(s.residuals.items())
-        self._alarm_pairs = list(s.alarms.items())
+        self._residual_keys, self._alarm_keys = tuple(s.residuals), tuple(s.alarms)
         s.observe()
         self._done = False
         self._obs = self._observation()
@@ -279,7 +292,7 @@ class FaultEnv(gym.Env):
         k = s.k
         parts = [y]
         if self.observer_outputs:
-            parts += [s._scalar_block[k], [a[k] for _, a in self._residual_pairs]]
+            parts += [s._scalar_block[k], s._residual_block[k]]
         if self.observe_reference:
             parts.append(self._reference[k:k + 1])
         return np.concatenate(parts)
@@ -293,8 +306,8 @@ class FaultEnv(gym.Env):
             faults = dict(zip(names, s.fault_values[k - 1].tolist()))
             active = dict(zip(names, s.fault_active[k - 1].tolist()))
         return {"t": s._times[k], "faults": faults, "faults_active": active, "y_clean": s.y_clean[k].copy(),
-                "residuals": {key: a.item(k) for key, a in self._residual_pairs},
-                "alarms": {key: bool(a.item(k)) for key, a in self._alarm_pairs},
+                "residuals": dict(zip(self._residual_keys, s._residual_block[k].tolist())),
+                "alarms": dict(zip(self._alarm_keys, s._alarm_block[k].tolist())),
                 "reference": self._reference.item(k),
                 "tracking_error": self._track_array.item(k, self._tracked) - self._reference.item(k)}
 
@@ -304,7 +317,7 @@ class FaultEnv(gym.Env):
         s = self.session
         u = self._u
         try:
-            if np.shape(action) != self.action_space.shape:  # no broadcasting of a wrong shape
+            if np.shape(action) != self._action_shape:  # no broadcasting of a wrong shape
                 raise ValueError
             u[self._action_index] = action
         except (TypeError, ValueError):

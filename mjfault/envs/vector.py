@@ -14,7 +14,8 @@ the scenario's duration. So the vector env does not reset a sub-env on its own
 terminated, with its last observation and reward 0, until :meth:`reset` starts all of them
 again (a partial ``reset_mask`` is refused). Where the runs cannot be stepped together (the
 nominal plant, a controller or fault without a batched form) the vector env steps its
-sub-envs one by one, the same episodes (``engine`` says which).
+sub-envs one by one, the same episodes (``engine`` says which). ``reset(seed=s)`` seeds sub-env
+i with s + i (gymnasium's convention), or takes a list of seeds.
 
 Infos are arrays over the sub-envs: ``t``, ``reference``, ``tracking_error``, ``y_clean`` (N, ny), ``faults``,
 ``faults_active``, ``residuals``, ``alarms`` (name -> (N,)), ``reason`` (str, "" where the

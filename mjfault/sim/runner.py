@@ -272,8 +272,13 @@ class Session:
         for c, (j, group, key) in enumerate(self._scalar_columns):
             {"faults": self.est_faults, "disturbances": self.est_dist,
              "outputs": self.est_outputs}[group][f"{self.observers[j].name}/{key}"] = self._scalar_block[:, c]
-        self.residuals = {f"{o.name}/{r}": np.full(n, np.nan) for o in self.observers for r in o.residual_names}
-        self.alarms = {key: np.zeros(n, dtype=bool) for key in self.thresholds}
+        # the residuals and alarms as columns of one block each: an instant's are one row (an
+        # outside controller, the gymnasium env, reads them so)
+        residual_keys = [f"{o.name}/{r}" for o in self.observers for r in o.residual_names]
+        self._residual_block = np.full((n, len(residual_keys)), np.nan)
+        self.residuals = {key: self._residual_block[:, j] for j, key in enumerate(residual_keys)}
+        self._alarm_block = np.zeros((n, len(self.thresholds)), dtype=bool)
+        self.alarms = {key: self._alarm_block[:, j] for j, key in enumerate(self.thresholds)}
         # a controller may publish internal signals (dict ``signals``, fixed keys)
         self._controller_signals = self.controller.signals
         self.controller_signals = {key: np.full(n, np.nan) for key in self._controller_signals}

@@ -20,9 +20,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_exports():
     for name in ("load", "run", "replace", "Scenario", "Run", "Session", "Observation", "SimResult", "BatchSession",
                  "read_npz", "read_rrd", "figures", "save_figure", "tidy_table", "ConfigError",
-                 "SimulationDiverged", "scenarios"):
+                 "SimulationDiverged", "scenario_names"):
         assert name in mjfault.__all__ and getattr(mjfault, name) is not None
-    assert "hydraulic-slider-combined" in mjfault.scenarios()
+    assert "hydraulic-slider-combined" in mjfault.scenario_names()
+    # an export named like a submodule would be shadowed by it once that is imported
+    import pkgutil
+
+    assert not {m.name for m in pkgutil.iter_modules(mjfault.__path__)} & set(mjfault.__all__)
     with pytest.raises(AttributeError):
         mjfault.no_such_name  # noqa: B018
 
@@ -114,6 +118,31 @@ def test_bad_run_arguments_are_one_line_errors():
         mjfault.run("uav-model-1", seed="3")
     with pytest.raises(mjfault.ConfigError, match="unknown scenario"):
         mjfault.load("no-such-scenario")
+
+
+def _readme_blocks(title: str) -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    section = text.split(f"## {title}", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"```python\n(.*?)```", section, re.S)
+
+
+def test_the_readme_api_example_runs(tmp_path):
+    """Every Python block of the README's "Python API" and "Environments" sections, as a user
+    would paste them."""
+    blocks = _readme_blocks("Python API") + _readme_blocks("Environments")
+    assert blocks
+    script = "\n".join(blocks)
+    out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+
+
+@pytest.mark.parametrize("example", sorted(p.name for p in (ROOT / "examples").glob("*.py")))
+def test_the_examples_run(example, tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / "examples" / example), "--episodes", "2"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "return" in out.stdout
 
 
 def test_an_outside_command_must_have_one_number_per_input():

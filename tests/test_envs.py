@@ -38,11 +38,12 @@ def _episode(env, seed, policy=None, steps=None):
     return out
 
 
+@pytest.mark.parametrize("plant", ["mujoco", "nominal"])
 @pytest.mark.parametrize("observer_outputs", [False, True])
 @pytest.mark.parametrize("env_id", IDS)
-def test_check_env_passes(env_id, observer_outputs):
+def test_check_env_passes(env_id, observer_outputs, plant):
     """With and without the observers' outputs (and the reference) in the observation."""
-    env = gym.make(env_id, observer_outputs=observer_outputs, observe_reference=observer_outputs)
+    env = gym.make(env_id, plant=plant, observer_outputs=observer_outputs, observe_reference=observer_outputs)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the checker's warnings are failures too, but for its
         # advice to normalise the action box: the box is the actuators' physical range, on
@@ -301,3 +302,10 @@ def test_native_vector_env_is_the_single_envs_bit_for_bit(env_id, plant, steps):
         venv.reset(options={"reset_mask": np.array([True, False, True])})
     venv.close()
 
+
+def test_the_readme_env_table_is_the_registry():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for row in mjfault.envs.table_rows():
+        assert row in readme, row

@@ -3,7 +3,7 @@
 >>> import mjfault
 >>> scenario = mjfault.load("hydraulic-slider-combined", ftc="none", metrics={"band": 0.2})
 >>> run = mjfault.run(scenario, plant="nominal", seed=3, tracking=True)
->>> run.metrics["faults"]["smo/fa"]["nrmse"], run.metrics["tracking"]["eta"]
+>>> run.metrics["faults"]["smo/fa"]["nrmse"], run.metrics["tracking"]["eta_percent"]
 >>> run.t, run.state, run.faults_est["smo/fa"]          # the arrays (SimResult's fields)
 >>> run.write("runs/")                                  # .rrd, .npz, .json, as ``mjfault run``
 >>> run.figures()["faults"].savefig("faults.png")       # matplotlib Figures
@@ -12,7 +12,8 @@ Overrides are the dotted TOML paths of ``--set`` (``faults.0.start``), given as 
 (``duration=5.0``) or as a mapping, nested (``{"metrics": {"window": [1, 5]}}``, list indices as
 integer or digit keys) or dotted (``{"faults.0.start": 3.0}``). A nested mapping is merged into the
 table at its path key by key (``mismatch={"mass": 1.2}`` keeps the other knobs);
-``mjfault.replace({...})`` replaces the table whole, and a list replaces the list. Every override goes through the file's own validation, whatever the entry point: a
+``mjfault.replace({...})`` replaces the table whole, and a list replaces the list. Every
+override goes through the file's own validation, whatever the entry point: a
 :class:`Scenario` is read-only, and :meth:`Scenario.override` returns a new, validated one.
 """
 

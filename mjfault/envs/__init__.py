@@ -82,8 +82,8 @@ def table_rows() -> list[str]:
         actions = ", ".join(f"{a} [{lo:g}, {hi:g}] {env.units.get(a, '')}".rstrip()
                             for a, lo, hi in zip(env.action_names, env.action_space.low, env.action_space.high))
         rows.append(f"| `mjfault/{name}` | `{spec.scenario}` | {', '.join(env.observed_outputs)} | {actions} | "
-                    f"{env.tracking.signal} {env.tracking.name} [{unit}] - {reference} | {spec.faults.describe(env.units)} | "
-                    f"{spec.safe_error:g} {unit} |")
+                    f"{env.tracking.signal} {env.tracking.name} [{unit}] - {reference} | "
+                    f"{spec.faults.describe(env.units)} | {spec.safe_error:g} {unit} |")
         env.close()
     return rows
 

@@ -29,8 +29,8 @@ act on the command and the plant holds it until t_{k+1}:
 * **info**: ``t``; ``faults`` and ``faults_active``, the true fault values over the step just
   taken (every fault of the episode, by name; zeros at reset); ``y_clean``, the clean sensors
   at the new instant; ``residuals`` and ``alarms`` by ``"<observer>/<residual>"``;
-  ``reference`` and ``tracking_error`` at the new instant; at reset also ``faults_drawn``, the episode's acting fault tables (none:
-  a healthy episode), and ``seed``, the run's seed.
+  ``reference`` and ``tracking_error`` at the new instant; at reset also ``faults_drawn``, the
+  episode's acting fault tables (none: a healthy episode), and ``seed``, the run's seed.
 
 ``reset(seed=s)`` seeds the episode: with ``faults="scenario"`` the run is the scenario's
 run with seed s (``mjfault run NAME --seed s``); with a :class:`FaultDistribution` the faults
@@ -93,9 +93,9 @@ class FaultEnv(gym.Env):
 
     def __init__(self, scenario: str | Scenario = "hydraulic-slider-combined", plant: str = "mujoco", *,
                  faults: str | FaultDistribution = "scenario", observer_outputs: bool = False,
-                 observe_reference: bool = False, outputs=None, tracking: Tracking | None = None, safe_error: float | None = None,
-                 divergence_reward: float = 0.0, overrides=None, render_mode: str | None = None,
-                 width: int = 480, height: int = 360):
+                 observe_reference: bool = False, outputs=None, tracking: Tracking | None = None,
+                 safe_error: float | None = None, divergence_reward: float = 0.0, overrides=None,
+                 render_mode: str | None = None, width: int = 480, height: int = 360):
         if plant not in PLANT_KINDS:
             raise ConfigError(f"FaultEnv: plant = {plant!r}; allowed: {', '.join(PLANT_KINDS)}")
         if not (faults == "scenario" or isinstance(faults, FaultDistribution)):
@@ -225,7 +225,7 @@ class FaultEnv(gym.Env):
         s = session
         self._u = np.zeros(len(self.input_names))
         self._track_array = s.state if self.tracking.signal == "state" else s.y_clean
-        # (name, array) pairs the info reads at an instant, resolved once per episode
+        # the names of what the info reads at an instant, resolved once per episode
         self._fault_names = tuple(s.injector.names)
         self._residual_keys, self._alarm_keys = tuple(s.residuals), tuple(s.alarms)
         s.observe()
@@ -340,7 +340,8 @@ class FaultEnv(gym.Env):
             return self._end(f"observation {self.observation_names[j]} = {obs[j]!r} at t = {s._times[k]:.6g} s "
                              f"is NaN, Inf or larger than {DIVERGENCE_BOUND:g}", info)
         if not math.isfinite(error):
-            return self._end(f"tracking error on {self.tracking.name} is not finite at t = {s._times[k]:.6g} s", info)
+            return self._end(f"tracking error on {self.tracking.name} is not finite at t = "
+                             f"{s._times[k]:.6g} s", info)
         self._obs = obs
         reward = -abs(error)
         if self.safe_error is not None and -reward > self.safe_error:

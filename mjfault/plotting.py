@@ -1,13 +1,17 @@
 """PNG figures of finished runs, from their ``.npz`` arrays (``mjfault plot``).
 
-Per run ``<stem>``: ``<stem>.faults.png`` (each fault and disturbance, true
-against every observer's estimate: seed 004 Fig. 3), ``<stem>.states.png``
+Per run ``<stem>``: ``<stem>.summary.png`` (one page: each fault's truth against every
+estimate, each detection residual against its threshold), ``<stem>.faults.png`` (each fault
+and disturbance, true against every observer's estimate: seed 004 Fig. 3), ``<stem>.states.png``
 (each state, true against estimates, and the estimation errors: Fig. 2),
-``<stem>.residuals.png`` (residuals against their thresholds, alarms shaded),
+``<stem>.residuals.png`` (residuals against their thresholds, the detected fault's episodes
+shaded, alarms as a band along the top, start-up transients clipped),
 ``<stem>.control.png`` (each measured output, each input as commanded and as
 applied, and the controller's own signals such as seed 003's sliding
 variable: seed 003 Figs. 4-6, 9-15), and for a plant with ``x`` and ``y``
-outputs ``<stem>.path.png`` (the path in the plane, seed 001 Fig. 7).
+outputs ``<stem>.path.png`` (the path in the plane, seed 001 Fig. 7). Every axis names its
+unit (``SimResult.units``); many panels go into columns, so no figure is taller than twice
+its width.
 """
 
 from __future__ import annotations
@@ -30,6 +34,11 @@ def _estimates_of(mapping: dict, name: str) -> dict[str, np.ndarray]:
     return {key.split("/", 1)[0]: v for key, v in mapping.items() if key.split("/", 1)[1] == name}
 
 
+def _label(name: str, unit: str) -> str:
+    """An axis label with its unit (units come from the run: ``SimResult.units``)."""
+    return f"{name} [{unit}]" if unit else name
+
+
 def _limits(true: np.ndarray, estimates) -> tuple[float, float]:
     """Y range of a panel: the true signal with room, so a start-up transient
     of an estimate does not flatten the part that matters (it is clipped)."""
@@ -39,24 +48,94 @@ def _limits(true: np.ndarray, estimates) -> tuple[float, float]:
     return lo - pad, hi + pad
 
 
+# a panel's size [in]; a figure is never taller than twice its width (more panels: more columns)
+PANEL_W, PANEL_H, MIN_W = 4.6, 1.9, 8.0
+
+
+def _grid(panels: int, group: int = 1) -> tuple[int, int, tuple[float, float]]:
+    """(rows, columns of panel groups, figsize) for ``panels`` groups of ``group`` panels side
+    by side: the fewest columns that keep the height within twice the width."""
+    for cols in range(1, max(panels, 1) + 1):
+        rows = -(-max(panels, 1) // cols)
+        width = max(MIN_W, PANEL_W * group * cols)
+        height = PANEL_H * rows + 1.0
+        if height <= 2 * width:
+            return rows, cols, (width, height)
+    return 1, panels, (PANEL_W * group * panels, PANEL_H + 1.0)  # pragma: no cover - cols = panels fits
+
+
+def _figure(panels: int, group: int = 1, sharex: bool = True):
+    rows, cols, size = _grid(panels, group)
+    fig, axes = plt.subplots(rows, cols * group, figsize=size, sharex=sharex, squeeze=False,
+                             layout="constrained")
+    # panel i, part j: axes[i % rows, (i // rows) * group + j]; unused panels hidden
+    cells = [[axes[i % rows, (i // rows) * group + j] for j in range(group)] for i in range(rows * cols)]
+    for unused in cells[panels:]:
+        for ax in unused:
+            ax.set_visible(False)
+    for c in range(cols * group):  # the bottom visible axis of each column gets the time label
+        column = [axes[r, c] for r in range(rows) if axes[r, c].get_visible()]
+        if column:
+            column[-1].set_xlabel("t [s]")
+            column[-1].xaxis.set_tick_params(labelbottom=True)
+    return fig, cells[:panels]
+
+
+def _title(fig, result, what: str) -> None:
+    fig.suptitle(f"{result.scenario} [{result.plant}]: {what}", fontsize=10)
+
+
+def _shade_episodes(ax, t, active: np.ndarray, **kw) -> None:
+    """A fault's episodes as full-height bands."""
+    if active.any():
+        ax.fill_between(t, 0, 1, where=active, transform=ax.get_xaxis_transform(), step="post", lw=0, **kw)
+
+
+def _alarm_band(ax, t, alarm: np.ndarray) -> None:
+    """Alarms as a band along the top of the axis: a detection and a false alarm both show,
+    and they are told apart by the episode shading under them."""
+    if alarm.any():
+        ax.fill_between(t, 0.9, 1.0, where=alarm, transform=ax.get_xaxis_transform(), step="post",
+                        color="C3", alpha=0.7, lw=0, label="alarm")
+
+
+def _transient_end(result) -> float:
+    """Where the start-up transients end: the metrics window's start (what the metrics score)."""
+    window = result.metrics_config.get("window")
+    return float(window[0]) if window else float(result.t[0])
+
+
+def _residual_limits(t, residual, threshold, t0) -> tuple[float, float]:
+    """Y range of a residual panel: the residual after the start-up transient and its
+    threshold, so a 0.0005 threshold is not flattened by a 0.3 start-up spike."""
+    values = residual[(t >= t0) & np.isfinite(residual)]
+    if values.size == 0:
+        values = residual[np.isfinite(residual)]
+    hi = max([float(values.max())] if values.size else [] + [0.0])
+    if threshold is not None:
+        hi = max(hi, 1.5 * float(threshold))
+    lo = min(0.0, float(values.min())) if values.size else 0.0
+    return lo, (hi if hi > lo else lo + 1.0) * 1.08
+
+
 def faults_figure(result) -> Figure:
-    panels = [(f"fault {name}", result.faults_true[name], _estimates_of(result.faults_est, name))
+    panels = [(f"fault {name}", result.faults_true[name], _estimates_of(result.faults_est, name),
+               result.unit("fault", name))
               for name in result.faults_true if _estimates_of(result.faults_est, name)]
     panels += [(f"disturbance {name}", result.disturbances_true[name],
-                _estimates_of(result.disturbances_est, name))
+                _estimates_of(result.disturbances_est, name), result.unit("disturbance", name))
                for name in result.disturbances_true if _estimates_of(result.disturbances_est, name)]
     # faults some observer estimates but the scenario does not inject (healthy runs)
     for key in result.faults_est:
         name = key.split("/", 1)[1]
         if name not in result.faults_true and all(p[0] != f"fault {name}" for p in panels):
             panels.append((f"fault {name} (not injected)", np.zeros(result.n),
-                           _estimates_of(result.faults_est, name)))
-    observers = list(dict.fromkeys(o for _, _, est in panels for o in est))  # scenario order
-    rows, cols = max(len(panels), 1), max(len(observers), 1)
-    fig, axes = plt.subplots(rows, cols, figsize=(max(8.0, 5.5 * cols), 2.3 * rows), sharex=True, squeeze=False)
-    for r, (title, true, estimates) in enumerate(panels):
+                           _estimates_of(result.faults_est, name), result.unit("estimate", key)))
+    observers = list(dict.fromkeys(o for _, _, est, _ in panels for o in est))  # scenario order
+    fig, cells = _figure(max(len(panels), 1), group=max(len(observers), 1))
+    for cell, (title, true, estimates, unit) in zip(cells, panels):
         for c, observer in enumerate(observers):
-            ax = axes[r, c]
+            ax = cell[c]
             ax.plot(result.t, true, "k", lw=1.4, label="true")
             if observer in estimates:
                 ax.plot(result.t, estimates[observer], "C0" if c == 0 else "C1", lw=0.7,
@@ -65,71 +144,88 @@ def faults_figure(result) -> Figure:
             else:
                 ax.text(0.5, 0.5, f"{observer} does not estimate it", ha="center",
                         transform=ax.transAxes, color="0.5")
-            ax.set_ylabel(title)
+            ax.set_ylabel(_label(title, unit), fontsize=8)
             ax.legend(loc="upper right", fontsize=7)
             ax.grid(alpha=0.3)
-    for c in range(cols):
-        axes[-1, c].set_xlabel("t [s]")
-    fig.suptitle(f"{result.scenario} [{result.plant}]: faults and their estimates "
-                 "(start-up transients clipped)")
+    _title(fig, result, "faults and their estimates (start-up transients clipped)")
     return fig
 
 
 def states_figure(result) -> Figure:
     nx = len(result.state_names)
-    fig, axes = plt.subplots(nx, 2, figsize=(11, 2.2 * nx), sharex=True, squeeze=False)
+    fig, cells = _figure(nx, group=2)
     for i, name in enumerate(result.state_names):
-        axes[i, 0].plot(result.t, result.state[:, i], "k", lw=1.5, label="true")
+        value, error = cells[i]
+        unit = result.unit("state", name)
+        value.plot(result.t, result.state[:, i], "k", lw=1.5, label="true")
         for observer, xhat in result.state_est.items():
-            axes[i, 0].plot(result.t, xhat[:, i], lw=0.9, label=observer)
-            axes[i, 1].plot(result.t, xhat[:, i] - result.state[:, i], lw=0.9, label=observer)
-        axes[i, 0].set_ylabel(name)
-        axes[i, 1].set_ylabel(f"error {name}")
-        for ax in axes[i]:
+            value.plot(result.t, xhat[:, i], lw=0.9, label=observer)
+            error.plot(result.t, xhat[:, i] - result.state[:, i], lw=0.9, label=observer)
+        value.set_ylabel(_label(name, unit), fontsize=8)
+        error.set_ylabel(_label(f"error {name}", unit), fontsize=8)
+        for ax in cells[i]:
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=7)
-    axes[0, 1].legend(loc="upper right", fontsize=7)
-    axes[-1, 0].set_xlabel("t [s]")
-    axes[-1, 1].set_xlabel("t [s]")
-    fig.suptitle(f"{result.scenario} [{result.plant}]: states, estimates and estimation errors")
+    cells[0][0].legend(loc="upper right", fontsize=7)
+    if result.state_est:
+        cells[0][1].legend(loc="upper right", fontsize=7)
+    _title(fig, result, "states, estimates and estimation errors")
     return fig
+
+
+def _residual_panel(ax, result, key: str, thresholds: dict, targets: dict, t0: float) -> None:
+    """One residual against its threshold, the episodes of the fault it detects shaded (of
+    every fault where it detects none named), alarms as a band along the top."""
+    residual = result.residuals[key]
+    fault = targets.get(key)
+    episodes = (result.faults_active[fault] if fault in result.faults_active else
+                np.zeros(result.n, dtype=bool) if fault is not None else
+                np.any([a for n, a in result.faults_active.items() if n != "noise"] or [np.zeros(result.n, bool)],
+                       axis=0))
+    _shade_episodes(ax, result.t, episodes, color="0.6", alpha=0.25,
+                    label=f"{fault} episode" if fault else "fault episodes")
+    ax.plot(result.t, residual, "C0", lw=0.9, label=key)
+    threshold = thresholds.get(key)
+    if threshold is not None:
+        ax.axhline(threshold, color="C3", ls="--", lw=1, label="threshold")
+    if key in result.alarms:
+        _alarm_band(ax, result.t, result.alarms[key])
+    ax.set_ylim(*_residual_limits(result.t, residual, threshold, t0))
+    ax.set_ylabel(_label(key, result.unit("estimate", key)), fontsize=8)
+    ax.legend(loc="upper left", fontsize=6)
+    ax.grid(alpha=0.3)
 
 
 def residuals_figure(result) -> Figure | None:
     if not result.residuals:
         return None
-    thresholds = {d["residual"]: d["threshold"] for d in result.metrics_config.get("detection", [])}
+    detection = result.metrics_config.get("detection", [])
+    thresholds = {d["residual"]: d["threshold"] for d in detection}
+    targets = {d["residual"]: d["fault"] for d in detection}
     keys = list(result.residuals)
-    fig, axes = plt.subplots(len(keys), 1, figsize=(8, 2.2 * len(keys)), sharex=True, squeeze=False)
-    for ax, key in zip(axes[:, 0], keys):
-        ax.plot(result.t, result.residuals[key], lw=0.9, label=key)
-        if key in thresholds:
-            ax.axhline(thresholds[key], color="r", ls="--", lw=1, label="threshold")
-        if key in result.alarms:
-            ax.fill_between(result.t, 0, 1, where=result.alarms[key], color="r", alpha=0.12,
-                            transform=ax.get_xaxis_transform(), label="alarm")
-        ax.legend(loc="upper right", fontsize=7)
-        ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(f"{result.scenario} [{result.plant}]: residuals and alarms")
+    fig, cells = _figure(len(keys))
+    t0 = _transient_end(result)
+    for (ax,), key in zip(cells, keys):
+        _residual_panel(ax, result, key, thresholds, targets, t0)
+    _title(fig, result, "residuals; fault episodes shaded, alarms in the top band")
     return fig
 
 
 def control_figure(result) -> Figure:
-    panels = [(f"output {name}", [("clean", result.y_clean[:, j], "k"), ("measured", result.y_meas[:, j], "C0")])
+    panels = [(_label(f"output {name}", result.unit("output", name)),
+               [("clean", result.y_clean[:, j], "k"), ("measured", result.y_meas[:, j], "C0")])
               for j, name in enumerate(result.output_names)]
-    panels += [(f"input {name}", [("commanded", result.u_cmd[:, j], "C0"), ("applied", result.u_applied[:, j], "C3")])
+    panels += [(_label(f"input {name}", result.unit("input", name)),
+                [("commanded", result.u_cmd[:, j], "C0"), ("applied", result.u_applied[:, j], "C3")])
                for j, name in enumerate(result.input_names)]
     panels += [(f"controller {name}", [(name, v, "C2")]) for name, v in result.controller_signals.items()]
-    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 1.9 * len(panels)), sharex=True, squeeze=False)
-    for ax, (title, lines) in zip(axes[:, 0], panels):
+    fig, cells = _figure(len(panels))
+    for (ax,), (title, lines) in zip(cells, panels):
         for label, values, color in lines:
             ax.plot(result.t, values, color, lw=0.8 if label != "clean" else 1.3, label=label)
         ax.set_ylabel(title, fontsize=8)
         ax.legend(loc="upper right", fontsize=7)
         ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(f"{result.scenario} [{result.plant}]: outputs, inputs and controller signals")
+    _title(fig, result, "outputs, inputs and controller signals")
     return fig
 
 
@@ -138,25 +234,72 @@ def path_figure(result) -> Figure | None:
     if "x" not in names or "y" not in names:
         return None
     x, y = result.y_clean[:, names.index("x")], result.y_clean[:, names.index("y")]
-    fig, ax = plt.subplots(figsize=(9, 3))
+    fig, ax = plt.subplots(figsize=(9, 3), layout="constrained")
     ax.plot(x, y, "k", lw=1.2, label="path of the CG")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    ax.set_xlabel(_label("x", result.unit("output", "x")))
+    ax.set_ylabel(_label("y", result.unit("output", "y")))
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=7)
-    fig.suptitle(f"{result.scenario} [{result.plant}]: path in the plane")
+    _title(fig, result, "path in the plane")
     return fig
 
 
-FIGURES = ("faults", "states", "residuals", "control", "path")
+def summary_figure(result) -> Figure | None:
+    """One page per run, the papers' style: each fault's truth against every estimate (left),
+    each detection residual against its threshold with the fault's episodes (right)."""
+    faults = [name for name in result.faults_true if _estimates_of(result.faults_est, name)]
+    faults += [key.split("/", 1)[1] for key in result.faults_est
+               if key.split("/", 1)[1] not in result.faults_true]
+    faults = list(dict.fromkeys(faults))
+    detection = result.metrics_config.get("detection", [])
+    residuals = [d["residual"] for d in detection if d["residual"] in result.residuals]
+    if not faults and not residuals:
+        return None
+    rows = max(len(faults), len(residuals), 1)
+    width = 2 * PANEL_W + 1.5
+    height = min(PANEL_H * rows + 1.0, 2 * width)
+    fig, axes = plt.subplots(rows, 2, figsize=(width, height), sharex=True, squeeze=False, layout="constrained")
+    for r in range(rows):
+        for c in range(2):
+            axes[r, c].set_visible(False)
+    for r, name in enumerate(faults):
+        ax = axes[r, 0]
+        ax.set_visible(True)
+        true = result.faults_true.get(name, np.zeros(result.n))
+        estimates = _estimates_of(result.faults_est, name)
+        ax.plot(result.t, true, "k", lw=1.4, label="true")
+        for j, (observer, est) in enumerate(estimates.items()):
+            ax.plot(result.t, est, f"C{j}", lw=0.8, label=observer)
+        ax.set_ylim(*_limits(true, list(estimates.values())))
+        unit = result.unit("fault", name) or result.unit("estimate", f"{next(iter(estimates))}/{name}")
+        ax.set_ylabel(_label(f"fault {name}", unit), fontsize=8)
+        ax.legend(loc="upper right", fontsize=6)
+        ax.grid(alpha=0.3)
+    thresholds = {d["residual"]: d["threshold"] for d in detection}
+    targets = {d["residual"]: d["fault"] for d in detection}
+    t0 = _transient_end(result)
+    for r, key in enumerate(residuals):
+        ax = axes[r, 1]
+        ax.set_visible(True)
+        _residual_panel(ax, result, key, thresholds, targets, t0)
+    for c in range(2):
+        column = [axes[r, c] for r in range(rows) if axes[r, c].get_visible()]
+        if column:
+            column[-1].set_xlabel("t [s]")
+            column[-1].xaxis.set_tick_params(labelbottom=True)
+    _title(fig, result, "faults and estimates; residuals and thresholds")
+    return fig
+
+
+FIGURES = ("summary", "faults", "states", "residuals", "control", "path")
 
 
 def figures(result) -> dict[str, Figure]:
     """Every figure a run has, by name (``FIGURES`` order; ``residuals`` and ``path`` only where
     the run has residuals / planar outputs): matplotlib Figures, not yet saved. Close them
     (``matplotlib.pyplot.close(fig)``) when done, or save them with :func:`save_figure`."""
-    makers = {"faults": faults_figure, "states": states_figure, "residuals": residuals_figure,
-              "control": control_figure, "path": path_figure}
+    makers = {"summary": summary_figure, "faults": faults_figure, "states": states_figure,
+              "residuals": residuals_figure, "control": control_figure, "path": path_figure}
     out = {}
     for name in FIGURES:
         fig = makers[name](result)
@@ -170,7 +313,8 @@ def save_figure(fig: Figure, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:  # (the package's figures lay themselves out)
+        fig.tight_layout()
     fig.savefig(tmp, dpi=110)
     plt.close(fig)
     tmp.replace(path)

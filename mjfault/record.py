@@ -145,6 +145,8 @@ def run_meta(result: SimResult) -> dict:
         # the keys of every dict-valued signal group, e.g. channels["faults_est"] = ["sto/fa"]
         "channels": {g: list(getattr(result, g)) for g in _DICT_GROUPS},
         "run_id": result.run_id,
+        # group -> name -> unit (SimResult.units; absent in recordings before it: no units)
+        "units": result.units,
     }
 
 
@@ -507,6 +509,7 @@ def _result_from(meta: dict, t: np.ndarray, arrays: dict[str, Any]) -> SimResult
         physics_steps=int(meta["physics_steps"]), control_steps=int(meta["control_steps"]),
         wall_time_s=float(meta["wall_time_s"]), status=meta["status"],
         metrics_config=meta["metrics_config"], run_id=meta.get("run_id", ""),
+        units=meta.get("units", {}),
     )
 
 
@@ -557,6 +560,13 @@ def _check_meta(meta: Any, source: Path) -> dict:
         raise _meta_error(source, "run_id", meta.get("run_id"), "a string")
     for key in ("state_names", "output_names", "input_names"):
         _meta_names(meta, key, source)
+    units = meta.get("units", {})
+    if (not isinstance(units, dict) or len(units) > 16
+            or not all(isinstance(g, str) and isinstance(table, dict) and len(table) <= MAX_CHANNELS
+                       and all(isinstance(k, str) and isinstance(v, str) and len(k) <= MAX_NAME_LENGTH
+                               and len(v) <= 200 for k, v in table.items())
+                       for g, table in units.items())):
+        raise _meta_error(source, "units", units, f"tables of at most {MAX_CHANNELS} name -> unit strings")
     channels = meta.get("channels")
     if not isinstance(channels, dict) or set(channels) - set(_DICT_GROUPS):
         raise _meta_error(source, "channels", channels, f"a table of {', '.join(_DICT_GROUPS)}")

@@ -96,7 +96,7 @@ def test_run_result_metrics_tables_files_and_figures(tmp_path):
     est = df[(df.signal == "fault_estimate") & (df.source == "smo") & (df.name == "fa")]["value"].to_numpy()
     assert np.array_equal(est, run.faults_est["smo/fa"])
     figures = run.figures()
-    assert set(figures) == {"faults", "states", "residuals", "control"}
+    assert set(figures) == {"summary", "faults", "states", "residuals", "control"}
     assert all(isinstance(f, Figure) for f in figures.values())
     mjfault.save_figure(figures.pop("faults"), tmp_path / "faults.png")
     assert (tmp_path / "faults.png").stat().st_size > 1000

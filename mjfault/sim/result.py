@@ -53,6 +53,14 @@ class SimResult:
     designs: dict[str, Any] = field(default_factory=dict)
     # hash of the resolved scenario, plant kind, seed and versions: the three files of a run carry it
     run_id: str = ""
+    # the unit of every channel by group: "state", "output", "input" (the plant's table),
+    # "fault", "disturbance" (by name) and "estimate" ("<observer>/<name>" of faults_est,
+    # disturbances_est, outputs_est, residuals); "" where nothing declares one
+    units: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    def unit(self, group: str, name: str) -> str:
+        """The unit of ``name`` in ``group`` ("" where none is known)."""
+        return self.units.get(group, {}).get(name, "")
 
     @property
     def n(self) -> int:
@@ -79,4 +87,5 @@ class SimResult:
             physics_steps=self.physics_steps, control_steps=min(self.control_steps, n),
             wall_time_s=self.wall_time_s, status=self.status,
             metrics_config=self.metrics_config, designs=self.designs, run_id=self.run_id,
+            units=self.units,
         )

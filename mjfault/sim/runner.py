@@ -490,8 +490,39 @@ class Session:
             outputs_est={k: v[:n].copy() for k, v in self.est_outputs.items()},
             physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
             status=self._status, metrics_config=self.metrics_config,
-            designs=design_records(self.observers),
+            designs=design_records(self.observers), units=self.units(),
         )
+
+    def units(self) -> dict[str, dict[str, str]]:
+        """The unit of every channel of the run (``SimResult.units``): the plant's table for its
+        states, outputs and inputs; a fault's is its channels' unit (``1`` for a multiplicative
+        kind, ``mixed: a, b`` where its channels differ); an estimate's or residual's is the
+        observer's own (``Observer.units``) or that of the fault, disturbance or output it is
+        named after."""
+        plant = self.plant
+        table = plant.units
+        out = {"state": {n: table.get(n, "") for n in plant.state_names},
+               "output": {n: table.get(n, "") for n in plant.output_names},
+               "input": {n: table.get(n, "") for n in plant.input_names}}
+        faults = {}
+        for f in self.injector.faults:
+            names = plant.input_names if f.port == "actuator" else plant.output_names
+            channel_units = list(dict.fromkeys(table.get(names[i], "") for i in getattr(f, "index", ())))
+            if f.kind in ("loss_of_effectiveness", "gain"):
+                faults[f.name] = "1"
+            elif len(channel_units) == 1:
+                faults[f.name] = channel_units[0]
+            elif channel_units:
+                faults[f.name] = "mixed: " + ", ".join(u or "?" for u in channel_units)
+        out["fault"] = {n: faults.get(n, "") for n in self.injector.names}
+        out["disturbance"] = {n: table.get(n, "") for n in self.disturbance_names}
+        estimates = {}
+        for o in self.observers:
+            own = getattr(o, "units", {})
+            for name in (*o.fault_names, *o.disturbance_names, *o.output_estimates, *o.residual_names):
+                estimates[f"{o.name}/{name}"] = own.get(name) or faults.get(name) or table.get(name, "")
+        out["estimate"] = estimates
+        return out
 
     def stop(self, reason: str) -> SimResult:
         """End the run early (an error outside the physics); the result so far."""

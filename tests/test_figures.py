@@ -1,0 +1,115 @@
+"""The run figures (mjfault.plotting), checked from the matplotlib objects: units on the axes,
+fault episodes shaded and transients clipped on the residual panels, sizes and layouts."""
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib.collections import PolyCollection
+
+import mjfault
+
+# one scenario per plant (the nominal plant: fast; the car on MuJoCo: its 23 control panels)
+RUNS = [("hydraulic-slider-combined", "nominal"), ("flexible-link-paper", "nominal"),
+        ("car-4ws-faults-apart-dry", "mujoco"), ("car-lane-keeping-sensor-faults", "nominal"),
+        ("uav-model-1", "nominal")]
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    yield
+    plt.close("all")
+
+
+@pytest.fixture(scope="module", params=RUNS, ids=[f"{s}-{p}" for s, p in RUNS])
+def run(request):
+    scenario, plant = request.param
+    return mjfault.run(scenario, plant=plant)
+
+
+def _axes(fig):
+    return [ax for ax in fig.axes if ax.get_visible()]
+
+
+def test_no_figure_is_taller_than_twice_its_width(run):
+    figures = run.figures()
+    assert {"summary", "faults", "states", "control"} <= set(figures)
+    for name, fig in figures.items():
+        width, height = fig.get_size_inches()
+        assert height <= 2 * width, (name, width, height)
+        assert fig.get_suptitle().startswith(f"{run.result.scenario} [{run.plant}]")
+        plt.close(fig)
+
+
+def test_every_plant_channel_axis_names_its_unit(run):
+    figures = run.figures()
+    units = run.units
+    for group in ("state", "output", "input"):
+        assert all(units[group][n] for n in units[group]), (group, units[group])
+    labels = [ax.get_ylabel() for ax in _axes(figures["control"])]
+    for j, name in enumerate(run.output_names):
+        assert f"output {name} [{units['output'][name]}]" in labels
+    for name in run.input_names:
+        assert f"input {name} [{units['input'][name]}]" in labels
+    state_labels = [ax.get_ylabel() for ax in _axes(figures["states"])]
+    for name in run.state_names:
+        assert f"{name} [{units['state'][name]}]" in state_labels
+    for fig in figures.values():
+        bottoms = [ax.get_xlabel() for ax in _axes(fig) if ax.get_xlabel()]
+        assert bottoms and all(label.endswith("]") for label in bottoms)
+        plt.close(fig)
+
+
+def test_injected_faults_have_the_unit_of_their_channel(run):
+    for name, unit in run.units["fault"].items():
+        if name == "noise":
+            continue
+        assert unit, name
+        assert run.units["estimate"].get(next((k for k in run.faults_est if k.endswith(f"/{name}")), ""), unit) == unit
+
+
+def test_residual_panels_shade_the_fault_episodes_and_clip_the_transient(run):
+    fig = run.figures().get("residuals")
+    if fig is None:
+        pytest.skip("no residuals")
+    detection = {d["residual"]: d for d in run.metrics_config["detection"]}
+    panels = {ax.get_ylabel().split(" [")[0]: ax for ax in _axes(fig)}
+    assert set(panels) == set(run.residuals)
+    for key, d in detection.items():
+        ax = panels[key]
+        episodes = run.faults_active.get(d["fault"], np.zeros(run.n, bool))
+        shaded = [c for c in ax.collections if isinstance(c, PolyCollection)]
+        if episodes.any():
+            assert shaded, key  # the detected fault's episodes (and the alarms) are drawn
+        assert any(np.allclose(line.get_ydata(), d["threshold"]) for line in ax.get_lines()), key
+        lo, hi = ax.get_ylim()
+        assert lo <= 0 < d["threshold"] < hi  # the threshold is inside the panel
+        after = run.residuals[key][run.t >= run.metrics_config["window"][0]]
+        assert hi >= np.nanmax(after)  # the scored part is whole; only the start-up is clipped
+    plt.close(fig)
+
+
+def test_the_slider_start_up_spike_does_not_flatten_a_small_threshold():
+    """The issue's case: uio/fv's 0.00052 threshold under a start-up spike on MuJoCo."""
+    run = mjfault.run("hydraulic-slider-combined", plant="mujoco")
+    fig = mjfault.plotting.residuals_figure(run.result)
+    ax = next(a for a in _axes(fig) if a.get_ylabel().startswith("uio/fv"))
+    spike = np.nanmax(run.residuals["uio/fv"])
+    _, hi = ax.get_ylim()
+    assert hi < spike and 0.00052 / hi > 0.05  # the threshold is visible, the spike clipped
+    plt.close(fig)
+
+
+def test_units_travel_with_the_recording(tmp_path):
+    run = mjfault.run("uav-model-1", plant="nominal", seed=1)
+    paths = run.write(tmp_path)
+    assert mjfault.read_npz(paths["npz"]).units == run.units
+    assert mjfault.read_rrd(paths["rrd"]).result.units == run.units
+    assert run.units["output"]["pitch"] == "deg" and run.units["fault"]["F"] == "deg"
+
+
+def test_plot_writes_the_summary_page(tmp_path):
+    run = mjfault.run("car-4ws-faults-apart-dry", plant="nominal")
+    paths = run.write(tmp_path)
+    written = mjfault.plotting.plot_runs([paths["npz"]], tmp_path / "plots")
+    assert [p.name.split(".")[-2] for p in written] == ["summary", "faults", "states", "residuals", "control",
+                                                         "path"]

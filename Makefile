@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 LOCK := requirements.lock
 
-.PHONY: install demo test bench robustness lock clean
+.PHONY: install demo test chromium bench robustness lock clean
 
 $(VENV)/.installed: pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
@@ -22,8 +22,21 @@ install: $(VENV)/.installed
 demo: install
 	$(PY) -m mjfault.demo --out runs
 
-test: install
+test: install chromium
 	$(PY) -m pytest -q
+
+# The viewer test (tests/test_viewer.py) screenshots a recording in headless Chromium: Debian's
+# chromium, installed here where apt-get can (root on Debian); elsewhere that test skips and
+# says why. Nothing else needs it.
+chromium:
+	@if command -v chromium >/dev/null 2>&1; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  export DEBIAN_FRONTEND=noninteractive; \
+	  apt-get install -y -q chromium >/dev/null 2>&1 || \
+	  { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q chromium >/dev/null 2>&1; } || true; \
+	fi; \
+	command -v chromium >/dev/null 2>&1 || \
+	  echo "chromium could not be installed here: tests/test_viewer.py skips its screenshots"
 
 bench: install
 	$(VENV)/bin/mjfault bench flexible-link-paper --out benchmarks/results

@@ -192,6 +192,31 @@ def _cmd_inspect(args) -> int:
     return 0
 
 
+def _cmd_view(args) -> int:
+    from mjfault.record import view_recording
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise MjfaultError(f"no such recording: {path}")
+    viewer = view_recording(path, web=True if args.web else None, tab=args.tab)
+    try:
+        if viewer.url is not None:
+            print(f"rerun web viewer: {viewer.url}", flush=True)
+            print("(bound to 127.0.0.1; Ctrl-C stops it)", flush=True)
+        if args.seconds is not None:
+            try:
+                viewer.process.wait(args.seconds)
+            except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired: served long enough
+                pass
+        else:
+            viewer.process.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.stop()
+    return 0
+
+
 def _cmd_design(args) -> int:
     from mjfault.config import load_scenario
     from mjfault.observers.registry import design_summaries
@@ -272,6 +297,12 @@ def build_parser() -> argparse.ArgumentParser:
                          help="each detection residual judged at every threshold (ROC, AUC)")
     inspect.set_defaults(func=_cmd_inspect)
 
+    view = sub.add_parser("view", help="open a recording in rerun's viewer (web viewer on 127.0.0.1 without a display)")
+    view.add_argument("file", help="a .rrd written by mjfault run")
+    view.add_argument("--web", action="store_true", help="the web viewer even where there is a display")
+    view.add_argument("--tab", default=None, help="the tab to open on (default: summary)")
+    view.add_argument("--seconds", type=float, default=None, help="stop after this long (default: at Ctrl-C)")
+    view.set_defaults(func=_cmd_view)
     design = sub.add_parser("design", help="solve and print the observer designs of a scenario")
     design.add_argument("name")
     design.add_argument("--plant", choices=("mujoco", "nominal"), default="mujoco")

@@ -20,6 +20,14 @@ Files of a run ``<stem>``:
         /faults/estimated/<observer>/<fault>
         /disturbances/true/<name>       /disturbances/estimated/<observer>/<name>
         /residuals/<observer>/<name>    /alarms/<observer>/<name>   (0/1)
+        /thresholds/<observer>/<name>   (each detection threshold, a constant series)
+
+    Each series has a fixed colour (``TRUTH``, ``OBSERVER_COLOURS`` in observer order,
+    ``MEASURED``, ``COMMANDED``, ``APPLIED``, ``THRESHOLD``, ``ALARM``, ``EPISODE``); 0/1
+    series aggregate by their maximum. The blueprint's tabs: ``summary`` (per detected fault:
+    truth and estimates, the residual against its threshold, the alarm against the fault's
+    episodes), ``faults``, ``residuals``, ``states``, ``disturbances``, ``sensors`` (with the
+    measurement noise), ``control``; every view names its unit (``/meta`` ``units``).
 
     ``/meta`` (static ``rr.TextDocument``) holds the JSON of :func:`run_meta`:
     scenario, plant, seed, physics_dt, control_dt, n, status, step counts, the
@@ -50,6 +58,7 @@ import math
 import os
 import sys
 import tempfile
+import time
 import uuid
 import zipfile
 from collections.abc import Callable
@@ -147,6 +156,7 @@ def run_meta(result: SimResult) -> dict:
         "run_id": result.run_id,
         # group -> name -> unit (SimResult.units; absent in recordings before it: no units)
         "units": result.units,
+        "fault_kinds": result.fault_kinds,
     }
 
 
@@ -204,10 +214,65 @@ def _values(result: SimResult, ch: _Channel) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
-def _blueprint(channels: list[_Channel], meta: dict) -> rrb.Blueprint:
+# Fixed colours (rerun's default is a hash of the entity path, so a truth and its estimate
+# could share one): the truth dark, each observer its own (in the run's observer order),
+# commanded and applied, clean and measured, thresholds and alarms distinct.
+TRUTH = (25, 25, 25)
+OBSERVER_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189), (140, 86, 75),
+                    (227, 119, 194), (23, 190, 207), (188, 189, 34))
+MEASURED = (23, 190, 207)
+COMMANDED = (31, 119, 180)
+APPLIED = (214, 39, 40)
+THRESHOLD = (214, 39, 40)
+ALARM = (214, 39, 40)
+EPISODE = (127, 127, 127)
+CONTROLLER = (148, 103, 189)
+THRESHOLDS = "thresholds"  # /thresholds/<observer>/<residual>: each detection threshold as a series
+
+
+def _observers(meta: dict) -> list[str]:
+    """The run's observers in the order they first appear in its channels."""
+    ch = meta["channels"]
+    keys = [*ch.get("state_est", []), *(k.partition("/")[0] for g in ("faults_est", "disturbances_est",
+                                                                       "outputs_est", "residuals")
+                                         for k in ch.get(g, []))]
+    return list(dict.fromkeys(keys))
+
+
+def _colour(ch: _Channel, observers: list[str]) -> tuple[int, int, int]:
+    g = ch.group
+    if g in ("state", "faults_true", "disturbances_true", "y_clean"):
+        return TRUTH
+    if g in ("state_est", "faults_est", "disturbances_est", "outputs_est", "residuals"):
+        observer = ch.key.partition("/")[0]
+        return OBSERVER_COLOURS[observers.index(observer) % len(OBSERVER_COLOURS)]
+    return {"y_meas": MEASURED, "u_cmd": COMMANDED, "u_applied": APPLIED, "faults_active": EPISODE,
+            "alarms": ALARM}.get(g, CONTROLLER)
+
+
+def _thresholds(meta: dict) -> dict[str, float]:
+    """residual key -> its detection threshold (the residuals the run has)."""
+    residuals = set(meta["channels"].get("residuals", []))
+    return {d["residual"]: float(d["threshold"]) for d in meta["metrics_config"].get("detection", [])
+            if d["residual"] in residuals}
+
+
+def _threshold_path(key: str) -> str:
+    observer, _, name = key.partition("/")
+    return _path(THRESHOLDS, observer, name)
+
+
+def _blueprint(channels: list[_Channel], meta: dict, active_tab: str | None = None) -> rrb.Blueprint:
     by_group: dict[str, list[_Channel]] = {}
     for ch in channels:
         by_group.setdefault(ch.group, []).append(ch)
+    units = meta.get("units", {})
+    kinds = meta.get("fault_kinds", {})
+    noise = {name for name, kind in kinds.items() if kind.endswith(" noise")}
+
+    def unit(group, name):
+        u = units.get(group, {}).get(name, "")
+        return f" [{u}]" if u else ""
 
     def paths(group, pred):
         return [c.path for c in by_group.get(group, []) if pred(c)]
@@ -215,60 +280,92 @@ def _blueprint(channels: list[_Channel], meta: dict) -> rrb.Blueprint:
     def name_of(c):
         return c.key.partition("/")[2] if c.group in ("faults_est", "disturbances_est") else c.key
 
-    def pair_views(true_group, est_group):
-        names = list(dict.fromkeys(
-            [c.key for c in by_group.get(true_group, [])]
-            + [name_of(c) for c in by_group.get(est_group, [])]
-        ))
-        return [
-            rrb.TimeSeriesView(
-                name=nm, origin="/",
-                contents=paths(true_group, lambda c: c.key == nm)
-                + paths(est_group, lambda c: name_of(c) == nm),
-            )
-            for nm in names
-        ]
+    def pair_view(true_group, est_group, nm, unit_group):
+        return rrb.TimeSeriesView(
+            name=f"{nm}{unit(unit_group, nm)}", origin="/",
+            contents=paths(true_group, lambda c: c.key == nm) + paths(est_group, lambda c: name_of(c) == nm))
+
+    def pair_names(true_group, est_group):
+        return [nm for nm in dict.fromkeys([c.key for c in by_group.get(true_group, [])]
+                                           + [name_of(c) for c in by_group.get(est_group, [])])
+                if nm not in noise]
+
+    thresholds = _thresholds(meta)
+    targets = {d["residual"]: d["fault"] for d in meta["metrics_config"].get("detection", [])}
+
+    def residual_view(key):
+        contents = [_path("residuals", *key.split("/", 1))]
+        if key in thresholds:
+            contents.append(_threshold_path(key))
+        return rrb.TimeSeriesView(name=f"{key}{unit('estimate', key)} and threshold", origin="/",
+                                  contents=contents)
+
+    def alarm_view(key):
+        contents = paths("alarms", lambda a: a.key == key)
+        fault = targets.get(key)
+        contents += paths("faults_active", lambda a: a.key == fault)
+        return rrb.TimeSeriesView(name=f"{key}: alarm, {fault} episode (0/1)" if fault else f"{key}: alarm (0/1)",
+                                  origin="/", contents=contents)
 
     tabs = []
-    fault_views = pair_views("faults_true", "faults_est")
+    # the summary first: per detected fault, its truth and estimates, the residual against its
+    # threshold, the alarm against the fault's episodes
+    summary = []
+    for key, fault in targets.items():
+        if key not in thresholds:
+            continue
+        summary += [pair_view("faults_true", "faults_est", fault, "fault"), residual_view(key), alarm_view(key)]
+    if summary:
+        tabs.append(rrb.Grid(*summary, grid_columns=3, name="summary"))
+    fault_views = [pair_view("faults_true", "faults_est", nm, "fault")
+                   for nm in pair_names("faults_true", "faults_est")]
     if fault_views:
         tabs.append(rrb.Grid(*fault_views, name="faults"))
-    res_views = [
-        rrb.TimeSeriesView(name=c.key, origin="/",
-                           contents=[c.path] + paths("alarms", lambda a: a.key == c.key))
-        for c in by_group.get("residuals", [])
-    ]
+    res_views = []
+    for c in by_group.get("residuals", []):
+        res_views.append(residual_view(c.key))
+        if c.key in targets or paths("alarms", lambda a: a.key == c.key):
+            res_views.append(alarm_view(c.key))
     if res_views:
-        tabs.append(rrb.Grid(*res_views, name="residuals"))
+        tabs.append(rrb.Grid(*res_views, grid_columns=2, name="residuals"))
     state_views = [
-        rrb.TimeSeriesView(name=nm, origin="/",
+        rrb.TimeSeriesView(name=f"{nm}{unit('state', nm)}", origin="/",
                            contents=paths("state", lambda c: c.column == j)
                            + paths("state_est", lambda c: c.column == j))
         for j, nm in enumerate(meta["state_names"])
     ]
     if state_views:
         tabs.append(rrb.Grid(*state_views, name="states"))
-    dist_views = pair_views("disturbances_true", "disturbances_est")
+    dist_views = [pair_view("disturbances_true", "disturbances_est", nm, "disturbance")
+                  for nm in pair_names("disturbances_true", "disturbances_est")]
     if dist_views:
         tabs.append(rrb.Grid(*dist_views, name="disturbances"))
-    for title, names_key, g1, g2 in (
-        ("sensors", "output_names", "y_clean", "y_meas"),
-        ("control", "input_names", "u_cmd", "u_applied"),
+    for title, names_key, g1, g2, unit_group in (
+        ("sensors", "output_names", "y_clean", "y_meas", "output"),
+        ("control", "input_names", "u_cmd", "u_applied", "input"),
     ):
         views = [
-            rrb.TimeSeriesView(name=nm, origin="/",
+            rrb.TimeSeriesView(name=f"{nm}{unit(unit_group, nm)}", origin="/",
                                contents=paths(g1, lambda c: c.column == j)
                                + paths(g2, lambda c: c.column == j))
             for j, nm in enumerate(meta[names_key])
         ]
         if views:
+            if title == "sensors":  # measurement noise is the sensors' own, not a fault
+                views += [rrb.TimeSeriesView(name=f"{nm} (sensor noise){unit('fault', nm)}", origin="/",
+                                             contents=paths("faults_true", lambda c, nm=nm: c.key == nm))
+                          for nm in sorted(noise) if paths("faults_true", lambda c, nm=nm: c.key == nm)]
             if title == "control":  # the controller's own signals (e.g. a sliding variable)
                 views += [rrb.TimeSeriesView(name=c.key, origin="/", contents=[c.path])
                           for c in by_group.get("controller_signals", [])]
             tabs.append(rrb.Grid(*views, name=title))
     if not tabs:
         return rrb.Blueprint(rrb.TextDocumentView(origin=META_ENTITY, name="meta"))
-    return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline=SIM_TIME))
+    names = [t.name for t in tabs]
+    if active_tab is not None and active_tab not in names:
+        raise ConfigError(f"tab {active_tab!r}; this recording's tabs: {', '.join(names)}")
+    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=None if active_tab is None else names.index(active_tab)),
+                         rrb.TimePanel(timeline=SIM_TIME))
 
 
 def _fsync(path: Path) -> None:
@@ -312,13 +409,21 @@ def _write_rrd_raw(result: SimResult, path: Path, stem: str) -> None:
         rec.send_recording_name(stem)
         rec.log(META_ENTITY, rr.TextDocument(meta_text, media_type=rr.MediaType.TEXT),
                 static=True)
+        observers = _observers(meta)
         for ch in channels:
             step_mode = ch.group in _BOOL_GROUPS
+            # 0/1 series keep their maximum when zoomed out (an alarm never renders as 0.5)
             rec.log(ch.path, rr.SeriesLines(
-                names=ch.label,
+                names=ch.label, colors=[_colour(ch, observers)],
+                aggregation_policy="Max" if step_mode else None,
                 interpolation_mode="StepAfter" if step_mode else None), static=True)
             rec.send_columns(ch.path, indexes=index,
                              columns=rr.Scalars.columns(scalars=_values(result, ch)))
+        for key, value in _thresholds(meta).items():
+            entity = _threshold_path(key)
+            rec.log(entity, rr.SeriesLines(names=f"threshold {key}", colors=[THRESHOLD], widths=[1.0]),
+                    static=True)
+            rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=np.full(result.n, value)))
     rec.disconnect()
     _fsync(path)
 
@@ -509,7 +614,7 @@ def _result_from(meta: dict, t: np.ndarray, arrays: dict[str, Any]) -> SimResult
         physics_steps=int(meta["physics_steps"]), control_steps=int(meta["control_steps"]),
         wall_time_s=float(meta["wall_time_s"]), status=meta["status"],
         metrics_config=meta["metrics_config"], run_id=meta.get("run_id", ""),
-        units=meta.get("units", {}),
+        units=meta.get("units", {}), fault_kinds=meta.get("fault_kinds", {}),
     )
 
 
@@ -567,6 +672,11 @@ def _check_meta(meta: Any, source: Path) -> dict:
                                and len(v) <= 200 for k, v in table.items())
                        for g, table in units.items())):
         raise _meta_error(source, "units", units, f"tables of at most {MAX_CHANNELS} name -> unit strings")
+    kinds = meta.get("fault_kinds", {})
+    if (not isinstance(kinds, dict) or len(kinds) > MAX_CHANNELS
+            or not all(isinstance(k, str) and isinstance(v, str) and len(k) <= MAX_NAME_LENGTH and len(v) <= 100
+                       for k, v in kinds.items())):
+        raise _meta_error(source, "fault_kinds", kinds, f"a table of at most {MAX_CHANNELS} name -> kind strings")
     channels = meta.get("channels")
     if not isinstance(channels, dict) or set(channels) - set(_DICT_GROUPS):
         raise _meta_error(source, "channels", channels, f"a table of {', '.join(_DICT_GROUPS)}")
@@ -976,6 +1086,90 @@ def read_rrd(path: str | os.PathLike) -> RecordedRun:
         time_range={tl: (lo, hi) for tl, (lo, hi) in ranges.items()},
         series=series, result=_result_from(meta, t, arrays),
     )
+
+
+# ---------------------------------------------------------------- the viewer
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@dataclass
+class Viewer:
+    """A rerun viewer started by :func:`view_recording`: ``url`` (the web viewer's, None for the
+    native one), ``process``; :meth:`stop` ends it and everything it started."""
+
+    process: Any
+    url: str | None
+    blueprint: Path | None = None
+
+    def stop(self, timeout: float = 10.0) -> None:
+        import signal
+        import subprocess
+
+        if self.process.poll() is None:
+            for sig, wait in ((signal.SIGTERM, timeout), (signal.SIGKILL, timeout)):
+                try:
+                    os.killpg(self.process.pid, sig)  # the viewer's own process group
+                except ProcessLookupError:
+                    break
+                try:
+                    self.process.wait(wait)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        if self.blueprint is not None:
+            self.blueprint.unlink(missing_ok=True)
+
+
+def view_recording(path: str | os.PathLike, *, web: bool | None = None, tab: str | None = None,
+                   port: int | None = None, web_port: int | None = None) -> Viewer:
+    """Open a recording in rerun's viewer: the native one where there is a display
+    (``DISPLAY`` / ``WAYLAND_DISPLAY``), else (or with ``web=True``) the web viewer, its servers
+    bound to 127.0.0.1. ``tab``: the blueprint's tab to open on (default ``summary``, the
+    first). The recording is read and checked first (a bad file is one ConfigError)."""
+    import subprocess
+
+    path = Path(path)
+    recover_for(path)
+    run = read_rrd(path)
+    if web is None:
+        web = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    blueprint = None
+    if tab is not None:
+        blueprint = Path(tempfile.mkstemp(prefix="mjfault-view-", suffix=".rbl")[1])
+        _blueprint(_channels(run.meta), run.meta, active_tab=tab).save(APPLICATION_ID, blueprint)
+    command = [sys.executable, "-m", "rerun"]
+    url = None
+    if web:
+        port, web_port = port or _free_port(), web_port or _free_port()
+        command += ["--web-viewer", "--bind", "127.0.0.1", "--port", str(port),
+                    "--web-viewer-port", str(web_port)]
+        url = (f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{port}%2Fproxy")
+    command += [str(path)] + ([str(blueprint)] if blueprint else [])
+    env = dict(os.environ, RERUN_ANALYTICS="false")  # (nothing leaves the machine)
+    process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL, start_new_session=True, env=env)
+    viewer = Viewer(process, url, blueprint)
+    if url is not None:
+        import urllib.request
+
+        deadline = time.monotonic() + 30.0
+        while True:  # the web server up before the URL is handed out
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=2):
+                    break
+            except OSError:
+                if process.poll() is not None or time.monotonic() > deadline:
+                    viewer.stop()
+                    raise MjfaultError(f"rerun's web viewer did not start (exit status {process.poll()})") from None
+                time.sleep(0.2)
+    return viewer
 
 
 if __name__ == "__main__" and sys.argv[1:] == ["--decode-worker"]:

@@ -113,3 +113,16 @@ def test_plot_writes_the_summary_page(tmp_path):
     written = mjfault.plotting.plot_runs([paths["npz"]], tmp_path / "plots")
     assert [p.name.split(".")[-2] for p in written] == ["summary", "faults", "states", "residuals", "control",
                                                          "path"]
+
+
+def test_the_docs_figures_exist_and_the_readme_links_them():
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    assert "docs/figures/README.md" in (root / "README.md").read_text()
+    page = (root / "docs" / "figures" / "README.md").read_text()
+    images = re.findall(r"\]\(([^)]+\.png)\)", page)
+    assert len(images) == 4 * 4  # one scenario per plant: two figures, two viewer tabs
+    for image in images:
+        assert (root / "docs" / "figures" / image).stat().st_size > 10_000, image

@@ -75,6 +75,9 @@ def expected_paths(r: SimResult):
     p |= {f"/residuals/{k}" for k in r.residuals}
     p |= {f"/alarms/{k}" for k in r.alarms}
     p |= {f"/control/internal/{k}" for k in r.controller_signals}
+    # each detection threshold as a series of its own (issue 15)
+    p |= {f"/thresholds/{d['residual']}" for d in r.metrics_config.get("detection", [])
+          if d["residual"] in r.residuals}
     return p
 
 
@@ -139,8 +142,9 @@ def test_rrd_entities_counts_meta_and_metrics(written):
     assert rec.has_blueprint
     assert set(rec.entity_paths) == expected_paths(r)
     scalar_paths = expected_paths(r) - {"/meta"}
-    # states 3, sensors 2x2, inputs 2, faults 2+2+3, disturbances 2, estimates 6, res+alarms 4
-    assert len(scalar_paths) == 3 + 4 + 2 + 7 + 2 + 6 + 4
+    # states 3, sensors 2x2, inputs 2, faults 2+2+3, disturbances 2, estimates 6, res+alarms 4,
+    # thresholds 2
+    assert len(scalar_paths) == 3 + 4 + 2 + 7 + 2 + 6 + 4 + 2
     assert rec.sample_counts == {p: 500 for p in scalar_paths}
     assert rec.time_range["step"] == (0.0, 499.0)
     assert rec.time_range["sim_time"] == pytest.approx((0.0, 4.99), abs=1e-9)
@@ -253,10 +257,11 @@ def test_bad_inputs(tmp_path):
 
 
 def test_write_rrd_timing_n20000(tmp_path, capsys):
-    # 31 scalar entities: 4 states (+8 estimates) and the 19 other channels of the fixture
+    # 33 scalar entities: 4 states (+8 estimates), the 19 other channels of the fixture and
+    # its 2 detection thresholds
     r = synthetic_result(n=20000, extra_states=1)
     n_entities = len(expected_paths(r)) - 1
-    assert n_entities == 31
+    assert n_entities == 33
     t0 = time.perf_counter()
     record.write_rrd(r, tmp_path / "big.rrd")
     dt = time.perf_counter() - t0

@@ -57,6 +57,8 @@ class SimResult:
     # "fault", "disturbance" (by name) and "estimate" ("<observer>/<name>" of faults_est,
     # disturbances_est, outputs_est, residuals); "" where nothing declares one
     units: dict[str, dict[str, str]] = field(default_factory=dict)
+    # fault name -> "<port> <kind>" (e.g. "sensor noise"): where a recording shows it
+    fault_kinds: dict[str, str] = field(default_factory=dict)
 
     def unit(self, group: str, name: str) -> str:
         """The unit of ``name`` in ``group`` ("" where none is known)."""
@@ -87,5 +89,5 @@ class SimResult:
             physics_steps=self.physics_steps, control_steps=min(self.control_steps, n),
             wall_time_s=self.wall_time_s, status=self.status,
             metrics_config=self.metrics_config, designs=self.designs, run_id=self.run_id,
-            units=self.units,
+            units=self.units, fault_kinds=self.fault_kinds,
         )

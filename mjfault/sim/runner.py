@@ -491,6 +491,7 @@ class Session:
             physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
             status=self._status, metrics_config=self.metrics_config,
             designs=design_records(self.observers), units=self.units(),
+            fault_kinds={f.name: f"{f.port} {f.kind}" for f in self.injector.faults},
         )
 
     def units(self) -> dict[str, dict[str, str]]:

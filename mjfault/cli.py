@@ -150,6 +150,23 @@ def _cmd_run(args) -> int:
     return status
 
 
+def _entity_units(result) -> dict[str, str]:
+    """entity path -> unit of a recording's scalar entities (its meta's units)."""
+    out = {}
+    for prefix, group, names in (("/plant/state/", "state", result.state_names),
+                                 ("/sensors/clean/", "output", result.output_names),
+                                 ("/sensors/measured/", "output", result.output_names),
+                                 ("/control/commanded/", "input", result.input_names),
+                                 ("/control/applied/", "input", result.input_names)):
+        out.update({prefix + n: result.unit(group, n) for n in names})
+    out.update({"/faults/true/" + n: result.unit("fault", n) for n in result.faults_true})
+    out.update({"/disturbances/true/" + n: result.unit("disturbance", n) for n in result.disturbances_true})
+    for prefix, keys in (("/faults/estimated/", result.faults_est), ("/disturbances/estimated/", result.disturbances_est),
+                         ("/residuals/", result.residuals), ("/thresholds/", result.residuals)):
+        out.update({prefix + k: result.unit("estimate", k) for k in keys})
+    return out
+
+
 def _cmd_inspect(args) -> int:
     from mjfault.record import read_rrd, recover_for
 
@@ -176,8 +193,10 @@ def _cmd_inspect(args) -> int:
         return 0
     print(f"{path}: {run.meta['scenario']} [{run.meta['plant']}], seed {run.meta['seed']}, "
           f"t = {report['time_range_s']}")
+    unit_of = _entity_units(run.result)
     for entity, count in run.sample_counts.items():
-        print(f"  {entity:<48} {count} samples")
+        unit = unit_of.get(entity, "")
+        print(f"  {entity:<48} {count} samples" + (f"  [{unit}]" if unit else ""))
     doc = {"scenario": run.meta["scenario"], "plant": run.meta["plant"], "seed": run.meta["seed"],
            "status": run.meta["status"], "sim_time_s": report["time_range_s"][1] if report["time_range_s"] else 0.0,
            "wall_time_s": float("nan"), **metrics}

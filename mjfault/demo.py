@@ -59,8 +59,8 @@ def main(argv=None) -> int:
         print(f"wrote {path}")
     print()
     print(headline_table(docs))
-    print(f"recordings, arrays and metrics in {out}/ (open a .rrd with the rerun viewer; "
-          f"`mjfault inspect {out}/flexible-link-paper.mujoco.rrd` summarises one)")
+    print(f"recordings, arrays and metrics in {out}/ (`mjfault view {out}/flexible-link-paper.mujoco.rrd` "
+          f"opens one in rerun's viewer, `mjfault inspect` summarises it)")
     return status
 
 

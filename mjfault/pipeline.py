@@ -68,6 +68,8 @@ def run_document(result: SimResult) -> dict:
         "control_dt": result.control_dt,
         "versions": versions(),
         "designs": result.designs,
+        # every channel's unit, as the recording's meta holds it (SimResult.units)
+        "units": result.units,
     }
     doc.update(metrics_for(result))
     return doc

@@ -105,6 +105,16 @@ def test_units_travel_with_the_recording(tmp_path):
     assert mjfault.read_npz(paths["npz"]).units == run.units
     assert mjfault.read_rrd(paths["rrd"]).result.units == run.units
     assert run.units["output"]["pitch"] == "deg" and run.units["fault"]["F"] == "deg"
+    import json
+    import subprocess
+    import sys
+
+    assert json.loads(paths["json"].read_text())["units"] == run.units  # the metrics JSON too
+    out = subprocess.run([sys.executable, "-m", "mjfault.cli", "inspect", str(paths["rrd"])], capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0 and "/faults/true/F" in out.stdout
+    line = next(ln for ln in out.stdout.splitlines() if "/sensors/measured/pitch " in ln)
+    assert line.rstrip().endswith("[deg]")
 
 
 def test_plot_writes_the_summary_page(tmp_path):

@@ -217,6 +217,13 @@ def _cmd_view(args) -> int:
     path = Path(args.file)
     if not path.is_file():
         raise MjfaultError(f"no such recording: {path}")
+    import signal
+
+    def stop(signum, frame):  # a terminate stops the viewer too (it runs in a session of its own)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGHUP, stop)
     viewer = view_recording(path, web=True if args.web else None, tab=args.tab)
     try:
         if viewer.url is not None:

@@ -1142,8 +1142,11 @@ def view_recording(path: str | os.PathLike, *, web: bool | None = None, tab: str
         web = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     blueprint = None
     if tab is not None:
-        blueprint = Path(tempfile.mkstemp(prefix="mjfault-view-", suffix=".rbl")[1])
-        _blueprint(_channels(run.meta), run.meta, active_tab=tab).save(APPLICATION_ID, blueprint)
+        opening = _blueprint(_channels(run.meta), run.meta, active_tab=tab)  # (a bad tab: before any file)
+        fd, name = tempfile.mkstemp(prefix="mjfault-view-", suffix=".rbl")
+        os.close(fd)
+        blueprint = Path(name)
+        opening.save(APPLICATION_ID, blueprint)
     command = [sys.executable, "-m", "rerun"]
     url = None
     if web:
@@ -1152,9 +1155,8 @@ def view_recording(path: str | os.PathLike, *, web: bool | None = None, tab: str
                     "--web-viewer-port", str(web_port)]
         url = (f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{port}%2Fproxy")
     command += [str(path)] + ([str(blueprint)] if blueprint else [])
-    env = dict(os.environ, RERUN_ANALYTICS="false")  # (nothing leaves the machine)
     process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL, start_new_session=True, env=env)
+                               stderr=subprocess.DEVNULL, start_new_session=True)
     viewer = Viewer(process, url, blueprint)
     if url is not None:
         import urllib.request

@@ -58,7 +58,7 @@ def test_view_serves_on_loopback_renders_and_stops(recording):
         png = chromium.wait_for_render(url, timeout=120)
         assert chromium.rendered(png), "the page still shows rerun's loading screen"
     finally:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)  # (SIGINT, Ctrl-C, takes the same path)
         assert proc.wait(30) == 0
     deadline = time.monotonic() + 10
     while not (_closed(web) and _closed(grpc)) and time.monotonic() < deadline:

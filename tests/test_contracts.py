@@ -62,7 +62,8 @@ def test_plant_names_its_signals_with_units(plant):
     assert isinstance(plant, Plant) and plant.kind in PLANT_KINDS
     for names in (plant.state_names, plant.input_names, plant.output_names, plant.disturbance_inputs):
         assert len(set(names)) == len(names), names
-    declared = {*plant.state_names, *plant.input_names, *plant.output_names, *plant.disturbance_inputs}
+    declared = {*plant.state_names, *plant.input_names, *plant.output_names, *plant.disturbance_inputs,
+                *plant.disturbances()}  # (the true signals a run records, too: issue 15)
     assert sorted(n for n in declared if not plant.units.get(n)) == []
     assert plant.u_operating_point.shape == (len(plant.input_names),)
 

@@ -33,7 +33,8 @@ S_L = 0.02  # link viscous friction [N m s / rad]
 
 STATE_NAMES = ("theta_m", "omega_m", "theta_l", "omega_l")
 OUTPUT_NAMES = ("theta_m", "omega_m", "omega_l")  # C of eq. (29)
-UNITS = {"theta_m": "rad", "omega_m": "rad/s", "theta_l": "rad", "omega_l": "rad/s", "motor": "V"}
+UNITS = {"theta_m": "rad", "omega_m": "rad/s", "theta_l": "rad", "omega_l": "rad/s", "motor": "V",
+         "xi": "rad/s^2"}  # xi: the link perturbation -S_L/J_L omega_l (eq. 28), disturbances()
 
 # Actuator-fault distribution printed in section 4 (e1..e4). The printed
 # transformed matrices A1, A3, A4 correspond to (1.2, 0.5, 1.1, 0.2) instead;

@@ -78,7 +78,8 @@ LIPSCHITZ_UIO = 5.0  # section 6.3.1 (zeta_s)
 
 STATE_NAMES = ("position", "velocity")
 OUTPUT_NAMES = ("position", "velocity")
-UNITS = {"position": "m", "velocity": "m/s", "p1": "Pa", "p2": "Pa", "load_pressure": "Pa", "pump": "rad/s"}
+UNITS = {"position": "m", "velocity": "m/s", "p1": "Pa", "p2": "Pa", "load_pressure": "Pa", "pump": "rad/s",
+         "friction_force": "N", "leakage_flow": "m^3/s"}  # (the last two: disturbances())
 LOAD_PRESSURE = "load_pressure"
 FAULT_INPUT = "fault_input"
 

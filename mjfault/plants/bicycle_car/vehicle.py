@@ -33,7 +33,7 @@ UNITS = {"x": "m", "y": "m", "yaw": "rad", "roll": "rad", "vx": "m/s", "vy": "m/
          "roll_rate": "rad/s", "steer_front_angle": "rad", "steer_rear_angle": "rad", "steer_front": "rad",
          "steer_rear": "rad", "side_slip": "rad", "beta": "rad", "lateral_accel": "m/s^2", "y_L": "m",
          "psi_L": "rad", "lateral_deviation": "m", "speed": "m/s", "road_curvature": "1/m", "s": "m",
-         "gust_force": "N", "d": "deg"}
+         "gust_force": "N", "d": "deg", "front_tire_force": "N", "rear_tire_force": "N", "mu": "1"}
 ROAD_TARGET = "road"  # geom whose friction[0] is mu
 
 

@@ -73,12 +73,29 @@ def _figure(panels: int, group: int = 1, sharex: bool = True):
     for unused in cells[panels:]:
         for ax in unused:
             ax.set_visible(False)
-    for c in range(cols * group):  # the bottom visible axis of each column gets the time label
-        column = [axes[r, c] for r in range(rows) if axes[r, c].get_visible()]
-        if column:
-            column[-1].set_xlabel("t [s]")
-            column[-1].xaxis.set_tick_params(labelbottom=True)
+    _time_labels(fig)
     return fig, cells[:panels]
+
+
+def _time_labels(fig) -> None:
+    """The time axis label and ticks on the lowest visible axis of each column (after panels
+    were hidden)."""
+    lowest = {}
+    for ax in fig.axes:
+        if ax.get_visible():
+            spec = ax.get_subplotspec()
+            column, row = spec.colspan.start, spec.rowspan.start
+            if column not in lowest or row > lowest[column][0]:
+                lowest[column] = (row, ax)
+    for _, ax in lowest.values():
+        ax.set_xlabel("t [s]")
+        ax.xaxis.set_tick_params(labelbottom=True)
+
+
+def _detection(result) -> tuple[dict, dict]:
+    """residual key -> its threshold, and -> the fault it detects (the metrics' detection table)."""
+    detection = result.metrics_config.get("detection", [])
+    return ({d["residual"]: d["threshold"] for d in detection}, {d["residual"]: d["fault"] for d in detection})
 
 
 def _title(fig, result, what: str) -> None:
@@ -111,7 +128,7 @@ def _residual_limits(t, residual, threshold, t0) -> tuple[float, float]:
     values = residual[(t >= t0) & np.isfinite(residual)]
     if values.size == 0:
         values = residual[np.isfinite(residual)]
-    hi = max([float(values.max())] if values.size else [] + [0.0])
+    hi = float(values.max()) if values.size else 0.0
     if threshold is not None:
         hi = max(hi, 1.5 * float(threshold))
     lo = min(0.0, float(values.min())) if values.size else 0.0
@@ -172,15 +189,23 @@ def states_figure(result) -> Figure:
     return fig
 
 
+def _is_noise(result, name: str) -> bool:
+    """A fault that is measurement noise (by its kind; by name in a recording from before the
+    kinds were kept)."""
+    kind = result.fault_kinds.get(name)
+    return kind.endswith(" noise") if kind is not None else name == "noise"
+
+
 def _residual_panel(ax, result, key: str, thresholds: dict, targets: dict, t0: float) -> None:
     """One residual against its threshold, the episodes of the fault it detects shaded (of
     every fault where it detects none named), alarms as a band along the top."""
     residual = result.residuals[key]
     fault = targets.get(key)
-    episodes = (result.faults_active[fault] if fault in result.faults_active else
-                np.zeros(result.n, dtype=bool) if fault is not None else
-                np.any([a for n, a in result.faults_active.items() if n != "noise"] or [np.zeros(result.n, bool)],
-                       axis=0))
+    if fault is not None:
+        episodes = result.faults_active.get(fault, np.zeros(result.n, dtype=bool))
+    else:  # every fault's but the sensor noise's (which is present all along)
+        faults = [a for n, a in result.faults_active.items() if not _is_noise(result, n)]
+        episodes = np.any(faults, axis=0) if faults else np.zeros(result.n, dtype=bool)
     _shade_episodes(ax, result.t, episodes, color="0.6", alpha=0.25,
                     label=f"{fault} episode" if fault else "fault episodes")
     ax.plot(result.t, residual, "C0", lw=0.9, label=key)
@@ -198,9 +223,7 @@ def _residual_panel(ax, result, key: str, thresholds: dict, targets: dict, t0: f
 def residuals_figure(result) -> Figure | None:
     if not result.residuals:
         return None
-    detection = result.metrics_config.get("detection", [])
-    thresholds = {d["residual"]: d["threshold"] for d in detection}
-    targets = {d["residual"]: d["fault"] for d in detection}
+    thresholds, targets = _detection(result)
     keys = list(result.residuals)
     fig, cells = _figure(len(keys))
     t0 = _transient_end(result)
@@ -251,42 +274,32 @@ def summary_figure(result) -> Figure | None:
     faults += [key.split("/", 1)[1] for key in result.faults_est
                if key.split("/", 1)[1] not in result.faults_true]
     faults = list(dict.fromkeys(faults))
-    detection = result.metrics_config.get("detection", [])
-    residuals = [d["residual"] for d in detection if d["residual"] in result.residuals]
+    thresholds, targets = _detection(result)
+    residuals = [key for key in thresholds if key in result.residuals]
     if not faults and not residuals:
         return None
-    rows = max(len(faults), len(residuals), 1)
-    width = 2 * PANEL_W + 1.5
-    height = min(PANEL_H * rows + 1.0, 2 * width)
-    fig, axes = plt.subplots(rows, 2, figsize=(width, height), sharex=True, squeeze=False, layout="constrained")
-    for r in range(rows):
-        for c in range(2):
-            axes[r, c].set_visible(False)
-    for r, name in enumerate(faults):
-        ax = axes[r, 0]
-        ax.set_visible(True)
-        true = result.faults_true.get(name, np.zeros(result.n))
-        estimates = _estimates_of(result.faults_est, name)
-        ax.plot(result.t, true, "k", lw=1.4, label="true")
-        for j, (observer, est) in enumerate(estimates.items()):
-            ax.plot(result.t, est, f"C{j}", lw=0.8, label=observer)
-        ax.set_ylim(*_limits(true, list(estimates.values())))
-        unit = result.unit("fault", name) or result.unit("estimate", f"{next(iter(estimates))}/{name}")
-        ax.set_ylabel(_label(f"fault {name}", unit), fontsize=8)
-        ax.legend(loc="upper right", fontsize=6)
-        ax.grid(alpha=0.3)
-    thresholds = {d["residual"]: d["threshold"] for d in detection}
-    targets = {d["residual"]: d["fault"] for d in detection}
+    fig, cells = _figure(max(len(faults), len(residuals)), group=2)
     t0 = _transient_end(result)
-    for r, key in enumerate(residuals):
-        ax = axes[r, 1]
-        ax.set_visible(True)
-        _residual_panel(ax, result, key, thresholds, targets, t0)
-    for c in range(2):
-        column = [axes[r, c] for r in range(rows) if axes[r, c].get_visible()]
-        if column:
-            column[-1].set_xlabel("t [s]")
-            column[-1].xaxis.set_tick_params(labelbottom=True)
+    for r, (left, right) in enumerate(cells):
+        if r < len(faults):
+            name = faults[r]
+            true = result.faults_true.get(name, np.zeros(result.n))
+            estimates = _estimates_of(result.faults_est, name)
+            left.plot(result.t, true, "k", lw=1.4, label="true")
+            for j, (observer, est) in enumerate(estimates.items()):
+                left.plot(result.t, est, f"C{j}", lw=0.8, label=observer)
+            left.set_ylim(*_limits(true, list(estimates.values())))
+            unit = result.unit("fault", name) or result.unit("estimate", f"{next(iter(estimates))}/{name}")
+            left.set_ylabel(_label(f"fault {name}", unit), fontsize=8)
+            left.legend(loc="upper right", fontsize=6)
+            left.grid(alpha=0.3)
+        else:
+            left.set_visible(False)
+        if r < len(residuals):
+            _residual_panel(right, result, residuals[r], thresholds, targets, t0)
+        else:
+            right.set_visible(False)
+    _time_labels(fig)
     _title(fig, result, "faults and estimates; residuals and thresholds")
     return fig
 

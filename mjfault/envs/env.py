@@ -263,7 +263,7 @@ class FaultEnv(gym.Env):
             drawn = self.faults.draw(rng, self.plant_kind, base["duration"])
         if drawn is None:
             scenario = base
-            faults = [f for f in base["faults"]]
+            faults = list(base["faults"])
         else:
             keep = self.faults.keep if isinstance(self.faults, FaultDistribution) else ("noise",)
             kept = [f for f in base["faults"] if f.get("kind") in keep]
@@ -332,28 +332,39 @@ class FaultEnv(gym.Env):
         obs = self._observation()
         info = self._info(k)
         error = info["tracking_error"]
-        values = obs.tolist()
-        # finite (fsum is NaN or Inf with any of them) and inside the box
-        if not (math.isfinite(math.fsum(values)) and -DIVERGENCE_BOUND <= min(values)
-                and max(values) <= DIVERGENCE_BOUND):
-            j = int(np.flatnonzero(~(np.abs(obs) <= DIVERGENCE_BOUND))[0])
-            return self._end(f"observation {self.observation_names[j]} = {obs[j]!r} at t = {s._times[k]:.6g} s "
-                             f"is NaN, Inf or larger than {DIVERGENCE_BOUND:g}", info)
-        if not math.isfinite(error):
-            return self._end(f"tracking error on {self.tracking.name} is not finite at t = "
-                             f"{s._times[k]:.6g} s", info)
+        verdict = self._judge(obs, error, s._times[k])
+        if verdict is not None and verdict[0] == "diverged":
+            return self._end(verdict[1], info)
         self._obs = obs
         reward = -abs(error)
-        if self.safe_error is not None and -reward > self.safe_error:
+        if verdict is not None:  # left the safe set
             self._done = True
-            info["reason"] = (f"left the safe set at t = {s._times[k]:.6g} s: |{self.tracking.name} error| = "
-                              f"{-reward:.6g} > {self.safe_error:g}")
+            info["reason"] = verdict[1]
             s.stop(info["reason"])  # the episode's result says why it ended
             return obs, reward, True, False, info
         truncated = k >= s.n - 1
         self._done = truncated
         # (obs is a new array each step; the env keeps it only to return it again on divergence)
         return obs, reward, False, truncated, info
+
+    def _judge(self, obs: np.ndarray, error: float, t: float) -> tuple[str, str] | None:
+        """Whether the episode ends at this new instant, and why: ("diverged", reason) for an
+        observation outside the box or a non-finite tracking error, ("safe set", reason) for
+        |error| past ``safe_error``; None where it goes on. (The native vector env asks the same
+        of each of its sub-envs.)"""
+        values = obs.tolist()
+        # finite (fsum is NaN or Inf with any of them) and inside the box
+        if not (math.isfinite(math.fsum(values)) and -DIVERGENCE_BOUND <= min(values)
+                and max(values) <= DIVERGENCE_BOUND):
+            j = int(np.flatnonzero(~(np.abs(obs) <= DIVERGENCE_BOUND))[0])
+            return "diverged", (f"observation {self.observation_names[j]} = {obs[j]!r} at t = {t:.6g} s "
+                                f"is NaN, Inf or larger than {DIVERGENCE_BOUND:g}")
+        if not math.isfinite(error):
+            return "diverged", f"tracking error on {self.tracking.name} is not finite at t = {t:.6g} s"
+        if self.safe_error is not None and abs(error) > self.safe_error:
+            return "safe set", (f"left the safe set at t = {t:.6g} s: |{self.tracking.name} error| = "
+                                f"{abs(error):.6g} > {self.safe_error:g}")
+        return None
 
     def _end(self, reason: str, info: dict | None = None):
         """A diverged episode: the last finite observation, ``terminated`` and why."""

@@ -32,7 +32,6 @@ from gymnasium.vector.utils import batch_space
 
 from mjfault.errors import ConfigError
 from mjfault.sim.batch import BatchSession
-from mjfault.sim.runner import DIVERGENCE_BOUND
 
 from .env import FaultEnv
 
@@ -162,24 +161,15 @@ class FaultVectorEnv(VectorEnv):
         infos = self._rows_info(k)
         error = infos["tracking_error"]
         for i in np.flatnonzero(vc.alive):
-            o = obs[i]
-            if not np.abs(o).max() <= DIVERGENCE_BOUND:
-                j = int(np.flatnonzero(~(np.abs(o) <= DIVERGENCE_BOUND))[0])
-                reasons[i] = (f"observation {t.observation_names[j]} = {o[j]!r} at t = {vc.times[k]:.6g} s is NaN, "
-                              f"Inf or larger than {DIVERGENCE_BOUND:g}")
+            verdict = t._judge(obs[i], error[i], vc.times[k])  # (the single env's own verdict)
+            if verdict is not None and verdict[0] == "diverged":
                 rewards[i] = t.divergence_reward
-                vc.stop(i, k, reasons[i])
-            elif not np.isfinite(error[i]):
-                reasons[i] = f"tracking error on {t.tracking.name} is not finite at t = {vc.times[k]:.6g} s"
-                rewards[i] = t.divergence_reward
-                vc.stop(i, k, reasons[i])
             else:
-                self._obs[i] = o
+                self._obs[i] = obs[i]
                 rewards[i] = -abs(error[i])
-                if t.safe_error is not None and abs(error[i]) > t.safe_error:
-                    reasons[i] = (f"left the safe set at t = {vc.times[k]:.6g} s: |{t.tracking.name} error| = "
-                                  f"{abs(error[i]):.6g} > {t.safe_error:g}")
-                    vc.stop(i, k, reasons[i])
+            if verdict is not None:
+                reasons[i] = verdict[1]
+                vc.stop(i, k, reasons[i])
         ended = live & (reasons != "")
         terminated |= ended
         if k >= vc.n - 1:
@@ -238,7 +228,6 @@ class FaultVectorEnv(VectorEnv):
     def _stack(self, infos: list) -> dict:
         """The single envs' infos as the vector env's arrays (a finished sub-env's entries: 0)."""
         first = next(i for i in infos if i is not None)
-        N = self.num_envs
         out = {"t": np.array([i["t"] if i else np.nan for i in infos]),
                "tracking_error": np.array([i.get("tracking_error", np.nan) if i else np.nan for i in infos]),
                "reference": np.array([i.get("reference", np.nan) if i else np.nan for i in infos]),
@@ -252,7 +241,6 @@ class FaultVectorEnv(VectorEnv):
         if "seed" in first:
             out["seed"] = np.array([i["seed"] for i in infos])
             out["faults_drawn"] = [i["faults_drawn"] for i in infos]
-        assert len(out["t"]) == N
         return out
 
     def episode_result(self, i: int):

@@ -72,6 +72,10 @@ class Observer(ABC):
     residual_names: tuple[str, ...] = ()
     # plant outputs the observer estimates (Estimate.outputs), scored against the clean outputs
     output_estimates: tuple[str, ...] = ()
+    # the unit of an estimate or residual the run cannot tell from the plant's table or from the
+    # fault it is named after (a norm over several outputs; a fault the scenario does not
+    # inject): name -> unit (SimResult.units)
+    units: dict[str, str] = {}
     # indices of the plant states its xhat estimates (None: all; the others are not scored)
     estimated_states: tuple[int, ...] | None = None
 
@@ -171,6 +175,7 @@ class Selecting(Observer):
         self.fault_names = observer.fault_names
         self.disturbance_names = observer.disturbance_names
         self.residual_names = observer.residual_names
+        self.units = observer.units
         self._u = np.zeros(1)
         self._y = np.zeros(len(self.outputs))
         self._xhat = np.full(len(context.state_names), np.nan)

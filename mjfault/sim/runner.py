@@ -310,7 +310,8 @@ class Session:
         self._wall = 0.0
         self._status = "ok"
         self._started = False
-        self._sensed = None  # the Observation of instant k once sensed, until its step
+        self._sensed = False  # instant k sensed, its command not yet taken
+        self._seen = None  # its Observation, once observe() asked for it
 
     def step(self, u=None) -> bool:
         """Simulate one control instant; False once the run is complete.
@@ -339,11 +340,13 @@ class Session:
         :meth:`step` takes its command. The arrays are the session's own, valid until that step."""
         if self.k >= self.n:
             raise ConfigError(f"Session.observe: the run is complete ({self.n} instants)")
-        if self._sensed is None:
+        if not self._sensed:
             wall0 = _time.perf_counter()
             self._sense()
             self._wall += _time.perf_counter() - wall0
-        return self._sensed
+        if self._seen is None:  # (built for an outside controller only: not in a run's own loop)
+            self._seen = Observation(self.k, self._times[self.k], self._y_held, self._estimates)
+        return self._seen
 
     def _diverged(self, exc: SimulationDiverged) -> None:
         """The plant failed over the last interval: the run ends with what it has."""
@@ -378,13 +381,13 @@ class Session:
                 array[k] = value
                 if threshold is not None:
                     alarm[k] = value > threshold
-        self._sensed = Observation(k, t, y, estimates)
+        self._sensed = True
 
     def _control(self, u_outside=None):
         """Steps 1-5 of the module docstring at t_k; the input the plant is to hold next (None
         after the last instant). Everything but the physics, which the batched engine steps
         for many runs at once. ``u_outside``: the command of a controller outside the session."""
-        if self._sensed is None:
+        if not self._sensed:
             self._sense()
         k, t, plant, injector = self.k, self._times[self.k], self.plant, self.injector
         if u_outside is None:
@@ -393,7 +396,7 @@ class Session:
                 self.controller_signals[key][k] = value
         else:
             self._command(u_outside, self.u_cmd[k])  # (a bad command raises: t_k stays sensed)
-        self._sensed = None
+        self._sensed, self._seen = False, None
         injector.apply_actuators(t, self.u_cmd[k], self.u_applied[k])
         self.fault_values[k] = injector.true_values
         self.fault_active[k] = injector.active
@@ -519,7 +522,7 @@ class Session:
         out["disturbance"] = {n: table.get(n, "") for n in self.disturbance_names}
         estimates = {}
         for o in self.observers:
-            own = getattr(o, "units", {})
+            own = o.units
             for name in (*o.fault_names, *o.disturbance_names, *o.output_estimates, *o.residual_names):
                 estimates[f"{o.name}/{name}"] = own.get(name) or faults.get(name) or table.get(name, "")
         out["estimate"] = estimates

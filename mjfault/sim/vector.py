@@ -155,7 +155,7 @@ class VectorControl:
         """Steps 1-4 at t_k for every live run (``Session.observe`` over rows), once per instant."""
         k, t, ph = self.k, self.times[self.k], self.physics
         s0 = self.sessions[0]
-        alive = np.flatnonzero(self.alive)
+        self._live = alive = np.flatnonzero(self.alive)
         self.state[k] = ph.S[:, self.state_at]
         yc = self.y_clean[k]
         self.plant_rows.outputs(alive, yc)
@@ -180,8 +180,7 @@ class VectorControl:
         self._sensed = True
 
     def _act(self, u_outside):
-        k, t = self.k, self.times[self.k]
-        alive = np.flatnonzero(self.alive)
+        k, t, alive = self.k, self.times[self.k], self._live  # (the runs sensed are the runs acting)
         uc = self.u_cmd[k]
         if u_outside is None:
             self.controller_rows.command(k, t, self._y, self.estimates, uc)

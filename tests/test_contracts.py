@@ -205,6 +205,36 @@ def test_observer_kind_is_shipped_and_resets_at_t0(kind):
         assert first == second
 
 
+@pytest.mark.parametrize("kind", OBSERVER_KINDS)
+def test_observer_kind_declares_the_unit_of_each_estimate(kind):
+    """An observer knows what its numbers are from its design model (``Observer.units``), also
+    where no fault of that name is injected: every fault and disturbance estimate and residual
+    has a unit (an output estimate's is the plant's own)."""
+    scenario = load_scenario(OBSERVER_USERS[kind])
+    kinds = [spec["kind"] for spec in scenario["observers"] if spec.get("enabled", True)]
+    for plant_kind in PLANT_KINDS:
+        session = Session(scenario, plant_kind)
+        for o in (o for o, k in zip(session.observers, kinds, strict=True) if k == kind):
+            names = {*o.fault_names, *o.disturbance_names, *o.residual_names}
+            assert sorted(n for n in names if not o.units.get(n)) == [], (kind, plant_kind)
+
+
+SCENARIO_CASES = [(name, kind) for name in scenario_names() for kind in PLANT_KINDS]
+
+
+@pytest.mark.parametrize(("name", "plant_kind"), SCENARIO_CASES, ids=[f"{n}-{k}" for n, k in SCENARIO_CASES])
+def test_every_channel_of_a_shipped_run_has_a_unit(name, plant_kind):
+    """The units a run records (issue 15): none blank, and an observer's estimate of an
+    injected fault is in that fault's unit (else an estimate and its truth share an axis and
+    an error metric without being the same quantity)."""
+    session = Session(load_scenario(name), plant_kind)
+    units = session.units()
+    assert {g: sorted(n for n, u in units[g].items() if not u) for g in units} == {g: [] for g in units}
+    for o in session.observers:
+        for fault in o.fault_names:
+            if fault in units["fault"]:
+                assert o.units[fault] == units["fault"][fault], (o.name, fault)
+
 @pytest.mark.parametrize("kind", CONTROLLER_KINDS)
 def test_controller_kind_runs_and_resets(kind):
     name, overrides = _controller_case(kind)

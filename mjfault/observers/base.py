@@ -11,6 +11,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.kernels import gather, scatter
+from mjfault.units import norm as norm_unit
 
 
 @dataclass
@@ -145,6 +146,22 @@ def spec_number(spec: dict, key: str, default: float, where: str, positive: bool
     if positive and not value > 0:
         raise ConfigError(f"{where}: key {key!r} = {value!r}: must be > 0")
     return float(value)
+
+
+def design_units(linear, estimates: dict[str, str], norms: dict | None = None) -> dict[str, str]:
+    """``Observer.units`` from the design model it was built on (a ``LinearModel``), so a run
+    knows the unit of every estimate even where the scenario injects no such fault.
+
+    ``estimates``: the observer's name of an estimate -> the model's fault or disturbance it
+    estimates (a residual named after a fault is |its estimate| and shares the key);
+    ``norms``: residual name -> the model outputs it is a norm over (None: all of them).
+    """
+    of = {s.name: s.unit for s in (*linear.faults, *linear.disturbances)}
+    out = {name: of[model_name] for name, model_name in estimates.items()}
+    outputs = {s.name: s.unit for s in linear.outputs}
+    for residual, over in (norms or {}).items():
+        out[residual] = norm_unit(outputs[n] for n in (outputs if over is None else over))
+    return out
 
 
 def require_input(context, name: str, where: str) -> int:

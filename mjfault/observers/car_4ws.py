@@ -38,7 +38,7 @@ import numpy as np
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, mv
 from mjfault.linear import discretize
-from mjfault.observers.base import Estimate, EstimateRows, Observer, register_observer
+from mjfault.observers.base import Estimate, EstimateRows, Observer, design_units, register_observer
 
 
 class Car4WSObserver(Observer):
@@ -404,8 +404,14 @@ def from_spec(spec: dict, where: str, context) -> Car4WSObserver:
     if measured == "paper_identity":
         fm = (context.output_names.index("steer_front_angle"), context.output_names.index("steer_rear_angle"))
         oi = oi + list(fm)  # placeholders: _take overwrites z[2:] with angle - command
-    return Car4WSObserver(design, context.control_dt,
-                          input_index=(context.input_names.index("steer_front"),
-                                       context.input_names.index("steer_rear")),
-                          output_index=oi, fault_names=faults, state_index=si, nx=len(sn),
-                          fault_measurements=fm)
+    from mjfault.synthesis.car_4ws import paper_4ws_model
+
+    observer = Car4WSObserver(design, context.control_dt,
+                              input_index=(context.input_names.index("steer_front"),
+                                           context.input_names.index("steer_rear")),
+                              output_index=oi, fault_names=faults, state_index=si, nx=len(sn),
+                              fault_measurements=fm)
+    # z: yaw rate and side slip (the paper's identity form adds the two angle faults, rad)
+    observer.units = design_units(paper_4ws_model(args[0], args[1]).linear,
+                                  dict(zip(faults, ("f_af", "f_ar"))), {"output": None})
+    return observer

@@ -31,7 +31,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, mv
-from mjfault.observers.base import Estimate, EstimateRows, Observer, register_observer
+from mjfault.observers.base import Estimate, EstimateRows, Observer, design_units, register_observer
 from mjfault.linear import discretize
 from mjfault.plants.bicycle_car import TS_A, TS_B, TS_C, VEHICLES
 
@@ -109,11 +109,16 @@ def from_spec(spec: dict, where: str, context) -> "LaneKeepingObserver":
                           f"{', '.join(PLANT_OUTPUTS)}; the plant lacks "
                           f"{', '.join(missing + ([PLANT_INPUT] if PLANT_INPUT not in context.input_names else []))}")
     design = lane_keeping_design(*args)
-    return LaneKeepingObserver(
+    observer = LaneKeepingObserver(
         design, context.control_dt, input_index=context.input_names.index(PLANT_INPUT),
         fault_names=tuple(faults), schedule=schedule, residual_tau=float(tau), initial=initial,
         output_index=[context.output_names.index(n) for n in PLANT_OUTPUTS],
         plant_state_names=tuple(context.state_names))
+    model = design.model  # the synthesis view; its plant_model carries the names and units
+    outputs = model.output_names
+    observer.units = design_units(model.plant_model.linear, dict(zip(faults, model.plant_model.fault_names)),
+                                  {"output": outputs, "sensor": outputs})
+    return observer
 
 
 class LaneKeepingObserver(Observer):

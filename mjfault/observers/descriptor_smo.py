@@ -14,8 +14,8 @@ import numpy as np
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, matvec, mv
 from mjfault.linear import discretize
-from mjfault.observers.base import (Estimate, EstimateRows, Observer, register_observer, require_input,
-                                   spec_number)
+from mjfault.observers.base import (Estimate, EstimateRows, Observer, design_units, register_observer,
+                                    require_input, spec_number)
 from mjfault.observers.super_twisting import STORows, SuperTwistingObserver
 
 
@@ -415,7 +415,7 @@ def _build(spec: dict, where: str, context) -> FlexibleLinkObserver:
     """``design`` = "auto" | "paper" | "motor" (``plants.flexible_link.design_variant``),
     ``delta`` (> 0, default 0.5 as in the paper), ``residual_tau`` (s, default 0.05): the
     low-pass of the |f^| residuals."""
-    from mjfault.plants.flexible_link import design_variant
+    from mjfault.plants.flexible_link import design_model, design_variant
 
     motor = require_input(context, "motor", where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
@@ -424,4 +424,5 @@ def _build(spec: dict, where: str, context) -> FlexibleLinkObserver:
     observer = FlexibleLinkObserver(design, context.control_dt, input_index=motor,
                                     residual_tau=residual_tau)
     observer.design_variant = variant
+    observer.units = design_units(design_model(variant).linear, {"fa": "fa", "fs": "fs", "xi": "xi"})
     return observer

@@ -12,8 +12,8 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, mv, solve
-from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, register_observer,
-                                   require_input, spec_number)
+from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, design_units,
+                                    register_observer, require_input, spec_number)
 from mjfault.linear import discretize
 
 
@@ -262,7 +262,8 @@ def _build(spec: dict, where: str, context) -> Selecting:
     """``design`` = "auto" | "paper" | "pressure" (``plants.hydraulic_slider.design_variant``),
     ``fault`` (the fault name it estimates, default "fa"), ``rho_a`` (bound of |fa| in its units,
     sets the switching gain k of (19); default 0.05)."""
-    from mjfault.plants.hydraulic_slider import LOAD_PRESSURE, OUTPUT_NAMES, STATE_NAMES, design_variant
+    from mjfault.plants.hydraulic_slider import (LOAD_PRESSURE, OUTPUT_NAMES, STATE_NAMES, design_model,
+                                                 design_variant)
 
     index = require_input(context, LOAD_PRESSURE, where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
@@ -273,4 +274,5 @@ def _build(spec: dict, where: str, context) -> Selecting:
     observer = Selecting(HydraulicSMO(design, context.control_dt, fault_name=fault), index, context,
                          OUTPUT_NAMES, STATE_NAMES, where)
     observer.design_variant = variant
+    observer.units = design_units(design_model(variant).linear, {fault: "fa"}, {"output": None})
     return observer

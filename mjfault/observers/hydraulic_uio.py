@@ -12,8 +12,8 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot
-from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, register_observer,
-                                   require_input)
+from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, design_units,
+                                    register_observer, require_input)
 from mjfault.linear import discretize
 
 
@@ -210,7 +210,8 @@ def _design(spec: dict, where: str, plant_kind: str, identify=None):
 def _build(spec: dict, where: str, context) -> Selecting:
     """``design`` as for ``hydraulic_smo``, ``faults`` = names of the position and velocity
     sensor faults (default ["fp", "fv"])."""
-    from mjfault.plants.hydraulic_slider import LOAD_PRESSURE, OUTPUT_NAMES, STATE_NAMES, design_variant
+    from mjfault.plants.hydraulic_slider import (LOAD_PRESSURE, OUTPUT_NAMES, STATE_NAMES, design_model,
+                                                 design_variant)
 
     index = require_input(context, LOAD_PRESSURE, where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
@@ -221,4 +222,7 @@ def _build(spec: dict, where: str, context) -> Selecting:
                                       fault_names=tuple(faults)), index, context,
                          OUTPUT_NAMES, STATE_NAMES, where)
     observer.design_variant = variant
+    # Y's rows are (position, velocity): the sensor faults fp, fv of the design model
+    observer.units = design_units(design_model(variant).linear, dict(zip(faults, ("fp", "fv"))),
+                                  {"output": None, "sensor": None})
     return observer

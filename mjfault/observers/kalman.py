@@ -13,8 +13,8 @@ import numpy as np
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
 from mjfault.kernels import compiled, dot
-from mjfault.observers.base import (Estimate, EstimateRows, Observer, register_observer, require_input,
-                                   spec_number)
+from mjfault.observers.base import (Estimate, EstimateRows, Observer, design_units, register_observer,
+                                    require_input, spec_number)
 
 
 class AugmentedKalmanFilter(Observer):
@@ -286,11 +286,13 @@ def _build(spec: dict, where: str, context) -> AugmentedKalmanFilter:
     motor = require_input(context, "motor", where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
     residual_tau = spec_number(spec, "residual_tau", 0.05, where)
+    model = design_model(variant)
     observer = AugmentedKalmanFilter(
-        design_model(variant), context.control_dt,
+        model, context.control_dt,
         noise_std=spec_number(spec, "noise_std", 1e-3, where),
         q_fa=spec_number(spec, "q_fa", 1e2, where), q_fs=spec_number(spec, "q_fs", 1e2, where),
         input_index=motor, residual_tau=residual_tau,
     )
     observer.design_variant = variant
+    observer.units = design_units(model.linear, {"fa": "fa", "fs": "fs"})
     return observer

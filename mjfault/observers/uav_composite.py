@@ -35,8 +35,8 @@ import numpy as np
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
 from mjfault.kernels import matvec
-from mjfault.observers.base import (Estimate, EstimateRows, Observer, register_observer, require_input,
-                                   spec_number)
+from mjfault.observers.base import (Estimate, EstimateRows, Observer, design_units, register_observer,
+                                    require_input, spec_number)
 
 __all__ = ["CompositeObserver"]
 
@@ -235,7 +235,8 @@ def _build(spec: dict, where: str, context) -> CompositeObserver:
     scenario's names of F and d, default "F", "d"), ``design_model`` = "paper" (the printed (26))
     | "identified" (A and B1 from the unperturbed true plant's linearization at the trim, B2, W,
     V as printed: separates the method's error from the model's)."""
-    from mjfault.plants.uav_longitudinal import STATE_NAMES, design_variant, model_parameters, trim
+    from mjfault.plants.uav_longitudinal import (DISTURBANCE_INPUT, STATE_NAMES, design_model, design_variant,
+                                                 model_parameters, trim)
 
     elevator = require_input(context, "elevator", where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
@@ -258,6 +259,8 @@ def _build(spec: dict, where: str, context) -> CompositeObserver:
         fault_name=names["fault"], disturbance_name=names["disturbance"],
         nx_plant=len(context.state_names))
     observer.design_variant = variant
+    observer.units = design_units((dm or design_model(model)).linear,
+                                  {names["fault"]: "F", names["disturbance"]: DISTURBANCE_INPUT})
     # the controller must use the same design
     observer.model, observer.decay, observer.design_model = model, decay, source
     return observer

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjfault.linear import LinearModel, signals
+from mjfault.units import joint
 
 # --- physical parameters (seed 004, section 4; see models/flexible_link/README.md) ---
 J_M = 0.0037  # motor rotor inertia [kg m^2]
@@ -80,7 +81,9 @@ class DesignModel:
     @property
     def linear(self) -> LinearModel:
         """(1) as a named model: inputs phi = (u, sin theta_l), faults (fa, fs), disturbance xi."""
-        units = {**UNITS, "sin_theta_l": "1", "fa": self.fault_units, "fs": "rad", "xi": "rad/s^2"}
+        # fs is one signal weighted into the outputs D picks: theirs is its unit
+        fs = joint(UNITS[o] for o, d in zip(self.output_names, self.D[:, 0]) if d)
+        units = {**UNITS, "sin_theta_l": "1", "fa": self.fault_units, "fs": fs, "xi": "rad/s^2"}
         p = self.C.shape[0]
         return LinearModel(A=self.A, B=self.B, C=self.C, D=np.zeros((p, 2)),
                            states=signals(self.state_names, units),
@@ -118,9 +121,9 @@ def design_model(variant: str = "paper") -> DesignModel:
     Gamma = np.array([[0.0], [0.0], [0.0], [1.0]])
     C = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
     if variant == "paper":
-        E, D, units = PAPER_E.reshape(-1, 1), PAPER_D.reshape(-1, 1), "1 (as in the paper)"
+        E, D, units = PAPER_E.reshape(-1, 1), PAPER_D.reshape(-1, 1), "1"  # dimensionless, as in the paper
     elif variant == "motor":
-        E, D, units = B[:, :1].copy(), MOTOR_D.reshape(-1, 1), "V (amplifier input)"
+        E, D, units = B[:, :1].copy(), MOTOR_D.reshape(-1, 1), "V"  # the amplifier input
     else:
         raise ValueError(f"design_model: unknown variant {variant!r}; allowed: 'paper', 'motor'")
     return DesignModel(variant, A, B, E, Gamma, C, D, lipschitz=1.0, fault_units=units)

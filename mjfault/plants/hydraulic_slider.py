@@ -147,10 +147,11 @@ def design_model(variant: str = "paper") -> DesignModel:
     Phi, Theta = PAPER_PHI.copy(), PAPER_THETA.copy()
     if variant == "paper":
         F, Psi = PAPER_PSI.copy(), PAPER_PSI.copy()
-        fu, du = "paper units (F = printed Psi)", "paper units (printed Psi)"
+        # the printed Psi fixes no unit (README): the number is the paper's
+        fu, du = "paper units", "paper units"
     elif variant == "pressure":
         F, Psi = Theta.copy(), np.array([[0.0], [-1.0 / M_P]])
-        fu, du = "Pa (load-pressure bias)", "N (force on the piston)"
+        fu, du = "Pa", "N"  # a load-pressure bias; a force on the piston
     else:
         from mjfault.errors import ConfigError
 

@@ -36,6 +36,7 @@ from mjfault.limits import MAX_RUN_BYTES, MAX_SEED
 from mjfault.mismatch import apply_mismatch
 from mjfault.plants import make_plant
 from mjfault.sim.result import SimResult
+from mjfault.units import joint as joint_unit
 
 # MuJoCo flags |qacc|, |qvel| above 1e10 as a divergence; the nominal plant and
 # the estimates are held to the same bound.
@@ -511,15 +512,14 @@ class Session:
         faults = {}
         for f in self.injector.faults:
             names = plant.input_names if f.port == "actuator" else plant.output_names
-            channel_units = list(dict.fromkeys(table.get(names[i], "") for i in getattr(f, "index", ())))
             if f.kind in ("loss_of_effectiveness", "gain"):
                 faults[f.name] = "1"
-            elif len(channel_units) == 1:
-                faults[f.name] = channel_units[0]
-            elif channel_units:
-                faults[f.name] = "mixed: " + ", ".join(u or "?" for u in channel_units)
+            else:
+                faults[f.name] = joint_unit(table.get(names[i], "") for i in getattr(f, "index", ()))
         out["fault"] = {n: faults.get(n, "") for n in self.injector.names}
-        out["disturbance"] = {n: table.get(n, "") for n in self.disturbance_names}
+        # (the names reset() records, known before it)
+        disturbances = (*self.disturbances.names, *plant.disturbances())
+        out["disturbance"] = {n: table.get(n, "") for n in disturbances}
         estimates = {}
         for o in self.observers:
             own = o.units

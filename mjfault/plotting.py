@@ -34,7 +34,7 @@ def _estimates_of(mapping: dict, name: str) -> dict[str, np.ndarray]:
     return {key.split("/", 1)[0]: v for key, v in mapping.items() if key.split("/", 1)[1] == name}
 
 
-def _label(name: str, unit: str) -> str:
+def axis_label(name: str, unit: str) -> str:
     """An axis label with its unit (units come from the run: ``SimResult.units``)."""
     return f"{name} [{unit}]" if unit else name
 
@@ -52,7 +52,7 @@ def _limits(true: np.ndarray, estimates) -> tuple[float, float]:
 PANEL_W, PANEL_H, MIN_W = 4.6, 1.9, 8.0
 
 
-def _grid(panels: int, group: int = 1) -> tuple[int, int, tuple[float, float]]:
+def panel_grid(panels: int, group: int = 1) -> tuple[int, int, tuple[float, float]]:
     """(rows, columns of panel groups, figsize) for ``panels`` groups of ``group`` panels side
     by side: the fewest columns that keep the height within twice the width."""
     for cols in range(1, max(panels, 1) + 1):
@@ -65,7 +65,7 @@ def _grid(panels: int, group: int = 1) -> tuple[int, int, tuple[float, float]]:
 
 
 def _figure(panels: int, group: int = 1, sharex: bool = True):
-    rows, cols, size = _grid(panels, group)
+    rows, cols, size = panel_grid(panels, group)
     fig, axes = plt.subplots(rows, cols * group, figsize=size, sharex=sharex, squeeze=False,
                              layout="constrained")
     # panel i, part j: axes[i % rows, (i // rows) * group + j]; unused panels hidden
@@ -80,6 +80,12 @@ def _figure(panels: int, group: int = 1, sharex: bool = True):
 def _time_labels(fig) -> None:
     """The time axis label and ticks on the lowest visible axis of each column (after panels
     were hidden)."""
+    bottom_labels(fig, lambda column: "t [s]")
+
+
+def bottom_labels(fig, label_of) -> None:
+    """``label_of(column)`` as the x label, with tick labels, of the lowest visible axis of
+    each grid column (shared x axes hide them on the others)."""
     lowest = {}
     for ax in fig.axes:
         if ax.get_visible():
@@ -87,8 +93,8 @@ def _time_labels(fig) -> None:
             column, row = spec.colspan.start, spec.rowspan.start
             if column not in lowest or row > lowest[column][0]:
                 lowest[column] = (row, ax)
-    for _, ax in lowest.values():
-        ax.set_xlabel("t [s]")
+    for column, (_, ax) in lowest.items():
+        ax.set_xlabel(label_of(column))
         ax.xaxis.set_tick_params(labelbottom=True)
 
 
@@ -161,7 +167,7 @@ def faults_figure(result) -> Figure:
             else:
                 ax.text(0.5, 0.5, f"{observer} does not estimate it", ha="center",
                         transform=ax.transAxes, color="0.5")
-            ax.set_ylabel(_label(title, unit), fontsize=8)
+            ax.set_ylabel(axis_label(title, unit), fontsize=8)
             ax.legend(loc="upper right", fontsize=7)
             ax.grid(alpha=0.3)
     _title(fig, result, "faults and their estimates (start-up transients clipped)")
@@ -178,8 +184,8 @@ def states_figure(result) -> Figure:
         for observer, xhat in result.state_est.items():
             value.plot(result.t, xhat[:, i], lw=0.9, label=observer)
             error.plot(result.t, xhat[:, i] - result.state[:, i], lw=0.9, label=observer)
-        value.set_ylabel(_label(name, unit), fontsize=8)
-        error.set_ylabel(_label(f"error {name}", unit), fontsize=8)
+        value.set_ylabel(axis_label(name, unit), fontsize=8)
+        error.set_ylabel(axis_label(f"error {name}", unit), fontsize=8)
         for ax in cells[i]:
             ax.grid(alpha=0.3)
     cells[0][0].legend(loc="upper right", fontsize=7)
@@ -215,7 +221,7 @@ def _residual_panel(ax, result, key: str, thresholds: dict, targets: dict, t0: f
     if key in result.alarms:
         _alarm_band(ax, result.t, result.alarms[key])
     ax.set_ylim(*_residual_limits(result.t, residual, threshold, t0))
-    ax.set_ylabel(_label(key, result.unit("estimate", key)), fontsize=8)
+    ax.set_ylabel(axis_label(key, result.unit("estimate", key)), fontsize=8)
     ax.legend(loc="upper left", fontsize=6)
     ax.grid(alpha=0.3)
 
@@ -234,10 +240,10 @@ def residuals_figure(result) -> Figure | None:
 
 
 def control_figure(result) -> Figure:
-    panels = [(_label(f"output {name}", result.unit("output", name)),
+    panels = [(axis_label(f"output {name}", result.unit("output", name)),
                [("clean", result.y_clean[:, j], "k"), ("measured", result.y_meas[:, j], "C0")])
               for j, name in enumerate(result.output_names)]
-    panels += [(_label(f"input {name}", result.unit("input", name)),
+    panels += [(axis_label(f"input {name}", result.unit("input", name)),
                 [("commanded", result.u_cmd[:, j], "C0"), ("applied", result.u_applied[:, j], "C3")])
                for j, name in enumerate(result.input_names)]
     panels += [(f"controller {name}", [(name, v, "C2")]) for name, v in result.controller_signals.items()]
@@ -259,8 +265,8 @@ def path_figure(result) -> Figure | None:
     x, y = result.y_clean[:, names.index("x")], result.y_clean[:, names.index("y")]
     fig, ax = plt.subplots(figsize=(9, 3), layout="constrained")
     ax.plot(x, y, "k", lw=1.2, label="path of the CG")
-    ax.set_xlabel(_label("x", result.unit("output", "x")))
-    ax.set_ylabel(_label("y", result.unit("output", "y")))
+    ax.set_xlabel(axis_label("x", result.unit("output", "x")))
+    ax.set_ylabel(axis_label("y", result.unit("output", "y")))
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=7)
     _title(fig, result, "path in the plane")
@@ -290,7 +296,7 @@ def summary_figure(result) -> Figure | None:
                 left.plot(result.t, est, f"C{j}", lw=0.8, label=observer)
             left.set_ylim(*_limits(true, list(estimates.values())))
             unit = result.unit("fault", name) or result.unit("estimate", f"{next(iter(estimates))}/{name}")
-            left.set_ylabel(_label(f"fault {name}", unit), fontsize=8)
+            left.set_ylabel(axis_label(f"fault {name}", unit), fontsize=8)
             left.legend(loc="upper right", fontsize=6)
             left.grid(alpha=0.3)
         else:
@@ -321,14 +327,15 @@ def figures(result) -> dict[str, Figure]:
     return out
 
 
-def save_figure(fig: Figure, path: Path) -> Path:
-    """Write ``fig`` as PNG to ``path`` (a temporary name, then renamed) and close it."""
+def save_figure(fig: Figure, path: Path, dpi: int = 110, **options) -> Path:
+    """Write ``fig`` as PNG to ``path`` (a temporary name, then renamed) and close it;
+    ``options`` go to ``Figure.savefig``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
     if fig.get_layout_engine() is None:  # (the package's figures lay themselves out)
         fig.tight_layout()
-    fig.savefig(tmp, dpi=110)
+    fig.savefig(tmp, dpi=dpi, **options)
     plt.close(fig)
     tmp.replace(path)
     return path

@@ -6,8 +6,9 @@ fault NRMSE, false-alarm rate, detection delay, the detection AUC, and the track
 report gives the median over seeds and a 95 % percentile-bootstrap interval of that median
 (``scipy.stats.bootstrap``, 2000 resamples, a generator seeded per group and metric so the
 report is the same bytes on every run). One PNG per scenario and plant kind draws each metric
-against the first swept value, one line per estimate or residual (and per combination of the
-other swept values), the interval as a band.
+against each swept value, one line per estimate or residual (and per combination of the other
+swept values), the interval as a band, in the style of the run figures: units on the axes,
+each observer in its own colour.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 
-__all__ = ["HEADLINE", "bootstrap_median", "summarise", "write_report"]
+__all__ = ["HEADLINE", "METRIC_UNITS", "bootstrap_median", "figures", "summarise", "write_report"]
 
 # metric family -> the table columns it gathers (estimate or residual name in the group)
 HEADLINE = {
@@ -117,15 +118,68 @@ def _numeric(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _plots(summary: list[dict], out: Path) -> list[Path]:
-    """One PNG per system: a column per swept numeric value, a row per metric family; in each
-    panel one line per estimate or residual (and per combination of the other values set)."""
-    import matplotlib
+# the unit of each headline metric (mjfault.metrics): NRMSE is the RMSE over the range of the
+# true fault, the false-alarm rate a fraction of the fault-free samples
+METRIC_UNITS = {"nrmse": "1", "false_alarm_rate": "1", "detection_delay_s": "s", "auc": "1",
+                "eta_percent": "%"}
+LINESTYLES = ("-", "--", ":", "-.")
+MARKERS = ("o", "s", "^", "D", "v")
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    paths = []
+def _system(scenario: str, plant_kind: str) -> tuple[dict, list]:
+    """What the table alone does not say, from the shipped scenario of that name: the unit of
+    each mismatch knob, and the observers in the scenario's order (their colours in the run
+    figures). A scenario file's own name may not resolve: its knobs then go without a unit (the
+    generic ones keep theirs) and the observers take the table's order."""
+    from mjfault.config import load_scenario
+    from mjfault.mismatch import GENERIC_KNOBS
+    from mjfault.plants import plant_class
+
+    knobs, observers = dict(GENERIC_KNOBS), []
+    try:
+        resolved = load_scenario(scenario)
+        knobs.update(plant_class(resolved["plant"], plant_kind).mismatch_knobs)
+        observers = [spec["name"] for spec in resolved["observers"] if spec.get("enabled", True)]
+    except ConfigError:
+        pass
+    return {f"mismatch.{k}": knob.unit for k, knob in knobs.items()}, observers
+
+
+def _line_styles(entries: list[dict], knob: str, set_keys: list[str], observers: list[str]) -> dict[str, tuple]:
+    """label -> (colour, line style, marker): each observer its own colour, as in the run
+    figures and recordings (C0, C1, ... in the scenario's order, then the table's); its
+    estimates and residuals, and the other swept values, by line style and marker."""
+    observers = list(observers)
+    styles: dict[str, tuple] = {}
+    within: dict[str, int] = {}
+    for e in entries:
+        owner = e["name"].split("/", 1)[0] if "/" in e["name"] else e["metric"]
+        if owner not in observers:
+            observers.append(owner)
+        label = _line_label(e, knob, set_keys)
+        if label not in styles:
+            k = within.get(owner, 0)
+            within[owner] = k + 1
+            styles[label] = (f"C{observers.index(owner) % 10}", LINESTYLES[k % len(LINESTYLES)],
+                             MARKERS[k % len(MARKERS)])
+    return styles
+
+
+def _line_label(e: dict, knob: str, set_keys: list[str]) -> str:
+    others = ", ".join(f"{k}={e['set'][k]}" for k in set_keys if k != knob and e["set"][k] is not None)
+    return e["name"] + (f" ({others})" if others else "")
+
+
+def figures(summary: list[dict]) -> dict[tuple[str, str], object]:
+    """(scenario, plant kind) -> a matplotlib Figure in the run figures' style
+    (``mjfault.plotting``): a panel per metric family and swept numeric value, units on both
+    axes, each observer its own colour, the interval as a band, the scenario's own plant (1 x)
+    marked on a scale knob's axis; the families go into columns where they would make the
+    figure more than twice as tall as wide. Systems where nothing numeric was swept have none
+    (the markdown table says it all)."""
+    from mjfault.plotting import axis_label, bottom_labels, panel_grid, plt  # (plotting picks Agg)
+
+    out = {}
     by_system: dict[tuple, list[dict]] = {}
     for s in summary:
         by_system.setdefault((s["scenario"], s["plant"]), []).append(s)
@@ -133,40 +187,53 @@ def _plots(summary: list[dict], out: Path) -> list[Path]:
         set_keys = list(entries[0]["set"])
         knobs = [k for k in set_keys if len({json.dumps(e["set"][k]) for e in entries if _numeric(e["set"][k])}) > 1]
         if not knobs:
-            continue  # nothing numeric was swept: the markdown table says it all
+            continue
+        units, observers = _system(scenario, plant)
         families = list(dict.fromkeys(e["metric"] for e in entries))
-        fig, axes = plt.subplots(len(families), len(knobs), figsize=(4.2 * len(knobs), 2.3 * len(families)),
-                                 squeeze=False, sharex="col")
+        rows, cols, size = panel_grid(len(families), group=len(knobs))
+        fig, axes = plt.subplots(rows, cols * len(knobs), figsize=size, squeeze=False, sharex="col",
+                                 layout="constrained")
+        for i in range(len(families), rows * cols):  # the grid's unused places
+            for c in range(len(knobs)):
+                axes[i % rows, (i // rows) * len(knobs) + c].set_visible(False)
         for c, knob in enumerate(knobs):
-            for r, family in enumerate(families):
-                ax, lines = axes[r, c], {}
+            styles = _line_styles([e for e in entries if _numeric(e["set"][knob])], knob, set_keys, observers)
+            for i, family in enumerate(families):
+                ax, lines = axes[i % rows, (i // rows) * len(knobs) + c], {}
                 for e in entries:
                     if e["metric"] != family or e["median"] is None or not _numeric(e["set"][knob]):
                         continue
-                    others = ", ".join(f"{k}={e['set'][k]}" for k in set_keys if k != knob and e["set"][k] is not None)
-                    label = e["name"] + (f" ({others})" if others else "")
+                    label = _line_label(e, knob, set_keys)
                     lines.setdefault(label, []).append((e["set"][knob], e["median"], e["low"], e["high"]))
                 for label, points in lines.items():
                     points.sort()
                     x = [p[0] for p in points]
-                    ax.plot(x, [p[1] for p in points], marker="o", ms=3, lw=1.1, label=label)
+                    colour, style, marker = styles[label]
+                    ax.plot(x, [p[1] for p in points], color=colour, ls=style, marker=marker, ms=3.5, lw=1.1,
+                            label=label)
                     if all(p[2] is not None for p in points):
-                        ax.fill_between(x, [p[2] for p in points], [p[3] for p in points], alpha=0.2)
+                        ax.fill_between(x, [p[2] for p in points], [p[3] for p in points], color=colour,
+                                        alpha=0.15, lw=0)
+                if units.get(knob) == "x":
+                    ax.axvline(1.0, color="0.4", ls=":", lw=1, label="1 x: the scenario's plant")
+                ax.set_ylabel(axis_label(family, METRIC_UNITS.get(family, "")), fontsize=8)
                 ax.grid(alpha=0.3)
-                if c == 0:
-                    ax.set_ylabel(family, fontsize=8)
-                if r == len(families) - 1:
-                    ax.set_xlabel(knob, fontsize=8)
-                if lines:
-                    ax.legend(fontsize=5)
                 ax.tick_params(labelsize=7)
-        fig.suptitle(f"{scenario} [{plant}]: median over seeds, {LEVEL:.0%} interval", fontsize=9)
-        fig.tight_layout()
-        path = out / f"{scenario}.{plant}.png"
-        fig.savefig(path, dpi=100, metadata={"Software": None})
-        plt.close(fig)
-        paths.append(path)
-    return paths
+                if c == 0 and lines:
+                    ax.legend(fontsize=6, loc="best")
+        bottom_labels(fig, lambda column: axis_label(knobs[column % len(knobs)],
+                                                     units.get(knobs[column % len(knobs)], "")))
+        fig.suptitle(f"{scenario} [{plant}]: median over seeds, {LEVEL:.0%} bootstrap interval", fontsize=10)
+        out[scenario, plant] = fig
+    return out
+
+
+def _plots(summary: list[dict], out: Path) -> list[Path]:
+    """One PNG per system (:func:`figures`), the same bytes for the same table."""
+    from mjfault.plotting import save_figure
+
+    return [save_figure(fig, out / f"{scenario}.{plant}.png", dpi=100, metadata={"Software": None})
+            for (scenario, plant), fig in figures(summary).items()]
 
 
 def _atomic(path: Path, text: str) -> None:

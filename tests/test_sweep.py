@@ -239,3 +239,46 @@ def test_mujoco_cells_in_batches_give_the_table_of_cells_one_by_one(tmp_path):
 def test_a_bad_batch_size_is_refused(sweep_file, tmp_path):
     with pytest.raises(ConfigError, match=r"batch = 0; allowed: an integer 1\.\.4096"):
         run_sweep(sweep_file, tmp_path, executor="serial", progress=False, batch=0)
+
+
+def test_report_figures_name_units_and_colour_each_observer_as_the_run_figures_do():
+    """Issue 15: the committed flexible-link table (smo and kf over three knobs). The table
+    sorts kf first; the colours follow the scenario's order (smo C0, kf C1), as in the run
+    figures and recordings."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_hex
+
+    from mjfault.report import METRIC_UNITS, figures, summarise
+
+    rows = read_table(Path(__file__).parents[1] / "docs/robustness/flexible-link/results.parquet").to_pylist()
+    (key, fig), = figures(summarise(rows)).items()
+    assert key == ("flexible-link-paper", "mujoco")
+    width, height = fig.get_size_inches()
+    assert height <= 2 * width and fig.get_layout_engine() is not None
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    assert {ax.get_ylabel() for ax in axes} == {f"{m} [{u}]" for m, u in METRIC_UNITS.items() if m != "eta_percent"}
+    assert {ax.get_xlabel() for ax in axes} - {""} == {
+        "mismatch.link_mass [x]", "mismatch.joint_stiffness [x]", "mismatch.actuator_delay [s]"}
+    colours = {}
+    for ax in axes:
+        for line in ax.get_lines():
+            if "/" in line.get_label():
+                colours.setdefault(line.get_label().split("/")[0], set()).add(to_hex(line.get_color()))
+    assert colours == {"smo": {to_hex("C0")}, "kf": {to_hex("C1")}}
+    scale_axes = [ax for ax in axes if ax.get_xlabel().endswith("[x]")]
+    assert scale_axes and all(any(np.allclose(line.get_xdata(), 1.0) for line in ax.get_lines()) for ax in scale_axes)
+    plt.close(fig)
+
+
+def test_a_report_of_one_knob_keeps_within_twice_its_width(serial):
+    """Four metric families over one knob, in the run figures' panel sizes."""
+    import matplotlib.pyplot as plt
+
+    from mjfault.report import figures, summarise
+
+    (fig,) = figures(summarise(read_table(serial).to_pylist())).values()
+    width, height = fig.get_size_inches()
+    assert height <= 2 * width
+    visible = [ax for ax in fig.axes if ax.get_visible()]
+    assert {ax.get_xlabel() for ax in visible} - {""} == {"mismatch.load_mass [x]"}
+    plt.close(fig)

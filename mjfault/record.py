@@ -297,7 +297,8 @@ def _blueprint(channels: list[_Channel], meta: dict, active_tab: str | None = No
         contents = [_path("residuals", *key.split("/", 1))]
         if key in thresholds:
             contents.append(_threshold_path(key))
-        return rrb.TimeSeriesView(name=f"{key}{unit('estimate', key)} and threshold", origin="/",
+        name = f"{key}{unit('estimate', key)}" + (" and threshold" if key in thresholds else "")
+        return rrb.TimeSeriesView(name=name, origin="/",
                                   contents=contents)
 
     def alarm_view(key):

@@ -67,6 +67,13 @@ def test_injected_faults_have_the_unit_of_their_channel(run):
         assert run.units["estimate"].get(next((k for k in run.faults_est if k.endswith(f"/{name}")), ""), unit) == unit
 
 
+def test_estimates_of_faults_a_healthy_run_does_not_inject_name_their_unit():
+    run = mjfault.run("car-4ws-healthy", plant="nominal")
+    assert not [k for k in run.faults_true if k != "noise"]
+    labels = [ax.get_ylabel() for ax in _axes(run.figures()["faults"])]
+    assert "fault f_front (not injected) [rad]" in labels and "fault f_rear (not injected) [rad]" in labels
+
+
 def test_residual_panels_shade_the_fault_episodes_and_clip_the_transient(run):
     fig = run.figures().get("residuals")
     if fig is None:
@@ -74,6 +81,7 @@ def test_residual_panels_shade_the_fault_episodes_and_clip_the_transient(run):
     detection = {d["residual"]: d for d in run.metrics_config["detection"]}
     panels = {ax.get_ylabel().split(" [")[0]: ax for ax in _axes(fig)}
     assert set(panels) == set(run.residuals)
+    assert all(ax.get_ylabel().endswith("]") for ax in _axes(fig))  # norms over outputs too
     for key, d in detection.items():
         ax = panels[key]
         episodes = run.faults_active.get(d["fault"], np.zeros(run.n, bool))

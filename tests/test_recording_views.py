@@ -37,6 +37,10 @@ def test_tabs_start_with_the_summary_and_views_name_their_units(run):
     sensors = [v.name for v in tabs[5].contents]
     assert "position [m]" in sensors and any(n.startswith("noise (sensor noise)") for n in sensors)
     assert "load_pressure [Pa]" in [v.name for v in tabs[6].contents]
+    residuals = [v.name for v in tabs[2].contents]
+    # every residual names its unit, a norm over outputs too; "and threshold" only with one
+    assert "smo/output [norm: m, m/s]" in residuals and "uio/fp [m] and threshold" in residuals
+    assert all("[" in n for n in residuals if ": alarm" not in n)
 
 
 def test_colours_are_fixed_and_distinct_where_they_must_be(run):

@@ -141,6 +141,8 @@ def test_the_docs_figures_exist_and_the_readme_links_them():
     assert "docs/figures/README.md" in (root / "README.md").read_text()
     page = (root / "docs" / "figures" / "README.md").read_text()
     images = re.findall(r"\]\(([^)]+\.png)\)", page)
-    assert len(images) == 4 * 4  # one scenario per plant: two figures, two viewer tabs
+    here = [image for image in images if "/" not in image]
+    assert len(here) == 4 * 4  # one scenario per plant: two figures, two viewer tabs
+    assert len(images) > len(here)  # and the sweep reports' figures, under docs/robustness
     for image in images:
         assert (root / "docs" / "figures" / image).stat().st_size > 10_000, image

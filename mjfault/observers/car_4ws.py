@@ -411,7 +411,8 @@ def from_spec(spec: dict, where: str, context) -> Car4WSObserver:
                                            context.input_names.index("steer_rear")),
                               output_index=oi, fault_names=faults, state_index=si, nx=len(sn),
                               fault_measurements=fm)
-    # z: yaw rate and side slip (the paper's identity form adds the two angle faults, rad)
+    # z: yaw rate and side slip (the paper's identity form adds the two angle faults, rad); an
+    # identified design model has the paper's signals, so the paper's model names the units
     observer.units = design_units(paper_4ws_model(args[0], args[1]).linear,
                                   dict(zip(faults, ("f_af", "f_ar"))), {"output": None})
     return observer

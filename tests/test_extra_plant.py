@@ -20,7 +20,7 @@ from mjfault.config import load_scenario
 from mjfault.control.base import CONTROLLERS, Controller, register_controller
 from mjfault.errors import ConfigError
 from mjfault.linear import LinearModel, discretize, signals
-from mjfault.observers.base import OBSERVERS, Estimate, Observer, register_observer, require_input
+from mjfault.observers.base import OBSERVERS, Estimate, Observer, design_units, register_observer, require_input
 from mjfault.plants import make_plant
 from mjfault.plants.base import PLANTS, MujocoPlant, register_plant
 from mjfault.plants.nominal import NominalPlant
@@ -111,7 +111,9 @@ def _build_observer(spec, where, context):
     if (not isinstance(poles, list) or len(poles) != 3
             or not all(isinstance(p, float) and 0.0 < p < 1.0 for p in poles)):
         raise ConfigError(f"{where}: key 'poles' = {poles!r}; allowed: three numbers in (0, 1)")
-    return CartObserver(context.control_dt, poles, require_input(context, "force", where))
+    observer = CartObserver(context.control_dt, poles, require_input(context, "force", where))
+    observer.units = design_units(design_model(), {"f": "f"})  # what its numbers are, injected or not
+    return observer
 
 
 class CartPD(Controller):
@@ -174,6 +176,7 @@ def test_the_cart_scenario_runs_end_to_end(plant_kind, tmp_path):
     assert error is None and 0.05 < doc["faults"]["lo/f"]["nrmse"] < 0.2
     back = read_npz(paths["npz"])
     assert back.faults_est["lo/f"].tobytes() == fhat.tobytes()
+    assert back.units["estimate"]["lo/f"] == "N"  # from the observer's design model
 
 
 def test_its_keys_are_checked_like_a_builtin():

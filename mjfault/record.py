@@ -52,6 +52,7 @@ temporaries are complete.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import math
@@ -978,9 +979,15 @@ class _Decoder:
         if self._proc is not None and self._proc.poll() is None:
             self._proc.stdin.close()  # the worker's loop ends on EOF
             self._proc.wait(timeout=10)
+        if self._proc is not None:  # (left open, the garbage collector warns at exit)
+            self._proc.stdout.close()
+            self._log.close()
 
     def _died(self, path: Path) -> ConfigError:
         self._proc.wait()
+        for pipe in (self._proc.stdin, self._proc.stdout):
+            with contextlib.suppress(OSError):  # (unflushed bytes to a dead worker)
+                pipe.close()
         code, self._proc = self._proc.returncode, None
         self._log.seek(self._mark)
         log = self._log.read().decode("utf-8", "replace").splitlines()

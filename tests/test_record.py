@@ -295,3 +295,21 @@ def test_runs_recorded_before_the_newer_groups_still_read(tmp_path):
     back = record.read_npz(old)
     assert back.controller_signals == {} and back.outputs_est == {}
     np.testing.assert_array_equal(back.y_meas, r.y_meas)
+
+
+def test_reading_a_recording_leaves_no_file_open(written, tmp_path):
+    """The reader's worker process and its pipes and log are closed at exit (``-X dev`` shows
+    any file left to the garbage collector as a ResourceWarning); a damaged file too."""
+    import subprocess
+    import sys
+
+    _, _, files, _ = written
+    broken = tmp_path / "broken.rrd"
+    broken.write_bytes(files["rrd"].read_bytes()[:5000])
+    code = ("import sys, mjfault.record as r\n"
+            "r.read_rrd(sys.argv[1])\n"
+            "try:\n    r.read_rrd(sys.argv[2])\nexcept r.ConfigError as e:\n    print('refused', e)\n")
+    out = subprocess.run([sys.executable, "-X", "dev", "-c", code, str(files["rrd"]), str(broken)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "ResourceWarning" not in out.stderr, out.stderr

@@ -7,6 +7,7 @@ the path without knowing whether the other plant was run too.
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 from pathlib import Path
@@ -39,6 +40,33 @@ def versions() -> dict[str, str]:
     out["mujoco"] = mujoco.__version__  # the loaded library, which is what ran
     out["numpy"] = np.__version__
     return out
+
+
+# the files whose content can change a run's numbers: code, models, shipped scenarios
+CODE_SUFFIXES = (".py", ".xml", ".toml", ".stl", ".obj", ".msh")
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """A hash of this installation's own code and models (``CODE_SUFFIXES`` under the package and
+    its ``models``): what ``versions()`` cannot tell apart, an edit within one version. A sweep
+    keeps it with each finished cell and runs the cells of other code again."""
+    import hashlib
+    from importlib.util import find_spec
+
+    package = Path(mjfault.__file__).parent
+    models = [Path(p) for p in find_spec("mjfault.models").submodule_search_locations]
+    files = {}  # name -> path, the same names whether models/ is inside the package (a wheel) or not
+    for root, prefix in ((package, "mjfault"), *((m, "models") for m in models)):
+        for path in root.rglob("*"):
+            if path.suffix in CODE_SUFFIXES and "__pycache__" not in path.parts and not (
+                    root == package and any(m in path.parents for m in models)):
+                files[f"{prefix}/{path.relative_to(root).as_posix()}"] = path
+    h = hashlib.sha256()
+    for name in sorted(files):
+        data = files[name].read_bytes()
+        h.update(f"{name}\0{len(data)}\0".encode() + data)
+    return h.hexdigest()[:16]
 
 
 def run_id(scenario: dict, plant_kind: str, seed: int) -> str:

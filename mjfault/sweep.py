@@ -23,8 +23,11 @@ set, every scalar metric of the run's JSON document (fault NRMSE, detection dela
 rate, missed episodes, tracking and eta figures), design hashes and versions -- is written to
 ``<out>/cells/<key>.json`` when the cell finishes; ``<out>/results.parquet`` and ``results.csv``
 are rebuilt from those files in cell order (atomically), so a killed sweep restarted with the
-same file skips what is done and ends with the same table. Wall times go to ``timings.csv``:
-they differ from run to run, and the results table must not.
+same file skips what is done and ends with the same table. A cell file also keeps the
+fingerprint of the code that computed it (``pipeline.code_fingerprint``): after an edit of
+mjfault's code, models or scenarios, a restart runs the cells again rather than mixing two
+codes' numbers in one table (and says so). Wall times go to ``timings.csv``: they differ from
+run to run, and the results table must not.
 
 Executors decide where a cell runs, never what it computes: ``serial``, ``process`` (a local
 process pool, the default) and ``ray`` (optional extra ``mjfault[ray]``; ``address`` joins a
@@ -42,6 +45,7 @@ import itertools
 import json
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -280,11 +284,13 @@ def _row(sweep: Sweep, cell: Cell, scenario: dict, key: str, seed: int, doc: dic
 def _run_job(job: tuple) -> list:
     """A process or Ray worker's entry: run the job's cells (one, or a batch) and keep their row
     files (the worker writes them, so a killed driver loses no finished cell)."""
+    from mjfault.pipeline import code_fingerprint
+
     sweep, cells, out_dir, threads = job
     done = [run_cell(sweep, cells[0], out_dir)] if len(cells) == 1 else run_batch(sweep, cells, out_dir, threads)
     for row, timing in done:
         _write_cell(Path(out_dir), row, timing)
-    return done
+    return [(row, timing, code_fingerprint()) for row, timing in done]
 
 
 def _jobs(sweep: Sweep, cells: list[Cell], scenarios: dict, out_dir: str, batch: int, threads: int) -> list:
@@ -316,20 +322,25 @@ def _atomic_text(path: Path, text: str) -> None:
 
 
 def _write_cell(out_dir: Path, row: dict, timing: dict) -> None:
+    from mjfault.pipeline import code_fingerprint
+
     folder = out_dir / "cells"
     folder.mkdir(parents=True, exist_ok=True)
-    _atomic_text(folder / f"{row['key']}.json", json.dumps({"row": row, "timing": timing}, allow_nan=True))
+    doc = {"row": row, "timing": timing, "code": code_fingerprint()}  # (written by the worker that ran it)
+    _atomic_text(folder / f"{row['key']}.json", json.dumps(doc, allow_nan=True))
 
 
-def _read_cell(path: Path, key: str) -> dict | None:
-    """A finished cell's file, or None if it is missing or not whole (that cell runs again)."""
+def _read_cell(path: Path, key: str, code: str) -> dict | None:
+    """A finished cell's file, or None if it is missing, not whole, or computed by other code
+    than ``code`` (``pipeline.code_fingerprint``: the cell key names the versions of the numerical
+    packages and mjfault's, not an edit within one); that cell runs again."""
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
     if not isinstance(doc, dict) or not isinstance(doc.get("row"), dict) or doc["row"].get("key") != key:
         return None
-    return doc
+    return doc if doc.get("code") == code else None
 
 
 def _column_type(values: list):
@@ -482,7 +493,7 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
         raise ConfigError(f"output folder {out} is not writable")
     cells = sweep_cells(sweep)
     keys, built, scenarios = [], set(), {}
-    from mjfault.pipeline import run_id
+    from mjfault.pipeline import code_fingerprint, run_id
 
     for cell in cells:
         try:
@@ -498,11 +509,15 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
     if len(set(keys)) != len(keys):
         raise ConfigError(f"{sweep.where}: two cells resolve to the same run (a grid value that "
                           "does not change the scenario?); every cell must differ")
-    finished = {}
+    finished, stale = {}, 0
+    code = code_fingerprint()
     for cell, key in zip(cells, keys):
-        doc = _read_cell(out / "cells" / f"{key}.json", key)
+        path = out / "cells" / f"{key}.json"
+        doc = _read_cell(path, key, code)
         if doc is not None:
             finished[cell.index] = doc
+        elif path.is_file():
+            stale += 1
     # a pool's workers share the cores: each batch then steps on one thread
     threads = 1 if executor != "serial" and workers > 1 else workers
     todo = _jobs(sweep, [c for c in cells if c.index not in finished], scenarios, str(out), batch, threads)
@@ -516,10 +531,16 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
 
     bar = tqdm(total=len(cells), initial=len(finished), desc=sweep.name, unit="run",
                disable=(not progress) if progress is not None else None)
+    if stale:
+        tqdm.write(f"{sweep.name}: {stale} finished cell(s) in {out / 'cells'} were computed by other "
+                   "code or damaged; they run again", file=sys.stderr)
     last = time.monotonic()
     try:
         for done in (_EXECUTORS[executor](todo, workers, address) if todo else ()):
-            for row, timing in done:
+            for row, timing, worker_code in done:
+                if worker_code != code:  # a cluster's worker with another checkout or install
+                    raise ConfigError(f"{sweep.name}: cell {row['cell']} ran on a worker with other mjfault "
+                                      f"code ({worker_code}, here {code}); install the same code there")
                 finished[row["cell"]] = {"row": row, "timing": timing}
             bar.update(len(done))
             if time.monotonic() - last > _TABLE_EVERY_S:

@@ -107,6 +107,65 @@ def test_a_killed_sweep_restarted_ends_with_the_same_table(sweep_file, serial, t
     assert _bytes(tmp_path) == _bytes(serial)
 
 
+def test_a_restart_after_a_code_change_runs_the_cells_again(sweep_file, serial, tmp_path, monkeypatch, capsys):
+    """A finished cell keeps the fingerprint of the code that computed it: the cell key names the
+    versions, not an edit within one, so a restart under other code must not reuse it."""
+    import shutil
+
+    import mjfault.pipeline as pipeline
+
+    shutil.copytree(serial, tmp_path, dirs_exist_ok=True)
+    cell = sorted((tmp_path / "cells").glob("*.json"))[0]
+    doc = json.loads(cell.read_text())
+    assert doc["code"] == pipeline.code_fingerprint()
+    doc["row"]["faults.smo/fa.nrmse"] = -1.0  # what other code computed
+    doc["code"] = "0" * 16
+    cell.write_text(json.dumps(doc))
+    run_sweep(sweep_file, tmp_path, executor="serial", progress=False)
+    assert "1 finished cell(s)" in capsys.readouterr().err
+    assert _bytes(tmp_path) == _bytes(serial)  # run again, not reused
+    assert json.loads(cell.read_text())["code"] == pipeline.code_fingerprint()
+    # the same code: nothing runs again
+    monkeypatch.setattr("mjfault.sweep.run_cell", lambda *a: pytest.fail("a finished cell ran again"))
+    run_sweep(sweep_file, tmp_path, executor="serial", progress=False)
+    assert _bytes(tmp_path) == _bytes(serial)
+
+
+def test_a_worker_with_other_code_is_refused(sweep_file, tmp_path, monkeypatch):
+    """A cluster's worker running another checkout would put other code's numbers in the table."""
+    import mjfault.sweep as sweep_module
+
+    real = sweep_module._run_job
+    monkeypatch.setattr(sweep_module, "_run_job", lambda job: [(r, t, "f" * 16) for r, t, _ in real(job)])
+    with pytest.raises(ConfigError, match=r"cell 0 ran on a worker with other mjfault code \(f{16}, here "):
+        run_sweep(sweep_file, tmp_path, executor="serial", progress=False)
+
+
+def test_the_code_fingerprint_follows_the_code_not_the_docs(tmp_path, monkeypatch):
+    import mjfault
+    import mjfault.pipeline as pipeline
+
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "__init__.py").write_text("")
+    (tmp_path / "sub" / "law.py").write_text("GAIN = 1.0\n")
+    (tmp_path / "NOTES.md").write_text("a note")
+    monkeypatch.setattr(mjfault, "__file__", str(tmp_path / "__init__.py"))
+
+    def fingerprint():
+        pipeline.code_fingerprint.cache_clear()
+        return pipeline.code_fingerprint()
+
+    try:
+        first = fingerprint()
+        assert fingerprint() == first and len(first) == 16
+        (tmp_path / "NOTES.md").write_text("another note")
+        assert fingerprint() == first  # documentation cannot change a number
+        (tmp_path / "sub" / "law.py").write_text("GAIN = 1.5\n")
+        assert fingerprint() != first
+    finally:
+        pipeline.code_fingerprint.cache_clear()
+
+
 def test_a_local_ray_cluster_gives_the_same_table(sweep_file, serial, tmp_path):
     """In a network namespace of its own (only loopback), because Ray 2.61's servers listen on
     every interface whatever the node address (README, "Sweeps")."""

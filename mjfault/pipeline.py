@@ -7,7 +7,6 @@ the path without knowing whether the other plant was run too.
 
 from __future__ import annotations
 
-import functools
 import os
 import platform
 from pathlib import Path
@@ -43,14 +42,14 @@ def versions() -> dict[str, str]:
 
 
 # the files whose content can change a run's numbers: code, models, shipped scenarios
-CODE_SUFFIXES = (".py", ".xml", ".toml", ".stl", ".obj", ".msh")
+CODE_SUFFIXES = (".py", ".xml", ".toml")
 
 
-@functools.lru_cache(maxsize=1)
 def code_fingerprint() -> str:
     """A hash of this installation's own code and models (``CODE_SUFFIXES`` under the package and
     its ``models``): what ``versions()`` cannot tell apart, an edit within one version. A sweep
-    keeps it with each finished cell and runs the cells of other code again."""
+    keeps it with each finished cell and runs the cells of other code again. Not cached (~10 ms):
+    models and scenarios are read at run time, so an edit in a long-lived process counts."""
     import hashlib
     from importlib.util import find_spec
 

@@ -287,10 +287,11 @@ def _run_job(job: tuple) -> list:
     from mjfault.pipeline import code_fingerprint
 
     sweep, cells, out_dir, threads = job
+    code = code_fingerprint()  # before the cells: what they run is what is read now
     done = [run_cell(sweep, cells[0], out_dir)] if len(cells) == 1 else run_batch(sweep, cells, out_dir, threads)
     for row, timing in done:
-        _write_cell(Path(out_dir), row, timing)
-    return [(row, timing, code_fingerprint()) for row, timing in done]
+        _write_cell(Path(out_dir), row, timing, code)
+    return [(row, timing, code) for row, timing in done]
 
 
 def _jobs(sweep: Sweep, cells: list[Cell], scenarios: dict, out_dir: str, batch: int, threads: int) -> list:
@@ -321,12 +322,10 @@ def _atomic_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _write_cell(out_dir: Path, row: dict, timing: dict) -> None:
-    from mjfault.pipeline import code_fingerprint
-
+def _write_cell(out_dir: Path, row: dict, timing: dict, code: str) -> None:
     folder = out_dir / "cells"
     folder.mkdir(parents=True, exist_ok=True)
-    doc = {"row": row, "timing": timing, "code": code_fingerprint()}  # (written by the worker that ran it)
+    doc = {"row": row, "timing": timing, "code": code}  # the fingerprint of the worker that ran it
     _atomic_text(folder / f"{row['key']}.json", json.dumps(doc, allow_nan=True))
 
 

@@ -151,19 +151,12 @@ def test_the_code_fingerprint_follows_the_code_not_the_docs(tmp_path, monkeypatc
     (tmp_path / "NOTES.md").write_text("a note")
     monkeypatch.setattr(mjfault, "__file__", str(tmp_path / "__init__.py"))
 
-    def fingerprint():
-        pipeline.code_fingerprint.cache_clear()
-        return pipeline.code_fingerprint()
-
-    try:
-        first = fingerprint()
-        assert fingerprint() == first and len(first) == 16
-        (tmp_path / "NOTES.md").write_text("another note")
-        assert fingerprint() == first  # documentation cannot change a number
-        (tmp_path / "sub" / "law.py").write_text("GAIN = 1.5\n")
-        assert fingerprint() != first
-    finally:
-        pipeline.code_fingerprint.cache_clear()
+    first = pipeline.code_fingerprint()
+    assert pipeline.code_fingerprint() == first and len(first) == 16
+    (tmp_path / "NOTES.md").write_text("another note")
+    assert pipeline.code_fingerprint() == first  # documentation cannot change a number
+    (tmp_path / "sub" / "law.py").write_text("GAIN = 1.5\n")
+    assert pipeline.code_fingerprint() != first  # read again: an edit in a running process counts
 
 
 def test_a_local_ray_cluster_gives_the_same_table(sweep_file, serial, tmp_path):
@@ -302,8 +295,8 @@ def test_a_bad_batch_size_is_refused(sweep_file, tmp_path):
 
 def test_report_figures_name_units_and_colour_each_observer_as_the_run_figures_do():
     """Issue 15: the committed flexible-link table (smo and kf over three knobs). The table
-    sorts kf first; the colours follow the scenario's order (smo C0, kf C1), as in the run
-    figures and recordings."""
+    sorts kf first; the colours follow the scenario's order (smo first, kf second), as in the
+    run figures and recordings."""
     import matplotlib.pyplot as plt
     from matplotlib.colors import to_hex
 
@@ -323,7 +316,10 @@ def test_report_figures_name_units_and_colour_each_observer_as_the_run_figures_d
         for line in ax.get_lines():
             if "/" in line.get_label():
                 colours.setdefault(line.get_label().split("/")[0], set()).add(to_hex(line.get_color()))
-    assert colours == {"smo": {to_hex("C0")}, "kf": {to_hex("C1")}}
+    from mjfault.record import OBSERVER_COLOURS
+
+    assert colours == {"smo": {to_hex([c / 255 for c in OBSERVER_COLOURS[0]])},
+                       "kf": {to_hex([c / 255 for c in OBSERVER_COLOURS[1]])}}
     scale_axes = [ax for ax in axes if ax.get_xlabel().endswith("[x]")]
     assert scale_axes and all(any(np.allclose(line.get_xdata(), 1.0) for line in ax.get_lines()) for ax in scale_axes)
     plt.close(fig)

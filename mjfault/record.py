@@ -231,13 +231,18 @@ CONTROLLER = (148, 103, 189)
 THRESHOLDS = "thresholds"  # /thresholds/<observer>/<residual>: each detection threshold as a series
 
 
-def _observers(meta: dict) -> list[str]:
-    """The run's observers in the order they first appear in its channels."""
-    ch = meta["channels"]
-    keys = [*ch.get("state_est", []), *(k.partition("/")[0] for g in ("faults_est", "disturbances_est",
-                                                                       "outputs_est", "residuals")
-                                         for k in ch.get(g, []))]
+def observer_order(channels: dict) -> list[str]:
+    """The run's observers in the order they first appear in its channels (group -> names, as
+    in a recording's meta): the scenario's order, which gives each its colour."""
+    keys = [*channels.get("state_est", []),
+            *(k.partition("/")[0] for g in ("faults_est", "disturbances_est", "outputs_est", "residuals")
+              for k in channels.get(g, []))]
     return list(dict.fromkeys(keys))
+
+
+def observer_colour(observers: list[str], observer: str) -> tuple[int, int, int]:
+    """An observer's colour everywhere (recordings, run figures, sweep reports)."""
+    return OBSERVER_COLOURS[observers.index(observer) % len(OBSERVER_COLOURS)]
 
 
 def _colour(ch: _Channel, observers: list[str]) -> tuple[int, int, int]:
@@ -245,8 +250,7 @@ def _colour(ch: _Channel, observers: list[str]) -> tuple[int, int, int]:
     if g in ("state", "faults_true", "disturbances_true", "y_clean"):
         return TRUTH
     if g in ("state_est", "faults_est", "disturbances_est", "outputs_est", "residuals"):
-        observer = ch.key.partition("/")[0]
-        return OBSERVER_COLOURS[observers.index(observer) % len(OBSERVER_COLOURS)]
+        return observer_colour(observers, ch.key.partition("/")[0])
     return {"y_meas": MEASURED, "u_cmd": COMMANDED, "u_applied": APPLIED, "faults_active": EPISODE,
             "alarms": ALARM}.get(g, CONTROLLER)
 
@@ -411,7 +415,7 @@ def _write_rrd_raw(result: SimResult, path: Path, stem: str) -> None:
         rec.send_recording_name(stem)
         rec.log(META_ENTITY, rr.TextDocument(meta_text, media_type=rr.MediaType.TEXT),
                 static=True)
-        observers = _observers(meta)
+        observers = observer_order(meta["channels"])
         for ch in channels:
             step_mode = ch.group in _BOOL_GROUPS
             # 0/1 series keep their maximum when zoomed out (an alarm never renders as 0.5)
@@ -975,20 +979,25 @@ class _Decoder:
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,
                                       env=env)
 
-    def _stop(self) -> None:
-        if self._proc is not None and self._proc.poll() is None:
-            self._proc.stdin.close()  # the worker's loop ends on EOF
-            self._proc.wait(timeout=10)
-        if self._proc is not None:  # (left open, the garbage collector warns at exit)
-            self._proc.stdout.close()
-            self._log.close()
-
-    def _died(self, path: Path) -> ConfigError:
-        self._proc.wait()
+    def _close(self, log: bool = True) -> None:
+        """Let the worker go: its pipes (the worker's loop ends on EOF) and, unless the caller
+        still reads it, its log. Left open, they reach the garbage collector, which warns."""
         for pipe in (self._proc.stdin, self._proc.stdout):
             with contextlib.suppress(OSError):  # (unflushed bytes to a dead worker)
                 pipe.close()
-        code, self._proc = self._proc.returncode, None
+        self._proc.wait(timeout=10)
+        if log:
+            self._log.close()
+        self._proc = None
+
+    def _stop(self) -> None:
+        if self._proc is not None:
+            self._close()
+
+    def _died(self, path: Path) -> ConfigError:
+        proc = self._proc
+        self._close(log=False)
+        code = proc.returncode
         self._log.seek(self._mark)
         log = self._log.read().decode("utf-8", "replace").splitlines()
         self._log.close()
@@ -998,7 +1007,9 @@ class _Decoder:
 
     def decode(self, path: Path) -> dict:
         with self._lock:
-            if self._proc is None or self._proc.poll() is not None:
+            if self._proc is not None and self._proc.poll() is not None:
+                self._close()  # it died between two reads
+            if self._proc is None:
                 self._start()
             self._log.seek(0, os.SEEK_END)
             self._mark = self._log.tell()

@@ -306,10 +306,20 @@ def test_reading_a_recording_leaves_no_file_open(written, tmp_path):
     _, _, files, _ = written
     broken = tmp_path / "broken.rrd"
     broken.write_bytes(files["rrd"].read_bytes()[:5000])
+    # the worker killed between two reads (restarted), and during one (as if it died on the
+    # file: poll() found it alive), then read again
     code = ("import sys, mjfault.record as r\n"
-            "r.read_rrd(sys.argv[1])\n"
-            "try:\n    r.read_rrd(sys.argv[2])\nexcept r.ConfigError as e:\n    print('refused', e)\n")
+            "good, broken = sys.argv[1:]\n"
+            "r.read_rrd(good)\n"
+            "try:\n    r.read_rrd(broken)\nexcept r.ConfigError as e:\n    print('refused:', e)\n"
+            "d = r._DECODER\n"
+            "d._proc.kill(); d._proc.wait()\n"
+            "r.read_rrd(good)\n"
+            "d._proc.kill(); d._proc.wait(); d._proc.poll = lambda: None\n"
+            "try:\n    r.read_rrd(good)\nexcept r.ConfigError as e:\n    print('died:', e)\n"
+            "r.read_rrd(good)\n")
     out = subprocess.run([sys.executable, "-X", "dev", "-c", code, str(files["rrd"]), str(broken)],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
+    assert "refused: " in out.stdout and "died: " in out.stdout and "rerun's reader died" in out.stdout
     assert "ResourceWarning" not in out.stderr, out.stderr

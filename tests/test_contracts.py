@@ -263,3 +263,17 @@ def test_controller_unknown_key_is_refused(kind):
         name, overrides = _controller_case(kind)
         Session(load_scenario(name, [*overrides, "controller.bogus_key=1"]))
 
+
+
+@pytest.mark.parametrize(("name", "override"), [
+    ("hydraulic-slider-combined", "observers.0.fault='output'"),
+    ("hydraulic-slider-combined", "observers.1.faults=['output', 'fv']"),
+    ("car-lane-keeping-sensor-faults", "observers.0.faults=['sensor', 'f_yL']"),
+    ("car-4ws-faults-apart-dry", "observers.0.faults=['output', 'f_rear']"),
+])
+def test_a_fault_estimate_may_not_take_a_residuals_name(name, override):
+    """An estimate named like one of the observer's own residuals would share its key in the
+    run's residuals and units (the norm's unit on the fault's estimate)."""
+    with pytest.raises(ConfigError, match=r"not 'output'") as info:
+        Session(load_scenario(name, [override]))
+    assert "\n" not in str(info.value) and override.split("=")[0].split(".")[-1] in str(info.value)

@@ -112,7 +112,7 @@ def _build_observer(spec, where, context):
             or not all(isinstance(p, float) and 0.0 < p < 1.0 for p in poles)):
         raise ConfigError(f"{where}: key 'poles' = {poles!r}; allowed: three numbers in (0, 1)")
     observer = CartObserver(context.control_dt, poles, require_input(context, "force", where))
-    observer.units = design_units(design_model(), {"f": "f"})  # what its numbers are, injected or not
+    observer.units = design_units(design_model(), {"f": "f"})  # (as a shipped observer does: README)
     return observer
 
 

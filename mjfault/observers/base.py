@@ -73,9 +73,10 @@ class Observer(ABC):
     residual_names: tuple[str, ...] = ()
     # plant outputs the observer estimates (Estimate.outputs), scored against the clean outputs
     output_estimates: tuple[str, ...] = ()
-    # the unit of an estimate or residual the run cannot tell from the plant's table or from the
-    # fault it is named after (a norm over several outputs; a fault the scenario does not
-    # inject): name -> unit (SimResult.units)
+    # name -> unit of each fault and disturbance estimate and residual, from the design model
+    # (design_units), so a run knows it where no such fault is injected and for a norm over
+    # several outputs; it wins over the injected fault's (SimResult.units keeps both). Empty:
+    # the run falls back to the fault, disturbance or output of the same name
     units: dict[str, str] = {}
     # indices of the plant states its xhat estimates (None: all; the others are not scored)
     estimated_states: tuple[int, ...] | None = None

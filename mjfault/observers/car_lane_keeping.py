@@ -90,10 +90,10 @@ def from_spec(spec: dict, where: str, context) -> "LaneKeepingObserver":
     args = _spec_design_args(spec, where)
     faults = spec.get("faults", ["f_psiL", "f_yL"])
     if (not isinstance(faults, list) or len(faults) != 2
-            or not all(isinstance(f, str) and f and "/" not in f for f in faults)
+            or not all(isinstance(f, str) and f and "/" not in f and f not in ("output", "sensor") for f in faults)
             or len(set(faults)) != 2):
-        raise ConfigError(f"{where}: key 'faults' = {faults!r}; allowed: two distinct names without '/' "
-                          "(the psi_L and the y_L sensor fault)")
+        raise ConfigError(f"{where}: key 'faults' = {faults!r}; allowed: two distinct names without '/', "
+                          "not 'output' or 'sensor' (the residuals'), for the psi_L and the y_L sensor fault")
     schedule = spec.get("schedule", "measured")
     if schedule not in SCHEDULES:
         raise ConfigError(f"{where}: key 'schedule' = {schedule!r}; allowed: {', '.join(map(repr, SCHEDULES))}")

@@ -268,8 +268,9 @@ def _build(spec: dict, where: str, context) -> Selecting:
     index = require_input(context, LOAD_PRESSURE, where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
     fault = spec.get("fault", "fa")
-    if not isinstance(fault, str) or not fault:
-        raise ConfigError(f"{where}: key 'fault' = {fault!r}: expected a fault name")
+    if not isinstance(fault, str) or not fault or "/" in fault or fault == "output":
+        raise ConfigError(f"{where}: key 'fault' = {fault!r}: expected a fault name without '/', "
+                          "not 'output' (the output residual's)")
     design = hydraulic_smo_design(variant, spec_number(spec, "rho_a", 0.05, where))
     observer = Selecting(HydraulicSMO(design, context.control_dt, fault_name=fault), index, context,
                          OUTPUT_NAMES, STATE_NAMES, where)

@@ -216,8 +216,10 @@ def _build(spec: dict, where: str, context) -> Selecting:
     index = require_input(context, LOAD_PRESSURE, where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
     faults = spec.get("faults", ["fp", "fv"])
-    if not isinstance(faults, list) or not all(isinstance(f, str) and f for f in faults):
-        raise ConfigError(f"{where}: key 'faults' = {faults!r}: expected a list of fault names")
+    if not isinstance(faults, list) or not all(
+            isinstance(f, str) and f and "/" not in f and f not in ("output", "sensor") for f in faults):
+        raise ConfigError(f"{where}: key 'faults' = {faults!r}: expected a list of fault names without '/', "
+                          "not 'output' or 'sensor' (the residuals')")
     observer = Selecting(HydraulicUIO(hydraulic_uio_design(variant), context.control_dt,
                                       fault_names=tuple(faults)), index, context,
                          OUTPUT_NAMES, STATE_NAMES, where)

@@ -10,8 +10,8 @@ shaded, alarms as a band along the top, start-up transients clipped),
 applied, and the controller's own signals such as seed 003's sliding
 variable: seed 003 Figs. 4-6, 9-15), and for a plant with ``x`` and ``y``
 outputs ``<stem>.path.png`` (the path in the plane, seed 001 Fig. 7). Every axis names its
-unit (``SimResult.units``); many panels go into columns, so no figure is taller than twice
-its width.
+unit (``SimResult.units``); each observer has its recording's colour; many panels go into
+columns, so no figure is taller than twice its width.
 """
 
 from __future__ import annotations
@@ -27,11 +27,19 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from mjfault.errors import ConfigError  # noqa: E402
-from mjfault.record import read_npz  # noqa: E402
+from mjfault.record import observer_colour, observer_order, read_npz  # noqa: E402
 
 
 def _estimates_of(mapping: dict, name: str) -> dict[str, np.ndarray]:
     return {key.split("/", 1)[0]: v for key, v in mapping.items() if key.split("/", 1)[1] == name}
+
+
+def _colours(result) -> dict[str, tuple[float, float, float]]:
+    """Each observer's colour, the one its recording gives it (in the run's observer order)."""
+    observers = observer_order({"state_est": list(result.state_est),
+                                **{g: list(getattr(result, g)) for g in ("faults_est", "disturbances_est",
+                                                                          "outputs_est", "residuals")}})
+    return {o: tuple(c / 255 for c in observer_colour(observers, o)) for o in observers}
 
 
 def axis_label(name: str, unit: str) -> str:
@@ -155,13 +163,14 @@ def faults_figure(result) -> Figure:
             panels.append((f"fault {name} (not injected)", np.zeros(result.n),
                            _estimates_of(result.faults_est, name), result.unit("estimate", key)))
     observers = list(dict.fromkeys(o for _, _, est, _ in panels for o in est))  # scenario order
+    colours = _colours(result)
     fig, cells = _figure(max(len(panels), 1), group=max(len(observers), 1))
     for cell, (title, true, estimates, unit) in zip(cells, panels):
         for c, observer in enumerate(observers):
             ax = cell[c]
             ax.plot(result.t, true, "k", lw=1.4, label="true")
             if observer in estimates:
-                ax.plot(result.t, estimates[observer], "C0" if c == 0 else "C1", lw=0.7,
+                ax.plot(result.t, estimates[observer], color=colours[observer], lw=0.7,
                         label=f"{observer} estimate")
                 ax.set_ylim(*_limits(true, [estimates[observer]]))
             else:
@@ -176,14 +185,15 @@ def faults_figure(result) -> Figure:
 
 def states_figure(result) -> Figure:
     nx = len(result.state_names)
+    colours = _colours(result)
     fig, cells = _figure(nx, group=2)
     for i, name in enumerate(result.state_names):
         value, error = cells[i]
         unit = result.unit("state", name)
         value.plot(result.t, result.state[:, i], "k", lw=1.5, label="true")
         for observer, xhat in result.state_est.items():
-            value.plot(result.t, xhat[:, i], lw=0.9, label=observer)
-            error.plot(result.t, xhat[:, i] - result.state[:, i], lw=0.9, label=observer)
+            value.plot(result.t, xhat[:, i], color=colours[observer], lw=0.9, label=observer)
+            error.plot(result.t, xhat[:, i] - result.state[:, i], color=colours[observer], lw=0.9, label=observer)
         value.set_ylabel(axis_label(name, unit), fontsize=8)
         error.set_ylabel(axis_label(f"error {name}", unit), fontsize=8)
         for ax in cells[i]:
@@ -214,7 +224,7 @@ def _residual_panel(ax, result, key: str, thresholds: dict, targets: dict, t0: f
         episodes = np.any(faults, axis=0) if faults else np.zeros(result.n, dtype=bool)
     _shade_episodes(ax, result.t, episodes, color="0.6", alpha=0.25,
                     label=f"{fault} episode" if fault else "fault episodes")
-    ax.plot(result.t, residual, "C0", lw=0.9, label=key)
+    ax.plot(result.t, residual, color=_colours(result)[key.split("/", 1)[0]], lw=0.9, label=key)
     threshold = thresholds.get(key)
     if threshold is not None:
         ax.axhline(threshold, color="C3", ls="--", lw=1, label="threshold")
@@ -286,14 +296,15 @@ def summary_figure(result) -> Figure | None:
         return None
     fig, cells = _figure(max(len(faults), len(residuals)), group=2)
     t0 = _transient_end(result)
+    colours = _colours(result)
     for r, (left, right) in enumerate(cells):
         if r < len(faults):
             name = faults[r]
             true = result.faults_true.get(name, np.zeros(result.n))
             estimates = _estimates_of(result.faults_est, name)
             left.plot(result.t, true, "k", lw=1.4, label="true")
-            for j, (observer, est) in enumerate(estimates.items()):
-                left.plot(result.t, est, f"C{j}", lw=0.8, label=observer)
+            for observer, est in estimates.items():
+                left.plot(result.t, est, color=colours[observer], lw=0.8, label=observer)
             left.set_ylim(*_limits(true, list(estimates.values())))
             unit = result.unit("fault", name) or result.unit("estimate", f"{next(iter(estimates))}/{name}")
             left.set_ylabel(axis_label(f"fault {name}", unit), fontsize=8)

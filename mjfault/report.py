@@ -13,6 +13,7 @@ each observer in its own colour.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -131,24 +132,26 @@ def _system(scenario: str, plant_kind: str) -> tuple[dict, list]:
     each mismatch knob, and the observers in the scenario's order (their colours in the run
     figures). A scenario file's own name may not resolve: its knobs then go without a unit (the
     generic ones keep theirs) and the observers take the table's order."""
-    from mjfault.config import load_scenario
+    from mjfault.config import load_scenario, scenario_names
     from mjfault.mismatch import GENERIC_KNOBS
     from mjfault.plants import plant_class
 
     knobs, observers = dict(GENERIC_KNOBS), []
-    try:
+    if scenario in scenario_names():  # (never a path: a table's name is no file to open)
         resolved = load_scenario(scenario)
-        knobs.update(plant_class(resolved["plant"], plant_kind).mismatch_knobs)
+        with contextlib.suppress(ConfigError):  # a plant kind the table names but the plant lacks
+            knobs.update(plant_class(resolved["plant"], plant_kind).mismatch_knobs)
         observers = [spec["name"] for spec in resolved["observers"] if spec.get("enabled", True)]
-    except ConfigError:
-        pass
     return {f"mismatch.{k}": knob.unit for k, knob in knobs.items()}, observers
 
 
 def _line_styles(entries: list[dict], knob: str, set_keys: list[str], observers: list[str]) -> dict[str, tuple]:
     """label -> (colour, line style, marker): each observer its own colour, as in the run
-    figures and recordings (C0, C1, ... in the scenario's order, then the table's); its
-    estimates and residuals, and the other swept values, by line style and marker."""
+    figures and recordings (``record.observer_colour`` in the scenario's order, then the
+    table's); its estimates and residuals, and the other swept values, by line style and
+    marker."""
+    from mjfault.record import observer_colour
+
     observers = list(observers)
     styles: dict[str, tuple] = {}
     within: dict[str, int] = {}
@@ -160,8 +163,8 @@ def _line_styles(entries: list[dict], knob: str, set_keys: list[str], observers:
         if label not in styles:
             k = within.get(owner, 0)
             within[owner] = k + 1
-            styles[label] = (f"C{observers.index(owner) % 10}", LINESTYLES[k % len(LINESTYLES)],
-                             MARKERS[k % len(MARKERS)])
+            colour = tuple(c / 255 for c in observer_colour(observers, owner))
+            styles[label] = (colour, LINESTYLES[k % len(LINESTYLES)], MARKERS[k % len(MARKERS)])
     return styles
 
 
@@ -193,7 +196,7 @@ def figures(summary: list[dict]) -> dict[tuple[str, str], object]:
         rows, cols, size = panel_grid(len(families), group=len(knobs))
         fig, axes = plt.subplots(rows, cols * len(knobs), figsize=size, squeeze=False, sharex="col",
                                  layout="constrained")
-        for i in range(len(families), rows * cols):  # the grid's unused places
+        for i in range(len(families), rows * cols):  # (the last column of families may be short)
             for c in range(len(knobs)):
                 axes[i % rows, (i // rows) * len(knobs) + c].set_visible(False)
         for c, knob in enumerate(knobs):

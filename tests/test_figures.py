@@ -146,3 +146,24 @@ def test_the_docs_figures_exist_and_the_readme_links_them():
     assert len(images) > len(here)  # and the sweep reports' figures, under docs/robustness
     for image in images:
         assert (root / "docs" / "figures" / image).stat().st_size > 10_000, image
+
+
+def test_each_observer_has_its_recording_colour_on_every_figure(run):
+    """The hydraulic slider's fp and fv are estimated by the UIO alone: it keeps the UIO's
+    colour (the second observer's), not the first free one."""
+    from matplotlib.colors import to_hex
+
+    from mjfault import record
+
+    meta = record.run_meta(run.result)
+    observers = record.observer_order(meta["channels"])
+    want = {o: to_hex([c / 255 for c in record.observer_colour(observers, o)]) for o in observers}
+    seen = {}
+    for name, fig in run.figures().items():
+        for ax in _axes(fig):
+            for line in ax.get_lines():
+                label = line.get_label().removesuffix(" estimate").split("/")[0]
+                if label in want:
+                    seen.setdefault(label, set()).add(to_hex(line.get_color()))
+        plt.close(fig)
+    assert seen and all(seen[o] == {want[o]} for o in seen), (seen, want)

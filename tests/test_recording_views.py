@@ -47,7 +47,7 @@ def test_colours_are_fixed_and_distinct_where_they_must_be(run):
     r, _ = run
     meta = record.run_meta(r.result)
     channels = {c.path: c for c in record._channels(meta)}
-    observers = record._observers(meta)
+    observers = record.observer_order(meta["channels"])
     assert observers == ["smo", "uio"]
     colour = {p: record._colour(c, observers) for p, c in channels.items()}
     assert colour["/faults/true/fa"] == record.TRUTH != colour["/faults/estimated/smo/fa"]

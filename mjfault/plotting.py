@@ -212,7 +212,7 @@ def _is_noise(result, name: str) -> bool:
     return kind.endswith(" noise") if kind is not None else name == "noise"
 
 
-def _residual_panel(ax, result, key: str, thresholds: dict, targets: dict, t0: float) -> None:
+def _residual_panel(ax, result, key: str, thresholds: dict, targets: dict, t0: float, colours: dict) -> None:
     """One residual against its threshold, the episodes of the fault it detects shaded (of
     every fault where it detects none named), alarms as a band along the top."""
     residual = result.residuals[key]
@@ -224,7 +224,7 @@ def _residual_panel(ax, result, key: str, thresholds: dict, targets: dict, t0: f
         episodes = np.any(faults, axis=0) if faults else np.zeros(result.n, dtype=bool)
     _shade_episodes(ax, result.t, episodes, color="0.6", alpha=0.25,
                     label=f"{fault} episode" if fault else "fault episodes")
-    ax.plot(result.t, residual, color=_colours(result)[key.split("/", 1)[0]], lw=0.9, label=key)
+    ax.plot(result.t, residual, color=colours[key.split("/", 1)[0]], lw=0.9, label=key)
     threshold = thresholds.get(key)
     if threshold is not None:
         ax.axhline(threshold, color="C3", ls="--", lw=1, label="threshold")
@@ -242,9 +242,9 @@ def residuals_figure(result) -> Figure | None:
     thresholds, targets = _detection(result)
     keys = list(result.residuals)
     fig, cells = _figure(len(keys))
-    t0 = _transient_end(result)
+    t0, colours = _transient_end(result), _colours(result)
     for (ax,), key in zip(cells, keys):
-        _residual_panel(ax, result, key, thresholds, targets, t0)
+        _residual_panel(ax, result, key, thresholds, targets, t0, colours)
     _title(fig, result, "residuals; fault episodes shaded, alarms in the top band")
     return fig
 
@@ -313,7 +313,7 @@ def summary_figure(result) -> Figure | None:
         else:
             left.set_visible(False)
         if r < len(residuals):
-            _residual_panel(right, result, residuals[r], thresholds, targets, t0)
+            _residual_panel(right, result, residuals[r], thresholds, targets, t0, colours)
         else:
             right.set_visible(False)
     _time_labels(fig)

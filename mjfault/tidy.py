@@ -65,13 +65,12 @@ def tidy_table(result: SimResult) -> pa.Table:
     values = np.empty(n * count)
     for b, (_, _, _, v) in enumerate(blocks):
         values[b * n:(b + 1) * n] = v
-    # the labels as dictionary columns: each distinct label once, and an index per row
+    # the labels as dictionary columns: encoded once per block, each index repeated over its rows
 
     def labels(position: int) -> pa.DictionaryArray:
-        values = [b[position] for b in blocks]
-        distinct = list(dict.fromkeys(values))
-        code = np.array([distinct.index(v) for v in values], dtype=np.int32)
-        return pa.DictionaryArray.from_arrays(pa.array(np.repeat(code, n)), pa.array(distinct, pa.string()))
+        encoded = pa.array([b[position] for b in blocks], pa.string()).dictionary_encode()
+        return pa.DictionaryArray.from_arrays(pa.array(np.repeat(encoded.indices.to_numpy(), n)),
+                                              encoded.dictionary)
 
     return pa.table({
         "t": pa.array(np.tile(result.t, count)),

@@ -256,7 +256,7 @@ class Session:
         self.fault_values = np.zeros((n, len(self.injector.names)))
         self.fault_active = np.zeros((n, len(self.injector.names)), dtype=bool)
         self.disturbances.reset(self.t)
-        self.disturbance_names = (*self.disturbances.names, *plant.disturbances())
+        self.disturbance_names = self._disturbance_names()
         self.disturbance_values = np.full((n, len(self.disturbance_names)), np.nan)
         # every estimate the divergence checks read, in two blocks (one compiled check per
         # instant): the observers' state estimates (n, observers, nx), and the scalar estimates
@@ -517,9 +517,7 @@ class Session:
             else:
                 faults[f.name] = joint_unit(table.get(names[i], "") for i in getattr(f, "index", ()))
         out["fault"] = {n: faults.get(n, "") for n in self.injector.names}
-        # (the names reset() records, known before it)
-        disturbances = (*self.disturbances.names, *plant.disturbances())
-        out["disturbance"] = {n: table.get(n, "") for n in disturbances}
+        out["disturbance"] = {n: table.get(n, "") for n in self._disturbance_names()}
         estimates = {}
         for o in self.observers:
             own = o.units
@@ -527,6 +525,10 @@ class Session:
                 estimates[f"{o.name}/{name}"] = own.get(name) or faults.get(name) or table.get(name, "")
         out["estimate"] = estimates
         return out
+
+    def _disturbance_names(self) -> tuple[str, ...]:
+        """The scenario's disturbances, then the plant's own signals (known before reset())."""
+        return (*self.disturbances.names, *self.plant.disturbances())
 
     def stop(self, reason: str) -> SimResult:
         """End the run early (an error outside the physics); the result so far."""

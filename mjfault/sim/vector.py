@@ -286,7 +286,4 @@ class VectorControl:
 
     def finish(self, i: int):
         """Run i's result once it has done every instant."""
-        self._sync(i, self.n)
-        s = self.sessions[i]
-        s.physics_steps = s.substeps * (self.n - 1)
-        return s.result()
+        return self.result_of(i, self.n)

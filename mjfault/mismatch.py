@@ -82,10 +82,15 @@ def check_mismatch_table(table, where: str, plant_kinds) -> dict:
     return out
 
 
-def apply_mismatch(plant, table: Mapping, where: str, control_dt: float, faults: list):
+def apply_mismatch(plant, table: Mapping, where: str, control_dt: float, faults: list,
+                   skip_foreign: bool = False):
     """Turn the knobs of ``table`` for ``plant``'s kind: the plant's own on ``plant``, the
     generic ones on what the runner uses. Returns (the knobs applied -> value, the actuator delay
     in control periods, ``faults`` with every noise fault's std scaled by ``sensor_noise``).
+
+    ``skip_foreign``: the plant is only checked for a run on another plant kind, so a knob given
+    for every kind that this one lacks or cannot feel is left out (it is that kind's); a knob
+    given for this kind by name (``{nominal = ...}``) is still checked.
 
     Raises ConfigError naming the scenario key, the value and what is allowed (the plant's
     knobs and their ranges, or the plant's own parameter check, done by ``set_parameter``).
@@ -96,10 +101,17 @@ def apply_mismatch(plant, table: Mapping, where: str, control_dt: float, faults:
         raise ValueError(f"{type(plant).__name__}: knob {clash[0]!r} is a generic knob's name")
     applied, delay = {}, 0
     for name, here, value in _values(table, plant.kind, where):
+        if skip_foreign and not here.endswith(f".{plant.kind}") and (
+                name in plant.inert_knobs or (name not in knobs and name not in GENERIC_KNOBS)):
+            continue
         if name not in knobs and name not in GENERIC_KNOBS:
             allowed = ", ".join(sorted({*knobs, *GENERIC_KNOBS}))
             raise ConfigError(f"{here}: no such knob on plant {plant.plant_name!r} ({plant.kind}); "
                               f"allowed: {allowed}")
+        if name in plant.inert_knobs:
+            raise ConfigError(f"{here} = {value!r}: plant {plant.plant_name!r} ({plant.kind}) cannot feel "
+                              f"knob {name!r}: {plant.inert_knobs[name]}; give it for the other plant "
+                              "kind only ({mujoco = ...}) or use another knob")
         knob = knobs.get(name) or GENERIC_KNOBS[name]
         if not (value >= knob.minimum if knob.inclusive else value > knob.minimum):
             raise ConfigError(f"{here} = {value!r}; allowed: {'>=' if knob.inclusive else '>'} "

@@ -14,7 +14,8 @@ SHORT = 1.5  # s: long enough for the 4WS front fault (1-2 s) and every plant's 
 # one knob per plant kind that changes the true plant's model or kernel parameters
 KNOB = {"bicycle_car": ("mass", 1.2), "flexible_link": ("link_mass", 0.9),
         "hydraulic_slider": ("coulomb_friction", 5.0), "uav_longitudinal": ("mass", 1.1)}
-NOMINAL_KNOB = {"bicycle_car": ("adhesion", 0.9), "flexible_link": ("link_mass", 0.9),
+# (the nominal car's only own knob, adhesion, cannot act on its shipped tyre models: refused)
+NOMINAL_KNOB = {"bicycle_car": ("sensor_noise", 1.5), "flexible_link": ("link_mass", 0.9),
                 "hydraulic_slider": ("coulomb_friction", 5.0), "uav_longitudinal": ("elevator_effectiveness", 0.9)}
 
 ARRAYS = ("t", "state", "y_clean", "y_meas", "u_cmd", "u_applied")
@@ -30,8 +31,8 @@ def assert_same_run(a, b):
         assert ga.keys() == gb.keys(), group
         for key in ga:
             np.testing.assert_array_equal(ga[key], gb[key], err_msg=f"{group}/{key}", strict=True)
-    assert (a.status, a.seed, a.physics_steps, a.control_steps) == (b.status, b.seed, b.physics_steps,
-                                                                    b.control_steps)
+    assert (a.status, a.status_message, a.stop, a.seed, a.physics_steps, a.control_steps) == (
+        b.status, b.status_message, b.stop, b.seed, b.physics_steps, b.control_steps)
 
 
 def engine_of(name, kind):
@@ -94,7 +95,8 @@ def test_a_diverging_run_stops_alone_with_the_single_runs_report():
     with pytest.raises(SimulationDiverged) as info:
         Session(cells[1][0], "mujoco", seed=0).run()
     single = info.value.partial
-    assert results[1].status == single.status and "mjWARN_BADQACC" in results[1].status
+    assert results[1].status_message == single.status_message and "mjWARN_BADQACC" in results[1].status_message
+    assert results[1].status == single.status == "diverged" and results[1].stop == single.stop
     assert_same_run(results[1], single)
     for i in (0, 2):
         assert results[i].status == "ok" and results[i].control_steps == 201
@@ -106,7 +108,7 @@ def test_a_run_failing_its_finiteness_checks_stops_alone():
     bad = load_scenario("flexible-link-paper", ["initial_state=[1e200, 0.0, 0.0, 0.0]"], duration=0.05)
     results = BatchSession(cells=[(ok, 0), (bad, 0)], plant_kind="nominal").run()
     assert results[0].status == "ok" and results[0].control_steps == 51
-    assert results[1].status.startswith("simulation diverged at t = 0 s on plant state/theta_m")
+    assert results[1].status_message.startswith("simulation diverged at t = 0 s on plant state/theta_m")
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -225,8 +227,8 @@ def test_vectorised_runs_that_diverge_or_fail_a_check_stop_alone():
     results = batch.run()
     for (scenario, seed), got in zip(cells, results):
         assert_same_run(got, single_or_partial(scenario, seed))
-    assert "mjWARN_BADQACC" in results[1].status and results[1].control_steps < 51
-    assert results[2].status.startswith("simulation diverged at t = 0 s on plant state/")
+    assert "mjWARN_BADQACC" in results[1].status_message and results[1].control_steps < 51
+    assert results[2].status_message.startswith("simulation diverged at t = 0 s on plant state/")
     assert results[0].status == results[3].status == "ok"
 
 

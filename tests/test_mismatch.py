@@ -35,7 +35,8 @@ def _field(plant, element, target, field):
 
 @pytest.mark.parametrize("name, kind, knob", KNOBS, ids=[f"{n}-{k}-{b}" for n, k, b in KNOBS])
 def test_knob_changes_the_model_by_the_documented_amount(name, kind, knob):
-    plant = make_plant(name, kind, None)
+    # (the nominal car feels mu only through its magic-formula tyres)
+    plant = make_plant(name, kind, None, **({"tire": "pacejka"} if (name, kind) == ("bicycle_car", "nominal") else {}))
     spec = plant.mismatch_knobs[knob]
     value = 1.25 if spec.mode == "scale" else (0.07 if spec.unit == "s" else 3.0)
     before = [_field(plant, *t[:3]) for t in spec.targets]

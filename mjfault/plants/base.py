@@ -47,6 +47,10 @@ PARAMETER_ELEMENTS = (*_MODEL_ARRAYS, "numeric", "option")
 # business (physics_dt), the others are enums/flags, not physical parameters.
 _OPTION_FORBIDDEN = {"timestep", "integrator", "cone", "jacobian", "solver",
                      "disableflags", "enableflags", "disableactuator"}
+# Fields whose change can make a body compiled as simple (``body_simple``: its mass matrix
+# diagonal, rebuilt from dof_M0) no longer simple; mj_setConst does not recompute that flag.
+_SIMPLE_FRAME_FIELDS = frozenset({("body", "pos"), ("body", "quat"), ("body", "ipos"),
+                                  ("body", "iquat"), ("joint", "pos"), ("joint", "axis")})
 _STATE_FIELDS = ("qpos", "qvel", "act")
 _WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(mujoco.mjtWarning.mjNWARNING))
 
@@ -128,6 +132,9 @@ class Plant(ABC):
     linearization_excludes: str = ""
     # name -> mjfault.mismatch.Knob: the scenario's [mismatch] table (documented in the model README)
     mismatch_knobs: dict = {}
+    # knob -> why this instance's model cannot feel it (set by a plant whose options decide
+    # that, e.g. a tyre model without the road's friction): such a knob is refused, not run
+    inert_knobs: dict[str, str] = {}
 
     def input_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """(low, high) of each input, ``input_names`` order: the range the plant clamps a
@@ -748,11 +755,16 @@ class MujocoPlant(Plant):
     def set_parameter(self, element: str, target: str | None, field: str, value) -> None:
         """Write a model field of a named element; ``value`` has the size ``get_parameter`` returns.
 
-        Takes effect at the next physics step. Derived constants computed at
-        compile time (``mj_setConst``: subtree masses, ``*_invweight0``,
-        ``actuator_length0``) are not recomputed.
+        Takes effect at the next physics step, on the dynamics: after a write to a model array
+        the constants MuJoCo derives from the model at compile time are recomputed
+        (``mj_setConst``: the joint-space inertia ``dof_M0`` of bodies compiled as simple, which
+        their mass matrix is built from, subtree masses, ``*_invweight0``, ``actuator_acc0``,
+        ...). It runs on a scratch ``mjData`` of its own, so the run's state is untouched, and
+        only when the value changed, so writing a field's own value is exactly nothing.
         """
         owner, key, current, new = self._checked_parameter(element, target, field, value)
+        if np.array_equal(new, current.reshape(-1)):
+            return
         if element == "option":
             if current.ndim == 0:
                 setattr(owner, key, float(new[0]))
@@ -760,7 +772,17 @@ class MujocoPlant(Plant):
                 getattr(owner, key)[:] = new.reshape(current.shape)
         else:
             owner[key] = new.reshape(current.shape)
+            if element != "numeric":  # (a <numeric> is the plant's own data, not MuJoCo's)
+                self._set_constants()
         self._sensors_stale = True
+
+    def _set_constants(self) -> None:
+        """``mj_setConst`` on a scratch ``mjData`` (it evaluates the model at qpos0 and would
+        overwrite the state of the data it is given)."""
+        scratch = getattr(self, "_const_data", None)
+        if scratch is None:
+            scratch = self._const_data = mujoco.MjData(self.model)
+        mujoco.mj_setConst(self.model, scratch)
 
     def _checked_parameter(self, element: str, target: str | None, field: str, value):
         """(owner, key, current, new): the slot of a model field and ``value`` as it would be
@@ -780,6 +802,15 @@ class MujocoPlant(Plant):
         if not np.all(np.isfinite(new)):
             raise ConfigError(f"{here}: value {new.tolist()} is not finite")
         self._check_range(here, field, new, current.reshape(-1))
+        if (element, field) in _SIMPLE_FRAME_FIELDS and not np.array_equal(new, current.reshape(-1)):
+            oid = self._id(_MODEL_ARRAYS[element][0], target, here)
+            body = oid if element == "body" else int(self.model.jnt_bodyid[oid])
+            if self.model.body_simple[body]:
+                raise ConfigError(
+                    f"{here}: MuJoCo compiled body {mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, body)!r} as "
+                    "simple (a diagonal mass matrix from constants it keeps), which a moved frame "
+                    f"or axis would invalidate; allowed: its mass, inertia and the fields other than "
+                    f"{', '.join(sorted(f for e, f in _SIMPLE_FRAME_FIELDS if e == element))}")
         return owner, key, current, new
 
 

@@ -158,6 +158,14 @@ class BicycleCarNominal(NominalPlant):
             raise ConfigError(f"{where}: tire_scaling = {tire_scaling!r}; allowed: "
                               f"{', '.join(map(repr, TIRE_SCALINGS))}")
         self.vehicle, self.speed, self.tire, self.tire_scaling = veh, V, tire, tire_scaling
+        # where mu does not enter the forces, the adhesion knob would be a no-op
+        if model == "paper_4ws":
+            self.inert_knobs = {"adhesion": "seed 002's model (model = 'paper_4ws') does not depend on mu"}
+        elif tire == "ts":
+            self.inert_knobs = {"adhesion": "seed 001's identified tyre forces (tire = 'ts') do not depend on mu"}
+        elif tire == "linear" and tire_scaling == "similarity":
+            self.inert_knobs = {"adhesion": "linear tyres with tire_scaling = 'similarity' keep their "
+                                            "cornering stiffness B C D whatever mu"}
         self.road = make_road(road, where)
         self.model_kind = model
         self._gust = [0.0, 0.0]  # gust F_v [N], seed 002's d (paper_4ws)

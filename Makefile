@@ -43,10 +43,11 @@ bench: install
 	$(PY) benchmarks/flexible_link_peer.py flexible-link-paper --out benchmarks/results
 
 # The shipped robustness benchmark (benchmarks/robustness/*.toml) into docs/robustness/<name>/:
-# the table, its report and figures; a run that diverges is a row (exit 1), not a failure.
+# the table, its report and figures; a run that diverges (exit 1) or loses control (exit 4) is
+# a row, not a failure.
 robustness: install
 	@for f in benchmarks/robustness/*.toml; do n=$$(basename $$f .toml); \
-	  $(VENV)/bin/mjfault sweep $$f --out docs/robustness/$$n; rc=$$?; [ $$rc -le 1 ] || exit $$rc; \
+	  $(VENV)/bin/mjfault sweep $$f --out docs/robustness/$$n; rc=$$?; [ $$rc -le 1 ] || [ $$rc -eq 4 ] || exit $$rc; \
 	  $(VENV)/bin/mjfault report docs/robustness/$$n || exit $$?; done
 
 # Resolve the newest versions pyproject.toml allows in a throwaway venv and pin them.

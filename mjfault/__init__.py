@@ -20,6 +20,7 @@ _EXPORTS = {
     "tidy_table": "mjfault.tidy",
     "MjfaultError": "mjfault.errors", "ConfigError": "mjfault.errors",
     "SimulationDiverged": "mjfault.errors", "InfeasibleDesign": "mjfault.errors",
+    "LostControl": "mjfault.errors", "RunStopped": "mjfault.errors",
 }
 
 __all__ = ["__version__", *_EXPORTS]

@@ -1,9 +1,9 @@
 """``mjfault list | run | inspect | design | plot | bench | sweep | report``.
 
 Exit status (README, "Exit status"): 0 ok; 1 a run diverged (its partial result was
-written); 2 bad input (one line on stderr naming the file, key or value); 3 an
-internal error (one line on stderr saying where the traceback was written). No
-traceback ever reaches stderr.
+written); 4 a run lost control (it left its operating envelope; written too); 2 bad input (one
+line on stderr naming the file, key or value); 3 an internal error (one line on stderr saying
+where the traceback was written). No traceback ever reaches stderr.
 """
 
 from __future__ import annotations
@@ -40,7 +40,10 @@ def _fmt(value, spec=".4g") -> str:
 
 def metrics_table(doc: dict) -> str:
     """Human-readable headline metrics of one run."""
-    lines = [f"{doc['scenario']} [{doc['plant']}] seed {doc['seed']}: {doc['status']}, "
+    status = doc["status"].replace("_", " ")
+    if doc.get("stop"):
+        status += f" at t = {doc['stop']['time_s']:.6g} s ({doc['stop']['channel'] or 'no channel'})"
+    lines = [f"{doc['scenario']} [{doc['plant']}] seed {doc['seed']}: {status}, "
              f"{doc['sim_time_s']:.3g} s simulated in {doc['wall_time_s']:.3g} s"]
     if doc.get("faults"):
         lines.append(f"  {'estimate':<16}{'rmse':>10}{'nrmse':>10}{'peak':>10}{'conv [s]':>10}")
@@ -131,9 +134,11 @@ def _cmd_run(args) -> int:
 
     out = _out_dir(args.out)
     scenario = load_scenario(args.name, args.set or [])
-    check_every_plant_kind(scenario, args.seed)
+    for line in scenario.get("_clipped", ()):
+        print(f"mjfault: duration = {scenario['duration']:g} s: {line}", file=sys.stderr)
     kinds = ("mujoco", "nominal") if args.plant == "both" else (args.plant,)
-    status = 0
+    check_every_plant_kind(scenario, args.seed, kinds)
+    statuses = []
     bar = _ProgressBar()
     for kind in kinds:
         try:
@@ -146,8 +151,8 @@ def _cmd_run(args) -> int:
             print(f"  wrote {path}")
         if error is not None:
             print(f"mjfault: {error}", file=sys.stderr)
-            status = 1
-    return status
+        statuses.append(doc["status"])
+    return exit_for(statuses)
 
 
 def _entity_units(result) -> dict[str, str]:
@@ -285,9 +290,11 @@ def _cmd_sweep(args) -> int:
     path = run_sweep(args.file, out, executor=args.executor, workers=args.workers, address=args.address,
                      batch=args.batch)
     table = read_table(path)
-    failed = sum(1 for s in table.column("status").to_pylist() if s != "ok")
-    print(f"{table.num_rows} cells ({failed} not ok) in {path} and {path.with_suffix('.csv')}")
-    return EXIT_OK if failed == 0 else EXIT_DIVERGED
+    statuses = table.column("status").to_pylist()
+    counts = {s: statuses.count(s) for s in sorted(set(statuses)) if s != "ok"}
+    said = ", ".join(f"{n} {s.replace('_', ' ')}" for s, n in counts.items()) or "all ok"
+    print(f"{table.num_rows} cells ({said}) in {path} and {path.with_suffix('.csv')}")
+    return exit_for(statuses)
 
 
 def _cmd_report(args) -> int:
@@ -363,7 +370,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_LOST_CONTROL = 0, 1, 2, 3, 4
+
+
+def exit_for(statuses) -> int:
+    """The exit status of runs that ended with ``statuses``: 1 if one did not finish for another
+    reason than leaving its envelope (diverged, stopped), else 4 if one lost control, else 0."""
+    statuses = set(statuses) - {"ok"}
+    if statuses - {"lost_control"}:
+        return EXIT_DIVERGED
+    return EXIT_LOST_CONTROL if statuses else EXIT_OK
 
 
 def _one_line(text: str) -> str:

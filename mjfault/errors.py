@@ -17,15 +17,30 @@ class InfeasibleDesign(MjfaultError):
         self.residual = residual
 
 
-class SimulationDiverged(MjfaultError):
-    """The simulation produced NaN/Inf or MuJoCo raised a warning.
+class RunStopped(MjfaultError):
+    """A run ended before its duration: ``status`` says how (the run's status), ``time`` [s] and
+    ``channel`` where, and ``partial`` holds the SimResult simulated up to then, so that it can
+    still be written to disk and scored on the samples it has."""
 
-    ``partial`` holds the SimResult simulated up to the failure, so that it can
-    still be written to disk.
-    """
+    status = "stopped"
 
     def __init__(self, message: str, time: float, channel: str, partial=None):
         super().__init__(message)
         self.time = time
         self.channel = channel
         self.partial = partial
+
+
+class SimulationDiverged(RunStopped):
+    """The simulation produced NaN/Inf (or a value past the divergence bound) or MuJoCo raised a
+    warning."""
+
+    status = "diverged"
+
+
+class LostControl(RunStopped):
+    """The true plant left the scenario's operating envelope (``[envelope]``: a state or output
+    outside its bounds, an actuator at its limit for too much of a window). Counted apart from
+    the runs that worked, never averaged in."""
+
+    status = "lost_control"

@@ -9,6 +9,9 @@ MAX_CONTROL_STEPS = 10_000_000  # duration / control_dt
 MAX_PHYSICS_STEPS = 1_000_000_000  # duration / physics_dt (~3 h at 1e5 steps/s)
 MAX_RUN_BYTES = 4 * 2**30  # the arrays one run holds in memory
 MAX_SEED = 2**63 - 1  # what every reader of a run's files accepts
+# MuJoCo flags |qacc|, |qvel| above 1e10 as a divergence; the nominal plant, the inputs and the
+# estimates are held to the same bound
+DIVERGENCE_BOUND = 1e10
 
 MAX_TOML_DEPTH = 32  # nested tables / arrays in a scenario file or a --set value
 MAX_TOML_BYTES = 1_000_000

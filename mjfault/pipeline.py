@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 import mjfault
-from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.errors import ConfigError, RunStopped
 from mjfault.sim.result import SimResult
 from mjfault.sim.runner import Session
 
@@ -73,7 +73,7 @@ def run_id(scenario: dict, plant_kind: str, seed: int) -> str:
     versions of everything numerical (the three files of a run carry it)."""
     from mjfault.synthesis.common import fingerprint
 
-    resolved = {k: v for k, v in scenario.items() if k != "_where"}
+    resolved = {k: v for k, v in scenario.items() if not k.startswith("_")}
     return fingerprint(resolved, plant_kind, int(seed), versions())[:16]
 
 
@@ -87,6 +87,9 @@ def run_document(result: SimResult) -> dict:
         "plant": result.plant,
         "seed": result.seed,
         "status": result.status,
+        # why a run that did not finish stopped, and when and where ({"time_s", "channel"})
+        "status_message": result.status_message,
+        "stop": result.stop,
         "sim_time_s": float(result.t[-1]) if result.n else 0.0,
         "wall_time_s": result.wall_time_s,
         "physics_steps": result.physics_steps,
@@ -143,14 +146,17 @@ def compare_modes(scenario: dict, plant_kind: str, seed, session: Session, resul
     return table
 
 
-def check_every_plant_kind(scenario: dict, seed: int | None = None) -> None:
+def check_every_plant_kind(scenario: dict, seed: int | None = None, kinds=None) -> None:
     """Build the scenario's session on every plant kind without running it: every key of
     every section (both kinds' plant options, faults, observers, controller, metrics) is
-    validated before any run starts, so a bad key never costs a finished run."""
+    validated before any run starts, so a bad key never costs a finished run. ``kinds``: the
+    plant kinds that will run (default: all); on the others a mismatch knob given for every kind
+    that they lack belongs to the kinds that run and is not refused."""
     from mjfault.kinds import PLANT_KINDS
 
+    kinds = PLANT_KINDS if kinds is None else tuple(kinds)
     for kind in PLANT_KINDS:
-        Session(scenario, kind, seed)
+        Session(scenario, kind, seed, check_only=kind not in kinds)
 
 
 def output_stem(scenario_name: str, plant_kind: str, seed: int | None = None) -> str:
@@ -164,7 +170,7 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
     """Run to the end (or to a divergence) and write rrd/npz/json.
 
     Returns (result, document, paths, error) where error is the
-    SimulationDiverged that stopped the run, if any; the partial result is
+    RunStopped (SimulationDiverged, LostControl) that stopped the run, if any; the partial result is
     written either way. ``tracking``: rerun the other FTC modes of ``metrics.tracking`` for the
     document's tracking table. ``progress(label, k, n)`` follows the run and the tracking reruns;
     ``say(text)`` is told what is about to happen (the reruns).
@@ -178,7 +184,7 @@ def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | No
     error = None
     try:
         result = session.run(None if progress is None else lambda k, n: progress(plant_kind, k, n))
-    except SimulationDiverged as exc:
+    except RunStopped as exc:  # diverged or lost control: what it simulated is the result
         result, error = exc.partial, exc
     except ConfigError as exc:
         # e.g. a fault expression that fails at some t: keep what was simulated
@@ -203,7 +209,7 @@ def finish_run(scenario: dict, plant_kind: str, out_dir: Path, seed, session: Se
         try:
             doc["tracking"] = compare_modes(scenario, plant_kind, seed, session, result, tracking,
                                             progress, say)
-        except (ConfigError, SimulationDiverged) as exc:  # the finished run is still written
+        except (ConfigError, RunStopped) as exc:  # the finished run is still written
             doc["tracking"] = {"error": str(exc)}
     paths = {}
     if record:

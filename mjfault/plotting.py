@@ -50,7 +50,13 @@ def axis_label(name: str, unit: str) -> str:
 def _limits(true: np.ndarray, estimates) -> tuple[float, float]:
     """Y range of a panel: the true signal with room, so a start-up transient
     of an estimate does not flatten the part that matters (it is clipped)."""
-    values = true if np.ptp(true) > 0 else np.concatenate([e[np.isfinite(e)] for e in estimates])
+    true = true[np.isfinite(true)]
+    finite = [e[np.isfinite(e)] for e in estimates]
+    values = true if true.size and np.ptp(true) > 0 else np.concatenate([np.empty(0), *finite])
+    if values.size == 0:
+        values = true
+    if values.size == 0:  # nothing finite to draw (estimates all NaN): a unit range around 0
+        return -1.0, 1.0
     lo, hi = float(np.min(values)), float(np.max(values))
     pad = 0.5 * (hi - lo) if hi > lo else max(abs(hi), 1.0)
     return lo - pad, hi + pad
@@ -113,6 +119,13 @@ def _detection(result) -> tuple[dict, dict]:
 
 
 def _title(fig, result, what: str) -> None:
+    """The figure's title; a run that did not finish says how it ended, and when, in red."""
+    stop = getattr(result, "stop", None)
+    status = getattr(result, "status", "ok")
+    if status != "ok" and stop:
+        ended = f"{status.replace('_', ' ').upper()} at t = {stop['time_s']:.4g} s ({stop['channel'] or 'no channel'})"
+        fig.suptitle(f"{result.scenario} [{result.plant}]: {what}\n{ended}", fontsize=10, color="C3")
+        return
     fig.suptitle(f"{result.scenario} [{result.plant}]: {what}", fontsize=10)
 
 

@@ -71,6 +71,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from mjfault.envelope import as_json
 from mjfault.errors import ConfigError, MjfaultError
 from mjfault.limits import MAX_CHANNELS, MAX_NAME_LENGTH, MAX_RECORDED_STEPS, MAX_SEED
 from mjfault.metrics import compute_metrics
@@ -145,10 +146,13 @@ def run_meta(result: SimResult) -> dict:
         "control_dt": float(result.control_dt),
         "n": result.n,
         "status": result.status,
+        "status_message": result.status_message,
+        "stop": result.stop,
         "physics_steps": int(result.physics_steps),
         "control_steps": int(result.control_steps),
         "wall_time_s": float(result.wall_time_s),
         "metrics_config": result.metrics_config,
+        "envelope": as_json(result.envelope) if result.envelope else {},
         "state_names": list(result.state_names),
         "output_names": list(result.output_names),
         "input_names": list(result.input_names),
@@ -267,6 +271,36 @@ def _threshold_path(key: str) -> str:
     return _path(THRESHOLDS, observer, name)
 
 
+STATUS_ENTITY = "/status"
+ENVELOPE = "envelope"  # /envelope/<group>/<name>/low|high: the bound a stopped run's channel left
+_STOP_GROUPS = {"state": ("state", ("plant", "state"), "state_names"),
+                "output": ("y_clean", ("sensors", "clean"), "output_names"),
+                "input": ("u_applied", ("control", "applied"), "input_names")}
+
+
+def _stop_path(meta: dict) -> str | None:
+    """The entity of the channel a stopped run left its envelope on ("output pitch": the clean
+    sensor), or None."""
+    group, _, name = ((meta.get("stop") or {}).get("channel") or "").partition(" ")
+    if group not in _STOP_GROUPS or name not in meta.get(_STOP_GROUPS[group][2], []):
+        return None
+    return _path(*_STOP_GROUPS[group][1], name)
+
+
+def _envelope_bound(meta: dict, group: str, name: str):
+    """[low, high] of a state or output in the run's envelope (for its plant kind), or None."""
+    if group not in ("state", "output"):
+        return None
+    value = meta.get("envelope", {}).get(f"{group}s", {}).get(name)
+    value = value.get(meta["plant"]) if isinstance(value, dict) else value
+    return None if value is None else [(-math.inf if value[0] is None else value[0]),
+                                       (math.inf if value[1] is None else value[1])]
+
+
+def _envelope_path(group: str, name: str, side: str) -> str:
+    return _path(ENVELOPE, group, name, side)
+
+
 def _blueprint(channels: list[_Channel], meta: dict, active_tab: str | None = None) -> rrb.Blueprint:
     by_group: dict[str, list[_Channel]] = {}
     for ch in channels:
@@ -314,7 +348,20 @@ def _blueprint(channels: list[_Channel], meta: dict, active_tab: str | None = No
                                   origin="/", contents=contents)
 
     tabs = []
-    # the summary first: per detected fault, its truth and estimates, the residual against its
+    # a run that lost control or diverged opens on how it ended: the message, and the channel
+    # that left the envelope against its bounds
+    if meta.get("status", "ok") != "ok":
+        views = [rrb.TextDocumentView(origin=STATUS_ENTITY, name=f"status: {meta['status'].replace('_', ' ')}")]
+        stop_path = _stop_path(meta)
+        if stop_path is not None:
+            group, name = (meta.get("stop") or {}).get("channel", " ").split(" ", 1)
+            views.append(rrb.TimeSeriesView(
+                name=f"{name}{unit(group, name)} and its envelope", origin="/",
+                contents=[stop_path, *(_envelope_path(group, name, side) for side, value in
+                                       zip(("low", "high"), _envelope_bound(meta, group, name) or ())
+                                       if math.isfinite(value))]))
+        tabs.append(rrb.Grid(*views, grid_columns=len(views), name="status"))
+    # the summary next: per detected fault, its truth and estimates, the residual against its
     # threshold, the alarm against the fault's episodes
     summary = []
     for key, fault in targets.items():
@@ -425,6 +472,18 @@ def _write_rrd_raw(result: SimResult, path: Path, stem: str) -> None:
                 interpolation_mode="StepAfter" if step_mode else None), static=True)
             rec.send_columns(ch.path, indexes=index,
                              columns=rr.Scalars.columns(scalars=_values(result, ch)))
+        if meta.get("status", "ok") != "ok":
+            rec.log(STATUS_ENTITY, rr.TextDocument(
+                f"**{meta['status'].replace('_', ' ')}**\n\n{meta.get('status_message', '')}",
+                media_type=rr.MediaType.MARKDOWN), static=True)
+            group, _, name = ((meta.get("stop") or {}).get("channel") or "").partition(" ")
+            bound = _envelope_bound(meta, group, name)
+            for side, value in zip(("low", "high"), bound or ()):
+                if math.isfinite(value):
+                    entity = _envelope_path(group, name, side)
+                    rec.log(entity, rr.SeriesLines(names=f"envelope {side}", colors=[THRESHOLD], widths=[1.0]),
+                            static=True)
+                    rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=np.full(result.n, value)))
         for key, value in _thresholds(meta).items():
             entity = _threshold_path(key)
             rec.log(entity, rr.SeriesLines(names=f"threshold {key}", colors=[THRESHOLD], widths=[1.0]),
@@ -619,7 +678,8 @@ def _result_from(meta: dict, t: np.ndarray, arrays: dict[str, Any]) -> SimResult
         outputs_est=arrays.get("outputs_est", {}),
         physics_steps=int(meta["physics_steps"]), control_steps=int(meta["control_steps"]),
         wall_time_s=float(meta["wall_time_s"]), status=meta["status"],
-        metrics_config=meta["metrics_config"], run_id=meta.get("run_id", ""),
+        status_message=meta.get("status_message", ""), stop=meta.get("stop"),
+        metrics_config=meta["metrics_config"], envelope=meta.get("envelope", {}), run_id=meta.get("run_id", ""),
         units=meta.get("units", {}), fault_kinds=meta.get("fault_kinds", {}),
     )
 
@@ -652,6 +712,14 @@ def _check_meta(meta: Any, source: Path) -> dict:
     for key in ("scenario", "plant", "status"):
         if not isinstance(meta.get(key), str) or len(meta[key]) > 10_000:
             raise _meta_error(source, key, meta.get(key), "a string")
+    if not isinstance(meta.get("status_message", ""), str) or len(meta.get("status_message", "")) > 10_000:
+        raise _meta_error(source, "status_message", meta.get("status_message"), "a string")
+    stop = meta.get("stop")
+    if stop is not None and not (isinstance(stop, dict) and set(stop) == {"time_s", "channel"}
+                                 and isinstance(stop["channel"], str) and len(stop["channel"]) <= 1000
+                                 and isinstance(stop["time_s"], (int, float)) and not isinstance(stop["time_s"], bool)
+                                 and math.isfinite(stop["time_s"])):
+        raise _meta_error(source, "stop", stop, "null or a table {time_s = finite number, channel = string}")
     for key, lo, hi in (("n", 0, MAX_RECORDED_STEPS), ("seed", 0, MAX_SEED),
                         ("physics_steps", 0, 10**12), ("control_steps", 0, MAX_RECORDED_STEPS)):
         v = meta.get(key)
@@ -667,6 +735,10 @@ def _check_meta(meta: Any, source: Path) -> dict:
     if not isinstance(meta.get("metrics_config"), dict):
         raise _meta_error(source, "metrics_config", meta.get("metrics_config"), "a table")
     validate_metrics_config(meta["metrics_config"], f"{source}: meta key 'metrics_config'")
+    if meta.get("envelope"):  # (recordings before it have none)
+        from mjfault.envelope import validate_envelope
+
+        meta["envelope"] = validate_envelope(meta["envelope"], f"{source}: meta key")
     if not isinstance(meta.get("run_id", ""), str) or len(meta.get("run_id", "")) > 100:
         raise _meta_error(source, "run_id", meta.get("run_id"), "a string")
     for key in ("state_names", "output_names", "input_names"):

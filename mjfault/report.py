@@ -38,11 +38,34 @@ RESAMPLES = 2000
 LEVEL = 0.95
 
 
+def _finite(v) -> bool:
+    """A finite number (not a bool, a string, None or an integer beyond a double's range)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
+def _shown(v):
+    """A table value as the report's JSON can hold it: a non-finite or huge number as text."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return repr(v)
+    if isinstance(v, int) and not isinstance(v, bool) and not _finite(v):
+        return str(v)
+    return v
+
+
+# what a report's file names are built from: a scenario name as scenarios allow it (never a path)
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
+
+
 def bootstrap_median(values, seed: int = 0) -> tuple[float | None, float | None, float | None]:
     """(median, low, high) of the finite ``values``; the interval is None with fewer than 2."""
     from scipy.stats import bootstrap
 
-    x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    x = np.asarray([float(v) for v in values if _finite(v)], dtype=float)
     if x.size == 0:
         return None, None, None
     median = float(np.median(x))
@@ -59,26 +82,51 @@ def _seed(*parts) -> int:
     return int(fingerprint(*parts)[:15], 16)
 
 
-def summarise(rows: list[dict]) -> list[dict]:
-    """One entry per group (scenario, plant, set values) and headline column."""
+def _check_rows(rows: list[dict], where: str) -> None:
+    """The columns a report builds names and groups from: a scenario name (it names files, so
+    never a path), a plant kind, a status (string)."""
+    from mjfault.kinds import PLANT_KINDS
+
+    for i, row in enumerate(rows):
+        scenario, plant, status = row.get("scenario"), row.get("plant"), row.get("status", "ok")
+        if not isinstance(scenario, str) or not _NAME.fullmatch(scenario):
+            raise ConfigError(f"report: {where}: row {i}: scenario = {str(scenario)[:80]!r}; allowed: a scenario "
+                              "name (1-100 letters, digits, '_', '-', '.', starting with a letter or digit)")
+        if plant not in PLANT_KINDS:
+            raise ConfigError(f"report: {where}: row {i}: plant = {str(plant)[:80]!r}; allowed: "
+                              f"{', '.join(PLANT_KINDS)}")
+        if not isinstance(status, str) or len(status) > 100:
+            raise ConfigError(f"report: {where}: row {i}: status = {str(status)[:80]!r}; allowed: a run's "
+                              "status (ok, diverged, lost_control, stopped)")
+
+
+def summarise(rows: list[dict], where: str = "table") -> list[dict]:
+    """One entry per group (scenario, plant, set values) and headline column. Only the group's
+    runs that finished (status ``ok``) are scored: a run that lost control, diverged or stopped
+    is counted apart (``runs``, ``lost_control``, ``diverged``, ``stopped``), never averaged in."""
     if not rows:
         raise ConfigError("report: the table has no rows")
+    _check_rows(rows, where)
     sets = [c for c in rows[0] if c.startswith("set.")]
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
-        key = (row["scenario"], row["plant"], tuple(json.dumps(row.get(c), sort_keys=True) for c in sets))
+        key = (row["scenario"], row["plant"], tuple(json.dumps(_shown(row.get(c)), sort_keys=True) for c in sets))
         groups.setdefault(key, []).append(row)
     columns = [(c, family, m.group("name")) for family, rx in HEADLINE.items() for c in rows[0]
                if (m := rx.match(c))]
     out = []
     for (scenario, plant, values), members in groups.items():
+        finished = [r for r in members if r.get("status", "ok") == "ok"]
+        outcomes = {status: sum(1 for r in members if r.get("status", "ok") == status)
+                    for status in ("lost_control", "diverged", "stopped")}
         for column, family, name in columns:
-            data = [r.get(column) for r in members]
+            data = [r.get(column) for r in finished]
             median, low, high = bootstrap_median(data, _seed(scenario, plant, values, column))
             out.append({"scenario": scenario, "plant": plant,
                         "set": {c[4:]: json.loads(v) for c, v in zip(sets, values)},
                         "metric": family, "name": name, "column": column,
-                        "seeds": sum(1 for v in data if v is not None and math.isfinite(v)),
+                        "runs": len(members), **outcomes,
+                        "seeds": sum(1 for v in data if _finite(v)),
                         "median": median, "low": low, "high": high})
     return out
 
@@ -88,7 +136,9 @@ def _fmt(v) -> str:
 
 
 def _markdown(summary: list[dict]) -> str:
-    lines = [f"# Sweep report\n\nMedian over seeds [{LEVEL:.0%} bootstrap interval of the median].\n"]
+    lines = [f"# Sweep report\n\nMedian over seeds [{LEVEL:.0%} bootstrap interval of the median], over the runs "
+             "that finished: a run that lost control (left its operating envelope) or diverged is counted in "
+             "its own column, never in a median (`seeds`: the runs scored).\n"]
     by_system: dict[tuple, list[dict]] = {}
     for s in summary:
         by_system.setdefault((s["scenario"], s["plant"]), []).append(s)
@@ -96,7 +146,7 @@ def _markdown(summary: list[dict]) -> str:
         lines.append(f"## {scenario} [{plant}]\n")
         columns = list(dict.fromkeys((e["metric"], e["name"]) for e in entries))
         set_keys = list(entries[0]["set"])
-        header = [*set_keys, "seeds", *(f"{m} {n}" for m, n in columns)]
+        header = [*set_keys, "runs", "lost control", "diverged", "seeds", *(f"{m} {n}" for m, n in columns)]
         lines.append("| " + " | ".join(header) + " |")
         lines.append("|" + "---|" * len(header))
         rows: dict[str, dict] = {}
@@ -105,7 +155,9 @@ def _markdown(summary: list[dict]) -> str:
         for key, cells in rows.items():
             values = json.loads(key)
             first = next(iter(cells.values()))
-            text = ["-" if values[k] is None else str(values[k]) for k in set_keys] + [str(first["seeds"])]
+            text = (["-" if values[k] is None else str(values[k]) for k in set_keys]
+                    + [str(first["runs"]), str(first["lost_control"]), str(first["diverged"] + first["stopped"]),
+                       str(first["seeds"])])
             for col in columns:
                 e = cells.get(col)
                 text.append("-" if e is None or e["median"] is None else
@@ -259,7 +311,7 @@ def write_report(table: str | os.PathLike, out_dir: str | os.PathLike) -> list[P
     missing = [c for c in ("scenario", "plant") if rows and c not in rows[0]]
     if missing:
         raise ConfigError(f"report: {path} has no column {missing[0]!r}: not a sweep table")
-    summary = summarise(rows)
+    summary = summarise(rows, str(path))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _atomic(out / "report.md", _markdown(summary))

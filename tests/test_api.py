@@ -107,7 +107,7 @@ def test_run_result_metrics_tables_files_and_figures(tmp_path):
 def test_a_diverged_run_returns_what_it_simulated():
     scenario = mjfault.load("car-4ws-faults-apart-dry", faults={0: {"profile": {"value": 1e12}}})
     run = mjfault.run(scenario, plant="nominal")
-    assert not run.ok and "diverged" in run.status and 0 < run.n < 1001
+    assert not run.ok and run.status == "diverged" and "diverged" in run.status_message and 0 < run.n < 1001
     assert run.metrics["status"] == run.status
 
 

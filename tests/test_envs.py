@@ -252,8 +252,10 @@ def test_bad_env_arguments_are_one_line_errors():
             gym.make("mjfault/Car4WS-v0", **kwargs)
     env = gym.make("mjfault/Car4WS-v0")
     env.reset(seed=0)
-    with pytest.raises(mjfault.ConfigError, match="2 numbers"):
+    with pytest.raises(mjfault.ConfigError, match="2 real numbers"):
         env.step(np.zeros(3))
+    with pytest.raises(mjfault.ConfigError, match="real numbers"):  # (its imaginary part was dropped)
+        env.step(np.array([0.01 + 1j, 0.0]))
     with pytest.raises(mjfault.ConfigError, match="no metrics.tracking"):
         FaultEnv("uav-model-1")
 
@@ -309,3 +311,25 @@ def test_the_readme_env_table_is_the_registry():
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     for row in mjfault.envs.table_rows():
         assert row in readme, row
+
+
+def test_bad_env_and_vector_env_inputs_are_one_line_errors():
+    """Issue 25's classes: each is refused with a one-line error, never taken (or aborting)."""
+    for kwargs, needle in (({"tracking": "x"}, "tracking = 'x'"), ({"divergence_reward": float("nan")},
+                                                                   "divergence_reward"),
+                           ({"render_mode": "rgb_array", "width": -5}, "width = -5"),
+                           ({"render_mode": "rgb_array", "height": 0}, "height = 0"),
+                           ({"width": True}, "width = True"), ({"safe_error": float("nan")}, "safe_error")):
+        with pytest.raises(mjfault.ConfigError, match=needle):
+            gym.make("mjfault/Car4WS-v0", **kwargs)
+    envs = gym.make_vec("mjfault/Car4WS-v0", 2, vectorization_mode="vector_entry_point")
+    for seed in (1.5, [0, 1.0], [0], "0", True):
+        with pytest.raises(mjfault.ConfigError, match="seed"):
+            envs.reset(seed=seed)
+    for mask in (np.ones(3, bool), [True, True], np.ones(2), np.ones((2, 1), bool)):
+        with pytest.raises(mjfault.ConfigError, match="reset_mask"):
+            envs.reset(seed=0, options={"reset_mask": mask})
+    envs.reset(seed=0)
+    with pytest.raises(mjfault.ConfigError, match="complex"):
+        envs.step(np.zeros((2, 2)) + 1j)
+    envs.close()

@@ -64,5 +64,5 @@ def test_a_batch_with_run_by_run_control_runs_alone_and_stops_a_diverging_run_al
     results = batch.run()
     for (scenario, seed), got in zip(cells, results):
         assert_same_run(got, single_or_partial(scenario, seed))
-    assert "mjWARN_BADQACC" in results[1].status
+    assert "mjWARN_BADQACC" in results[1].status_message
     assert results[0].status == results[2].status == "ok"

@@ -101,7 +101,7 @@ def test_divergence_keeps_the_partial_result():
     assert error.channel == "mjWARN_BADQACC"
     assert 0.05 <= error.time < 0.06 and "t = 0.05" in str(error)
     assert partial.n == 51 and np.isfinite(partial.state).all()
-    assert partial.status == str(error)
+    assert (partial.status, partial.status_message) == ("diverged", str(error))
 
 
 def test_bad_control_period_and_initial_state():
@@ -121,7 +121,8 @@ def test_huge_finite_values_stop_the_nominal_plant_like_mujoco(tmp_path):
     scenario = load_scenario("flexible-link-paper", ["initial_state=[1e200, 0.0, 0.0, 0.0]"])
     result, doc, paths, error = run_and_write(scenario, "nominal", tmp_path)
     assert isinstance(error, SimulationDiverged) and error.channel == "plant state/theta_m"
-    assert result.n == 1 and doc["status"].startswith("simulation diverged at t = 0 s")
+    assert result.n == 1 and doc["status"] == "diverged"
+    assert doc["status_message"].startswith("simulation diverged at t = 0 s")
     assert all(path.is_file() for path in paths.values())
 
 

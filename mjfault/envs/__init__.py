@@ -5,7 +5,8 @@
 >>> env = gym.make("mjfault/HydraulicSlider-v0", plant="nominal", observer_outputs=True)
 
 Each id is a :class:`~mjfault.envs.env.FaultEnv` of a shipped scenario with a fault
-distribution (:mod:`mjfault.envs.faults`), a tracking objective and a safe set; every keyword
+distribution (:mod:`mjfault.envs.faults`), a tracking objective and a safe set (the scenario's
+operating envelope, :mod:`mjfault.envelope`); every keyword
 of ``FaultEnv`` can be passed to ``gym.make`` (``faults="scenario"`` runs the scenario's own
 faults). ``gym.make_vec(id, n, vectorization_mode="vector_entry_point")`` (or
 :class:`FaultVectorEnv`) runs n episodes on the batched engine. ``ENVS`` holds the table the
@@ -32,7 +33,6 @@ class EnvSpec:
     scenario: str
     faults: FaultDistribution
     tracking: Tracking | None  # None: the scenario's metrics.tracking
-    safe_error: float  # |tracking error| beyond it ends the episode (the tracked signal's unit)
     outputs: tuple[str, ...] | None = None  # the sensors observed (None: all the plant's)
 
 
@@ -44,7 +44,7 @@ ENVS: dict[str, EnvSpec] = {
         FaultDistribution((FaultCandidate("fa", "actuator", ("load_pressure",), 5e3, 2.5e4),
                            FaultCandidate("fp", "sensor", ("position",), 2e-3, 6e-3),
                            FaultCandidate("fv", "sensor", ("velocity",), 2e-3, 6e-3)), onset=(1.0, 12.0)),
-        None, 0.05),
+        None),
     "FlexibleLink-v0": EnvSpec(
         "flexible-link-paper",
         FaultDistribution((FaultCandidate("fa", "actuator", {"mujoco": ("motor",), "nominal": ("fault_input",)},
@@ -52,21 +52,21 @@ ENVS: dict[str, EnvSpec] = {
                            FaultCandidate("fs", "sensor", {"mujoco": ("theta_m", "omega_l"),
                                                            "nominal": ("omega_m", "omega_l")}, 0.5, 1.5,
                                           weights=(0.1, 0.2))), onset=(1.0, 15.0)),
-        Tracking("state", "theta_l", "healthy"), 2.0),
+        Tracking("state", "theta_l", "healthy")),
     "Car4WS-v0": EnvSpec(
         "car-4ws-faults-apart-dry",
         FaultDistribution((FaultCandidate("f_front", "actuator", ("steer_front",), 0.005, 0.02),
                            FaultCandidate("f_rear", "actuator", ("steer_rear",), 0.003, 0.01)), onset=(1.0, 7.0)),
-        None, 0.3, ("yaw_rate", "side_slip")),  # seed 002 measures these two only
+        None, ("yaw_rate", "side_slip")),  # seed 002 measures these two only
     "CarLaneKeeping-v0": EnvSpec(
         "car-lane-keeping-sensor-faults",
         FaultDistribution((FaultCandidate("f_psiL", "sensor", ("psi_L",), 0.3, 1.0),
                            FaultCandidate("f_yL", "sensor", ("y_L",), 0.2, 0.6)), onset=(0.5, 10.0)),
-        None, 3.0, ("side_slip", "yaw_rate", "psi_L", "y_L")),  # seed 001's measured outputs
+        None, ("side_slip", "yaw_rate", "psi_L", "y_L")),  # seed 001's measured outputs
     "UAVLongitudinal-v0": EnvSpec(
         "uav-model-1",
         FaultDistribution((FaultCandidate("F", "actuator", ("elevator",), 0.5, 2.0),), onset=(5.0, 20.0)),
-        Tracking("output", "pitch", "healthy"), 20.0),
+        Tracking("output", "pitch", "healthy")),
 }
 
 
@@ -83,7 +83,7 @@ def table_rows() -> list[str]:
                             for a, lo, hi in zip(env.action_names, env.action_space.low, env.action_space.high))
         rows.append(f"| `mjfault/{name}` | `{spec.scenario}` | {', '.join(env.observed_outputs)} | {actions} | "
                     f"{env.tracking.signal} {env.tracking.name} [{unit}] - {reference} | "
-                    f"{spec.faults.describe(env.units)} | {spec.safe_error:g} {unit} |")
+                    f"{spec.faults.describe(env.units)} | {env.envelope.describe(env.units)} |")
         env.close()
     return rows
 
@@ -94,7 +94,6 @@ def _make(env_id: str):
     def make(**kwargs) -> FaultEnv:
         kwargs.setdefault("faults", spec.faults)
         kwargs.setdefault("tracking", spec.tracking)
-        kwargs.setdefault("safe_error", spec.safe_error)
         kwargs.setdefault("outputs", spec.outputs)
         return FaultEnv(spec.scenario, **kwargs)
 

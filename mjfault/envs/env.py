@@ -22,9 +22,10 @@ act on the command and the plant holds it until t_{k+1}:
   ``Tracking(signal, name, "healthy")`` scores against the fault-free run of the same scenario
   under its own controller (computed once per environment).
 * **terminated**: the run diverged (NaN/Inf, a MuJoCo warning, a value past 1e10: the
-  session's own checks), the observation is NaN, Inf or past 1e10 (the observation box), or
-  |e| left the safe set
-  ``safe_error``; ``info["reason"]`` says which, and ``step`` never raises for it.
+  session's own checks) or left the scenario's operating envelope (the safe set: the run's
+  ``lost_control``, :mod:`mjfault.envelope`), the observation is NaN, Inf or past 1e10 (the
+  observation box), or, where ``safe_error`` is given, |e| left it; ``info["reason"]`` says
+  which, and ``step`` never raises for it.
 * **truncated**: the scenario's duration is reached (its last control instant).
 * **info**: ``t``; ``faults`` and ``faults_active``, the true fault values over the step just
   taken (every fault of the episode, by name; zeros at reset); ``y_clean``, the clean sensors
@@ -47,7 +48,7 @@ import gymnasium as gym
 import numpy as np
 
 from mjfault.api import Scenario, load
-from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.errors import ConfigError, RunStopped
 from mjfault.kinds import PLANT_KINDS
 from mjfault.limits import MAX_SEED
 from mjfault.sim.runner import DIVERGENCE_BOUND, Session
@@ -74,6 +75,11 @@ class Tracking:
         if self.signal not in ("state", "output") or self.reference not in ("controller", "zero", "healthy"):
             raise ConfigError(f"Tracking({self.signal!r}, {self.name!r}, {self.reference!r}); allowed: "
                               "signal 'state' or 'output', reference 'controller', 'zero' or 'healthy'")
+
+
+def _real(value) -> bool:
+    """A real number (not a bool, a complex or a string)."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
 def _scenario_tracking(scenario: dict) -> Tracking | None:
@@ -105,8 +111,16 @@ class FaultEnv(gym.Env):
         if render_mode is not None and plant != "mujoco":
             raise ConfigError("FaultEnv: render_mode = 'rgb_array' draws the MJCF model; the nominal plant "
                               "is an ODE with no geometry (use plant = 'mujoco')")
-        if safe_error is not None and not safe_error > 0:
+        if safe_error is not None and not (_real(safe_error) and safe_error > 0):
             raise ConfigError(f"FaultEnv: safe_error = {safe_error!r}; allowed: None or a number > 0")
+        if not (_real(divergence_reward) and math.isfinite(divergence_reward)):
+            raise ConfigError(f"FaultEnv: divergence_reward = {divergence_reward!r}; allowed: a finite number")
+        for key, value in (("width", width), ("height", height)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= 8192:
+                raise ConfigError(f"FaultEnv: {key} = {value!r}; allowed: an integer 1..8192 (pixels)")
+        if tracking is not None and not isinstance(tracking, Tracking):
+            raise ConfigError(f"FaultEnv: tracking = {tracking!r}; allowed: None (the scenario's "
+                              "metrics.tracking) or Tracking(signal, name, reference)")
         self.scenario = load(scenario, overrides)
         self.plant_kind = plant
         self.faults = faults
@@ -125,6 +139,7 @@ class FaultEnv(gym.Env):
         # a session of the scenario as it is: the names and spaces every episode shares
         probe = Session(base, plant)
         p = probe.plant
+        self.envelope = probe.envelope  # the safe set: leaving it ends the episode (mjfault.envelope)
         self.state_names, self.output_names, self.input_names = p.state_names, p.output_names, p.input_names
         self.units = dict(p.units)  # name -> unit of every state, input and output
         names = p.state_names if self.tracking.signal == "state" else p.output_names
@@ -201,8 +216,8 @@ class FaultEnv(gym.Env):
         if key not in _HEALTHY:
             try:
                 result = Session(healthy, self.plant_kind).run()
-            except SimulationDiverged as exc:
-                raise ConfigError(f"FaultEnv: the fault-free run of {self.scenario.name!r} diverged, so it "
+            except RunStopped as exc:
+                raise ConfigError(f"FaultEnv: the fault-free run of {self.scenario.name!r} did not finish, so it "
                                   f"is no reference: {exc}") from None
             signal = result.state if self.tracking.signal == "state" else result.y_clean
             if len(_HEALTHY) >= 32:  # a bound, for a process that builds envs of many scenarios
@@ -317,18 +332,21 @@ class FaultEnv(gym.Env):
         s = self.session
         u = self._u
         try:
-            if np.shape(action) != self._action_shape:  # no broadcasting of a wrong shape
-                raise ValueError
+            if np.shape(action) != self._action_shape or np.iscomplexobj(action):  # no broadcasting, no
+                raise ValueError                                                  # imaginary part dropped
             u[self._action_index] = action
         except (TypeError, ValueError):
-            raise ConfigError(f"FaultEnv.step: action of shape {np.shape(action)}; allowed: "
-                              f"{len(self.action_names)} numbers ({', '.join(self.action_names)})") from None
+            raise ConfigError(f"FaultEnv.step: action {str(action)[:60]} of shape {np.shape(action)}; allowed: "
+                              f"{len(self.action_names)} real numbers ({', '.join(self.action_names)})") from None
         try:
             s.step(u)
-        except SimulationDiverged as exc:
+        except RunStopped as exc:  # diverged, or an actuator pinned at its limit (the envelope)
             return self._end(str(exc))
         k = s.k
-        s.observe()
+        try:
+            s.observe()
+        except RunStopped as exc:  # the plant at the new instant outside its operating envelope
+            return self._end(str(exc), self._info(k), stopped=True)
         obs = self._observation()
         info = self._info(k)
         error = info["tracking_error"]
@@ -366,13 +384,14 @@ class FaultEnv(gym.Env):
                                 f"{abs(error):.6g} > {self.safe_error:g}")
         return None
 
-    def _end(self, reason: str, info: dict | None = None):
-        """A diverged episode: the last finite observation, ``terminated`` and why."""
+    def _end(self, reason: str, info: dict | None = None, stopped: bool = False):
+        """An episode that diverged or left its envelope: the last finite observation,
+        ``terminated`` and why. ``stopped``: the session has its status already."""
         self._done = True
         s = self.session
         if info is None:
             info = {"t": s._times[min(s.k, s.n - 1)]}
-        else:  # (a divergence has set the session's status already)
+        elif not stopped:  # (an observation the env itself refused)
             s.stop(reason)
         info["reason"] = reason
         return self._obs.copy(), self.divergence_reward, True, False, info

@@ -31,6 +31,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from mjfault.errors import ConfigError
+from mjfault.limits import MAX_SEED
 from mjfault.sim.batch import BatchSession
 
 from .env import FaultEnv
@@ -70,16 +71,31 @@ class FaultVectorEnv(VectorEnv):
         N = self.num_envs
         if seed is None:
             return [None] * N
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        def whole(s) -> bool:
+            return isinstance(s, (int, np.integer)) and not isinstance(s, bool) and 0 <= s <= MAX_SEED
+
+        if whole(seed):
+            if int(seed) + N - 1 > MAX_SEED:
+                raise ConfigError(f"FaultVectorEnv.reset: seed = {seed!r}: seeds {seed}..{seed}+{N - 1} pass "
+                                  "2**63-1; allowed: a smaller seed")
             return [int(seed) + i for i in range(N)]
-        seeds = list(seed)
-        if len(seeds) != N:
-            raise ConfigError(f"FaultVectorEnv.reset: {len(seeds)} seeds; allowed: one int or {N} seeds")
-        return seeds
+        try:
+            seeds = list(seed)
+        except TypeError:
+            raise ConfigError(f"FaultVectorEnv.reset: seed = {seed!r}; allowed: an integer 0..2**63-1 or "
+                              f"{N} of them") from None
+        if len(seeds) != N or not all(s is None or whole(s) for s in seeds):
+            raise ConfigError(f"FaultVectorEnv.reset: seed = {seed!r}; allowed: one integer 0..2**63-1 or a "
+                              f"list of {N} (integers or None; a float is no seed)")
+        return [None if s is None else int(s) for s in seeds]
 
     def reset(self, *, seed=None, options: dict | None = None):
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
+        if mask is not None and not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_
+                                     and mask.shape == (self.num_envs,)):
+            raise ConfigError(f"FaultVectorEnv.reset: reset_mask = {mask!r}; allowed: a numpy bool array of "
+                              f"shape ({self.num_envs},)")
         if mask is not None and not np.all(mask):
             raise ConfigError("FaultVectorEnv.reset: reset_mask resets some sub-envs; allowed: all of them "
                               "(the episodes of a batch share one clock, module docstring)")
@@ -132,7 +148,13 @@ class FaultVectorEnv(VectorEnv):
     def step(self, actions):
         if self.batch is None:
             raise ConfigError("FaultVectorEnv.step: call reset() first")
-        actions = np.asarray(actions, dtype=float)
+        if np.iscomplexobj(actions):
+            raise ConfigError("FaultVectorEnv.step: complex actions; allowed: real numbers")
+        try:
+            actions = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigError(f"FaultVectorEnv.step: actions of type {type(actions).__name__}; allowed: "
+                              f"real numbers of shape {self.action_space.shape}") from None
         if actions.shape != self.action_space.shape:
             raise ConfigError(f"FaultVectorEnv.step: actions of shape {actions.shape}; allowed: "
                               f"{self.action_space.shape}")
@@ -151,12 +173,12 @@ class FaultVectorEnv(VectorEnv):
         was = vc.alive.copy()
         b.step(self._U)
         k = vc.k
-        diverged = was & ~vc.alive
-        for i in np.flatnonzero(diverged):
-            reasons[i] = b.results[i].status
-            rewards[i] = t.divergence_reward
         if vc.alive.any():
-            b.observe()
+            b.observe()  # (a plant at t_k+1 outside the envelope stops here, as in the single env)
+        stopped = was & ~vc.alive
+        for i in np.flatnonzero(stopped):
+            reasons[i] = b.results[i].status_message
+            rewards[i] = t.divergence_reward
         obs = self._rows_observation(k)
         infos = self._rows_info(k)
         error = infos["tracking_error"]

@@ -56,7 +56,7 @@ import mujoco
 import numpy as np
 from mujoco import batch as _mjbatch
 
-from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.errors import ConfigError, RunStopped, SimulationDiverged
 from mjfault.limits import MAX_SEED
 from mjfault.plants import mjc
 from mjfault.plants.base import MujocoPlant
@@ -445,6 +445,8 @@ class BatchSession:
         if not vc._sensed:
             with np.errstate(all="ignore"):  # rows of runs already out of the batch may overflow
                 vc.sense()
+            for i, exc in vc.pending().items():  # left the envelope at this instant
+                self.results[i] = exc.partial
 
     def step(self, U=None) -> bool:
         """One control instant of every live run (``U`` (N, nu): outside commands in place of the
@@ -476,7 +478,7 @@ class BatchSession:
         for j, s in enumerate(self.sessions):
             try:
                 results.append(s.run())
-            except SimulationDiverged as exc:
+            except RunStopped as exc:  # diverged or lost control: its partial result
                 results.append(exc.partial)
             if progress is not None:
                 progress(round(n * (j + 1) / len(self.sessions)), n)

@@ -46,9 +46,17 @@ class SimResult:
     physics_steps: int = 0
     control_steps: int = 0
     wall_time_s: float = 0.0
-    status: str = "ok"  # "ok" or the divergence message
+    # how the run ended: "ok" (every instant), "diverged" (NaN/Inf, a MuJoCo warning),
+    # "lost_control" (it left its operating envelope, mjfault.envelope) or "stopped" (an error
+    # outside the physics); ``status_message`` says why, ``stop`` when and where
+    # ({"time_s", "channel"}, None for "ok")
+    status: str = "ok"
+    status_message: str = ""
+    stop: dict | None = None
     # the scenario's [metrics] table (windows, bands, thresholds, residual -> fault)
     metrics_config: dict[str, Any] = field(default_factory=dict)
+    # the scenario's operating envelope ([envelope], mjfault.envelope; {} for none)
+    envelope: dict[str, Any] = field(default_factory=dict)
     # observer name -> how its LMI design was obtained (hash, solver, version, status, stages)
     designs: dict[str, Any] = field(default_factory=dict)
     # hash of the resolved scenario, plant kind, seed and versions: the three files of a run carry it
@@ -87,7 +95,8 @@ class SimResult:
             state_est=cut(self.state_est), residuals=cut(self.residuals), alarms=cut(self.alarms),
             controller_signals=cut(self.controller_signals), outputs_est=cut(self.outputs_est),
             physics_steps=self.physics_steps, control_steps=min(self.control_steps, n),
-            wall_time_s=self.wall_time_s, status=self.status,
-            metrics_config=self.metrics_config, designs=self.designs, run_id=self.run_id,
+            wall_time_s=self.wall_time_s, status=self.status, status_message=self.status_message,
+            stop=self.stop,
+            metrics_config=self.metrics_config, envelope=self.envelope, designs=self.designs, run_id=self.run_id,
             units=self.units, fault_kinds=self.fault_kinds,
         )

@@ -28,19 +28,17 @@ import numpy as np
 
 from mjfault.control import make_controller
 from mjfault.disturbances import Disturbances
-from mjfault.errors import ConfigError, SimulationDiverged
+from mjfault.envelope import Envelope
+from mjfault.errors import ConfigError, LostControl, RunStopped, SimulationDiverged
 from mjfault.faults.injector import FaultInjector
 from mjfault.kernels import compiled
 from mjfault.kinds import PLANT_KINDS, per_plant_value
-from mjfault.limits import MAX_RUN_BYTES, MAX_SEED
+from mjfault.limits import DIVERGENCE_BOUND, MAX_RUN_BYTES, MAX_SEED
 from mjfault.mismatch import apply_mismatch
 from mjfault.plants import make_plant
 from mjfault.sim.result import SimResult
 from mjfault.units import joint as joint_unit
 
-# MuJoCo flags |qacc|, |qvel| above 1e10 as a divergence; the nominal plant and
-# the estimates are held to the same bound.
-DIVERGENCE_BOUND = 1e10
 
 
 @dataclass(frozen=True)
@@ -102,7 +100,11 @@ class Session:
     actuator faults act on and the plant holds until t_{k+1}).
     """
 
-    def __init__(self, scenario: dict, plant_kind: str = "mujoco", seed: int | None = None):
+    def __init__(self, scenario: dict, plant_kind: str = "mujoco", seed: int | None = None, *,
+                 check_only: bool = False):
+        """``check_only``: the session is built only to check the scenario for a run on another
+        plant kind (:func:`mjfault.pipeline.check_every_plant_kind`): a mismatch knob given for
+        every kind that this kind lacks is that kind's, and left out."""
         from mjfault.observers.registry import make_observer
 
         if hasattr(scenario, "resolved"):  # an mjfault.Scenario (the API's, validated)
@@ -130,11 +132,13 @@ class Session:
         plant = self.plant
         # the true plant's mismatch, before the parameter faults read their originals
         self.mismatch, self._delay, faults = apply_mismatch(
-            plant, scenario.get("mismatch", {}), where, self.control_dt, scenario["faults"])
+            plant, scenario.get("mismatch", {}), where, self.control_dt, scenario["faults"],
+            skip_foreign=check_only)
         self.injector = FaultInjector(
             faults, where, input_names=plant.input_names,
             output_names=plant.output_names, plant=plant, plant_kind=plant_kind,
         )
+        self.envelope = Envelope(scenario.get("envelope"), where, plant, self.control_dt)
         self.disturbances = Disturbances(scenario.get("disturbances", []), where, plant, plant_kind)
         clash = set(self.disturbances.names) & set(plant.disturbances())
         if clash:
@@ -305,11 +309,14 @@ class Session:
         # the checked arrays as one run's rows of a batch, (n, 1, .), for worst_rows
         self._checked = tuple(a[:, None] for a in (self.state, self.u_cmd, self.u_applied, self._xhat_block,
                                                    self._scalar_block))
+        self._y_rows = self.y_clean[:, None]
         self._worst = np.zeros(1)
+        self._env_flags, self._env_counts, self._env_out = self.envelope.rows(n, 1)
+        self._units = None
         self.k = 0
         self.physics_steps = 0
         self._wall = 0.0
-        self._status = "ok"
+        self._status, self._status_message, self._stop = "ok", "", None
         self._started = False
         self._sensed = False  # instant k sensed, its command not yet taken
         self._seen = None  # its Observation, once observe() asked for it
@@ -351,8 +358,7 @@ class Session:
 
     def _diverged(self, exc: SimulationDiverged) -> None:
         """The plant failed over the last interval: the run ends with what it has."""
-        self._status = str(exc)
-        raise SimulationDiverged(str(exc), exc.time, exc.channel, partial=self.result()) from None
+        self._stopped(type(exc), str(exc), exc.time, exc.channel)
 
     def _advanced(self) -> None:
         """Bookkeeping once the plant has held the last input over the interval."""
@@ -383,6 +389,10 @@ class Session:
                 if threshold is not None:
                     alarm[k] = value > threshold
         self._sensed = True
+        if self.envelope.bounded:  # the true plant at t_k: inside its bounds?
+            self.envelope.check_bounds(k, self._checked[0], self._y_rows, self._env_out)
+            if self._env_out[0]:
+                self.envelope_failed(k, t)
 
     def _control(self, u_outside=None):
         """Steps 1-5 of the module docstring at t_k; the input the plant is to hold next (None
@@ -408,6 +418,10 @@ class Session:
         for j, value in enumerate(plant.disturbances().values()):
             self.disturbance_values[k, ns + j] = value
         self._check_finite(k, t)
+        if self.envelope.saturating:
+            self.envelope.check_saturation(k, self._checked[2], self._env_flags, self._env_counts, self._env_out)
+            if self._env_out[0]:
+                self.envelope_failed(k, t)
         self._started = True
         self.k = k + 1
         if self.k >= self.n:
@@ -463,11 +477,34 @@ class Session:
                 self._fail(k, t, f"{label}/{name}",
                            f"value {float(vals[bad][0])!r} is NaN, Inf or larger than {DIVERGENCE_BOUND:g}")
 
+    def envelope_failed(self, k: int, t: float) -> None:
+        """Raise the LostControl of instant k: the true plant left the scenario's operating
+        envelope (:mod:`mjfault.envelope`; its state and outputs are checked when they are
+        sensed, its actuators' saturation when the command is applied). The batch calls it for
+        a row its check flagged, once the row is copied in."""
+        why = self.envelope.why(k, t, self.state, self.y_clean, self.u_applied, self._env_flags[:, 0],
+                                self._unit_table())
+        if why is None:  # pragma: no cover - the compiled check and the explanation disagree
+            raise ConfigError(f"envelope: instant {k} flagged, but no bound is exceeded")
+        channel, what = why
+        self.k = k + 1
+        self._stopped(LostControl, f"lost control at t = {t:.6g} s: {what}", float(t), channel)
+
+    def _unit_table(self) -> dict:
+        if self._units is None:
+            self._units = dict(self.plant.units)
+        return self._units
+
     def _fail(self, k: int, t: float, channel: str, what: str) -> None:
         self.k = k + 1
-        message = f"simulation diverged at t = {t:.6g} s on {channel}: {what}"
-        self._status = message
-        raise SimulationDiverged(message, time=float(t), channel=channel, partial=self.result())
+        self._stopped(SimulationDiverged, f"simulation diverged at t = {t:.6g} s on {channel}: {what}",
+                      float(t), channel)
+
+    def _stopped(self, kind: type, message: str, t: float, channel: str) -> None:
+        """End the run with ``kind`` (a RunStopped) carrying what it simulated."""
+        self._status, self._status_message = kind.status, message
+        self._stop = {"time_s": t, "channel": channel}
+        raise kind(message, time=t, channel=channel, partial=self.result()) from None
 
     # -- results -----------------------------------------------------------------------------
     def result(self) -> SimResult:
@@ -493,7 +530,8 @@ class Session:
             controller_signals={k: v[:n].copy() for k, v in self.controller_signals.items()},
             outputs_est={k: v[:n].copy() for k, v in self.est_outputs.items()},
             physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
-            status=self._status, metrics_config=self.metrics_config,
+            status=self._status, status_message=self._status_message, stop=self._stop,
+            metrics_config=self.metrics_config, envelope=self.scenario.get("envelope", {}),
             designs=design_records(self.observers), units=self.units(),
             fault_kinds={f.name: f"{f.port} {f.kind}" for f in self.injector.faults},
         )
@@ -531,8 +569,10 @@ class Session:
         return (*self.disturbances.names, *self.plant.disturbances())
 
     def stop(self, reason: str) -> SimResult:
-        """End the run early (an error outside the physics); the result so far."""
-        self._status = reason
+        """End the run early (an error outside the physics); the result so far, status
+        ``stopped`` with ``reason`` as its message."""
+        self._status, self._status_message = "stopped", reason
+        self._stop = {"time_s": float(self.t[self.k - 1]) if self.k else 0.0, "channel": ""}
         return self.result()
 
     def run(self, progress=None) -> SimResult:

@@ -40,7 +40,8 @@ def _signature(s) -> tuple:
                    o.output_estimates, o.estimated_states) for o in s.observers),
             type(s.controller), s.scenario.get("ftc", "none"), tuple(s._controller_signals),
             tuple((type(f), f.name, f.port, getattr(f, "index", ())) for f in inj.faults),
-            tuple(s.thresholds), s.disturbances.names, s.disturbances.active, s.disturbance_names)
+            tuple(s.thresholds), s.disturbances.names, s.disturbances.active, s.disturbance_names,
+            repr(s.envelope.table))
 
 
 def vector_control(sessions, physics) -> "VectorControl | str":
@@ -135,6 +136,9 @@ class VectorControl:
         self.alarms = {key: np.zeros((n, N), dtype=bool) for key in s0.thresholds}
         self.signals = {key: np.full((n, N), np.nan) for key in s0._controller_signals}
         self._worst = np.zeros(N)
+        self.envelope = s0.envelope  # (the same table in every run: _signature)
+        self._env_flags, self._env_counts, self._env_out = self.envelope.rows(n, N)
+        self._pending: dict = {}  # runs that left the envelope at the last sensing
         self.held = np.full((N, ny), np.nan)
         self.alive = np.ones(N, dtype=bool)
         self.k = 0
@@ -178,6 +182,19 @@ class VectorControl:
                     self.alarms[full][k] = arr[k] > self.thresholds[full]
         self._y = y
         self._sensed = True
+        if self.envelope.bounded:  # Session._sense's check over rows
+            out = self._env_out
+            self.envelope.check_bounds(k, self.state, self.y_clean, out)
+            if out.any():
+                for i in alive:
+                    if out[i]:
+                        self._pending[i] = self.fail(i, lambda s: s.envelope_failed(k, t), upto=k + 1)
+                self._live = np.flatnonzero(self.alive)
+
+    def pending(self) -> dict:
+        """The runs that left the batch while sensing (their LostControl), handed over once."""
+        out, self._pending = self._pending, {}
+        return out
 
     def _act(self, u_outside):
         k, t, alive = self.k, self.times[self.k], self._live  # (the runs sensed are the runs acting)
@@ -199,6 +216,9 @@ class VectorControl:
             self.plant_rows.disturbances(self._plant_dist)
             dv[:, self.ns:] = self._plant_dist
         failed = self._check_finite(k, t, alive)
+        if self.envelope.saturating:
+            self._check_saturation(k, t, alive, failed)
+        failed.update(self.pending())
         self.k = k + 1
         if self.k >= self.n:
             return failed, None
@@ -237,17 +257,27 @@ class VectorControl:
                     failed[i] = self.fail(i, lambda s: s._check_finite(k, t), upto=k + 1)
         return failed
 
+    def _check_saturation(self, k: int, t: float, alive, failed: dict) -> None:
+        """Session._control's saturation check over rows: a run whose actuator sat at its limit too
+        long is handed to its session, which raises the single run's LostControl."""
+        out = self._env_out
+        self.envelope.check_saturation(k, self.u_applied, self._env_flags, self._env_counts, out)
+        if out.any():
+            for i in alive:
+                if out[i] and i not in failed:
+                    failed[i] = self.fail(i, lambda s: s.envelope_failed(k, t), upto=k + 1)
+
     def fail(self, i: int, check, upto: int):
         """Run i's session, with its rows through instant upto - 1, does ``check``, which raises its
-        SimulationDiverged; the run leaves the batch."""
-        from mjfault.errors import SimulationDiverged
+        RunStopped (SimulationDiverged, LostControl); the run leaves the batch."""
+        from mjfault.errors import RunStopped
 
         self.alive[i] = False
         s = self.sessions[i]
         self._sync(i, upto)
         try:
             check(s)
-        except SimulationDiverged as exc:
+        except RunStopped as exc:
             return exc
         raise ConfigError(f"batch run {i}: the vectorised check failed, the run's own passed")  # pragma: no cover
 
@@ -268,6 +298,7 @@ class VectorControl:
             s.alarms[key][r] = arr[r, i]
         for key, arr in self.signals.items():
             s.controller_signals[key][r] = arr[r, i]
+        s._env_flags[r] = self._env_flags[r, i:i + 1]
         s.k = upto
         s._started = upto > 0
         s.physics_steps = s.substeps * max(0, upto - 1)

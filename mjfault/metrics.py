@@ -67,13 +67,20 @@ when its first sample lies in the window. For each configured residual:
 
 * ``episodes``: number of episodes of its fault in the window (0 when the
   scenario has no fault of that name).
-* An episode is *detected* when the alarm is true at some sample from its first
+* ``alarm_at_onset_episodes``: episodes whose alarm was already on at the sample
+  before their first one and still is at it: the alarm was raised before there was a
+  fault, so it is not a detection (and no zero delay); such an episode is neither
+  detected nor missed.
+* Any other episode is *detected* when the alarm is true at some sample from its first
   to its last sample, both included; ``detection_delay_s`` is the mean, over the
   detected episodes, of (time of the first such alarm sample - time of the
-  episode's first sample): an alarm already on when the episode starts gives 0.
+  episode's first sample) (an alarm that rises at the episode's first sample gives 0).
   ``None`` when no episode was detected.
-* ``missed_episodes``: episodes in the window that were not detected (an alarm
-  raised only after the episode ended counts as missed).
+* ``missed_episodes``: the other episodes in the window (an alarm raised only after the
+  episode ended counts as missed).
+* ``auc``: the probability that the residual on a sample of the fault's episodes (first
+  to last sample, both included) exceeds it on a fault-free sample, ties half (``None``
+  without both kinds of samples).
 * A sample is *fault-free* when none of the faults that the configured
   residuals are meant to detect (their ``fault`` keys) is active at it; faults
   no residual targets (measurement noise, a parameter change under study) do
@@ -314,11 +321,20 @@ def _checked_alarm(where, res_key, residuals, alarms, n) -> np.ndarray:
     return alarm
 
 
+def _alarm_at_onset(alarm, s: int) -> bool:
+    """The alarm was already on before the episode began and still is at its first sample: it
+    did not detect the fault (it was raised before there was one)."""
+    return s > 0 and bool(alarm[s - 1]) and bool(alarm[s])
+
+
 def _detection_delays(t, alarm, episodes) -> list[float]:
     """Per detected episode, the time from its first sample to the first alarm sample
-    inside it; an episode the alarm never hits while active contributes nothing (missed)."""
+    inside it; an episode the alarm never hits while active contributes nothing (missed), nor
+    does one whose alarm was on already before it began (:func:`_alarm_at_onset`)."""
     delays = []
     for s, e in episodes:
+        if _alarm_at_onset(alarm, s):
+            continue
         hits = np.flatnonzero(alarm[s:e + 1])
         if hits.size:
             delays.append(float(t[s + int(hits[0])] - t[s]))
@@ -341,12 +357,14 @@ def _detection(t, window, faults_active, residuals, alarms, det_cfg, fault_free)
             # t1 is counted once, whole, or not at all.
             eps = [(s, e) for s, e in _episodes(faults_active[fault]) if t0 <= t[s] <= t1]
         delays = _detection_delays(t, alarm, eps)
+        at_onset = sum(1 for s, _ in eps if _alarm_at_onset(alarm, s))
         out[res_key] = {
             "fault": fault,
             "threshold": float(thr),
             "episodes": len(eps),
             "detected_episodes": len(delays),
-            "missed_episodes": len(eps) - len(delays),
+            "missed_episodes": len(eps) - len(delays) - at_onset,
+            "alarm_at_onset_episodes": at_onset,
             "detection_delay_s": float(np.mean(delays)) if delays else None,
             "fault_free_samples": n_free,
             "false_alarms": int((alarm & fault_free).sum()),
@@ -364,9 +382,10 @@ ROC_FAR_LEVELS = (0.0, 0.001, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
 
 
 def _episode_samples(n: int, episodes) -> np.ndarray:
+    """The samples of the episodes, each (first, last) with both ends included."""
     mask = np.zeros(n, dtype=bool)
     for s, e in episodes:
-        mask[s:e] = True
+        mask[s:e + 1] = True
     return mask
 
 

@@ -159,18 +159,25 @@ def test_detection_delay_missed_far():
 
 def test_detection_window_and_alarm_before_episode():
     t, fa, fb, alarm, res, cfg = detection_case()
-    # an alarm raised before the episode and still on at its start gives delay 0
+    # an alarm raised before the episode and still on at its start is its own outcome: not a
+    # detection with delay 0, not a miss (issue 25)
     alarm2 = alarm.copy()
     alarm2[10:13] = True
     cfg = dict(cfg, window=[1.0, 1.9])  # k = 10..19: only episode 2 starts inside
     m = run(t, {"fa": fa * 1.0}, {"fa": fa, "fb": fb}, {}, res, {"o/r": alarm2}, cfg)
     d = m["detection"]["o/r"]
-    assert d["episodes"] == 1 and d["missed_episodes"] == 0
-    assert d["detection_delay_s"] == 0.0
+    assert d["episodes"] == 1 and d["missed_episodes"] == 0 and d["detected_episodes"] == 0
+    assert d["alarm_at_onset_episodes"] == 1
+    assert d["detection_delay_s"] is None
     # fault-free samples in the window (fb is not targeted): k = 10, 11, 15..18
     # (t[19] = 19 * 0.1 lies just above 1.9) -> alarms at 10, 11, 16, 18
     assert d["fault_free_samples"] == 6
     assert d["false_alarm_rate"] == pytest.approx(4 / 6, rel=1e-15)
+    # an alarm that rises at the episode's first sample is a detection with delay 0
+    alarm3 = alarm.copy()
+    alarm3[11], alarm3[12] = False, True
+    d = run(t, {"fa": fa * 1.0}, {"fa": fa, "fb": fb}, {}, res, {"o/r": alarm3}, cfg)["detection"]["o/r"]
+    assert (d["detected_episodes"], d["alarm_at_onset_episodes"], d["detection_delay_s"]) == (1, 0, 0.0)
 
 
 def test_detection_no_fault_free_samples_and_absent_fault():
@@ -298,3 +305,23 @@ def test_detection_threshold_per_plant_kind():
     for bad in ({"nominal": 0.1}, {"nominal": 0.1, "mujoco": "x"}, {"nominal": 0.1, "mujoco": 1, "real": 2}):
         with pytest.raises(ConfigError, match="threshold"):
             validate_config({"detection": [{"residual": "o/r", "fault": "f", "threshold": bad}]})
+
+
+def test_auc_counts_every_sample_of_an_episode_against_an_independent_rank_statistic():
+    """Issue 25: each episode's last sample counts (it was dropped); checked against scipy's
+    Mann-Whitney U on the same positives and negatives."""
+    from scipy.stats import mannwhitneyu
+
+    rng = np.random.default_rng(4)
+    n = 400
+    t = grid(n)
+    active = np.zeros(n, bool)
+    active[100:160] = True
+    active[300:311] = True
+    residual = rng.normal(size=n) + 1.5 * active
+    residual[159] = residual[310] = 50.0  # the episodes' last samples: the largest values
+    cfg = {"detection": [{"residual": "o/r", "fault": "fa", "threshold": 1.0}]}
+    d = run(t, {"fa": active * 1.0}, {"fa": active}, {}, {"o/r": residual}, {"o/r": residual > 1.0},
+            cfg)["detection"]["o/r"]
+    u = mannwhitneyu(residual[active], residual[~active], alternative="two-sided").statistic
+    assert d["auc"] == pytest.approx(u / (active.sum() * (~active).sum()), rel=1e-15)

@@ -81,11 +81,17 @@ class Scenario(Mapping):
         self.source = str(source)
         self.overrides: dict[str, Any] = dict(overrides or {})
         self._resolved = load_scenario(self.source, values=self.overrides)
-        self._view = _frozen({k: v for k, v in self._resolved.items() if k != "_where"})
+        self._view = _frozen({k: v for k, v in self._resolved.items() if not k.startswith("_")})
 
     @property
     def name(self) -> str:
         return self._resolved["name"]
+
+    @property
+    def clipped(self) -> tuple[str, ...]:
+        """What a duration shorter than the file's clipped: one line per metrics window or tracking
+        period changed or dropped (empty when nothing was)."""
+        return tuple(self._resolved.get("_clipped", ()))
 
     def override(self, overrides: Mapping[str, Any] | None = None, /, **keys: Any) -> "Scenario":
         """A new scenario: this one's overrides, then these (same rules as :func:`load`)."""
@@ -93,7 +99,7 @@ class Scenario(Mapping):
 
     def to_dict(self) -> dict:
         """A plain, independent copy of the resolved scenario (editing it changes nothing here)."""
-        return copy.deepcopy({k: v for k, v in self._resolved.items() if k != "_where"})
+        return copy.deepcopy({k: v for k, v in self._resolved.items() if not k.startswith("_")})
 
     def resolved(self) -> dict:
         """The validated dict the runner takes (do not edit: use :meth:`override`)."""

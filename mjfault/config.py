@@ -27,6 +27,8 @@ faults : array of tables (see ``mjfault.faults``)
 disturbances : array of tables (see ``mjfault.disturbances``): exogenous
     signals such as seed 003's exosystem (4), and how each reaches each plant
 metrics : table (see ``mjfault.metrics``)
+envelope : table (see ``mjfault.envelope``): the operating envelope; a run that leaves it
+    stops with status ``lost_control``
 ftc : str or bool, the fault-tolerant control mode the controller applies
     (``mjfault.control.FTC_MODES``: each controller accepts its own; seed
     001's lane keeping is switched with true/false; default "none")
@@ -36,6 +38,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import re
 import tomllib
 from importlib.resources import files
@@ -66,6 +69,7 @@ _TOP_LEVEL = {
     "metrics": dict,
     "ftc": (str, bool),
     "mismatch": dict,
+    "envelope": dict,
 }
 _REQUIRED = ("name", "description", "plant", "duration", "physics_dt", "control_dt")
 _NAME_MAX = 100
@@ -155,9 +159,15 @@ def _parse_toml(text: str, where: str) -> dict:
 
 
 def read_toml(path: Path) -> dict:
-    """A user's TOML file: UTF-8 (as TOML requires), within the limits, or one ConfigError."""
+    """A user's TOML file: a regular file (a FIFO would block, a device never end), UTF-8 (as
+    TOML requires), within the limits, or one ConfigError."""
+    import stat
+
     try:
-        data = path.read_bytes()
+        with open(path, "rb", opener=lambda p, flags: os.open(p, flags | os.O_NONBLOCK)) as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise ConfigError(f"{path}: not a regular file; allowed: a TOML file")
+            data = f.read(MAX_TOML_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     if len(data) > MAX_TOML_BYTES:
@@ -177,12 +187,14 @@ def load_scenario(name: str, overrides: list[str] = (), *, duration: float | Non
     ``values``: more overrides as dotted path -> Python value (a sweep's cells), applied after
     ``overrides``.
 
-    ``duration`` (benchmarks, quick looks): run that long and clip every metrics window
-    and tracking period to it (dropping those that fall outside). An override
-    ``duration=...`` does not clip: a window outside the run is an error.
+    ``duration`` (benchmarks, quick looks): run that long. A run shorter than the file's, by
+    this argument or by an override of ``duration``, has every metrics window and tracking
+    period clipped to it (those that fall outside dropped); ``scenario["_clipped"]`` lists
+    what was clipped, one line each, for the caller to say.
     """
     path = scenario_path(name)
     raw = read_toml(path)
+    own = raw.get("duration")
     for item in overrides:
         shown = item if len(item) <= 80 else item[:77] + "..."
         apply_override(raw, item, where=f"{path.name} (--set {shown})")
@@ -193,45 +205,84 @@ def load_scenario(name: str, overrides: list[str] = (), *, duration: float | Non
                 math.isfinite(duration) and duration > 0):
             raise ConfigError(f"{path.name}: duration = {duration!r}; allowed: a finite number > 0 [s]")
         raw["duration"] = float(duration)
-        _clip_windows(raw, float(duration))
-    return validate_scenario(raw, where=path.name)
+    _check_integers(raw, path.name)
+    clipped = []
+    new = raw.get("duration")
+    if (_number(new) and _number(own) and math.isfinite(new) and new > 0 and new < own):
+        clipped = _clip_windows(raw, float(new))
+    scenario = validate_scenario(raw, where=path.name)
+    if clipped:
+        scenario["_clipped"] = clipped
+    return scenario
 
 
-def _clip_windows(raw: dict, duration: float) -> None:
-    """Every [t0, t1] of the raw [metrics] table clipped to [0, duration]."""
+INT64 = (-2**63, 2**63 - 1)
+
+
+def _check_integers(raw, where: str) -> None:
+    """Every integer of a scenario within TOML's 64-bit range (Python and --set values are not
+    bounded; beyond a double's range they would overflow far from the key)."""
+    stack = [(raw, "")]
+    while stack:
+        value, key = stack.pop()
+        if isinstance(value, dict):
+            stack.extend((v, f"{key}.{k}" if key else str(k)) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((v, f"{key}[{i}]") for i, v in enumerate(value))
+        elif isinstance(value, int) and not isinstance(value, bool) and not INT64[0] <= value <= INT64[1]:
+            text = str(value)
+            raise ConfigError(f"{where}: key {key!r} = {text[:20]}...{text[-4:]} ({len(text)} digits); allowed: "
+                              "an integer of TOML's 64-bit range (-2**63 .. 2**63-1), or a float")
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _clip_windows(raw: dict, duration: float) -> list[str]:
+    """Every [t0, t1] of the raw [metrics] table clipped to [0, duration]; one line per window
+    changed or dropped."""
+    said: list[str] = []
     metrics = raw.get("metrics")
     if not isinstance(metrics, dict):
-        return
+        return said
 
-    def clip(w):
-        if isinstance(w, list) and len(w) == 2 and all(isinstance(v, (int, float)) for v in w):
+    def clip(w, key):
+        if isinstance(w, list) and len(w) == 2 and all(_number(v) for v in w):
             t0, t1 = max(0.0, float(w[0])), min(duration, float(w[1]))
-            return [t0, t1] if t0 <= t1 else None
+            if t0 > t1:
+                said.append(f"{key} = {w} dropped (outside the run's {duration:g} s)")
+                return None
+            if [t0, t1] != [float(w[0]), float(w[1])]:
+                said.append(f"{key} = {w} clipped to [{t0:g}, {t1:g}]")
+            return [t0, t1]
         return w
 
-    def clip_all(ws):
-        return [c for c in map(clip, ws) if c is not None]
-
     if "window" in metrics:
-        metrics["window"] = clip(metrics["window"]) or [0.0, duration]
+        window = clip(metrics["window"], "metrics.window")
+        metrics["window"] = window if window is not None else [0.0, duration]
     for key in ("fault_windows", "disturbance_windows"):
         table = metrics.get(key)
         if isinstance(table, dict):
-            metrics[key] = {k: c for k, v in table.items() if (c := clip(v)) is not None}
+            metrics[key] = {k: c for k, v in table.items() if (c := clip(v, f"metrics.{key}.{k}")) is not None}
     table = metrics.get("output_windows")
     if isinstance(table, dict):
         out = {}
         for k, v in table.items():
             many = isinstance(v, list) and v and all(isinstance(x, list) for x in v)
-            kept = clip_all(v if many else [v])
+            kept = [c for i, w in enumerate(v if many else [v])
+                    if (c := clip(w, f"metrics.output_windows.{k}" + (f"[{i}]" if many else ""))) is not None]
             if kept:
                 out[k] = kept
         metrics["output_windows"] = out
     tracking = metrics.get("tracking")
     if isinstance(tracking, dict) and isinstance(tracking.get("periods"), list):
-        tracking["periods"] = clip_all(tracking["periods"])
+        tracking["periods"] = [c for i, w in enumerate(tracking["periods"])
+                               if (c := clip(w, f"metrics.tracking.periods[{i}]")) is not None]
         if not tracking["periods"]:
             metrics.pop("tracking")
+            said.append("metrics.tracking dropped (no period left in the run)")
+    return said
 
 
 def parse_override_value(text: str, where: str = "--set") -> Any:
@@ -295,7 +346,11 @@ def _check_type(value: Any, expected, key: str, where: str) -> Any:
     if isinstance(value, bool) and expected is not bool:
         raise ConfigError(f"{where}: key {key!r} = {value!r}: expected {expected.__name__}")
     if expected is float and isinstance(value, int):
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond a double's range
+            raise ConfigError(f"{where}: key {key!r} = {str(value)[:30]}... ({len(str(value))} digits): "
+                              "beyond a double's range; allowed: a finite number") from None
     if not isinstance(value, expected):
         raise ConfigError(
             f"{where}: key {key!r} = {value!r}: expected {expected.__name__}"
@@ -381,6 +436,10 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
     if "mismatch" in scenario:  # which knobs exist is the plant's: checked when it is built
         scenario["mismatch"] = check_mismatch_table(scenario["mismatch"], where, PLANT_KINDS)
 
+    if "envelope" in scenario:
+        from mjfault.envelope import validate_envelope
+
+        scenario["envelope"] = validate_envelope(scenario["envelope"], where)
     validate_disturbances(scenario["disturbances"], where)
     scenario["metrics"] = validate_metrics_config(
         scenario.get("metrics", {}), f"{where}: metrics", duration=scenario["duration"]

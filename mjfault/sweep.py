@@ -105,23 +105,43 @@ def _paths(table: Any, where: str, key: str, lists: bool) -> tuple:
             if not isinstance(value, list) or not value:
                 raise _fail(where, f"{key}.{path}", value, "a non-empty list of values (write a dotted "
                             "path in quotes: \"mismatch.mass\" = [1.0, 1.2])")
+            seen: dict[str, Any] = {}
+            for v in value:
+                canonical = _canonical(v)
+                if canonical in seen:
+                    raise _fail(where, f"{key}.{path}", value, f"distinct values ({seen[canonical]!r} and {v!r} "
+                                "are one value: 10 and 10.0 are the same number)")
+                seen[canonical] = v
             out.append((path, tuple(value)))
         else:
             out.append((path, value))
     return tuple(out)
 
 
+def _canonical(value: Any) -> str:
+    """A value's identity for a grid: numbers as floats (10 and 10.0 are one), tables by key."""
+    def plain(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            if isinstance(v, dict):
+                return {str(k): plain(x) for k, x in v.items()}
+            if isinstance(v, list):
+                return [plain(x) for x in v]
+            return v
+        try:
+            return float(v)
+        except OverflowError:
+            return str(v)
+
+    return json.dumps(plain(value), sort_keys=True, default=str)
+
+
 def load_sweep(path: str | os.PathLike) -> Sweep:
     """Read and check a sweep file; errors name the file, the key, the value and what is allowed."""
-    from mjfault.config import _parse_toml
+    from mjfault.config import read_toml
 
     path = Path(path)
     where = path.name
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the sweep file ({exc.__class__.__name__}: {exc})") from None
-    raw = _parse_toml(text, where)
+    raw = read_toml(path)
     unknown = sorted(set(raw) - _KEYS)
     if unknown:
         raise _fail(where, unknown[0], raw[unknown[0]], f"the keys {', '.join(sorted(_KEYS))}")
@@ -220,7 +240,8 @@ def _scalars(doc: Any, prefix: str, out: dict) -> None:
 
 
 # identification and cost keys of a run document that the row carries its own way
-_NOT_RESULTS = {"run_id", "scenario", "plant", "seed", "wall_time_s", "versions", "designs", "units"}
+_NOT_RESULTS = {"run_id", "scenario", "plant", "seed", "wall_time_s", "versions", "designs", "units", "stop",
+                "status_message"}
 
 
 def run_cell(sweep: Sweep, cell: Cell, out_dir: str | None) -> tuple[dict, dict]:
@@ -260,17 +281,30 @@ def run_batch(sweep: Sweep, cells: list[Cell], out_dir: str | None, threads: int
         key = run_id(scenario, cell.plant, seed)
         t0 = time.perf_counter()
         record_dir = Path(out_dir) / "recordings" / key if (out_dir and sweep.record) else Path(".")
-        error = None if result.status == "ok" else result.status
+        error = None if result.status == "ok" else result.status_message
         _, doc, _, _ = finish_run(scenario, cell.plant, record_dir, seed, session, result, error,
                                   record=sweep.record)
         out.append(_row(sweep, cell, scenario, key, seed, doc, error, wall + time.perf_counter() - t0))
     return out
 
 
+def _identified(row: dict, sweep: Sweep, cell: Cell, scenario: dict) -> dict:
+    """A finished run's row as this sweep's cell: its identification and set values from the
+    cell, its results from the run (a run another sweep computed names that sweep's values)."""
+    head = {"cell": cell.index, "key": row["key"], "scenario": scenario["name"], "plant": cell.plant,
+            "seed": row.get("seed")}
+    head.update({f"set.{path}": value for path, value in cell.values})
+    return {**head, **{k: v for k, v in row.items() if k not in head and not k.startswith("set.")}}
+
+
 def _row(sweep: Sweep, cell: Cell, scenario: dict, key: str, seed: int, doc: dict, error, wall: float):
     row = {"cell": cell.index, "key": key, "scenario": scenario["name"], "plant": cell.plant, "seed": seed}
     row.update({f"set.{path}": value for path, value in cell.values})
-    row["status"] = doc["status"]
+    # how the run ended: a run that lost control or diverged is a row of its own kind, with when and
+    # where it stopped (a report counts it apart, never in a median)
+    stop = doc.get("stop") or {}
+    row.update(status=doc["status"], status_message=doc.get("status_message", ""),
+               stop_time_s=stop.get("time_s"), stop_channel=stop.get("channel"))
     metrics: dict = {}
     _scalars(doc, "", metrics)
     metrics.pop("status", None)
@@ -286,15 +320,16 @@ def _run_job(job: tuple) -> list:
     files (the worker writes them, so a killed driver loses no finished cell)."""
     from mjfault.pipeline import code_fingerprint
 
-    sweep, cells, out_dir, threads = job
+    sweep, cells, out_dir, threads, inputs = job
     code = code_fingerprint()  # before the cells: what they run is what is read now
     done = [run_cell(sweep, cells[0], out_dir)] if len(cells) == 1 else run_batch(sweep, cells, out_dir, threads)
     for row, timing in done:
-        _write_cell(Path(out_dir), row, timing, code)
+        _write_cell(Path(out_dir), row, timing, code, inputs)
     return [(row, timing, code) for row, timing in done]
 
 
-def _jobs(sweep: Sweep, cells: list[Cell], scenarios: dict, out_dir: str, batch: int, threads: int) -> list:
+def _jobs(sweep: Sweep, cells: list[Cell], scenarios: dict, out_dir: str, batch: int, threads: int,
+          inputs: str) -> list:
     """The cells to run as jobs: MuJoCo cells sharing the plant and the clock in batches of up to
     ``batch`` (in cell order within each group), every other cell alone."""
     groups: dict = {}
@@ -304,10 +339,10 @@ def _jobs(sweep: Sweep, cells: list[Cell], scenarios: dict, out_dir: str, batch:
         if cell.plant == "mujoco" and batch > 1:
             groups.setdefault((sc["plant"], sc["duration"], sc["physics_dt"], sc["control_dt"]), []).append(cell)
         else:
-            jobs.append((sweep, [cell], out_dir, threads))
+            jobs.append((sweep, [cell], out_dir, threads, inputs))
     for group in groups.values():
         for i in range(0, len(group), batch):
-            jobs.append((sweep, group[i:i + batch], out_dir, threads))
+            jobs.append((sweep, group[i:i + batch], out_dir, threads, inputs))
     return sorted(jobs, key=lambda job: job[1][0].index)
 
 
@@ -322,24 +357,39 @@ def _atomic_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _write_cell(out_dir: Path, row: dict, timing: dict, code: str) -> None:
+def _write_cell(out_dir: Path, row: dict, timing: dict, code: str, inputs: str) -> None:
     folder = out_dir / "cells"
     folder.mkdir(parents=True, exist_ok=True)
-    doc = {"row": row, "timing": timing, "code": code}  # the fingerprint of the worker that ran it
+    # the fingerprint of the worker that ran it and the scenario file's version it read
+    doc = {"row": row, "timing": timing, "code": code, "inputs": inputs}
     _atomic_text(folder / f"{row['key']}.json", json.dumps(doc, allow_nan=True))
 
 
-def _read_cell(path: Path, key: str, code: str) -> dict | None:
-    """A finished cell's file, or None if it is missing, not whole, or computed by other code
-    than ``code`` (``pipeline.code_fingerprint``: the cell key names the versions of the numerical
-    packages and mjfault's, not an edit within one); that cell runs again."""
+def _read_cell(path: Path, key: str, code: str, inputs: str) -> dict | None:
+    """A finished cell's file, or None if it is missing, not whole, tampered with, or computed by
+    other code than ``code`` (``pipeline.code_fingerprint``: the cell key names the versions of
+    the numerical packages and mjfault's, not an edit within one) or from another version of the
+    scenario file than ``inputs``; that cell runs again."""
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return None
     if not isinstance(doc, dict) or not isinstance(doc.get("row"), dict) or doc["row"].get("key") != key:
         return None
-    return doc if doc.get("code") == code else None
+    timing = doc.get("timing")
+    if not (isinstance(timing, dict) and set(_TIMING) <= set(timing)
+            and all(_plain_scalar(timing[k]) for k in _TIMING)
+            and all(_plain_scalar(v) or isinstance(v, (list, dict)) for v in doc["row"].values())):
+        return None  # damaged or tampered with: the cell runs again
+    return doc if doc.get("code") == code and doc.get("inputs") == inputs else None
+
+
+_TIMING = ("cell", "key", "wall_time_s", "sim_time_s", "physics_steps", "error")
+
+
+def _plain_scalar(v) -> bool:
+    """What a cell file's row and timing hold: None, a bool, a string, an int or a float."""
+    return v is None or isinstance(v, (bool, str, int, float))
 
 
 def _column_type(values: list):
@@ -412,6 +462,116 @@ def read_table(path: str | os.PathLike):
     return pq.read_table(path / "results.parquet" if path.is_dir() else path)
 
 
+MANIFEST = "sweep.json"
+
+
+def _scenario_version(sweep: Sweep) -> str:
+    """A hash of the scenario file a sweep of a path reads ("shipped": the code fingerprint
+    covers the shipped scenarios)."""
+    import hashlib
+
+    if not sweep.scenario.endswith(".toml"):
+        return "shipped"
+    try:
+        return hashlib.sha256(Path(sweep.scenario).read_bytes()).hexdigest()[:16]
+    except OSError as exc:
+        raise ConfigError(f"{sweep.where}: scenario {sweep.scenario!r} cannot be read ({exc.strerror or exc})") from None
+
+
+def _claim(out: Path, sweep: Sweep) -> str:
+    """Make ``out`` this sweep's folder, or refuse it: a table never mixes two sweeps. The folder's
+    ``sweep.json`` names the sweep that began in it (its name and scenario), its ``record`` option
+    and the version of its scenario file. Another sweep's folder (or one with cells but no
+    manifest) and a resume with another ``record`` are refused; a changed scenario file is said,
+    and its cells run again. The same sweep with more cells (seeds, levels) reuses the runs it
+    has. Returns the scenario file's version, which every cell file carries."""
+    version = _scenario_version(sweep)
+    path = out / MANIFEST
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+    except (OSError, ValueError):
+        manifest = {}
+    if manifest is None:
+        if (out / "cells").is_dir() or (out / "results.parquet").exists():
+            raise ConfigError(f"--out {out}: holds the cells or table of a sweep that left no {MANIFEST} (another "
+                              f"sweep, or an earlier mjfault); allowed: an empty folder, or the folder a sweep of "
+                              f"{sweep.where} began in")
+    elif not isinstance(manifest, dict) or manifest.get("format") != "mjfault-sweep":
+        raise ConfigError(f"--out {out}: {MANIFEST} is not an mjfault sweep manifest; allowed: a folder "
+                          "a sweep began in, or an empty one")
+    else:
+        if (manifest.get("name"), manifest.get("scenario")) != (sweep.name, sweep.scenario):
+            raise ConfigError(f"--out {out}: holds sweep {str(manifest.get('name'))[:80]!r} of scenario "
+                              f"{str(manifest.get('scenario'))[:200]!r}, not {sweep.name!r} of {sweep.scenario!r} "
+                              f"({sweep.where}); allowed: the sweep that began there, or another folder")
+        if manifest.get("record") != sweep.record:
+            raise ConfigError(f"{sweep.where}: record = {str(sweep.record).lower()}, but the sweep in {out} began "
+                              f"with record = {str(manifest.get('record')).lower()}; allowed: the same (a resume "
+                              "keeps the options its sweep began with)")
+        if manifest.get("scenario_version") != version:
+            print(f"{sweep.name}: the scenario file {sweep.scenario} changed since this sweep began in {out}; "
+                  "the cells of the earlier version run again", file=sys.stderr)
+    _atomic_text(path, json.dumps({"format": "mjfault-sweep", "name": sweep.name,
+                                   "record": sweep.record, "scenario": sweep.scenario,
+                                   "scenario_version": version}, indent=1, sort_keys=True) + "\n")
+    return version
+
+
+def _remove_dead_temporaries(out: Path) -> None:
+    """The temporaries a killed sweep left (``.<file>.<pid>.tmp`` of the table and the cells)
+    whose writer is gone; a live writer's are left alone."""
+    import re
+
+    pattern = re.compile(r"^\..+\.(\d+)\.tmp$")
+    for folder in (out, out / "cells"):
+        if not folder.is_dir():
+            continue
+        for path in folder.iterdir():
+            m = pattern.match(path.name)
+            if m and not _alive(int(m.group(1))):
+                try:
+                    path.unlink()
+                except OSError:
+                    pass
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    except (OverflowError, ValueError):  # not a pid at all
+        return False
+    return True
+
+
+def _end_with_parent(parent: int) -> None:
+    """A pool worker's initializer: it ends when the sweep's driver does (killed, it leaves no
+    orphan that runs on for minutes). Linux: the kernel's parent-death signal; everywhere: a
+    thread that watches the parent."""
+    import threading
+
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+    def watch():
+        while True:
+            if os.getppid() != parent:
+                os._exit(1)
+            time.sleep(0.2)
+
+    if os.getppid() != parent:
+        os._exit(1)
+    threading.Thread(target=watch, name="mjfault-parent-watch", daemon=True).start()
+
+
 # --- executors ----------------------------------------------------------------------------------
 
 def _serial(jobs: list, workers: int, address: str | None) -> Iterable:
@@ -425,7 +585,8 @@ def _process(jobs: list, workers: int, address: str | None) -> Iterable:
 
     # spawn: a fresh interpreter per worker (MuJoCo's global callbacks and thread pools do not
     # survive a fork cleanly); each imports mjfault once and runs many cells
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_end_with_parent, initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(_run_job, job) for job in jobs]
         try:
             for future in as_completed(futures):
@@ -498,9 +659,10 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
         try:
             scenario = scenarios[cell.index] = cell_scenario(sweep, cell)
             seed = scenario["seed"] if cell.seed is None else cell.seed
-            if (cell.values, cell.plant) not in built:
+            shape = (_canonical([list(v) for v in cell.values]), cell.plant)  # (values may be lists, tables)
+            if shape not in built:
                 Session(scenario, cell.plant, seed)
-                built.add((cell.values, cell.plant))
+                built.add(shape)
         except ConfigError as exc:
             shown = ", ".join(f"{p} = {v!r}" for p, v in cell.values) or "no values"
             raise ConfigError(f"{sweep.where}: cell {cell.index} ({shown}; {cell.plant}): {exc}") from None
@@ -508,18 +670,23 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
     if len(set(keys)) != len(keys):
         raise ConfigError(f"{sweep.where}: two cells resolve to the same run (a grid value that "
                           "does not change the scenario?); every cell must differ")
+    _remove_dead_temporaries(out)
+    inputs = _claim(out, sweep)
     finished, stale = {}, 0
     code = code_fingerprint()
     for cell, key in zip(cells, keys):
         path = out / "cells" / f"{key}.json"
-        doc = _read_cell(path, key, code)
+        doc = _read_cell(path, key, code, inputs)
         if doc is not None:
+            # the run is this cell's (the key is the run's): its row names this sweep's cell
+            doc["row"] = _identified(doc["row"], sweep, cell, scenarios[cell.index])
             finished[cell.index] = doc
         elif path.is_file():
             stale += 1
     # a pool's workers share the cores: each batch then steps on one thread
     threads = 1 if executor != "serial" and workers > 1 else workers
-    todo = _jobs(sweep, [c for c in cells if c.index not in finished], scenarios, str(out), batch, threads)
+    todo = _jobs(sweep, [c for c in cells if c.index not in finished], scenarios, str(out), batch, threads,
+                 inputs)
 
     def rebuild():
         docs = [finished[i] for i in sorted(finished)]
@@ -532,7 +699,8 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
                disable=(not progress) if progress is not None else None)
     if stale:
         tqdm.write(f"{sweep.name}: {stale} finished cell(s) in {out / 'cells'} were computed by other "
-                   "code or damaged; they run again", file=sys.stderr)
+                   "code or another version of the scenario file, or are damaged; they run again",
+                   file=sys.stderr)
     last = time.monotonic()
     try:
         for done in (_EXECUTORS[executor](todo, workers, address) if todo else ()):

@@ -205,15 +205,23 @@ def test_a_bad_cell_is_refused_before_any_run(tmp_path):
 
 def test_cells_that_are_one_run_are_refused(tmp_path):
     path = tmp_path / "t.toml"
+    # one value written twice (10 and 10.0: issue 25, where the key keeps an int as an int)
+    for values in ("[1.0, 1]", "[10, 10.0]"):
+        path.write_text('scenario = "hydraulic-slider-healthy"\nplants = ["nominal"]\nduration = 1.0\n'
+                        f'[grid]\n"mismatch.load_mass" = {values}\n')
+        with pytest.raises(ConfigError, match="distinct values"):
+            run_sweep(path, tmp_path / "out", executor="serial", progress=False)
+    # two keys that set one thing
     path.write_text('scenario = "hydraulic-slider-healthy"\nplants = ["nominal"]\nduration = 1.0\n'
-                    '[grid]\n"mismatch.load_mass" = [1.0, 1]\n')
-    with pytest.raises(ConfigError, match="same run"):
-        run_sweep(path, tmp_path / "out", executor="serial", progress=False)
+                    '[grid]\n"mismatch.load_mass" = [1.0]\n"mismatch" = [{load_mass = 1.0}]\n'
+                    '[[cases]]\n"seed" = 1\n[[cases]]\n"seed" = 1.0\n')
+    with pytest.raises(ConfigError):
+        run_sweep(path, tmp_path / "out2", executor="serial", progress=False)
 
 
 def test_cli_sweep_reports_and_exits(sweep_file, serial, capsys):
     assert main(["sweep", str(sweep_file), "--out", str(serial), "--executor", "serial"]) == 0
-    assert "4 cells (0 not ok)" in capsys.readouterr().out
+    assert "4 cells (all ok)" in capsys.readouterr().out
     with pytest.raises(SystemExit) as exit_:
         main(["sweep", str(sweep_file), "--out", str(serial), "--executor", "thread"])
     assert exit_.value.code == 2 and "invalid choice: 'thread'" in capsys.readouterr().err
@@ -263,7 +271,7 @@ def test_report_summarises_the_table_over_seeds(serial, tmp_path, capsys):
     assert "report.md" in written and "hydraulic-slider-actuator-fault.nominal.png" in written
     md = (tmp_path / "report.md").read_text()
     assert "## hydraulic-slider-actuator-fault [nominal]" in md
-    assert "| mismatch.load_mass | seeds | nrmse smo/fa | nrmse uio/fp |" in md
+    assert "| mismatch.load_mass | runs | lost control | diverged | seeds | nrmse smo/fa | nrmse uio/fp |" in md
     summary = json.loads((tmp_path / "report.json").read_text())
     rows = read_table(serial).to_pylist()
     entry = next(s for s in summary if s["column"] == "faults.smo/fa.nrmse" and s["set"]["mismatch.load_mass"] == 1.5)

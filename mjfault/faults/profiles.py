@@ -87,7 +87,11 @@ def as_float(value: Any, key: str, where: str, *, lo: float | None = None, lo_op
     """Validate one number; ``key`` is used in the message (may be 'times[3]')."""
     if not _is_number(value):
         raise ConfigError(f"{where}: key '{key}' = {value!r} must be a number")
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # an integer beyond a double's range
+        raise ConfigError(f"{where}: key '{key}' = {str(value)[:30]}... ({len(str(value))} digits) is beyond "
+                          "a double's range; allowed: a finite number") from None
     if math.isnan(x) or (math.isinf(x) and not allow_inf):
         raise ConfigError(f"{where}: key '{key}' = {value!r} must be finite")
     if lo is not None and (x <= lo if lo_open else x < lo):
@@ -191,7 +195,10 @@ class _Rewrite(ast.NodeTransformer):
     def visit_Constant(self, node):
         if not _is_number(node.value):
             raise _reject(self.where, self.src, node, "literal")
-        value = float(node.value)
+        try:
+            value = float(node.value)
+        except OverflowError:  # an integer literal beyond a double's range
+            value = math.inf
         if not math.isfinite(value):
             raise _reject(self.where, self.src, node, "non-finite literal")
         # Float literals keep every intermediate a float (2*3 would be int).

@@ -36,6 +36,9 @@ import math
 
 import numpy as np
 
+from mjfault.errors import ConfigError
+from mjfault.limits import MAX_CONTROL_STEPS
+
 from .actuator import Bias, ChannelFault, Drift, FaultCommon, FaultRows, Freeze, Gain
 from .profiles import get_float, get_int, get_str
 
@@ -153,6 +156,9 @@ class Delay(ChannelFault):
     def __init__(self, common: FaultCommon, spec: dict):
         super().__init__(common, spec)
         self.samples = get_int(spec, "samples", common.where, lo=1)
+        if self.samples > MAX_CONTROL_STEPS:  # (its buffer is allocated with the fault)
+            raise ConfigError(f"{common.where}: key 'samples' = {self.samples}; allowed: 1..{MAX_CONTROL_STEPS} "
+                              "control steps (the longest run)")
         self._size = self.samples + 1
         self._clear()
 

@@ -292,7 +292,7 @@ def _identified(row: dict, sweep: Sweep, cell: Cell, scenario: dict) -> dict:
     """A finished run's row as this sweep's cell: its identification and set values from the
     cell, its results from the run (a run another sweep computed names that sweep's values)."""
     head = {"cell": cell.index, "key": row["key"], "scenario": scenario["name"], "plant": cell.plant,
-            "seed": row.get("seed")}
+            "seed": scenario["seed"] if cell.seed is None else cell.seed}
     head.update({f"set.{path}": value for path, value in cell.values})
     return {**head, **{k: v for k, v in row.items() if k not in head and not k.startswith("set.")}}
 
@@ -379,7 +379,7 @@ def _read_cell(path: Path, key: str, code: str, inputs: str) -> dict | None:
     timing = doc.get("timing")
     if not (isinstance(timing, dict) and set(_TIMING) <= set(timing)
             and all(_plain_scalar(timing[k]) for k in _TIMING)
-            and all(_plain_scalar(v) or isinstance(v, (list, dict)) for v in doc["row"].values())):
+            and all(_plain_scalar(v) or k.startswith("set.") for k, v in doc["row"].items())):
         return None  # damaged or tampered with: the cell runs again
     return doc if doc.get("code") == code and doc.get("inputs") == inputs else None
 

@@ -49,12 +49,12 @@ def test_the_delayed_uav_loses_control_and_the_cli_says_so(tmp_path, capsys):
 
 
 def test_a_bound_left_at_once_names_the_channel_and_the_bound():
-    scenario = load_scenario("uav-model-1", ["envelope.outputs.pitch=[5.0, 30.0]"], duration=1.0)
+    scenario = load_scenario("uav-model-1", ["envelope.outputs.pitch=[5.0, 25.0]"], duration=1.0)
     with pytest.raises(LostControl) as info:
         Session(scenario, "nominal").run()
     exc = info.value
     assert exc.time == 0.0 and exc.channel == "output pitch"
-    assert "output pitch = 1.0" in str(exc) and "outside [5, 30] deg" in str(exc)
+    assert "output pitch = 1.0" in str(exc) and "outside [5, 25] deg" in str(exc)
     assert exc.partial.status == "lost_control" and exc.partial.n == 1
 
 
@@ -135,10 +135,10 @@ def test_a_recording_of_a_run_that_lost_control_opens_on_how_it_ended(tmp_path):
     from mjfault import record
     from mjfault.api import load, run
 
-    r = run(load("uav-model-1", **{"envelope.outputs.pitch": [-30.0, 1.5]}, duration=3.0), "nominal")
+    r = run(load("uav-model-1", **{"envelope.outputs.pitch": [-10.0, 1.5]}, duration=3.0), "nominal")
     assert r.status == "lost_control" and r.stop["channel"] == "output pitch"
     meta = record.run_meta(r.result)
-    assert meta["envelope"]["outputs"]["pitch"] == [-30.0, 1.5]
+    assert meta["envelope"]["outputs"]["pitch"] == [-10.0, 1.5]
     tabs = record._blueprint(record._channels(meta), meta).root_container.contents
     assert tabs[0].name == "status" and tabs[1].name == "summary"
     views = tabs[0].contents
@@ -146,7 +146,7 @@ def test_a_recording_of_a_run_that_lost_control_opens_on_how_it_ended(tmp_path):
     paths = r.write(tmp_path)
     back = read_rrd(paths["rrd"])
     assert (back.result.status, back.result.stop) == ("lost_control", r.stop)
-    assert back.result.envelope["outputs"]["pitch"] == [-30.0, 1.5]
+    assert back.result.envelope["outputs"]["pitch"] == [-10.0, 1.5]
     # an infinite bound travels as JSON null and comes back infinite
     hydraulic = run(load("hydraulic-slider-healthy", duration=0.5), "mujoco")
     back = read_npz(hydraulic.write(tmp_path)["npz"])

@@ -13,6 +13,8 @@ import copy
 import numpy as np
 import pytest
 
+from mjfault.errors import LostControl
+
 from mjfault.config import load_scenario
 from mjfault.errors import ConfigError
 from mjfault.metrics import metrics_for
@@ -151,14 +153,21 @@ def test_states_bounded_and_sliding_variable_in_its_boundary_layer(runs):
 
 def test_fault_tolerance_beats_the_smc_alone():
     """ftc = none (the same SMC with F^ = d^ = 0): the fault pulls the pitch away by 19 deg RMS
-    over [12, 30] s on the nominal plant (measured 19.08 vs 0.67 deg with the estimates)."""
+    over [12, 30] s on the nominal plant (measured 19.08 vs 0.67 deg with the estimates, the
+    envelope's pitch bound lifted to see it whole); with the envelope, the SMC alone loses control
+    (past 10 deg nose down: an upset) on both plants and the fault-tolerant SMC does not."""
     x_trim = trim().x_paper
     rms = {}
     for ftc in ("fault-disturbance", "none"):
-        r = run_scenario(load_scenario("uav-model-1", [f"ftc={ftc}"]), "nominal")
+        r = run_scenario(load_scenario("uav-model-1", [f"ftc={ftc}", "envelope.outputs.pitch=[-90.0, 90.0]"]),
+                         "nominal")
         w = r.t >= 12.0
         rms[ftc] = float(np.sqrt(np.mean((r.y_clean[w, 3] - x_trim[3]) ** 2)))
     assert rms["fault-disturbance"] < 0.85 < 15.0 < rms["none"]
+    for kind in ("nominal", "mujoco"):
+        assert run_scenario(load_scenario("uav-model-1"), kind).status == "ok"
+        with pytest.raises(LostControl, match="output pitch"):
+            run_scenario(load_scenario("uav-model-1", ["ftc=none"]), kind)
 
 
 @pytest.mark.parametrize("kind", ["nominal", "mujoco"])

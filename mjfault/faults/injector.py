@@ -12,6 +12,11 @@ start     [s], default 0; end [s], default +inf; active for start <= t < end
 episode   [t0, t1] [s], default [start, end]: when the fault counts as present for the
           detection metrics (``FaultInjector.active``), if that differs from when it acts
 plants    list of "mujoco" / "nominal", default both: the plants the fault exists on
+shift     [s], default 0: the whole fault that much later (start, end, episode, and a profile
+          evaluated at t - shift): a sampled onset that keeps the shape a paper gives in absolute t
+scale     a factor on a profiled fault's signal, default 1 (a sampled size, its sign negative)
+enabled   bool, default true; false: the fault is validated and keeps its random stream but
+          never acts and is never present (a run's healthy twin: :func:`healthy_twin`)
 profile   table, for the profiled kinds (see :mod:`mjfault.faults.profiles`)
 
 plus the kind's own keys (see the port modules). Anything else is a
@@ -42,17 +47,18 @@ from mjfault.kinds import PLANT_KINDS
 
 from .actuator import ACTUATOR_KINDS, ChannelFault, Fault, FaultCommon
 from .parameter import PARAMETER_KINDS, ParameterAccess, ParameterFault
-from .profiles import as_float, check_keys, get_float, get_str
+from .profiles import ScaledProfile, ShiftedProfile, as_float, check_keys, get_float, get_str
 from .sensor import SENSOR_KINDS
 
-__all__ = ["make_fault", "FaultInjector", "PORTS", "PLANT_KINDS"]
+__all__ = ["make_fault", "FaultInjector", "PORTS", "PLANT_KINDS", "healthy_twin", "has_twin"]
 
 PORTS: dict[str, dict[str, type[Fault]]] = {
     "actuator": ACTUATOR_KINDS,
     "sensor": SENSOR_KINDS,
     "parameter": PARAMETER_KINDS,
 }
-_COMMON_KEYS = frozenset({"name", "port", "kind", "start", "end", "plants", "episode"})
+_COMMON_KEYS = frozenset({"name", "port", "kind", "start", "end", "plants", "episode", "enabled", "shift",
+                          "scale"})
 
 
 def _channels(spec: dict, where: str, port: str, available: Sequence[str]) -> tuple[tuple[str, ...], tuple[int, ...]]:
@@ -126,6 +132,9 @@ def make_fault(spec: Any, where: str, channel_names_by_port: dict[str, Sequence[
     end = math.inf if "end" not in spec else as_float(spec["end"], "end", where, lo=start, lo_open=True,
                                                        allow_inf=True)
     plants = _plants(spec, where)
+    enabled = spec.get("enabled", True)
+    if not isinstance(enabled, bool):
+        raise ConfigError(f"{where}: key 'enabled' = {enabled!r}; allowed: true or false")
     channels: tuple[str, ...] = ()
     index: tuple[int, ...] = ()
     weights: tuple[float, ...] = ()
@@ -141,10 +150,26 @@ def make_fault(spec: Any, where: str, channel_names_by_port: dict[str, Sequence[
             weights = tuple(as_float(w, f"weights[{k}]", where) for k, w in enumerate(raw))
         else:
             weights = (1.0,) * len(channels)
+    episode = _episode(spec, where, start, end)
+    shift = get_float(spec, "shift", where, 0.0)
+    if shift:
+        start, end, episode = start + shift, end + shift, (episode[0] + shift, episode[1] + shift)
+    if not enabled:  # (checked like any fault above; from here on it never starts)
+        start = end = math.inf
+        episode = (math.inf, math.inf)
     common = FaultCommon(name=name, port=port, kind=kind, start=start, end=end, plants=plants,
                          where=where, channels=channels, index=index, weights=weights)
     fault = cls(common, spec)
-    fault.episode = _episode(spec, where, start, end)
+    scale = get_float(spec, "scale", where, 1.0)
+    if scale != 1.0 and getattr(fault, "profile", None) is None:
+        raise ConfigError(f"{where}: key 'scale' = {spec['scale']!r} scales a profiled fault's signal; kind "
+                          f"{kind!r} has no profile (set its own size keys instead)")
+    if scale != 1.0:
+        fault.profile = ScaledProfile(fault.profile, scale)
+    if shift and getattr(fault, "profile", None) is not None:
+        fault.profile = ShiftedProfile(fault.profile, shift)
+    fault.enabled = enabled
+    fault.episode = episode
     if isinstance(fault, ParameterFault) and plant is not None:
         fault.bind(plant)
     return fault
@@ -165,6 +190,23 @@ def _episode(spec: dict, where: str, start: float, end: float) -> tuple[float, f
     t0 = as_float(raw[0], "episode[0]", where)
     t1 = as_float(raw[1], "episode[1]", where, lo=t0, lo_open=True, allow_inf=True)
     return (t0, t1)
+
+
+def healthy_twin(scenario: dict) -> dict:
+    """The scenario's healthy twin: the same run with every fault but measurement noise disabled
+    (``enabled = false``): the same seed, mismatch, manoeuvre and noise draws (each fault keeps
+    its random stream), no fault to detect. Its residuals are a fault run's negatives: its false
+    alarms and its ROC's fault-free samples. ``scenario`` (a validated dict) is not changed."""
+    twin = dict(scenario)
+    twin["faults"] = [f if not isinstance(f, dict) or f.get("kind") == "noise" else {**f, "enabled": False}
+                      for f in scenario.get("faults", [])]
+    return twin
+
+
+def has_twin(scenario: dict) -> bool:
+    """Whether a scenario has faults its twin would disable (a healthy scenario is its own twin)."""
+    return any(isinstance(f, dict) and f.get("kind") != "noise" and f.get("enabled", True)
+               for f in scenario.get("faults", []))
 
 
 def _applies_to(spec, plant_kind: str, where: str) -> bool:

@@ -348,6 +348,36 @@ class Profile:
 _SAMPLED: dict = {}
 
 
+class ShiftedProfile(Profile):
+    """Another profile ``shift`` seconds later: f(t - shift) (a fault's ``shift``, which moves
+    its onset without rewriting a shape that its formulas give in absolute time)."""
+
+    __slots__ = ("inner", "shift")
+    kind = "shifted"
+
+    def __init__(self, inner: Profile, shift: float):
+        self.inner, self.shift = inner, shift
+        self.key = f"{getattr(inner, 'key', None)} shifted by {shift!r}"
+
+    def __call__(self, t: float) -> float:
+        return self.inner(t - self.shift)
+
+
+class ScaledProfile(Profile):
+    """Another profile times a factor: scale f(t) (a fault's ``scale``: a sampled size and sign on
+    a shape a paper prints)."""
+
+    __slots__ = ("inner", "factor")
+    kind = "scaled"
+
+    def __init__(self, inner: Profile, factor: float):
+        self.inner, self.factor = inner, factor
+        self.key = f"{getattr(inner, 'key', None)} scaled by {factor!r}"
+
+    def __call__(self, t: float) -> float:
+        return self.factor * self.inner(t)
+
+
 class StepProfile(Profile):
     __slots__ = ("value",)
     kind = "step"

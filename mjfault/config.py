@@ -29,6 +29,10 @@ disturbances : array of tables (see ``mjfault.disturbances``): exogenous
 metrics : table (see ``mjfault.metrics``)
 envelope : table (see ``mjfault.envelope``): the operating envelope; a run that leaves it
     stops with status ``lost_control``
+thresholds : "scenario" (default: each detection entry's own), "calibrated" (the file shipped
+    for the scenario), the path of a thresholds file (``mjfault calibrate``; relative to the
+    scenario file) or a table {file, rule, far}: the detection thresholds, and the levels at
+    which the run is scored at matched false-alarm rates (``mjfault.calibration``)
 ftc : str or bool, the fault-tolerant control mode the controller applies
     (``mjfault.control.FTC_MODES``: each controller accepts its own; seed
     001's lane keeping is switched with true/false; default "none")
@@ -70,6 +74,7 @@ _TOP_LEVEL = {
     "ftc": (str, bool),
     "mismatch": dict,
     "envelope": dict,
+    "thresholds": (str, dict),
 }
 _REQUIRED = ("name", "description", "plant", "duration", "physics_dt", "control_dt")
 _NAME_MAX = 100
@@ -213,6 +218,8 @@ def load_scenario(name: str, overrides: list[str] = (), *, duration: float | Non
     scenario = validate_scenario(raw, where=path.name)
     if clipped:
         scenario["_clipped"] = clipped
+    if path.parent != scenario_dir():  # a file of one's own: what it names is relative to it
+        scenario["_dir"] = str(path.parent.resolve())
     return scenario
 
 
@@ -302,7 +309,9 @@ def apply_override(raw: dict, item: str, where: str) -> None:
 
 def set_path(raw: dict, key: str, value: Any, where: str) -> None:
     """``raw[key] = value`` along a dotted path (``observers.0.delta``); tables on the way are
-    made, array indices must exist. What the value may be is the validation's business."""
+    made, array indices must exist, but the last may be one past the end: that appends
+    (``faults.3={...}`` after three faults adds a fourth). What the value may be is the
+    validation's business."""
     parts = key.split(".")
     if not all(parts):
         raise ConfigError(f"{where}: {key!r} is not a dotted path of keys")
@@ -311,7 +320,10 @@ def set_path(raw: dict, key: str, value: Any, where: str) -> None:
         node = _child(node, part, ".".join(parts[: depth + 1]), where)
     last = parts[-1]
     if isinstance(node, list):
-        index = _index(node, last, key, where)
+        if last.isdigit() and int(last) == len(node):
+            node.append(value)
+            return
+        index = _index(node, last, key, where, append=True)
         node[index] = value
     elif isinstance(node, dict):
         node[last] = value  # unknown keys are caught by validation, like in the file
@@ -329,11 +341,10 @@ def _child(node: Any, part: str, path: str, where: str) -> Any:
     raise ConfigError(f"{where}: {path!r} is not a table or an array")
 
 
-def _index(node: list, part: str, path: str, where: str) -> int:
+def _index(node: list, part: str, path: str, where: str, append: bool = False) -> int:
     if not part.isdigit() or int(part) >= len(node):
-        raise ConfigError(
-            f"{where}: {path!r}: array index must be 0..{len(node) - 1}, got {part!r}"
-        )
+        allowed = f"0..{len(node) - 1}" + (f", or {len(node)} to append" if append else "")
+        raise ConfigError(f"{where}: {path!r}: array index must be {allowed}, got {part!r}")
     return int(part)
 
 
@@ -436,6 +447,10 @@ def validate_scenario(raw: dict[str, Any], where: str) -> dict[str, Any]:
     if "mismatch" in scenario:  # which knobs exist is the plant's: checked when it is built
         scenario["mismatch"] = check_mismatch_table(scenario["mismatch"], where, PLANT_KINDS)
 
+    if "thresholds" in scenario:
+        from mjfault.thresholds import check_selection
+
+        scenario["thresholds"] = check_selection(scenario["thresholds"], where)
     if "envelope" in scenario:
         from mjfault.envelope import validate_envelope
 

@@ -89,6 +89,33 @@ when its first sample lies in the window. For each configured residual:
   ``fault_free_samples`` (fault-free window samples); ``None`` when there are
   no fault-free samples.
 
+With a healthy twin (``twin=``, the same run with the faults disabled: its seed, mismatch,
+manoeuvre and noise draws; :func:`mjfault.faults.injector.healthy_twin`) the false alarms come
+from the twin: ``false_alarm_rate`` is the fraction of the twin's window samples in alarm
+(sample-wise), ``fault_free_samples`` their count, ``twin_alarmed`` whether the twin raised any
+alarm in the window (run-wise), and ``auc`` takes its negatives from the twin's window samples;
+``false_alarm_source`` says ``"twin"`` (else ``"within"``) and the within-run figures stay as
+``within_false_alarm_rate``, ``within_fault_free_samples`` and ``within_auc``. A fault run's own
+fault-free samples include the transients after each fault, which are not fault-free.
+
+Residual statistics (section ``residual_stats``)
+------------------------------------------------
+Per configured residual, over the run's fault-free window samples (a healthy run: all of them):
+``samples``, ``max`` (the run-wise calibration statistic) and ``quantiles``: for each level
+alpha of ``CALIBRATION_LEVELS`` the smallest sample value q with at most alpha of the samples
+above it (the ceil((1 - alpha) n)-th smallest: the threshold that gives this run a sample-wise
+false-alarm rate of at most alpha). :mod:`mjfault.calibration` builds thresholds from them.
+
+Matched false-alarm rates (section ``matched``)
+-----------------------------------------------
+With calibrated thresholds (``calibration=``: rule -> level -> residual -> threshold, this
+plant kind's; :mod:`mjfault.calibration`), per rule, level and residual the detection figures
+at that threshold: ``episodes``, ``detected_episodes``, ``missed_episodes``,
+``alarm_at_onset_episodes``, ``detection_delay_s`` (mean over detected episodes),
+``detected_within.<D>`` (episodes detected within D seconds of onset, for D of
+``DETECTION_DELAYS``) and, from the twin (else the run's own fault-free samples),
+``false_alarm_rate`` and ``alarmed`` (any alarm in the window: run-wise).
+
 States (section ``states``)
 ---------------------------
 When the true state and state estimates are given: per observer, per state name,
@@ -341,24 +368,35 @@ def _detection_delays(t, alarm, episodes) -> list[float]:
     return delays
 
 
-def _detection(t, window, faults_active, residuals, alarms, det_cfg, fault_free) -> dict:
-    """Section ``detection``: per configured residual, its fault's episodes in the window,
-    how many its alarm caught and how fast, and its alarm rate on fault-free samples."""
-    n = t.shape[0]
+def _fault_episodes(t, window, faults_active, fault) -> list[tuple[int, int]]:
+    """The episodes of ``fault`` that belong to the window: by their onset, so that one
+    straddling t0 or t1 is counted once, whole, or not at all."""
     t0, t1 = window
+    if fault not in faults_active:
+        return []
+    return [(s, e) for s, e in _episodes(faults_active[fault]) if t0 <= t[s] <= t1]
+
+
+def _detection(t, window, faults_active, residuals, alarms, det_cfg, fault_free, twin=None) -> dict:
+    """Section ``detection``: per configured residual, its fault's episodes in the window,
+    how many its alarm caught and how fast, and its alarm rate on fault-free samples (the
+    twin's where there is one, module docstring)."""
+    n = t.shape[0]
     n_free = int(fault_free.sum())
     out: dict[str, Any] = {}
     for i, entry in enumerate(det_cfg):
         res_key, fault, thr = entry["residual"], entry["fault"], entry["threshold"]
         alarm = _checked_alarm(f"detection[{i}]", res_key, residuals, alarms, n)
-        eps = []
-        if fault in faults_active:
-            # An episode belongs to the window by its onset, so that one straddling t0 or
-            # t1 is counted once, whole, or not at all.
-            eps = [(s, e) for s, e in _episodes(faults_active[fault]) if t0 <= t[s] <= t1]
+        eps = _fault_episodes(t, window, faults_active, fault)
         delays = _detection_delays(t, alarm, eps)
         at_onset = sum(1 for s, _ in eps if _alarm_at_onset(alarm, s))
-        out[res_key] = {
+        residual = np.asarray(residuals[res_key], float)
+        within = {"fault_free_samples": n_free,
+                  "false_alarms": int((alarm & fault_free).sum()),
+                  "false_alarm_rate": (float((alarm & fault_free).sum()) / n_free) if n_free else None,
+                  # threshold-free: how well the residual separates the episodes from fault-free time
+                  "auc": auc(residual[_episode_samples(n, eps)], residual[fault_free])}
+        entry_out = {
             "fault": fault,
             "threshold": float(thr),
             "episodes": len(eps),
@@ -366,13 +404,93 @@ def _detection(t, window, faults_active, residuals, alarms, det_cfg, fault_free)
             "missed_episodes": len(eps) - len(delays) - at_onset,
             "alarm_at_onset_episodes": at_onset,
             "detection_delay_s": float(np.mean(delays)) if delays else None,
-            "fault_free_samples": n_free,
-            "false_alarms": int((alarm & fault_free).sum()),
-            "false_alarm_rate": (float((alarm & fault_free).sum()) / n_free) if n_free else None,
-            # threshold-free: how well the residual separates the episodes from fault-free time
-            "auc": auc(np.asarray(residuals[res_key], float)[_episode_samples(n, eps)],
-                       np.asarray(residuals[res_key], float)[fault_free]),
         }
+        if twin is None:
+            entry_out.update(within, false_alarm_source="within")
+        else:
+            free, twin_residual, twin_alarm = twin["window"], twin["residuals"][res_key], twin["alarms"][res_key]
+            n_twin = int(free.sum())
+            entry_out.update({
+                "fault_free_samples": n_twin,
+                "false_alarms": int((twin_alarm & free).sum()),
+                "false_alarm_rate": float((twin_alarm & free).sum()) / n_twin if n_twin else None,
+                "twin_alarmed": bool((twin_alarm & free).any()),
+                "auc": auc(residual[_episode_samples(n, eps)], twin_residual[free]),
+                "false_alarm_source": "twin",
+                **{f"within_{k}": v for k, v in within.items() if k != "false_alarms"},
+            })
+        out[res_key] = entry_out
+    return out
+
+
+# the sample-wise levels at which residual_stats keeps each run's quantile (calibration)
+CALIBRATION_LEVELS = (0.001, 0.005, 0.01, 0.02, 0.05, 0.1)
+# detected within D seconds of onset, at a matched false-alarm rate (section ``matched``)
+DETECTION_DELAYS = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
+
+
+def level_key(level: float) -> str:
+    """A level as a column's name part (0.01 -> "0.01")."""
+    return format(level, "g")
+
+
+def run_quantile(values: np.ndarray, alpha: float) -> float | None:
+    """The smallest of ``values`` with at most ``alpha`` of them above it (the
+    ceil((1 - alpha) n)-th smallest), or None without values."""
+    values = np.sort(values[np.isfinite(values)])
+    n = values.shape[0]
+    if n == 0:
+        return None
+    k = max(1, math.ceil((1.0 - alpha) * n - 1e-9))
+    return float(values[k - 1])
+
+
+def _residual_stats(t, residuals, det_cfg, fault_free) -> dict:
+    """Section ``residual_stats`` (module docstring)."""
+    out: dict[str, Any] = {}
+    for entry in det_cfg:
+        key = entry["residual"]
+        if key in out or key not in residuals:
+            continue
+        values = np.asarray(residuals[key], float)[fault_free]
+        values = values[np.isfinite(values)]
+        out[key] = {"samples": int(values.size), "max": _opt(values.max()) if values.size else None,
+                    "quantiles": {level_key(a): run_quantile(values, a) for a in CALIBRATION_LEVELS}}
+    return out
+
+
+def _matched(t, window, faults_active, residuals, det_cfg, fault_free, calibration, twin) -> dict:
+    """Section ``matched`` (module docstring): the detection figures at calibrated thresholds."""
+    n = t.shape[0]
+    out: dict[str, Any] = {}
+    for rule, levels in calibration.items():
+        for level, thresholds in levels.items():
+            block = out.setdefault(rule, {}).setdefault(level, {})
+            for entry in det_cfg:
+                key, fault = entry["residual"], entry["fault"]
+                if key not in thresholds or key not in residuals:
+                    continue
+                tau = float(thresholds[key])
+                residual = np.asarray(residuals[key], float)
+                alarm = residual > tau
+                eps = _fault_episodes(t, window, faults_active, fault)
+                delays = _detection_delays(t, alarm, eps)
+                at_onset = sum(1 for s, _ in eps if _alarm_at_onset(alarm, s))
+                if twin is not None:
+                    free = twin["window"]
+                    negatives = np.asarray(twin["residuals"][key], float)[free] > tau
+                else:
+                    negatives = alarm[fault_free]
+                block[key] = {
+                    "threshold": tau, "episodes": len(eps), "detected_episodes": len(delays),
+                    "missed_episodes": len(eps) - len(delays) - at_onset,
+                    "alarm_at_onset_episodes": at_onset,
+                    "detection_delay_s": float(np.mean(delays)) if delays else None,
+                    "detected_within": {level_key(d): sum(1 for x in delays if x <= d + 1e-12)
+                                        for d in DETECTION_DELAYS},
+                    "false_alarm_rate": float(negatives.mean()) if negatives.size else None,
+                    "alarmed": bool(negatives.any()) if negatives.size else None,
+                }
     return out
 
 
@@ -475,8 +593,12 @@ def compute_metrics(
     outputs_est: Mapping[str, np.ndarray] | None = None,
     y_clean=None,
     output_names: Sequence[str] = (),
+    twin: Mapping[str, Any] | None = None,
+    calibration: Mapping[str, Any] | None = None,
 ) -> dict:
-    """Metrics of one run; definitions in the module docstring.
+    """Metrics of one run; definitions in the module docstring. ``twin``: the healthy twin's
+    ``t``, ``residuals`` and ``alarms`` (its false alarms are the run's); ``calibration``: rule ->
+    level -> residual -> threshold (the section ``matched``).
 
     Returns ``{"window": [t0, t1], "samples": int, "faults": {...},
     "disturbances": {...}, "outputs": {...}, "detection": {...}, "states": {...}}``.
@@ -506,10 +628,11 @@ def compute_metrics(
     outputs_out = _output_estimates(t, outputs_est, y_clean, output_names,
                                     config["output_windows"], window)
     det_cfg = config["detection"]
-    det_out = _detection(t, window, faults_active, residuals, alarms, det_cfg,
-                         _fault_free(in_window, faults_active, det_cfg))
+    fault_free = _fault_free(in_window, faults_active, det_cfg)
+    twin_arrays = None if twin is None else _twin_arrays(twin, window, det_cfg)
+    det_out = _detection(t, window, faults_active, residuals, alarms, det_cfg, fault_free, twin_arrays)
     states_out = _state_rmse(in_window, state, state_est, state_names)
-    return {
+    out = {
         "window": [t0, t1],
         "samples": int(in_window.sum()),
         "faults": faults_out,
@@ -517,7 +640,26 @@ def compute_metrics(
         "outputs": outputs_out,
         "detection": det_out,
         "states": states_out,
+        "residual_stats": _residual_stats(t, residuals, det_cfg, fault_free),
     }
+    if calibration:
+        out["matched"] = _matched(t, window, faults_active, residuals, det_cfg, fault_free, calibration,
+                                  twin_arrays)
+    return out
+
+
+def _twin_arrays(twin: Mapping[str, Any], window, det_cfg) -> dict:
+    """A twin's window mask and the configured residuals' values and alarms, checked."""
+    t = np.asarray(twin["t"], dtype=float)
+    n = t.shape[0]
+    t0, t1 = window
+    out = {"window": (t >= t0) & (t <= t1), "residuals": {}, "alarms": {}}
+    for i, entry in enumerate(det_cfg):
+        key = entry["residual"]
+        alarm = _checked_alarm(f"twin detection[{i}]", key, twin["residuals"], twin["alarms"], n)
+        out["alarms"][key] = alarm
+        out["residuals"][key] = np.asarray(twin["residuals"][key], dtype=float)
+    return out
 
 
 def roc_for(result, metrics_config=None) -> dict:
@@ -540,12 +682,15 @@ def roc_for(result, metrics_config=None) -> dict:
     return out
 
 
-def metrics_for(result) -> dict:
-    """:func:`compute_metrics` on a SimResult, with its scenario's ``[metrics]`` table."""
+def metrics_for(result, twin=None, calibration=None) -> dict:
+    """:func:`compute_metrics` on a SimResult, with its scenario's ``[metrics]`` table; ``twin``:
+    its healthy twin's SimResult; ``calibration``: rule -> level -> residual -> threshold."""
     return compute_metrics(
         result.t, result.faults_true, result.faults_active, result.faults_est,
         result.residuals, result.alarms, result.metrics_config,
         state=result.state, state_est=result.state_est, state_names=result.state_names,
         disturbances_true=result.disturbances_true, disturbances_est=result.disturbances_est,
         outputs_est=result.outputs_est, y_clean=result.y_clean, output_names=result.output_names,
+        twin=None if twin is None else {"t": twin.t, "residuals": twin.residuals, "alarms": twin.alarms},
+        calibration=calibration,
     )

@@ -42,7 +42,7 @@ def versions() -> dict[str, str]:
 
 
 # the files whose content can change a run's numbers: code, models, shipped scenarios
-CODE_SUFFIXES = (".py", ".xml", ".toml")
+CODE_SUFFIXES = (".py", ".xml", ".toml", ".json")  # (.json: the shipped calibrated thresholds)
 
 
 def code_fingerprint() -> str:
@@ -74,11 +74,32 @@ def run_id(scenario: dict, plant_kind: str, seed: int) -> str:
     from mjfault.synthesis.common import fingerprint
 
     resolved = {k: v for k, v in scenario.items() if not k.startswith("_")}
-    return fingerprint(resolved, plant_kind, int(seed), versions())[:16]
+    return fingerprint(resolved, plant_kind, int(seed), versions(), thresholds_identity(scenario))[:16]
 
 
-def run_document(result: SimResult) -> dict:
-    """The metrics JSON of a run: identification, cost, and metrics computed from the run."""
+def thresholds_identity(scenario: dict) -> str | None:
+    """The hash of the thresholds file a scenario selects (its content is part of what a run
+    computes), or None for the scenario's own thresholds."""
+    from mjfault.thresholds import file_hash, shipped_thresholds
+
+    selection = scenario.get("thresholds", "scenario")
+    name = selection.get("file") if isinstance(selection, dict) else selection
+    if name in (None, "scenario"):
+        return None
+    path = shipped_thresholds(scenario["name"]) if name == "calibrated" else Path(name)
+    if not path.is_absolute() and scenario.get("_dir"):
+        path = Path(scenario["_dir"]) / path
+    try:
+        return file_hash(path)
+    except OSError as exc:
+        raise ConfigError(f"{scenario.get('_where', scenario['name'])}: thresholds file {path}: cannot be read "
+                          f"({exc.strerror or exc})") from None
+
+
+def run_document(result: SimResult, twin: SimResult | None = None, calibration=None) -> dict:
+    """The metrics JSON of a run: identification, cost, and metrics computed from the run (its
+    false alarms from its healthy ``twin`` where there is one; scored at the ``calibration``'s
+    levels, rule -> level -> residual -> threshold, where there are some)."""
     from mjfault.metrics import metrics_for
 
     doc = {
@@ -100,8 +121,12 @@ def run_document(result: SimResult) -> dict:
         "designs": result.designs,
         # every channel's unit, as the recording's meta holds it (SimResult.units)
         "units": result.units,
+        # where the detection thresholds came from (a calibration file: its hash and guarantee)
+        "thresholds": result.thresholds,
     }
-    doc.update(metrics_for(result))
+    doc.update(metrics_for(result, twin, calibration))
+    if twin is not None:
+        doc["twin"] = {"status": twin.status, "status_message": twin.status_message, "n": twin.n}
     return doc
 
 
@@ -166,44 +191,58 @@ def output_stem(scenario_name: str, plant_kind: str, seed: int | None = None) ->
 
 
 def run_and_write(scenario: dict, plant_kind: str, out_dir: Path, seed: int | None = None,
-                  record: bool = True, progress=None, say=None, tracking: bool = True):
+                  record: bool = True, progress=None, say=None, tracking: bool = True, twin: bool = False):
     """Run to the end (or to a divergence) and write rrd/npz/json.
 
     Returns (result, document, paths, error) where error is the
     RunStopped (SimulationDiverged, LostControl) that stopped the run, if any; the partial result is
     written either way. ``tracking``: rerun the other FTC modes of ``metrics.tracking`` for the
-    document's tracking table. ``progress(label, k, n)`` follows the run and the tracking reruns;
-    ``say(text)`` is told what is about to happen (the reruns).
+    document's tracking table. ``twin``: also run the healthy twin (the faults disabled, the rest
+    the same), from which the false alarms come. ``progress(label, k, n)`` follows the run and the
+    tracking reruns; ``say(text)`` is told what is about to happen (the reruns, the twin).
     """
+    from mjfault.faults.injector import has_twin, healthy_twin
+
     out_dir = Path(out_dir)
     if record:  # a bad --out must fail before the simulation, not after it
         out_dir.mkdir(parents=True, exist_ok=True)
         if not os.access(out_dir, os.W_OK):
             raise ConfigError(f"output folder {out_dir} is not writable")
     session = Session(scenario, plant_kind, seed)
-    error = None
+    twin_session = Session(healthy_twin(scenario), plant_kind, seed) if twin and has_twin(scenario) else None
+    result, error = run_session(session, None if progress is None else lambda k, n: progress(plant_kind, k, n))
+    twin_result = None
+    if twin_session is not None:
+        if say is not None:
+            say(f"twin: running {scenario['name']} [{plant_kind}] with its faults disabled (its false alarms)")
+        twin_result, _ = run_session(twin_session, None if progress is None
+                                     else lambda k, n: progress(f"{plant_kind}, healthy twin", k, n))
+    return finish_run(scenario, plant_kind, out_dir, seed, session, result, error, record, progress, say,
+                      tracking, twin=twin_result)
+
+
+def run_session(session: Session, progress=None) -> tuple[SimResult, Exception | None]:
+    """Run a session to its end: (its result, what stopped it or None). A run that diverged or
+    left its envelope keeps what it simulated, as does one a fault formula stopped at some t."""
     try:
-        result = session.run(None if progress is None else lambda k, n: progress(plant_kind, k, n))
+        return session.run(progress), None
     except RunStopped as exc:  # diverged or lost control: what it simulated is the result
-        result, error = exc.partial, exc
+        return exc.partial, exc
     except ConfigError as exc:
-        # e.g. a fault expression that fails at some t: keep what was simulated
         if session.k == 0:
             raise
-        result, error = session.stop(f"stopped after t = {session.t[session.k - 1]:.6g} s: {exc}"), exc
-    return finish_run(scenario, plant_kind, out_dir, seed, session, result, error, record, progress, say,
-                      tracking)
+        return session.stop(f"stopped after t = {session.t[session.k - 1]:.6g} s: {exc}"), exc
 
 
 def finish_run(scenario: dict, plant_kind: str, out_dir: Path, seed, session: Session, result: SimResult,
-               error, record: bool = True, progress=None, say=None, tracking: bool = True):
+               error, record: bool = True, progress=None, say=None, tracking: bool = True, twin=None):
     """The document (with the tracking reruns) and files of a finished run, as
     :func:`run_and_write` returns them; ``error`` is what stopped the run (None: it finished),
-    also for the runs of a batch."""
+    also for the runs of a batch; ``twin``: its healthy twin's result."""
     from mjfault.record import write_run
 
     result.run_id = run_id(scenario, plant_kind, result.seed)
-    doc = run_document(result)
+    doc = run_document(result, twin, session.calibration)
     tracking = scenario["metrics"].get("tracking") if tracking else None
     if tracking is not None and error is None:
         try:

@@ -57,6 +57,9 @@ class SimResult:
     metrics_config: dict[str, Any] = field(default_factory=dict)
     # the scenario's operating envelope ([envelope], mjfault.envelope; {} for none)
     envelope: dict[str, Any] = field(default_factory=dict)
+    # where the detection thresholds came from: {"source": "scenario"}, or a calibration file's
+    # path, hash, rule, level, calibration seeds and guarantees (mjfault.calibration)
+    thresholds: dict[str, Any] = field(default_factory=lambda: {"source": "scenario"})
     # observer name -> how its LMI design was obtained (hash, solver, version, status, stages)
     designs: dict[str, Any] = field(default_factory=dict)
     # hash of the resolved scenario, plant kind, seed and versions: the three files of a run carry it
@@ -97,6 +100,7 @@ class SimResult:
             physics_steps=self.physics_steps, control_steps=min(self.control_steps, n),
             wall_time_s=self.wall_time_s, status=self.status, status_message=self.status_message,
             stop=self.stop,
-            metrics_config=self.metrics_config, envelope=self.envelope, designs=self.designs, run_id=self.run_id,
+            metrics_config=self.metrics_config, envelope=self.envelope, thresholds=self.thresholds,
+            designs=self.designs, run_id=self.run_id,
             units=self.units, fault_kinds=self.fault_kinds,
         )

@@ -180,6 +180,20 @@ class Session:
             dict(d, threshold=per_plant_value(d["threshold"], plant_kind))
             for d in scenario["metrics"]["detection"] if d["residual"].split("/", 1)[0] not in disabled
         ]
+        # calibrated thresholds (mjfault.calibration): the alarms' at the selected level, and every
+        # level of the file for the scores at matched false-alarm rates
+        from mjfault.thresholds import resolve_thresholds
+
+        specs = [spec for spec in scenario["observers"] if spec.get("name") in {o.name for o in self.observers}]
+        calibrated, self.calibration, self.thresholds_record = resolve_thresholds(
+            scenario.get("thresholds"), scenario, plant_kind, self.observers, specs, where, other_kind=check_only)
+        if calibrated is not None:
+            missing = [d["residual"] for d in self.metrics_config["detection"] if d["residual"] not in calibrated]
+            if missing:
+                raise ConfigError(f"{where}: thresholds file {self.thresholds_record['file']} has no threshold "
+                                  f"for residual {missing[0]!r} on the {plant_kind} plant")
+            self.metrics_config["detection"] = [dict(d, threshold=calibrated[d["residual"]])
+                                                for d in self.metrics_config["detection"]]
         self.thresholds = {d["residual"]: d["threshold"] for d in self.metrics_config["detection"]}
         known = {f"{o.name}/{r}" for o in self.observers for r in o.residual_names}
         for residual in self.thresholds:
@@ -532,6 +546,7 @@ class Session:
             physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
             status=self._status, status_message=self._status_message, stop=self._stop,
             metrics_config=self.metrics_config, envelope=self.scenario.get("envelope", {}),
+            thresholds=self.thresholds_record,
             designs=design_records(self.observers), units=self.units(),
             fault_kinds={f.name: f"{f.port} {f.kind}" for f in self.injector.faults},
         )

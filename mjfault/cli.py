@@ -1,4 +1,4 @@
-"""``mjfault list | run | inspect | design | plot | bench | sweep | report``.
+"""``mjfault list | run | inspect | view | design | plot | bench | sweep | calibrate | report``.
 
 Exit status (README, "Exit status"): 0 ok; 1 a run diverged (its partial result was
 written); 4 a run lost control (it left its operating envelope; written too); 2 bad input (one
@@ -143,7 +143,7 @@ def _cmd_run(args) -> int:
     for kind in kinds:
         try:
             _, doc, paths, error = run_and_write(scenario, kind, out, args.seed, progress=bar.update,
-                                                 say=bar.say)
+                                                 say=bar.say, twin=args.twin)
         finally:
             bar.close()
         print(metrics_table(doc))
@@ -297,6 +297,47 @@ def _cmd_sweep(args) -> int:
     return exit_for(statuses)
 
 
+def _rates(text: str, flag: str) -> tuple[float, ...]:
+    out = []
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        try:
+            value = float(part)
+        except ValueError:
+            raise MjfaultError(f"{flag} = {text!r}: {part!r} is not a number; allowed: rates 0 < r < 1, "
+                               "comma-separated") from None
+        if not 0.0 < value < 1.0:
+            raise MjfaultError(f"{flag} = {text!r}: {part}; allowed: rates 0 < r < 1")
+        out.append(value)
+    return tuple(out)
+
+
+def _cmd_calibrate(args) -> int:
+    from mjfault.calibration import calibrate
+
+    seeds = None
+    if args.seeds is not None:
+        a, sep, b = args.seeds.partition(":")
+        if not sep or not a.strip().isdigit() or not b.strip().isdigit() or int(a) >= int(b):
+            raise MjfaultError(f"--seeds = {args.seeds!r}; allowed: A:B with integers 0 <= A < B")
+        seeds = range(int(a), int(b))
+    levels = {"sample": _rates(args.sample, "--sample"), "run": _rates(args.run, "--run")}
+    levels = {rule: rates for rule, rates in levels.items() if rates}
+    if not levels:
+        raise MjfaultError("--sample and --run are both empty; allowed: some false-alarm rates")
+    plants = ("mujoco", "nominal") if args.plant == "both" else (args.plant,)
+    path = calibrate(args.target, args.out, plants=plants, seeds=seeds, levels=levels, beta=args.beta,
+                     delta=args.delta, executor=args.executor, workers=args.workers, work=args.work)
+    doc = json.loads(path.read_text())
+    for kind, rules in doc["kinds"].items():
+        for rule, lv in rules.items():
+            for level, residuals in lv.items():
+                for key, e in residuals.items():
+                    print(f"{kind:8s} {rule:6s} {level:>6s} {key:<16s} {e['threshold']:>12.6g}  K = {e['K']}, "
+                          f"k = {e['k']}: {e['guarantee']}")
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
 def _cmd_report(args) -> int:
     from mjfault.report import write_report
 
@@ -321,6 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default="runs")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a scenario key (dotted TOML path); repeatable")
+    run.add_argument("--twin", action="store_true",
+                     help="also run the healthy twin (the faults disabled): the false alarms come from it")
     run.set_defaults(func=_cmd_run)
 
     inspect = sub.add_parser("inspect", help="summarise a recording and recompute its metrics")
@@ -362,6 +405,28 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--batch", type=int, default=BATCH,
                        help=f"MuJoCo cells run together by the batched engine (default {BATCH}; 1: one by one)")
     sweep.set_defaults(func=_cmd_sweep)
+
+    calibrate = sub.add_parser("calibrate", help="thresholds for a target false-alarm rate from healthy runs, "
+                               "with a distribution-free guarantee")
+    calibrate.add_argument("target", help="a scenario (its design point) or a sweep file (its cells' healthy twins)")
+    calibrate.add_argument("--out", required=True, help="the thresholds file to write (JSON)")
+    calibrate.add_argument("--plant", choices=("mujoco", "nominal", "both"), default="mujoco",
+                           help="the plant kind(s) of a scenario's calibration (default mujoco)")
+    calibrate.add_argument("--seeds", default=None, metavar="A:B",
+                           help="calibration seeds A..B-1 (default 1000:1040; disjoint from the evaluation's)")
+    calibrate.add_argument("--sample", default="0.001,0.01,0.05", metavar="RATES",
+                           help="sample-wise false-alarm rates (fraction of a healthy run's samples in alarm)")
+    calibrate.add_argument("--run", default="0.05", metavar="RATES",
+                           help="run-wise false-alarm rates (probability a healthy run alarms at all); '' for none")
+    calibrate.add_argument("--beta", type=float, default=0.05,
+                           help="sample-wise: the allowed probability that a new healthy run exceeds the rate")
+    calibrate.add_argument("--delta", type=float, default=None,
+                           help="state each guarantee with confidence 1 - delta over the calibration runs")
+    calibrate.add_argument("--executor", choices=("serial", "process", "ray"), default="process")
+    calibrate.add_argument("--workers", type=int, default=None)
+    calibrate.add_argument("--work", default=None,
+                           help="the healthy runs' sweep folder (default OUT.runs; resumable)")
+    calibrate.set_defaults(func=_cmd_calibrate)
 
     report = sub.add_parser("report", help="a sweep table over seeds: medians, intervals, plots")
     report.add_argument("table", help="a sweep's results.parquet or its folder")

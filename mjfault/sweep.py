@@ -17,6 +17,20 @@ A sweep file (TOML)::
     [[cases]]                                  # optional: each case is one set of values, crossed
     "observers.0.gamma" = 0.5                  # with the grid (a list, not a product)
 
+    [sample]                                   # optional: axes drawn from distributions, jointly
+    n = 64                                     # (mjfault.sampling: Sobol' or Latin hypercube)
+    [sample.axes]
+    "faults.0.profile.value" = { uniform = [0.5, 2.0], signed = true }
+
+``tracking`` (default true): every cell reruns its scenario's other FTC modes for the tracking
+table of ``metrics.tracking`` (false: not, and no tracking columns).
+``twins`` (default true): every cell whose scenario has faults also runs its healthy twin (the
+faults disabled; the seed, mismatch, manoeuvre and noise draws the same:
+``faults.injector.healthy_twin``) in the same batch, and its false alarms and ROC negatives come
+from the twin (``metrics``). ``healthy = true``: the cells are the twins themselves (the healthy
+runs ``mjfault calibrate`` takes). A cell's values are its case's, its grid point's and its draw's;
+cells are ordered by case, grid point (last key fastest), draw, plant kind, seed.
+
 Each cell is one run (:func:`mjfault.pipeline.run_and_write`) keyed by the hash of its resolved
 scenario, plant kind, seed and versions (``run_id``). Its row -- identification, the values it
 set, every scalar metric of the run's JSON document (fault NRMSE, detection delay, false-alarm
@@ -59,7 +73,7 @@ __all__ = ["Sweep", "Cell", "load_sweep", "sweep_cells", "run_sweep", "read_tabl
 
 EXECUTORS = ("serial", "process", "ray")
 _KEYS = {"name", "description", "scenario", "plants", "seeds", "set", "grid", "cases", "duration",
-         "record"}
+         "record", "sample", "twins", "healthy", "tracking"}
 _MAX_CELLS = 1_000_000
 _TABLE_EVERY_S = 5.0  # the table is rebuilt at most this often while cells finish (and at the end)
 # MuJoCo cells per batch: enough for the batched engine to pay (it reaches half of MuJoCo's own
@@ -79,6 +93,10 @@ class Sweep:
     duration: float | None
     record: bool
     where: str
+    sample: Any = None  # mjfault.sampling.SampleDesign, or None
+    twins: bool = True
+    healthy: bool = False
+    tracking: bool = True  # rerun the other FTC modes of metrics.tracking in every cell
 
 
 @dataclass(frozen=True)
@@ -87,6 +105,8 @@ class Cell:
     values: tuple[tuple[str, Any], ...]  # the dotted paths this cell sets, in sweep order
     plant: str
     seed: int | None
+    draw: int | None = None  # the index of its draw in the sweep's sample design
+    drawn: tuple[tuple[str, Any], ...] = ()  # the sampled paths' values
 
 
 def _fail(where: str, key: str, value: Any, allowed: str) -> ConfigError:
@@ -183,11 +203,22 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
                                  or not (math.isfinite(duration) and duration > 0)):
         raise _fail(where, "duration", duration, "a finite number > 0 [s]")
     record = raw.get("record", False)
-    if not isinstance(record, bool):
-        raise _fail(where, "record", record, "true or false")
+    flags = {}
+    for key, default in (("record", False), ("twins", True), ("healthy", False), ("tracking", True)):
+        flags[key] = raw.get(key, default)
+        if not isinstance(flags[key], bool):
+            raise _fail(where, key, flags[key], "true or false")
+    sample = None
+    if "sample" in raw:
+        from mjfault.sampling import parse_sample
+
+        sample = parse_sample(raw["sample"], where)
+        clash = sorted({a.path for a in sample.axes} & ({p for p, _ in grid} | {p for c in cases for p, _ in c}))
+        if clash:
+            raise _fail(where, f"sample.axes.{clash[0]}", clash[0], "a path the grid and cases do not set")
     sweep = Sweep(name, scenario, tuple(plants), None if seeds is None else tuple(seeds),
                   tuple(overrides), grid, cases, None if duration is None else float(duration), record,
-                  where)
+                  where, sample, flags["twins"], flags["healthy"], flags["tracking"])
     n = _count(sweep)
     if n > _MAX_CELLS:
         raise ConfigError(f"{where}: {n} cells; allowed: at most {_MAX_CELLS}")
@@ -196,29 +227,64 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
 
 def _count(sweep: Sweep) -> int:
     n = max(len(sweep.cases), 1) * len(sweep.plants) * (len(sweep.seeds) if sweep.seeds else 1)
+    n *= sweep.sample.n if sweep.sample is not None else 1
     for _, values in sweep.grid:
         n *= len(values)
     return n
 
 
 def sweep_cells(sweep: Sweep) -> list[Cell]:
-    """Every cell, in the table's order: case, then the grid (last key fastest), plant, seed."""
+    """Every cell, in the table's order: case, the grid (last key fastest), draw, plant, seed."""
+    from mjfault.sampling import draws
+
     cells = []
     grid_paths = [p for p, _ in sweep.grid]
+    design = [(None, ())] if sweep.sample is None else list(enumerate(draws(sweep.sample)))
     for case in sweep.cases or ((),):
         for combo in itertools.product(*(v for _, v in sweep.grid)):
             values = (*case, *zip(grid_paths, combo))
-            for plant in sweep.plants:
-                for seed in sweep.seeds or (None,):
-                    cells.append(Cell(len(cells), tuple(values), plant, seed))
+            for draw, drawn in design:
+                for plant in sweep.plants:
+                    for seed in sweep.seeds or (None,):
+                        cells.append(Cell(len(cells), tuple(values), plant, seed, draw, drawn))
     return cells
 
 
 def cell_scenario(sweep: Sweep, cell: Cell) -> dict:
-    """The cell's resolved, validated scenario."""
+    """The cell's resolved, validated scenario (its healthy twin in a healthy sweep)."""
     from mjfault.config import load_scenario
+    from mjfault.faults.injector import healthy_twin
 
-    return load_scenario(sweep.scenario, list(sweep.set), duration=sweep.duration, values=dict(cell.values))
+    scenario = load_scenario(sweep.scenario, list(sweep.set), duration=sweep.duration,
+                             values={**dict(cell.values), **dict(cell.drawn)})
+    return healthy_twin(scenario) if sweep.healthy else scenario
+
+
+def _check_disjoint(sweep: Sweep, cell: Cell, scenario: dict, seed: int, calibrations: dict) -> None:
+    """An evaluation's seeds and its thresholds' calibration seeds must be disjoint (else its
+    false alarms would be measured on the runs that set the thresholds)."""
+    from mjfault.thresholds import load_thresholds, shipped_thresholds
+
+    selection = scenario.get("thresholds", "scenario")
+    name = selection.get("file") if isinstance(selection, dict) else selection
+    if name in (None, "scenario") or sweep.healthy:
+        return
+    path = shipped_thresholds(scenario["name"]) if name == "calibrated" else Path(name)
+    if not path.is_absolute() and scenario.get("_dir"):
+        path = Path(scenario["_dir"]) / path
+    if str(path) not in calibrations:
+        calibrations[str(path)] = set(load_thresholds(path)["seeds"])
+    if seed in calibrations[str(path)]:
+        raise ConfigError(f"{sweep.where}: cell {cell.index} runs seed {seed}, one of the seeds that calibrated "
+                          f"{path}; allowed: seeds disjoint from the calibration's (its false alarms must come "
+                          "from other runs)")
+
+
+def _twin_of(sweep: Sweep, scenario: dict) -> dict | None:
+    """The cell's healthy twin to run beside it, or None (a healthy cell, or twins = false)."""
+    from mjfault.faults.injector import has_twin, healthy_twin
+
+    return healthy_twin(scenario) if sweep.twins and not sweep.healthy and has_twin(scenario) else None
 
 
 # --- one cell -----------------------------------------------------------------------------------
@@ -241,7 +307,7 @@ def _scalars(doc: Any, prefix: str, out: dict) -> None:
 
 # identification and cost keys of a run document that the row carries its own way
 _NOT_RESULTS = {"run_id", "scenario", "plant", "seed", "wall_time_s", "versions", "designs", "units", "stop",
-                "status_message"}
+                "status_message", "thresholds"}
 
 
 def run_cell(sweep: Sweep, cell: Cell, out_dir: str | None) -> tuple[dict, dict]:
@@ -253,7 +319,8 @@ def run_cell(sweep: Sweep, cell: Cell, out_dir: str | None) -> tuple[dict, dict]
     key = run_id(scenario, cell.plant, seed)
     start = time.perf_counter()
     record_dir = Path(out_dir) / "recordings" / key if (out_dir and sweep.record) else Path(".")
-    result, doc, _, error = run_and_write(scenario, cell.plant, record_dir, seed, record=sweep.record)
+    result, doc, _, error = run_and_write(scenario, cell.plant, record_dir, seed, record=sweep.record,
+                                          twin=_twin_of(sweep, scenario) is not None, tracking=sweep.tracking)
     return _row(sweep, cell, scenario, key, seed, doc, error, time.perf_counter() - start)
 
 
@@ -269,21 +336,25 @@ def run_batch(sweep: Sweep, cells: list[Cell], out_dir: str | None, threads: int
 
     scenarios = [cell_scenario(sweep, cell) for cell in cells]
     seeds = [sc["seed"] if cell.seed is None else cell.seed for sc, cell in zip(scenarios, cells)]
+    twins = [_twin_of(sweep, sc) for sc in scenarios]
+    runs = list(zip(scenarios, seeds)) + [(tw, seed) for tw, seed in zip(twins, seeds) if tw is not None]
     start = time.perf_counter()
-    try:
-        batch = BatchSession(cells=list(zip(scenarios, seeds)), plant_kind=cells[0].plant, threads=threads)
+    try:  # the twins in the same batch: the same kernels, the same rows' float order
+        batch = BatchSession(cells=runs, plant_kind=cells[0].plant, threads=threads)
         results = batch.run()
     except ConfigError:
         return [run_cell(sweep, cell, out_dir) for cell in cells]
+    twin_results = iter(results[len(cells):])
     wall = (time.perf_counter() - start) / len(cells)
     out = []
-    for cell, scenario, seed, session, result in zip(cells, scenarios, seeds, batch.sessions, results):
+    for cell, scenario, seed, session, result, twin in zip(cells, scenarios, seeds, batch.sessions, results, twins):
         key = run_id(scenario, cell.plant, seed)
         t0 = time.perf_counter()
         record_dir = Path(out_dir) / "recordings" / key if (out_dir and sweep.record) else Path(".")
         error = None if result.status == "ok" else result.status_message
         _, doc, _, _ = finish_run(scenario, cell.plant, record_dir, seed, session, result, error,
-                                  record=sweep.record)
+                                  record=sweep.record, twin=next(twin_results) if twin is not None else None,
+                                  tracking=sweep.tracking)
         out.append(_row(sweep, cell, scenario, key, seed, doc, error, wall + time.perf_counter() - t0))
     return out
 
@@ -291,20 +362,32 @@ def run_batch(sweep: Sweep, cells: list[Cell], out_dir: str | None, threads: int
 def _identified(row: dict, sweep: Sweep, cell: Cell, scenario: dict) -> dict:
     """A finished run's row as this sweep's cell: its identification and set values from the
     cell, its results from the run (a run another sweep computed names that sweep's values)."""
-    head = {"cell": cell.index, "key": row["key"], "scenario": scenario["name"], "plant": cell.plant,
-            "seed": scenario["seed"] if cell.seed is None else cell.seed}
+    head = _head(cell, row["key"], scenario, scenario["seed"] if cell.seed is None else cell.seed)
+    return {**head, **{k: v for k, v in row.items()
+                       if k not in head and not k.startswith(("set.", "draw.")) and k != "draw"}}
+
+
+def _head(cell: Cell, key: str, scenario: dict, seed: int) -> dict:
+    """A row's identification: the cell, its run, the values it set and its draw."""
+    head = {"cell": cell.index, "key": key, "scenario": scenario["name"], "plant": cell.plant, "seed": seed}
     head.update({f"set.{path}": value for path, value in cell.values})
-    return {**head, **{k: v for k, v in row.items() if k not in head and not k.startswith("set.")}}
+    if cell.draw is not None:
+        head["draw"] = cell.draw
+        head.update({f"draw.{path}": value for path, value in cell.drawn})
+    return head
 
 
 def _row(sweep: Sweep, cell: Cell, scenario: dict, key: str, seed: int, doc: dict, error, wall: float):
-    row = {"cell": cell.index, "key": key, "scenario": scenario["name"], "plant": cell.plant, "seed": seed}
-    row.update({f"set.{path}": value for path, value in cell.values})
+    row = _head(cell, key, scenario, seed)
     # how the run ended: a run that lost control or diverged is a row of its own kind, with when and
     # where it stopped (a report counts it apart, never in a median)
     stop = doc.get("stop") or {}
     row.update(status=doc["status"], status_message=doc.get("status_message", ""),
                stop_time_s=stop.get("time_s"), stop_channel=stop.get("channel"))
+    # the thresholds' source: the scenario's own, or a calibration file's hash and level
+    thresholds = doc.get("thresholds") or {"source": "scenario"}
+    row["thresholds"] = (thresholds["source"] if thresholds["source"] == "scenario"
+                         else f"{thresholds['sha256']} {thresholds['rule']} {thresholds['far']}")
     metrics: dict = {}
     _scalars(doc, "", metrics)
     metrics.pop("status", None)
@@ -379,7 +462,7 @@ def _read_cell(path: Path, key: str, code: str, inputs: str) -> dict | None:
     timing = doc.get("timing")
     if not (isinstance(timing, dict) and set(_TIMING) <= set(timing)
             and all(_plain_scalar(timing[k]) for k in _TIMING)
-            and all(_plain_scalar(v) or k.startswith("set.") for k, v in doc["row"].items())):
+            and all(_plain_scalar(v) or k.startswith(("set.", "draw.")) for k, v in doc["row"].items())):
         return None  # damaged or tampered with: the cell runs again
     return doc if doc.get("code") == code and doc.get("inputs") == inputs else None
 
@@ -652,7 +735,7 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
     if not os.access(out, os.W_OK):
         raise ConfigError(f"output folder {out} is not writable")
     cells = sweep_cells(sweep)
-    keys, built, scenarios = [], set(), {}
+    keys, built, scenarios, calibrations = [], set(), {}, {}
     from mjfault.pipeline import code_fingerprint, run_id
 
     for cell in cells:
@@ -667,6 +750,7 @@ def run_sweep(sweep: Sweep | str | os.PathLike, out_dir: str | os.PathLike, *, e
             shown = ", ".join(f"{p} = {v!r}" for p, v in cell.values) or "no values"
             raise ConfigError(f"{sweep.where}: cell {cell.index} ({shown}; {cell.plant}): {exc}") from None
         keys.append(run_id(scenario, cell.plant, seed))
+        _check_disjoint(sweep, cell, scenario, seed, calibrations)
     if len(set(keys)) != len(keys):
         raise ConfigError(f"{sweep.where}: two cells resolve to the same run (a grid value that "
                           "does not change the scenario?); every cell must differ")

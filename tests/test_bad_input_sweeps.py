@@ -68,7 +68,7 @@ def test_report_of_a_table_with_odd_values_is_a_result_not_an_internal_error(tmp
     folder.mkdir()
     pq.write_table(table, folder / "results.parquet")
     assert main(["report", str(folder)]) == 0
-    summary = json.loads((folder / "report.json").read_text())
+    summary = json.loads((folder / "report.json").read_text())["headline"]
     assert summary and all(s["median"] is None or np.isfinite(s["median"]) for s in summary)
 
 

@@ -128,7 +128,7 @@ def test_a_sweep_row_and_the_report_count_lost_control_apart(tmp_path):
     assert delayed and all(s["lost_control"] == 2 and s["seeds"] == 0 and s["median"] is None for s in delayed)
     assert main(["report", str(tmp_path / "out")]) == 0
     md = (tmp_path / "out" / "report.md").read_text()
-    assert "| 0.005 | 2 | 2 | 0 | 0 |" in md
+    assert "| 0.005 | 2 | 2 | 0 | 0 | noise only |" in md
 
 
 def test_a_recording_of_a_run_that_lost_control_opens_on_how_it_ended(tmp_path):

@@ -240,29 +240,6 @@ def test_run_never_overwrites_another_seeds_files(tmp_path, capsys):
 
 # --- the report ---------------------------------------------------------------------------------
 
-def test_the_bootstrap_interval_covers_a_known_median():
-    """N(0, 1) samples of 30: the 95 % percentile-bootstrap interval of the median holds 0 in
-    about 95 % of 200 experiments (measured 90.5 %: the percentile interval of a median runs a
-    little short at n = 30; binomial 1-sigma over 200 is 1.5 %) and is about
-    2 x 1.96 x 1.2533 / sqrt(30) = 0.90 wide (measured mean 0.85)."""
-    import numpy as np
-
-    from mjfault.report import bootstrap_median
-
-    rng = np.random.default_rng(7)
-    covered, widths = 0, []
-    for k in range(200):
-        median, low, high = bootstrap_median(rng.normal(size=30).tolist(), seed=k)
-        assert low <= median <= high
-        covered += low <= 0.0 <= high
-        widths.append(high - low)
-    assert 0.86 <= covered / 200 <= 0.99
-    assert 0.7 < float(np.mean(widths)) < 1.1
-    assert bootstrap_median([1.0]) == (1.0, None, None)
-    assert bootstrap_median([None, float("nan")]) == (None, None, None)
-    assert bootstrap_median([2.0, 2.0, 2.0]) == (2.0, 2.0, 2.0)
-
-
 def test_report_summarises_the_table_over_seeds(serial, tmp_path, capsys):
     from mjfault.report import summarise
 
@@ -271,14 +248,18 @@ def test_report_summarises_the_table_over_seeds(serial, tmp_path, capsys):
     assert "report.md" in written and "hydraulic-slider-actuator-fault.nominal.png" in written
     md = (tmp_path / "report.md").read_text()
     assert "## hydraulic-slider-actuator-fault [nominal]" in md
-    assert "| mismatch.load_mass | runs | lost control | diverged | seeds | nrmse smo/fa | nrmse uio/fp |" in md
-    summary = json.loads((tmp_path / "report.json").read_text())
+    assert ("| mismatch.load_mass | runs | lost control | diverged | n | sampled | nrmse smo/fa | nrmse uio/fp |"
+            in md)
+    summary = json.loads((tmp_path / "report.json").read_text())["headline"]
     rows = read_table(serial).to_pylist()
     entry = next(s for s in summary if s["column"] == "faults.smo/fa.nrmse" and s["set"]["mismatch.load_mass"] == 1.5)
-    values = [r["faults.smo/fa.nrmse"] for r in rows if r["set.mismatch.load_mass"] == 1.5]
+    values = sorted(r["faults.smo/fa.nrmse"] for r in rows if r["set.mismatch.load_mass"] == 1.5)
     assert entry["seeds"] == 2 and entry["median"] == float(np.median(values))
-    assert entry["low"] <= entry["median"] <= entry["high"]
-    assert summarise(rows) == summary  # the same bytes every time: seeded per group and metric
+    # two values: [min, max] is the only interval, and it covers the median with 50 %, said so
+    assert (entry["low"], entry["high"], entry["level"]) == (values[0], values[1], 0.5)
+    assert entry["sampled"] == "noise only"
+    assert "0.5; 50.0%]" in md or "50.0%]" in md
+    assert summarise(rows) == summary  # the same every time
     assert main(["report", str(tmp_path / "nothing.parquet")]) == 2
 
 

@@ -208,11 +208,14 @@ def _cmd_inspect(args) -> int:
     print(metrics_table(doc))
     for key, curve in report.get("roc", {}).items():
         print(f"  ROC of {key} (fault {curve['fault']}): AUC {_fmt(curve['auc'])}")
-        print(f"    {'FAR target':>10}{'threshold':>12}{'FAR':>10}{'P_d':>10}{'detected':>10}{'delay [s]':>10}")
+        within = list(curve["points"][0]["detected_within"]) if curve["points"] else []
+        print(f"    {'FAR target':>10}{'threshold':>12}{'FAR':>10}{'P_d':>10}{'detected':>10}{'delay [s]':>10}"
+              + "".join(f"{'<= ' + d + ' s':>10}" for d in within))
         for p in curve["points"]:
             print(f"    {p['far_target']:>10g}{_fmt(p['threshold']):>12}{_fmt(p['false_alarm_rate']):>10}"
                   f"{_fmt(p['detection_probability']):>10}{str(p['detected_episodes']) + '/' + str(p['episodes']):>10}"
-                  f"{_fmt(p['detection_delay_s']):>10}")
+                  f"{_fmt(p['detection_delay_s']):>10}"
+                  + "".join(f"{_fmt(p['detected_within'][d], '.3g'):>10}" for d in within))
     return 0
 
 

@@ -525,7 +525,8 @@ def auc(positive: np.ndarray, negative: np.ndarray) -> float | None:
 def roc_curve(t, residual, episodes, fault_free, far_levels=ROC_FAR_LEVELS) -> dict:
     """A residual judged at every threshold, not one: for each false-alarm level, the threshold
     that gives it on the fault-free samples, the sample-wise detection probability over the
-    fault's episodes, the episodes detected and their mean delay; and the AUC."""
+    fault's episodes, the episodes detected, their mean delay and the delay-aware ROC's points
+    (the fraction of episodes detected within each D of ``DETECTION_DELAYS``); and the AUC."""
     residual = np.asarray(residual, dtype=float)
     positive = _episode_samples(residual.shape[0], episodes)
     free = residual[fault_free & np.isfinite(residual)]
@@ -542,6 +543,8 @@ def roc_curve(t, residual, episodes, fault_free, far_levels=ROC_FAR_LEVELS) -> d
             "detection_probability": float(alarm[positive].mean()) if positive.any() else None,
             "detected_episodes": len(delays), "episodes": len(episodes),
             "detection_delay_s": float(np.mean(delays)) if delays else None,
+            "detected_within": {level_key(d): (sum(1 for x in delays if x <= d + 1e-12) / len(episodes)
+                                               if episodes else None) for d in DETECTION_DELAYS},
         })
     return {"auc": auc(residual[positive], residual[fault_free]), "points": rows}
 

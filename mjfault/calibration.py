@@ -37,7 +37,7 @@ from typing import Any
 from mjfault.errors import ConfigError
 from mjfault.thresholds import FORMAT, RULES
 
-__all__ = ["order_index", "calibrate_rows", "calibrate"]
+__all__ = ["order_index", "calibrate_rows", "calibrate", "calibration_sweep"]
 
 
 def order_index(K: int, p: float, delta: float | None = None) -> int:
@@ -102,10 +102,14 @@ def calibrate_rows(rows: list[dict], residuals: list[str], levels: Mapping[str, 
                     if any(v is None or not math.isfinite(v) for v in values):
                         raise ConfigError(f"calibrate: residual {key!r} has no finite statistic in some "
                                           f"healthy run on the {kind} plant ({column})")
-                    values.sort()
+                    # (sorted with the run as tie-break: the run named is the same on every rerun)
+                    order = sorted(range(len(mine)), key=lambda i: (values[i], mine[i].get("cell", i)))
+                    at = mine[order[k - 1]]
                     block.setdefault(rule, {}).setdefault(level_key(alpha), {})[key] = {
-                        "threshold": float(values[k - 1]), "K": len(mine), "k": k, "alpha": alpha,
+                        "threshold": float(values[order[k - 1]]), "K": len(mine), "k": k, "alpha": alpha,
                         "beta": beta if rule == "sample" else None, "delta": delta,
+                        # the run whose statistic is the threshold: a reader reruns it to check
+                        "from": {"cell": at.get("cell"), "seed": at.get("seed")},
                         "guarantee": _guarantee(rule, alpha, beta, delta, len(mine), k)}
     return out
 
@@ -122,6 +126,17 @@ def _is_sweep_file(path: Path) -> bool:
 
     raw = read_toml(path)
     return "scenario" in raw and "plant" not in raw
+
+
+def calibration_sweep(path: str | os.PathLike, seeds=None):
+    """The healthy runs a sweep file calibrates on: its cells' healthy twins, unrecorded."""
+    import dataclasses
+
+    from mjfault.sweep import load_sweep
+
+    sweep = load_sweep(path)
+    return dataclasses.replace(sweep, name=f"calibrate-{sweep.name}", healthy=True, twins=False, record=False,
+                               tracking=False, **({} if seeds is None else {"seeds": tuple(seeds)}))
 
 
 def calibrate(target: str | os.PathLike, out: str | os.PathLike, *, plants=("mujoco",), seeds=None,
@@ -161,10 +176,9 @@ def calibrate(target: str | os.PathLike, out: str | os.PathLike, *, plants=("muj
         if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
             raise ConfigError(f"calibrate: seeds {list(seeds)[:10]}; allowed: distinct integers >= 0")
     path = Path(target)
-    if path.suffix == ".toml" and path.is_file() and _is_sweep_file(path):
-        sweep = load_sweep(path)
-        sweep = dataclasses.replace(sweep, name=f"calibrate-{sweep.name}", healthy=True, twins=False, record=False,
-                                    **({} if seeds is None else {"seeds": seeds}))
+    from_sweep = path.suffix == ".toml" and path.is_file() and _is_sweep_file(path)
+    if from_sweep:
+        sweep = calibration_sweep(path, seeds)
     else:
         if any(p not in PLANT_KINDS for p in plants) or not plants:
             raise ConfigError(f"calibrate: plants {list(plants)}; allowed: some of {', '.join(PLANT_KINDS)}")
@@ -209,8 +223,7 @@ def calibrate(target: str | os.PathLike, out: str | os.PathLike, *, plants=("muj
         "format": FORMAT, "scenario": first["name"], "mjfault": mjfault.__version__, "code": code_fingerprint(),
         "seeds": sorted({r["seed"] for r in rows}),
         "calibration": {"runs": {k: sum(1 for r in rows if r["plant"] == k) for k in sweep.plants},
-                        "sweep": None if sweep.where == Path(str(target)).name and not sweep.grid
-                        and sweep.sample is None and not sweep.cases else str(target),
+                        "sweep": str(target) if from_sweep else None,
                         "varied": varied,
                         "beta": beta, "delta": delta},
         "observers": observers,

@@ -73,6 +73,7 @@ def test_calibrate_rows_takes_the_kth_statistic_and_states_the_guarantee():
     run, sample = out["mujoco"]["run"]["0.05"]["o/r"], out["mujoco"]["sample"]["0.01"]["o/r"]
     assert (run["threshold"], run["k"], run["K"]) == (19.0, 20, 20)
     assert (sample["threshold"], sample["k"]) == (100.0, 20)
+    assert run["from"] == {"cell": None, "seed": 19} and sample["from"]["seed"] == 0
     assert "sample-wise false-alarm rate > 0.01) <= 0.05" in sample["guarantee"]
     rows[3]["status"] = "lost_control"
     with pytest.raises(ConfigError, match="did not finish"):
@@ -311,7 +312,7 @@ def test_median_intervals_say_their_real_level():
 def test_the_committed_coverage_table_is_what_the_benchmark_measures():
     """docs/intervals.md holds benchmarks/interval_coverage.py's table; here its order-statistic
     column and level are recomputed for the normal rows (the bootstraps take the benchmark's
-    45 s), and the percentile bootstrap's shortfall it shows at n = 3 and 10 is checked."""
+    benchmark's minutes), and the percentile bootstrap's shortfall it shows at n = 3 and 10 is checked."""
     import sys
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -340,3 +341,30 @@ def test_the_docs_say_what_every_sampled_axis_of_the_benchmark_drives():
             continue
         for axis in tomllib.loads(path.read_text())["sample"]["axes"]:
             assert f"| `{path.stem}` | `{axis}` |" in doc, (path.name, axis)
+
+
+def test_a_sampled_sweep_killed_and_resumed_is_the_same_bytes(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "s.toml"
+    path.write_text(f'scenario = "{SCENARIO}"\nplants = ["nominal"]\nduration = 3.0\ntracking = false\n'
+                    '[sample]\nn = 8\nseed = 4\nseeds_from = 50\n[sample.axes]\n'
+                    '"faults.0.scale" = { uniform = [0.3, 1.5], signed = true }\n'
+                    '"faults.0.shift" = { uniform = [0.0, 0.4] }\n'
+                    '"initial_state.position" = { normal = [0.0, 0.001] }\n')
+    run_sweep(path, tmp_path / "whole", executor="serial", progress=False)
+    proc = subprocess.Popen([sys.executable, "-m", "mjfault.cli", "sweep", str(path), "--out", str(tmp_path / "killed"),
+                             "--executor", "serial"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cells = tmp_path / "killed" / "cells"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not (cells.is_dir() and any(cells.glob("*.json"))):
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 1 <= len(list(cells.glob("*.json"))) < 8
+    run_sweep(path, tmp_path / "killed", executor="serial", progress=False)
+    assert _csv(tmp_path / "killed") == _csv(tmp_path / "whole")

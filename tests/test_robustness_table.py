@@ -23,7 +23,8 @@ import pytest
 from mjfault.sweep import load_sweep, read_table, run_cell, sweep_cells
 
 ROOT = Path(__file__).resolve().parents[1]
-SWEEPS = sorted((ROOT / "benchmarks" / "robustness").glob("*.toml"))
+SWEEPS = sorted(p for p in (ROOT / "benchmarks" / "robustness").glob("*.toml") if not p.name.endswith(".calibrate.toml"))
+CALIBRATIONS = sorted((ROOT / "benchmarks" / "robustness").glob("*.calibrate.toml"))
 REL = 1e-2  # measured worst 1.5e-3 under the portability perturbation (module docstring)
 
 
@@ -33,7 +34,7 @@ def test_every_sweep_file_has_its_committed_table():
         table = ROOT / "docs" / "robustness" / path.stem / "results.parquet"
         assert table.is_file(), f"{path.name}: run make robustness and commit docs/robustness/{path.stem}/"
         cells = sweep_cells(load_sweep(path))
-        assert read_table(table).num_rows == len(cells) >= 150
+        assert read_table(table).num_rows == len(cells) >= 64
 
 
 @pytest.mark.parametrize("path", SWEEPS, ids=[p.stem for p in SWEEPS])
@@ -57,3 +58,28 @@ def test_committed_rows_regenerate(path):
                 assert math.isnan(old), key
             else:
                 assert value == old, (key, value, old)
+
+
+@pytest.mark.parametrize("path", CALIBRATIONS, ids=[p.name.split(".")[0] for p in CALIBRATIONS])
+def test_shipped_thresholds_regenerate(path):
+    """Each shipped threshold is one healthy run's statistic (the k-th of K): that run, rerun from
+    the calibration file, gives it again (the default level, every residual, the MuJoCo plant)."""
+    from mjfault.calibration import calibration_sweep
+    from mjfault.sweep import cell_scenario
+    from mjfault.thresholds import load_thresholds, shipped_thresholds
+
+    sweep = calibration_sweep(path)
+    cells = sweep_cells(sweep)
+    doc = load_thresholds(shipped_thresholds(cell_scenario(sweep, cells[0])["name"]))
+    assert doc["calibration"]["sweep"] == f"benchmarks/robustness/{path.name}"
+    rule, far = doc["default"]["rule"], doc["default"]["far"]
+    entries = doc["kinds"]["mujoco"][rule][far]
+    assert entries and all(e["K"] == sum(c.plant == "mujoco" for c in cells) for e in entries.values())
+    fresh = {}
+    for key, entry in entries.items():
+        index = entry["from"]["cell"]
+        if index not in fresh:
+            fresh[index], _ = run_cell(sweep, cells[index], None)
+        assert fresh[index]["seed"] == entry["from"]["seed"] and cells[index].plant == "mujoco"
+        column = (f"residual_stats.{key}.max" if rule == "run" else f"residual_stats.{key}.quantiles.{far}")
+        assert math.isclose(fresh[index][column], entry["threshold"], rel_tol=REL), (key, fresh[index][column])

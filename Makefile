@@ -42,11 +42,17 @@ bench: install
 	$(VENV)/bin/mjfault bench flexible-link-paper --out benchmarks/results
 	$(PY) benchmarks/flexible_link_peer.py flexible-link-paper --out benchmarks/results
 
-# The shipped robustness benchmark (benchmarks/robustness/*.toml) into docs/robustness/<name>/:
-# the table, its report and figures; a run that diverges (exit 1) or loses control (exit 4) is
-# a row, not a failure.
+# The shipped robustness benchmark: first each system's thresholds, calibrated on 40 healthy runs
+# of its design point (benchmarks/robustness/*.calibrate.toml -> mjfault/thresholds/<scenario>.json),
+# then its sweeps (benchmarks/robustness/*.toml) into docs/robustness/<sweep>/: the table, its
+# report and figures; a run that diverges (exit 1) or loses control (exit 4) is a row, not a failure.
 robustness: install
-	@for f in benchmarks/robustness/*.toml; do n=$$(basename $$f .toml); \
+	@for f in benchmarks/robustness/*.calibrate.toml; do n=$$(basename $$f .calibrate.toml); \
+	  s=$$(sed -n 's/^scenario = "\(.*\)"/\1/p' $$f); \
+	  $(VENV)/bin/mjfault calibrate $$f --out mjfault/thresholds/$$s.json --work build/calibration/$$n \
+	    > /dev/null || exit $$?; echo "calibrated mjfault/thresholds/$$s.json"; done
+	@for f in benchmarks/robustness/*.toml; do case $$f in *.calibrate.toml) continue;; esac; \
+	  n=$$(basename $$f .toml); \
 	  $(VENV)/bin/mjfault sweep $$f --out docs/robustness/$$n; rc=$$?; [ $$rc -le 1 ] || [ $$rc -eq 4 ] || exit $$rc; \
 	  $(VENV)/bin/mjfault report docs/robustness/$$n || exit $$?; done
 

@@ -8,7 +8,7 @@ issue 26), scipy's BCa bootstrap at 95 %, and the order-statistic interval the r
 ``mjfault.intervals.median_interval``). The printed level of an interval is what this table
 measures for its method at that n.
 
-    .venv/bin/python benchmarks/interval_coverage.py [--reps 2000] [--out docs/intervals.md]
+    .venv/bin/python benchmarks/interval_coverage.py [--reps 10000] [--out docs/intervals.md]
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 NS = (3, 5, 10, 30)
-REPS = 2000
+REPS = 10000
 SEED = 26
 
 
@@ -83,7 +83,9 @@ def markdown(rows: list[dict], reps: int) -> str:
         "the order-statistic interval (what `mjfault report` prints) is the narrowest "
         "(X_(j), X_(n-j+1)) whose exact coverage, 1 - 2 BinomCDF(j - 1; n, 1/2) for every continuous "
         "distribution, reaches 95 %, else [min, max] with its lower level; its level column is that "
-        "exact level, which the report prints beside the interval.",
+        "exact level, which the report prints beside the interval. That level is a theorem for "
+        "continuous data, so its measured column checks the code: over 20 cells one or two "
+        "cells 2-3 standard errors off are the seed's draw, and the pooled lines below weigh them.",
         "",
         "| distribution | n | percentile bootstrap (95 %) | BCa bootstrap (95 %) | order statistic | its exact level |",
         "|---|---|---|---|---|---|",
@@ -96,10 +98,17 @@ def markdown(rows: list[dict], reps: int) -> str:
     for n in NS:
         mine = [r for r in rows if r["n"] == n]
         short = sum(1 for r in mine if r["percentile"] < 0.95 - err)
-        held = sum(1 for r in mine if r["order_statistic"] >= r["order_statistic_level"] - err)
+        # (each level's own Monte Carlo error: two standard errors of a rate at that level)
+        held = sum(1 for r in mine if r["order_statistic"] >= r["order_statistic_level"] - 2 * math.sqrt(
+            r["order_statistic_level"] * (1 - r["order_statistic_level"]) / reps))
+        level = mine[0]["order_statistic_level"]
+        pooled = sum(r["order_statistic"] for r in mine) / len(mine)
+        z = (pooled - level) / math.sqrt(level * (1 - level) / (reps * len(mine)))
         lines.append(f"- n = {n}: the percentile bootstrap falls short of 95 % by more than the Monte Carlo "
                      f"error on {short} of {len(mine)} distributions; the order-statistic interval reaches its "
-                     f"stated {mine[0]['order_statistic_level']:.1%} (within the error) on {held} of {len(mine)}.")
+                     f"stated {level:.1%} within two standard errors on {held} of {len(mine)} (by chance alone "
+                     f"one cell in 20 falls outside), pooled over the {len(mine)}: {pooled:.4f}, "
+                     f"{z:+.1f} standard errors from {level:.4f}.")
     lines.append("")
     return "\n".join(lines)
 

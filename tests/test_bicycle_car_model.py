@@ -23,10 +23,14 @@ import pytest
 from mjfault.errors import ConfigError
 from mjfault.models import model_path
 from mjfault.plants import make_plant
+from mjfault.design_models.car_4ws import design_model_4ws
+from mjfault.design_models.lane_keeping import design_model_lane_keeping
+from mjfault.design_models.vehicle import (
+    DEG, OUTPUT_NAMES, TS_CYF, TS_CYR, Tire, VEHICLES, linear_bicycle, pacejka, tire_at_mu, ts_membership,
+    ts_tire_force,
+)
 from mjfault.plants.bicycle_car import (
-    DEG, OUTPUT_NAMES, ROLL_LOCK, TS_CYF, TS_CYR, VEHICLES, BicycleCarMujoco, BicycleCarNominal,
-    Tire, design_model_4ws, design_model_lane_keeping, double_lane_change, linear_bicycle, pacejka,
-    straight_road, tire_at_mu, ts_membership, ts_tire_force, vision_outputs,
+    BicycleCarMujoco, BicycleCarNominal, ROLL_LOCK, double_lane_change, straight_road, vision_outputs,
 )
 
 V1, V2 = VEHICLES["seed001"], VEHICLES["seed002"]

@@ -23,7 +23,7 @@ import pytest
 
 from mjfault.errors import ConfigError
 from mjfault.observers.car_4ws import Car4WSObserver
-from mjfault.plants.bicycle_car import design_model_4ws
+from mjfault.design_models.car_4ws import design_model_4ws
 from mjfault.synthesis.car_4ws import (
     MEASURED,
     PAPER_ABAR_DRY,

@@ -19,7 +19,8 @@ from mjfault.config import load_scenario
 from mjfault.control.car_4ws import CAR_4WS_FTC_MODES, Car4WSController
 from mjfault.errors import ConfigError
 from mjfault.metrics import metrics_for
-from mjfault.plants.bicycle_car import BicycleCarNominal, design_model_4ws
+from mjfault.design_models.car_4ws import design_model_4ws
+from mjfault.plants.bicycle_car import BicycleCarNominal
 from mjfault.sim.runner import ObserverContext, run_scenario
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
@@ -254,13 +255,14 @@ def test_paper_identity_form(scenarios):
 
 # ------------------------------------------------------------------------------- config errors
 def _ctx(plant_kind="nominal"):
-    from mjfault.plants.bicycle_car import INPUT_NAMES, NOMINAL_STATE_NAMES, OUTPUT_NAMES
+    from mjfault.design_models.vehicle import INPUT_NAMES, OUTPUT_NAMES
+    from mjfault.plants.bicycle_car import NOMINAL_STATE_NAMES
     return ObserverContext("bicycle_car", plant_kind, 0.01, INPUT_NAMES, OUTPUT_NAMES, NOMINAL_STATE_NAMES)
 
 
 def test_config_errors(scenarios):
     from mjfault.observers import car_4ws as mod
-    from mjfault.plants.bicycle_car import INPUT_NAMES, OUTPUT_NAMES
+    from mjfault.design_models.vehicle import INPUT_NAMES, OUTPUT_NAMES
 
     spec = {"name": "hinf", "kind": "car_4ws_hinf"}
     with pytest.raises(ConfigError, match="measured"):

@@ -168,7 +168,8 @@ def test_model_input_errors():
 
 def test_design_model_comes_from_the_plant(model):
     """No second copy of Table I / the TS parameters: the plant's design model is used."""
-    from mjfault.plants.bicycle_car import TS_A, TS_CYF, VEHICLES, design_model_lane_keeping
+    from mjfault.design_models.lane_keeping import design_model_lane_keeping
+    from mjfault.design_models.vehicle import TS_A, TS_CYF, VEHICLES
 
     pm = design_model_lane_keeping()
     np.testing.assert_array_equal(model.A, pm.A_rules)

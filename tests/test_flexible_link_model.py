@@ -17,10 +17,13 @@ import pytest
 
 from mjfault.errors import ConfigError
 from mjfault.plants import make_plant
+from mjfault.design_models.flexible_link import (
+    GRAVITY, J_L, J_M, K_SPRING, K_TAU, LINK_COM, LINK_MASS, OUTPUT_NAMES, PAPER_E, STATE_NAMES, S_M,
+    design_model,
+)
 from mjfault.plants.flexible_link import (
-    FAULT_INPUT, GRAVITY, J_L, J_M, K_SPRING, K_TAU, LINK_COM, LINK_MASS, OPERATING_POINT,
-    OUTPUT_NAMES, PAPER_E, PAPER_X0, PHYSICS_DT, S_L, S_M, STATE_NAMES, FlexibleLinkMujoco,
-    FlexibleLinkNominal, _nominal_rhs, design_model, perturbation,
+    FAULT_INPUT, FlexibleLinkMujoco, FlexibleLinkNominal, OPERATING_POINT, PAPER_X0, PHYSICS_DT, S_L,
+    _nominal_rhs, perturbation,
 )
 from mjfault.models import model_path
 

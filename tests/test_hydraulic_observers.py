@@ -6,12 +6,14 @@ nominal simulation: plain RK4 of the linear model (8)-(9) with a PI position loo
 the faults of eqs. (88), (89) and f_v of section 6.3.1, y_r = 1.5 sin(0.975 t) + 1.5.
 """
 
+import dataclasses
 import time
 import warnings
 
 import numpy as np
 import pytest
 
+from mjfault.design_models.hydraulic_slider import design_model
 from mjfault.errors import ConfigError, InfeasibleDesign
 from mjfault.observers.hydraulic_smo import HydraulicSMO
 from mjfault.observers.hydraulic_uio import HydraulicUIO
@@ -48,6 +50,17 @@ PRINTED_Q = np.array([[51.9785, -99.8584], [0.3824, -1.1467], [80.7266, -5.8503]
                       [76.1973, 108.0462]])
 PRINTED_L = np.array([[225.1138, -111.2963], [-725.6963, -877.7046], [-192.6286, 120.0004],
                       [2654.0404, 3580.4874]])
+
+
+
+def model(Phi, Theta, F=None, Y=None, Psi=None, S=None):
+    """Seed 000's design model with other matrices (the syntheses take a design model)."""
+    m = design_model("pressure")
+    n = Phi.shape[0]
+    return dataclasses.replace(m, Phi=Phi, Theta=Theta, F=F if F is not None else np.zeros((n, 1)),
+                               Psi=Psi if Psi is not None else np.zeros((n, 1)), Y=Y,
+                               S=S if S is not None else np.eye(Y.shape[0]))
+
 
 DT = 1e-3  # control / observer step
 H_PLANT = 1e-4  # RK4 step of the nominal plant
@@ -168,22 +181,22 @@ def nrmse(t, true, est, t0, t1):
 
 @pytest.fixture(scope="module")
 def smo_design():
-    return design_hydraulic_smo(PHI, THETA, F_ACC, Y2)
+    return design_hydraulic_smo(model(PHI, THETA, F_ACC, Y2))
 
 
 @pytest.fixture(scope="module")
 def smo_design_paper_f():
-    return design_hydraulic_smo(PHI, THETA, F_ACT, Y2)
+    return design_hydraulic_smo(model(PHI, THETA, F_ACT, Y2))
 
 
 @pytest.fixture(scope="module")
 def smo3_design():
-    return design_hydraulic_smo(PHI3, THETA3, F3, Y3)
+    return design_hydraulic_smo(model(PHI3, THETA3, F3, Y3))
 
 
 @pytest.fixture(scope="module")
 def uio_design():
-    return design_hydraulic_uio(PHI, THETA, PSI, Y2)
+    return design_hydraulic_uio(model(PHI, THETA, Y=Y2, Psi=PSI))
 
 
 def observers(smo_design, uio_design):
@@ -209,7 +222,7 @@ def test_smo_design_rechecked(smo_design, smo3_design):
 
 
 def test_smo_lmi38_route_agrees(smo3_design):
-    d = design_hydraulic_smo(PHI3, THETA3, F3, Y3, eq25="lmi38")
+    d = design_hydraulic_smo(model(PHI3, THETA3, F3, Y3), eq25="lmi38")
     assert d.certificate["mu38"] < 1e-6
     assert d.residuals["Fz1"] < 1e-6
 
@@ -234,11 +247,11 @@ def test_printed_smo_gains_do_not_meet_the_paper_conditions():
 
 def test_smo_refuses_bad_input():
     with pytest.raises(InfeasibleDesign, match="rank"):
-        design_hydraulic_smo(PHI, THETA, F_ACT, np.array([[1.0, 0.0]]))  # position only: YF = 0
+        design_hydraulic_smo(model(PHI, THETA, F_ACT, np.array([[1.0, 0.0]])))  # position only: YF = 0
     with pytest.raises(ConfigError, match="eq25"):
-        design_hydraulic_smo(PHI, THETA, F_ACT, Y2, eq25="nope")
+        design_hydraulic_smo(model(PHI, THETA, F_ACT, Y2), eq25="nope")
     with pytest.raises(ConfigError, match="lipschitz"):
-        design_hydraulic_smo(PHI, THETA, F_ACT, Y2, lipschitz=-1)
+        design_hydraulic_smo(model(PHI, THETA, F_ACT, Y2), lipschitz=-1)
 
 
 # ------------------------------------------------------------------ synthesis: UIO
@@ -277,14 +290,14 @@ def test_uio_paper_settings_infeasible(kw):
     # the printed disk (alpha = r = 0.1) excludes eig(Phi); delta_s = 5 with the
     # unstructured Lipschitz block would need Phi + Delta stable for all ||Delta|| <= 5
     with pytest.raises(InfeasibleDesign):
-        design_hydraulic_uio(PHI, THETA, PSI, Y2, **kw)
+        design_hydraulic_uio(model(PHI, THETA, Y=Y2, Psi=PSI), **kw)
 
 
 def test_uio_refuses_bad_input():
     with pytest.raises(ConfigError, match="S must be"):
-        design_hydraulic_uio(PHI, THETA, PSI, Y2, S=np.array([[1.0, 0.0], [0.0, 2.0]]))
+        design_hydraulic_uio(model(PHI, THETA, Y=Y2, Psi=PSI, S=np.array([[1.0, 0.0], [0.0, 2.0]])))
     with pytest.raises(ConfigError, match="f_columns"):
-        design_hydraulic_uio(PHI, THETA, PSI, Y2, f_columns=(5,))
+        design_hydraulic_uio(model(PHI, THETA, Y=Y2, Psi=PSI), f_columns=(5,))
 
 
 # ------------------------------------------------------------------ runtime, nominal evidence

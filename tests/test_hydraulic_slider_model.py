@@ -21,11 +21,11 @@ import pytest
 from mjfault.errors import ConfigError
 from mjfault.models import model_path
 from mjfault.plants import make_plant
+from mjfault.design_models.hydraulic_slider import M_P, PAPER_PHI, PAPER_PSI, PAPER_THETA, design_model
 from mjfault.plants.hydraulic_slider import (
-    ACCUMULATOR_PRESSURE, B_V, BETA, CHECK_VALVE_CONDUCTANCE, COULOMB_FRICTION, D_P, FAULT_INPUT,
-    K_SP, LEAKAGE, LOAD_MASS, M_P, P1_OP, P2_OP, PAPER_PHI, PAPER_PSI, PAPER_THETA, PHYSICS_DT,
-    PISTON_MASS, RELIEF_PRESSURE, S1, S2, STRIBECK_FRICTION, STROKE, V01, V02,
-    HydraulicSliderMujoco, HydraulicSliderNominal, _nominal_rhs, design_model,
+    ACCUMULATOR_PRESSURE, BETA, B_V, CHECK_VALVE_CONDUCTANCE, COULOMB_FRICTION, D_P, FAULT_INPUT,
+    HydraulicSliderMujoco, HydraulicSliderNominal, K_SP, LEAKAGE, LOAD_MASS, P1_OP, P2_OP, PHYSICS_DT,
+    PISTON_MASS, RELIEF_PRESSURE, S1, S2, STRIBECK_FRICTION, STROKE, V01, V02, _nominal_rhs,
 )
 
 

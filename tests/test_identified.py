@@ -9,8 +9,8 @@ from mjfault.errors import ConfigError
 from mjfault.observers.registry import design_summaries
 from mjfault.pipeline import run_and_write
 from mjfault.plants import make_plant
-from mjfault.plants.bicycle_car import design_model_4ws
-from mjfault.plants.uav_longitudinal import design_model
+from mjfault.design_models.car_4ws import design_model_4ws
+from mjfault.design_models.uav_longitudinal import design_model
 from mjfault.sim.runner import Session, identifier
 
 UAV_IDENTIFIED = ["observers.0.design_model='identified'", "controller.design_model='identified'"]

@@ -18,7 +18,8 @@ from mjfault.errors import ConfigError
 from mjfault.observers.descriptor_smo import DescriptorSMO, FlexibleLinkObserver
 from mjfault.observers.kalman import AugmentedKalmanFilter
 from mjfault.observers.super_twisting import SuperTwistingObserver
-from mjfault.plants.flexible_link import J_L, S_L, design_model
+from mjfault.design_models.flexible_link import J_L, design_model
+from mjfault.plants.flexible_link import S_L
 from mjfault.synthesis import design_descriptor_smo
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")

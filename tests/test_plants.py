@@ -9,7 +9,8 @@ import pytest
 
 from mjfault.errors import ConfigError, SimulationDiverged
 from mjfault.plants import PLANT_KINDS, make_plant, plant_names
-from mjfault.plants.flexible_link import J_L, PAPER_X0, S_L, FlexibleLinkMujoco, FlexibleLinkNominal
+from mjfault.design_models.flexible_link import J_L
+from mjfault.plants.flexible_link import FlexibleLinkMujoco, FlexibleLinkNominal, PAPER_X0, S_L
 
 
 @pytest.fixture

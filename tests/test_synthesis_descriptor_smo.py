@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mjfault.errors import ConfigError, InfeasibleDesign
-from mjfault.plants.flexible_link import PAPER_E_IMPLIED_BY_A4, design_model
+from mjfault.design_models.flexible_link import PAPER_E_IMPLIED_BY_A4, design_model
 from mjfault.synthesis import (
     descriptor_form,
     design_descriptor_smo,

@@ -9,6 +9,7 @@ with its margin; the issue's targets are asserted where they are met and reporte
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ from mjfault.errors import ConfigError
 from mjfault.metrics import metrics_for
 from mjfault.observers.registry import design_summaries
 from mjfault.observers.uav_composite import uav_composite_design
-from mjfault.plants.uav_longitudinal import PAPER_B1, PAPER_B2, design_model, model_parameters, trim
+from mjfault.design_models.uav_longitudinal import PAPER_B1, PAPER_B2, design_model, model_parameters, trim
 from mjfault.sim.runner import Session, run_scenario
 from mjfault.synthesis.uav_composite import design_uav_composite, lmi11, lmi15, lmi20
 
@@ -78,9 +79,9 @@ def test_paper_gains_compared():
 def test_bad_design_parameters_are_config_errors():
     m = design_model(1)
     with pytest.raises(ConfigError, match="decay = -1.0"):
-        design_uav_composite(m.A, m.B1, m.B2, m.W, m.V, decay=-1.0)
+        design_uav_composite(m, decay=-1.0)
     with pytest.raises(ConfigError, match="shapes"):
-        design_uav_composite(m.A, m.B1, m.B2, m.W, m.V[:, :1])
+        design_uav_composite(dataclasses.replace(m, V=m.V[:, :1]))
 
 
 def test_design_summary_is_printed_for_mjfault_design():

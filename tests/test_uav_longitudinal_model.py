@@ -20,10 +20,12 @@ import pytest
 from mjfault.errors import ConfigError
 from mjfault.models import model_path
 from mjfault.plants import make_plant
+from mjfault.design_models.uav_longitudinal import (
+    CHORD, DEG, ELEVATOR_LIMIT_DEG, IYY, MASS, PAPER_A, PAPER_A_ABS, PAPER_B1, PAPER_B1_ABS, PAPER_B2,
+    PAPER_B2_ABS, PAPER_W, THRUST_MAX, WING_AREA, analytic_linearization, design_model, trim,
+)
 from mjfault.plants.uav_longitudinal import (
-    CHORD, DEG, ELEVATOR_LIMIT_DEG, ELEVATOR_TIME_CONSTANT, IYY, MASS, PAPER_A, PAPER_A_ABS,
-    PAPER_B1, PAPER_B1_ABS, PAPER_B2, PAPER_B2_ABS, PAPER_W, PHYSICS_DT, THRUST_MAX, WING_AREA,
-    UavLongitudinalMujoco, UavLongitudinalNominal, analytic_linearization, design_model, trim,
+    ELEVATOR_TIME_CONSTANT, PHYSICS_DT, UavLongitudinalMujoco, UavLongitudinalNominal,
 )
 
 

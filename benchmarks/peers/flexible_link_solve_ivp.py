@@ -86,7 +86,8 @@ def peer_closed_loop(design, constants: dict, duration: float, noise: np.ndarray
     """
     from scipy.integrate import solve_ivp
 
-    from mjfault.plants.flexible_link import design_model, perturbation
+    from mjfault.design_models.flexible_link import design_model
+    from mjfault.plants.flexible_link import perturbation
 
     model = design_model("paper")
     A, B, C = model.A, model.B, model.C
@@ -171,7 +172,7 @@ def peer_closed_loop(design, constants: dict, duration: float, noise: np.ndarray
 def paper_design(delta: float = 0.5):
     """The LMI design of the pipeline's ``flexible_link_smo`` observer with ``design =
     "paper"``: synthesis memoises it, so this is the very object the pipeline uses."""
-    from mjfault.plants.flexible_link import design_model
+    from mjfault.design_models.flexible_link import design_model
     from mjfault.synthesis import design_descriptor_smo
 
     return design_descriptor_smo(design_model("paper"), delta=delta)
@@ -195,7 +196,7 @@ def realised_noise(result) -> np.ndarray:
     y_meas = y_clean + D fs + w on the nominal plant, so w = y_meas - y_clean - D fs(t_k);
     the peer reuses it so that the estimate comparison sees the same noise.
     """
-    from mjfault.plants.flexible_link import PAPER_D
+    from mjfault.design_models.flexible_link import PAPER_D
 
     fs = np.array([paper_fs(t) for t in result.t])
     return result.y_meas - result.y_clean - np.outer(fs, PAPER_D)

@@ -60,6 +60,8 @@ import math
 import numpy as np
 
 from mjfault.control.base import Controller, register_controller
+from mjfault.design_models.uav_longitudinal import (ELEVATOR_LIMIT_DEG, STATE_NAMES, THRUST_MAX, model_parameters,
+                                                     trim)
 from mjfault.errors import ConfigError
 from mjfault.kernels import matvec
 
@@ -84,9 +86,6 @@ class UavSMC(Controller):
 
     def __init__(self, spec: dict, where: str, input_names, output_names, ftc: str = "none"):
         from mjfault.observers.uav_composite import uav_composite_design
-        from mjfault.plants.uav_longitudinal import (
-            ELEVATOR_LIMIT_DEG, STATE_NAMES, THRUST_MAX, model_parameters, trim,
-        )
 
         where = f"{where}: controller"
         unknown = sorted(set(spec) - _KEYS)

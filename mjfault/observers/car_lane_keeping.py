@@ -29,11 +29,11 @@ import math
 
 import numpy as np
 
+from mjfault.design_models.vehicle import TS_A, TS_B, TS_C, VEHICLES
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, mv
 from mjfault.observers.base import Estimate, EstimateRows, Observer, design_units, register_observer
 from mjfault.linear import discretize
-from mjfault.plants.bicycle_car import TS_A, TS_B, TS_C, VEHICLES
 
 SCHEDULES = ("measured", "estimated")
 X_CHANNELS = ("plant", "exogenous")

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from mjfault.design_models.flexible_link import design_model, design_variant
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, matvec, mv
 from mjfault.linear import discretize
@@ -396,15 +397,12 @@ class FlexRows:
 
 def flexible_link_smo_design(variant: str, delta: float):
     """The LMI design (memoised and cached by ``synthesis.common.lmi_design``)."""
-    from mjfault.plants.flexible_link import design_model
     from mjfault.synthesis import design_descriptor_smo
 
     return design_descriptor_smo(design_model(variant), delta=delta)
 
 
 def _design(spec: dict, where: str, plant_kind: str, identify=None):
-    from mjfault.plants.flexible_link import design_variant
-
     variant = design_variant(spec.get("design", "auto"), plant_kind, where)
     return variant, flexible_link_smo_design(variant, spec_number(spec, "delta", 0.5, where))
 
@@ -412,11 +410,9 @@ def _design(spec: dict, where: str, plant_kind: str, identify=None):
 @register_observer("flexible_link_smo", plant="flexible_link", keys={"design", "delta", "residual_tau"},
                    design=_design)
 def _build(spec: dict, where: str, context) -> FlexibleLinkObserver:
-    """``design`` = "auto" | "paper" | "motor" (``plants.flexible_link.design_variant``),
+    """``design`` = "auto" | "paper" | "motor" (``design_models.flexible_link.design_variant``),
     ``delta`` (> 0, default 0.5 as in the paper), ``residual_tau`` (s, default 0.05): the
     low-pass of the |f^| residuals."""
-    from mjfault.plants.flexible_link import design_model, design_variant
-
     motor = require_input(context, "motor", where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
     residual_tau = spec_number(spec, "residual_tau", 0.05, where)

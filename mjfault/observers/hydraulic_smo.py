@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from mjfault.design_models.hydraulic_slider import (LOAD_PRESSURE, OUTPUT_NAMES, STATE_NAMES, design_model,
+                                                    design_variant)
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, mv, solve
 from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, design_units,
@@ -242,16 +244,12 @@ def _smo_rows(Ad, Bd, WL, GU0, U0, F2pinv, Tcinv, k, delta, m, iterations, z, zp
 
 def hydraulic_smo_design(variant: str, rho_a: float):
     """The LMI design (memoised and cached by ``synthesis.common.lmi_design``)."""
-    from mjfault.plants.hydraulic_slider import design_model
     from mjfault.synthesis import design_hydraulic_smo
 
-    m = design_model(variant)
-    return design_hydraulic_smo(m.Phi, m.Theta, m.F, m.Y, lipschitz=m.lipschitz, rho_a=rho_a)
+    return design_hydraulic_smo(design_model(variant), rho_a=rho_a)
 
 
 def _design(spec: dict, where: str, plant_kind: str, identify=None):
-    from mjfault.plants.hydraulic_slider import design_variant
-
     variant = design_variant(spec.get("design", "auto"), plant_kind, where)
     return variant, hydraulic_smo_design(variant, spec_number(spec, "rho_a", 0.05, where))
 
@@ -259,12 +257,9 @@ def _design(spec: dict, where: str, plant_kind: str, identify=None):
 @register_observer("hydraulic_smo", plant="hydraulic_slider", keys={"design", "fault", "rho_a"},
                    design=_design)
 def _build(spec: dict, where: str, context) -> Selecting:
-    """``design`` = "auto" | "paper" | "pressure" (``plants.hydraulic_slider.design_variant``),
+    """``design`` = "auto" | "paper" | "pressure" (``design_models.hydraulic_slider.design_variant``),
     ``fault`` (the fault name it estimates, default "fa"), ``rho_a`` (bound of |fa| in its units,
     sets the switching gain k of (19); default 0.05)."""
-    from mjfault.plants.hydraulic_slider import (LOAD_PRESSURE, OUTPUT_NAMES, STATE_NAMES, design_model,
-                                                 design_variant)
-
     index = require_input(context, LOAD_PRESSURE, where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
     fault = spec.get("fault", "fa")

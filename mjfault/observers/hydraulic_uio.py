@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from mjfault.design_models.hydraulic_slider import (LOAD_PRESSURE, OUTPUT_NAMES, STATE_NAMES, design_model,
+                                                    design_variant)
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot
 from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, design_units,
@@ -192,16 +194,12 @@ def _uio_rows(Ad, Bd, Y, xe, tmp, chi, es, res_out, res_sensor, res_f, n, w, y, 
 
 def hydraulic_uio_design(variant: str):
     """The LMI design (memoised and cached by ``synthesis.common.lmi_design``)."""
-    from mjfault.plants.hydraulic_slider import design_model
     from mjfault.synthesis import design_hydraulic_uio
 
-    m = design_model(variant)
-    return design_hydraulic_uio(m.Phi, m.Theta, m.Psi, m.Y, m.S, delta_s=m.lipschitz_uio)
+    return design_hydraulic_uio(design_model(variant))
 
 
 def _design(spec: dict, where: str, plant_kind: str, identify=None):
-    from mjfault.plants.hydraulic_slider import design_variant
-
     variant = design_variant(spec.get("design", "auto"), plant_kind, where)
     return variant, hydraulic_uio_design(variant)
 
@@ -210,9 +208,6 @@ def _design(spec: dict, where: str, plant_kind: str, identify=None):
 def _build(spec: dict, where: str, context) -> Selecting:
     """``design`` as for ``hydraulic_smo``, ``faults`` = names of the position and velocity
     sensor faults (default ["fp", "fv"])."""
-    from mjfault.plants.hydraulic_slider import (LOAD_PRESSURE, OUTPUT_NAMES, STATE_NAMES, design_model,
-                                                 design_variant)
-
     index = require_input(context, LOAD_PRESSURE, where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
     faults = spec.get("faults", ["fp", "fv"])

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from mjfault.design_models.flexible_link import design_model, design_variant
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
 from mjfault.kernels import compiled, dot
@@ -269,8 +270,6 @@ def _kalman_rows(F, Gu, Gs, H, Qd, R, a_res, n, iu, z, P, work, work_y, fa, fs, 
 
 
 def _design(spec: dict, where: str, plant_kind: str, identify=None):
-    from mjfault.plants.flexible_link import design_variant
-
     return design_variant(spec.get("design", "auto"), plant_kind, where), None  # no LMI
 
 
@@ -281,8 +280,6 @@ def _build(spec: dict, where: str, context) -> AugmentedKalmanFilter:
     """``design`` as for ``flexible_link_smo``, ``noise_std`` (the measurement std it assumes,
     default 1e-3), ``q_fa``, ``q_fs`` (random-walk intensities, default 1e2: the EKF of seed 004
     tracks fa best there), ``residual_tau``."""
-    from mjfault.plants.flexible_link import design_model, design_variant
-
     motor = require_input(context, "motor", where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
     residual_tau = spec_number(spec, "residual_tau", 0.05, where)

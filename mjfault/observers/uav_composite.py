@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mjfault.design_models.uav_longitudinal import (DISTURBANCE_INPUT, STATE_NAMES, design_model, design_variant,
+                                                     model_parameters, trim)
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
 from mjfault.kernels import matvec
@@ -186,11 +188,10 @@ class CompositeRows:
 def uav_composite_design(model: int, decay: float, dm=None):
     """The LMI design (memoised and cached by ``synthesis.common.lmi_design``) on the paper's
     (26), or on ``dm`` (an identified one); the ``uav_smc`` controller uses the same one."""
-    from mjfault.plants.uav_longitudinal import design_model, model_parameters
     from mjfault.synthesis.uav_composite import design_uav_composite
 
     m, p = design_model(model) if dm is None else dm, model_parameters(model)
-    return design_uav_composite(m.A, m.B1, m.B2, m.W, m.V, lambda0=p["lambda0"], lambda1=p["lambda1"],
+    return design_uav_composite(m, lambda0=p["lambda0"], lambda1=p["lambda1"],
                                 lambda2=p["lambda2"], gamma=p["gamma"], eta=p["eta"], decay=decay,
                                 sliding_decay=p["sliding_decay"])
 
@@ -218,8 +219,6 @@ def _design_model(spec: dict, where: str, model: int, identify):
 
 
 def _design(spec: dict, where: str, plant_kind: str, identify=None):
-    from mjfault.plants.uav_longitudinal import design_variant, model_parameters
-
     variant = design_variant(spec.get("design", "auto"), plant_kind, where)
     model = _model(spec, where)
     source, dm = _design_model(spec, where, model, identify)
@@ -235,9 +234,6 @@ def _build(spec: dict, where: str, context) -> CompositeObserver:
     scenario's names of F and d, default "F", "d"), ``design_model`` = "paper" (the printed (26))
     | "identified" (A and B1 from the unperturbed true plant's linearization at the trim, B2, W,
     V as printed: separates the method's error from the model's)."""
-    from mjfault.plants.uav_longitudinal import (DISTURBANCE_INPUT, STATE_NAMES, design_model, design_variant,
-                                                 model_parameters, trim)
-
     elevator = require_input(context, "elevator", where)
     variant = design_variant(spec.get("design", "auto"), context.plant_kind, where)
     model = _model(spec, where)

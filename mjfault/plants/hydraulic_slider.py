@@ -1,36 +1,33 @@
 r"""Pump-controlled hydraulic cylinder, the "mini motion package" EHA (seed 000_8930b98878fd397e.txt).
 
 Seed 000 (Van Nguyen, Tran, Nguyen, Electronics 2021, 10, 2774), section 2,
-eqs. (1)-(9), Table 1 and the matrices of section 6.1. This module holds, as
-every plant module does:
-
-* the physical parameters, derived in ``models/hydraulic_slider/README.md``
-  (Table 1 and the printed matrices disagree; the README shows the arithmetic
-  and which numbers were kept);
-* the paper's **design model** (8)-(9), all the observers know;
-* the MuJoCo plant (mechanics + chamber pressures (6)-(7) + valves) and the
-  **nominal plant** (the design model (9) as an ODE).
+eqs. (1)-(9) and Table 1: the physical parameters, derived in
+``models/hydraulic_slider/README.md``, the MuJoCo plant (mechanics + chamber pressures
+(6)-(7) + valves) and the **nominal plant** (the design model (9) of
+:mod:`mjfault.design_models.hydraulic_slider`, what the observers know, as an ODE).
 
 Units are SI everywhere: position [m], velocity [m/s], pressure [Pa], pump speed
 [rad/s]. The paper's reference (87) ``y_r = 1.5 sin(0.975 t) + 1.5`` and its
 fault profiles (88)-(89) are in centimetres: multiply by ``PAPER_LENGTH_UNIT``.
-
-The paper's input u is the load pressure (section 6.1 prints a one-column
-Theta = S1/Mp):
-
-.. math::
-
-    u = p_1 - \frac{S_2}{S_1} p_2, \qquad \Theta u = \frac{S_1 p_1 - S_2 p_2}{M_p}.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
-from mjfault.linear import LinearModel, signals
+from mjfault.design_models.hydraulic_slider import (LOAD_PRESSURE, M_P, OUTPUT_NAMES, PAPER_PHI, PAPER_THETA,
+                                                    STATE_NAMES, design_model)
+from mjfault.errors import ConfigError
+from mjfault.mismatch import Knob
+from mjfault.models import model_path
+
+from .base import MujocoPlant, MujocoRows, register_plant
+from .kernels import KernelParam, physics_kernel
+from .mjc import advance_rows, no_forces
+from .nominal import NominalPlant
 
 # --- physical parameters (see models/hydraulic_slider/README.md) ---------------------------
 S1 = 0.0013  # head-side piston area A_h [m^2] (Table 1)
@@ -40,9 +37,8 @@ V02 = 4.0065e-5  # rod-chamber volume at x = 0, V_cr [m^3] (Table 1)
 BETA = 2.9e8  # effective bulk modulus [Pa] (Table 1)
 D_P = 3.5e-6  # pump displacement [m^3/rev] (Table 1, "m^3"); flow = D_P / (2 pi) * w
 # From the printed matrices, not Table 1 (README "Which numbers"):
-PISTON_MASS = 2.0  # [kg], our split of Mp
-LOAD_MASS = 5.0  # [kg]; Mp = 7 kg from Theta = S1/Mp = 1.857e-4 (Table 1 prints m_p = 10 kg)
-M_P = PISTON_MASS + LOAD_MASS
+PISTON_MASS = 2.0  # [kg], our split of the design model's Mp = 7 kg
+LOAD_MASS = M_P - PISTON_MASS  # [kg]
 K_SP = 3882.0  # spring [N/m]: 554.57 * 7 = 3881.99 (Table 1 prints 2383 "Nm")
 B_V = 10250.0  # viscous damping [N s/m]: 1464.2857 * 7 = 10250.0 (not in Table 1)
 # Not in the paper (our choices, README):
@@ -68,113 +64,9 @@ PAPER_LENGTH_UNIT = 0.01  # metres per unit of the paper's y_r (87) and f_p, f_v
 P1_OP = ACCUMULATOR_PRESSURE
 P2_OP = ACCUMULATOR_PRESSURE * S1 / S2  # S1 p1 - S2 p2 = 0 at the operating point
 
-# --- the printed matrices of section 6.1 -----------------------------------------------------
-PAPER_PHI = np.array([[0.0, 1.0], [-554.57, -1464.2857]])
-PAPER_THETA = np.array([[0.0], [1.857e-4]])
-PAPER_PSI = np.array([[0.25e-4], [-1.42861e-4]])
-PAPER_Y = np.array([[1.0, 0.0]])  # section 6.1 prints position only
-LIPSCHITZ_SMO = 0.5  # section 6.2.1 (lambda)
-LIPSCHITZ_UIO = 5.0  # section 6.3.1 (zeta_s)
-
-STATE_NAMES = ("position", "velocity")
-OUTPUT_NAMES = ("position", "velocity")
 UNITS = {"position": "m", "velocity": "m/s", "p1": "Pa", "p2": "Pa", "load_pressure": "Pa", "pump": "rad/s",
          "friction_force": "N", "leakage_flow": "m^3/s"}  # (the last two: disturbances())
-LOAD_PRESSURE = "load_pressure"
 FAULT_INPUT = "fault_input"
-
-
-@dataclass(frozen=True)
-class DesignModel:
-    r"""Eq. (9) of seed 000 with the matrices of section 6.1.
-
-    .. math::
-
-        \dot\chi = \Phi \chi + \Theta u + f(\chi, t) + F f_a + \Psi \zeta,
-        \qquad y = Y \chi + S \begin{bmatrix} f_p \\ f_v \end{bmatrix}
-
-    ``f(chi, t) = [0, -N_frc / Mp]`` (eq. 8) is the friction nonlinearity with
-    Lipschitz constant ``lipschitz`` (section 6.2.1). ``Y`` is the identity
-    (position and velocity measured, as the UIO of section 4 needs);
-    ``Y_paper`` the printed ``[1 0]``. ``S`` distributes the sensor faults of
-    eq. (83). ``u`` is the load pressure [Pa].
-    """
-
-    variant: str
-    Phi: np.ndarray  # (2, 2)
-    Theta: np.ndarray  # (2, 1)
-    F: np.ndarray  # (2, 1) actuator-fault distribution
-    Psi: np.ndarray  # (2, 1) disturbance distribution
-    Y: np.ndarray  # (2, 2)
-    S: np.ndarray  # (2, 2) sensor-fault distribution (83)
-    Y_paper: np.ndarray  # (1, 2)
-    lipschitz: float
-    lipschitz_uio: float
-    fault_units: str
-    disturbance_units: str
-    state_names: tuple[str, ...] = STATE_NAMES
-    output_names: tuple[str, ...] = OUTPUT_NAMES
-
-    @property
-    def nx(self) -> int:
-        return self.Phi.shape[0]
-
-    @property
-    def linear(self) -> LinearModel:
-        """(9) as a named model (the paper's Phi, Theta, F, Psi, Y, S are A, B, E, G, C, F)."""
-        units = {**UNITS, "fa": self.fault_units, "fp": "m", "fv": "m/s", "zeta": self.disturbance_units}
-        ny = self.Y.shape[0]
-        return LinearModel(A=self.Phi, B=self.Theta, C=self.Y, D=np.zeros((ny, 1)),
-                           states=signals(self.state_names, units),
-                           inputs=signals((LOAD_PRESSURE,), units),
-                           outputs=signals(self.output_names, units),
-                           E=np.hstack([self.F, np.zeros((self.nx, 2))]),
-                           F=np.hstack([np.zeros((ny, 1)), self.S]), G=self.Psi,
-                           faults=signals(("fa", "fp", "fv"), units),
-                           disturbances=signals(("zeta",), units))
-
-
-def design_model(variant: str = "paper") -> DesignModel:
-    """The paper's model (8)-(9) with the printed Phi, Theta (section 6.1).
-
-    ``variant="paper"``: F = Psi as printed (``F_z = [Psi; 0.001]`` of section
-    6.2.1), so f_a and zeta are in the paper's units (Psi_2 = -1/7000: mN or
-    a force per 1000, README).
-    ``variant="pressure"``: a physical actuator fault, f_a [Pa] added to the
-    load pressure u, so F = Theta; zeta a force [N], Psi = [0, -1/Mp]. That is
-    what an actuator fault on the MuJoCo plant's ``load_pressure`` input is.
-    """
-    Phi, Theta = PAPER_PHI.copy(), PAPER_THETA.copy()
-    if variant == "paper":
-        F, Psi = PAPER_PSI.copy(), PAPER_PSI.copy()
-        # the printed Psi fixes no unit (README): the number is the paper's
-        fu, du = "paper units", "paper units"
-    elif variant == "pressure":
-        F, Psi = Theta.copy(), np.array([[0.0], [-1.0 / M_P]])
-        fu, du = "Pa", "N"  # a load-pressure bias; a force on the piston
-    else:
-        from mjfault.errors import ConfigError
-
-        raise ConfigError(f"design_model: variant = {variant!r}; allowed: 'paper', 'pressure'")
-    return DesignModel(variant, Phi, Theta, F, Psi, np.eye(2), np.eye(2), PAPER_Y.copy(),
-                       LIPSCHITZ_SMO, LIPSCHITZ_UIO, fu, du)
-
-
-DESIGN_VARIANTS = ("auto", "paper", "pressure")
-
-
-def design_variant(value, plant_kind: str, where: str) -> str:
-    """An observer's ``design`` key: "auto" is "pressure" (a load-pressure fault in Pa) on both
-    plants; "paper" (F = the printed Psi) exists only on the nominal plant."""
-    from mjfault.errors import ConfigError
-
-    if value not in DESIGN_VARIANTS:
-        raise ConfigError(f"{where}: key 'design' = {value!r}; allowed: {', '.join(DESIGN_VARIANTS)}")
-    if value == "paper" and plant_kind != "nominal":
-        raise ConfigError(
-            f"{where}: key 'design' = 'paper' (F = the printed Psi) has no physical actuator port on "
-            "the MuJoCo plant; allowed there: 'auto', 'pressure'")
-    return "pressure" if value == "auto" else value
 
 
 def friction_force(v: float, coulomb: float, stribeck: float, v_s: float) -> float:
@@ -194,17 +86,6 @@ def friction_force(v: float, coulomb: float, stribeck: float, v_s: float) -> flo
 
 
 # --- plants ----------------------------------------------------------------------------------
-import mujoco  # noqa: E402
-
-from mjfault.errors import ConfigError  # noqa: E402
-from mjfault.mismatch import Knob  # noqa: E402
-from mjfault.models import model_path  # noqa: E402
-
-from .base import MujocoPlant, MujocoRows, register_plant  # noqa: E402
-from .kernels import KernelParam, physics_kernel  # noqa: E402
-from .mjc import advance_rows, no_forces  # noqa: E402
-from .nominal import NominalPlant  # noqa: E402
-
 # the kernel's parameter row (HydraulicSliderMujoco's KernelParams) and model addresses
 (P_S1, P_S2, P_WMIN, P_WMAX, P_LO1, P_HI1, P_LO2, P_HI2, P_H, P_QFLOW, P_PRESSURE_DRIVE, P_CONTINUOUS,
  P_PA, P_CI, P_BETA, P_NS, P_VS) = range(17)

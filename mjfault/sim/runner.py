@@ -37,6 +37,7 @@ from mjfault.limits import DIVERGENCE_BOUND, MAX_RUN_BYTES, MAX_SEED
 from mjfault.mismatch import apply_mismatch
 from mjfault.plants import make_plant
 from mjfault.sim.result import SimResult
+from mjfault.sim.wall import check_wall
 from mjfault.units import joint as joint_unit
 
 
@@ -167,6 +168,12 @@ class Session:
             self.controller.check_references(self.observers)
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
+        # the wall (mjfault.sim.wall): what the observers and the controller were handed and kept
+        check_wall(context, f"{where}: the observers' context")
+        for o in self.observers:
+            check_wall(o, f"{where}: observer {o.name!r}")
+        check_wall(self.controller, f"{where}: the controller")
+        self.wall_checked = True
         tracking = scenario["metrics"].get("tracking")
         if tracking is not None:
             key = "state" if "state" in tracking else "output"

@@ -40,7 +40,7 @@ matrices of section 4.2 use the *same* stiffness: the paper's mu = 0.5 only chan
 speed (80 km/h) in its design model; mu acts in CarSim's tire model only. Hence
 :func:`paper_4ws_model` records mu and ignores it (pass ``k1``, ``k2`` to scale the
 stiffness). The matrices themselves come from
-:func:`mjfault.plants.bicycle_car.design_model_4ws` (one source for the vehicle numbers);
+:func:`mjfault.design_models.car_4ws.design_model_4ws` (one source for the vehicle numbers);
 this module keeps only the paper's printed constants for comparison.
 
 Garbled or inconsistent in the seed, and what is used
@@ -99,7 +99,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjfault.errors import ConfigError, InfeasibleDesign
-from mjfault.plants.bicycle_car import FourWheelSteeringDesignModel, design_model_4ws
+from mjfault.design_models.car_4ws import FourWheelSteeringDesignModel, design_model_4ws
 from mjfault.synthesis.common import (
     Design,
     LMIProblem,
@@ -139,7 +139,7 @@ FAULT_NAMES = ("f_front", "f_rear")
 
 def paper_4ws_model(speed_kmh: float, mu: float, **options) -> FourWheelSteeringDesignModel:
     """Seed 002's design model at the paper's operating point (speed in km/h, as printed):
-    :func:`mjfault.plants.bicycle_car.design_model_4ws` at ``speed_kmh / 3.6`` m/s.
+    :func:`mjfault.design_models.car_4ws.design_model_4ws` at ``speed_kmh / 3.6`` m/s.
 
     The paper's two: ``(120, 0.85)`` ordinary road (section 4.1) and ``(80, 0.5)``
     slippery road (section 4.2). ``options``: design_model_4ws's keywords (N, k1, k2,
@@ -295,7 +295,7 @@ def design_4ws_observer(
     """
     if not isinstance(model, FourWheelSteeringDesignModel):
         raise ConfigError(f"design_4ws_observer: model is {type(model).__name__}; allowed: "
-                          "FourWheelSteeringDesignModel (mjfault.plants.bicycle_car.design_model_4ws)")
+                          "FourWheelSteeringDesignModel (mjfault.design_models.car_4ws.design_model_4ws)")
     if measured not in MEASURED:
         raise ConfigError(f"design_4ws_observer: measured = {measured!r}; allowed: {MEASURED}")
     gamma = _pos("gamma", gamma)

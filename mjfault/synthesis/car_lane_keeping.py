@@ -2,7 +2,7 @@ r"""Descriptor observer of seed 001 (sensor-fault-tolerant lane keeping): design
 
 Seed: ``001_c599f710974b27ab.txt`` (Boukhari, Chaibet, Boukhnifer, Glaser, SSD 2016).
 
-Design model (numbers from :mod:`mjfault.plants.bicycle_car`)
+Design model (numbers from :mod:`mjfault.design_models.lane_keeping`)
 -------------------------------------------------------------
 The plant module holds Table I (``VEHICLES["seed001"]``), the identified TS
 parameters and memberships (``TS_A, TS_B, TS_C, TS_CYF, TS_CYR``,
@@ -114,6 +114,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mjfault.design_models.lane_keeping import LaneKeepingDesignModel, design_model_lane_keeping
+from mjfault.design_models.vehicle import ts_membership, ts_tire_force
 from mjfault.errors import ConfigError, InfeasibleDesign
 from mjfault.synthesis.common import (
     Design,
@@ -124,13 +126,6 @@ from mjfault.synthesis.common import (
     solve_lmi,
     spectral_abscissa,
     sym,
-)
-
-from mjfault.plants.bicycle_car import (  # noqa: E402  (the design model lives with the plant)
-    LaneKeepingDesignModel,
-    design_model_lane_keeping,
-    ts_membership,
-    ts_tire_force,
 )
 
 STATE_NAMES = ("beta", "yaw_rate", "psi_L", "y_L")
@@ -145,7 +140,7 @@ class LaneKeepingModel:
     """The synthesis view of seed 001's design model (13): y = C x + F f, SI units.
 
     Built by :func:`paper_lane_keeping_model` from the plant module's
-    :class:`~mjfault.plants.bicycle_car.LaneKeepingDesignModel` (``plant_model``:
+    :class:`~mjfault.design_models.lane_keeping.LaneKeepingDesignModel` (``plant_model``:
     Table I through ``VEHICLES``, the identified TS stiffnesses and memberships);
     nothing here repeats those numbers. The known road curvature is moved from
     the plant model's ``Bd`` into the input: ``A`` is (2, 4, 4) (rule i = A[i]),
@@ -221,7 +216,7 @@ def paper_lane_keeping_model(*, speed: float | None = None, vehicle: str = "seed
                              outputs: tuple[str, ...] = OUTPUT_NAMES,
                              c_yf: tuple[float, float] | None = None,
                              c_yr: tuple[float, float] | None = None) -> LaneKeepingModel:
-    """Seed 001's TS design model (13) from :func:`~mjfault.plants.bicycle_car.design_model_lane_keeping`.
+    """Seed 001's TS design model (13) from :func:`~mjfault.design_models.lane_keeping.design_model_lane_keeping`.
 
     ``speed`` [m/s] (default the vehicle's, Table I's 20 m/s), ``vehicle``
     (``VEHICLES``: "seed001" is Table I), ``c_yf``, ``c_yr`` (rule stiffnesses

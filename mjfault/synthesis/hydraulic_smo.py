@@ -122,12 +122,9 @@ class HydraulicSMODesign(Design):
 
 @lmi_design
 def design_hydraulic_smo(
-    Phi,
-    Theta,
-    F,
-    Y,
+    model,
     *,
-    lipschitz: float = 0.5,
+    lipschitz: float | None = None,
     alpha0: float = 0.2,
     decay: float = 1.0,
     phi0_max: float = 1000.0,
@@ -142,8 +139,9 @@ def design_hydraulic_smo(
 
     Parameters
     ----------
-    Phi, Theta, F, Y : design model (9): n x n, n x q, n x r, p x n (p >= r, rank Y = p).
-    lipschitz : lambda of Assumption 3 (paper: 0.5).
+    model : the design model (9) (:class:`mjfault.design_models.hydraulic_slider.DesignModel`):
+        its Phi, Theta, F, Y (n x n, n x q, n x r, p x n; p >= r, rank Y = p) and lipschitz.
+    lipschitz : lambda of Assumption 3 (default the model's; paper: 0.5).
     alpha0 : fixed S-procedure scalar of (26) (paper: 0.2); alpha1 and mu are decision variables.
     decay, phi0_max : bounds on the eigenvalues of Phi0 (ours, see the module docstring).
     lmi_eps : strictness margin of (26) and the lower bound of U0, U11 (real margins
@@ -163,6 +161,8 @@ def design_hydraulic_smo(
     conditions (rank(YF) = rank(F), detectability) fail, the solve fails, or the
     numpy recheck does not hold.
     """
+    Phi, Theta, F, Y = model.Phi, model.Theta, model.F, model.Y
+    lipschitz = model.lipschitz if lipschitz is None else lipschitz
     Phi = _as2d("Phi", Phi)
     n = Phi.shape[0]
     if Phi.shape != (n, n):

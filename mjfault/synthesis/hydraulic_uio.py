@@ -120,13 +120,9 @@ def augmented_descriptor(Phi, Theta, Psi, Y, S=None):
 
 @lmi_design
 def design_hydraulic_uio(
-    Phi,
-    Theta,
-    Psi,
-    Y,
-    S=None,
+    model,
     *,
-    delta_s: float = 5.0,
+    delta_s: float | None = None,
     f_columns: tuple[int, ...] | None = (1,),
     alpha_s: float = -1000.0,
     rho_s: float = 999.9,
@@ -141,8 +137,9 @@ def design_hydraulic_uio(
 
     Parameters
     ----------
-    Phi, Theta, Psi, Y, S : model (51); S defaults to I_p (p sensors, each with its fault).
-    delta_s : Lipschitz constant of (66) (step 1; paper: 5).
+    model : the design model (51) (:class:`mjfault.design_models.hydraulic_slider.DesignModel`):
+        its Phi, Theta, Psi, Y, S (S = I_p: p sensors, each with its fault) and lipschitz_uio.
+    delta_s : Lipschitz constant of (66) (step 1; default the model's; paper: 5).
     f_columns : state rows through which f enters (default (1,): the velocity row, the
         friction term of eq. 8); None = the paper's unstructured (70).
     alpha_s, rho_s : centre and radius of the D-region of Lemma 3 / (71). Must contain
@@ -158,6 +155,8 @@ def design_hydraulic_uio(
         rechecked for rho_s. Small: eig(Phi) are eigenvalues of Ae for every K, and the
         paper's slow mode -0.379 lies only 0.28 inside the default disk (2.8e-4 of rho_s).
     """
+    Phi, Theta, Psi, Y, S = model.Phi, model.Theta, model.Psi, model.Y, model.S
+    delta_s = model.lipschitz_uio if delta_s is None else delta_s
     Phi = _mat("Phi", Phi)
     n = Phi.shape[0]
     if Phi.shape != (n, n):

@@ -169,18 +169,21 @@ def _positive(name: str, value) -> float:
 
 
 @lmi_design
-def design_uav_composite(A, B1, B2, W, V, *, lambda0: float = 1.0, lambda1: float = 1.0,
+def design_uav_composite(model, *, lambda0: float = 1.0, lambda1: float = 1.0,
                          lambda2: float = 1.0, gamma: float = 1.0, eta: float = 0.1,
                          decay: float = 4.0, sliding_decay: float = 0.05, margin: float = 1e-2,
                          tie_weight: float = 1e-3) -> CompositeDesign:
-    """Gains of the FDO (2), the DO (7)-(8) and the sliding surface (19); see the module doc.
+    """Gains of the FDO (2), the DO (7)-(8) and the sliding surface (19) for ``model`` (the design
+    model (26), :class:`mjfault.design_models.uav_longitudinal.DesignModel`: its A, B1, B2 and the
+    exosystem's W, V); see the module doc.
 
     ``margin``: every inequality is imposed with it (P1, P2, X >= (1 + margin) I, (11),
     (15), (20) <= -margin I) so that the numpy rechecks have room above the solver's
     accuracy. ``tie_weight``: weight of tr P1, tr P2 next to ||R1||, ||R2||.
     """
 
-    A, B1, B2, W, V = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B1, B2, W, V))
+    A, B1, B2, W, V = (np.atleast_2d(np.asarray(M, dtype=float))
+                       for M in (model.A, model.B1, model.B2, model.W, model.V))
     n, m1 = B1.shape
     m2 = B2.shape[1]
     q = W.shape[0]

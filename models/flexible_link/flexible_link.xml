@@ -5,7 +5,8 @@
     Jl thl'' = -k (thl - thm) - Sl thl' - m g b sin(thl)
 
   Every number is derived in README.md and equals the constants of
-  mjfault/plants/flexible_link.py (tests/test_flexible_link_model.py checks it).
+  mjfault/design_models/flexible_link.py and mjfault/plants/flexible_link.py
+  (tests/test_flexible_link_model.py checks it).
   Motor rotor and link are two bodies hinged about the same horizontal axis (y);
   they touch only through the torsional spring, the fixed tendon joint_spring
   (length thl - thm, rest length 0). The link hangs down at thl = 0.

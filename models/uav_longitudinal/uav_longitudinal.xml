@@ -83,7 +83,7 @@
   <keyframe>
     <!-- Level trim at V = 100 m/s (section 5), gamma = 0: alpha = theta = 0.0037990130686906 rad
          (0.21767 deg), T = 231.25420340104 N, delta_e = 2.1506364151999544 deg
-         (mjfault.plants.uav_longitudinal.trim(); README "Trim"). -->
+         (mjfault.design_models.uav_longitudinal.trim(); README "Trim"). -->
     <key name="operating_point" qpos="0 0 0.0037990130686906456" qvel="100 0 0"
          act="2.1506364151999544" ctrl="231.25420340104122 2.1506364151999544"/>
   </keyframe>

@@ -6,15 +6,17 @@ model (9)-(13) and Table I. Seed 002 (4WS actuator-fault diagnosis): the
 two-input (front, rear steering) model (1)-(11) and the vehicle of section 4
 (m = 1274 kg, Iz = 1523 kg m^2, a = 1.016 m, b = 1.562 m). This package holds, one module each,
 
-* :mod:`.vehicle`: the two parameter sets (:data:`VEHICLES`), the magic formula
-  (:func:`pacejka`), the TS rule stiffnesses and the names and units of the car's signals;
 * :mod:`.road`: the road geometry (:class:`Road`, :func:`straight_road`,
   :func:`double_lane_change`) and seed 001's vision outputs (:func:`vision_outputs`);
-* :mod:`.design`: the design models :func:`design_model_lane_keeping` (seed 001's TS model
-  (13)) and :func:`design_model_4ws` (seed 002's (10)-(11), augmented (15)), no MuJoCo;
 * :mod:`.mujoco_plant`: the MuJoCo plant :class:`BicycleCarMujoco`;
 * :mod:`.nominal_plant`: the nominal plant :class:`BicycleCarNominal` (the linear bicycle +
-  lane model, or seed 002's model, as an ODE).
+  lane model, or seed 002's model, as an ODE);
+* :mod:`.common`: the timestep, the speed floor and the road geom both plants share.
+
+The papers' car (parameter sets, tyres, signal names: :mod:`mjfault.design_models.vehicle`) and
+the observers' design models (:mod:`mjfault.design_models.lane_keeping`, seed 001's TS model
+(13); :mod:`mjfault.design_models.car_4ws`, seed 002's (10)-(11), augmented (15)) live below the
+plants, where the observers can see them without seeing a plant.
 
 Every public name is re-exported here (``from mjfault.plants.bicycle_car import ...``).
 
@@ -40,8 +42,7 @@ and negative stiffnesses ``k_1, k_2``: the same model (README "Signs").
 
 from __future__ import annotations
 
-from .vehicle import *  # noqa: F401,F403
+from .common import *  # noqa: F401,F403
 from .road import *  # noqa: F401,F403
-from .design import *  # noqa: F401,F403
 from .mujoco_plant import *  # noqa: F401,F403
 from .nominal_plant import *  # noqa: F401,F403

@@ -7,6 +7,9 @@ import math
 import mujoco
 import numpy as np
 
+from mjfault.design_models.car_4ws import identified_4ws
+from mjfault.design_models.vehicle import (DISTURBANCE_INPUTS, INPUT_NAMES, OUTPUT_NAMES, TIRE_SCALINGS, UNITS, Tire,
+                                           positive_or_none, tire_at_mu, vehicle_by_name)
 from mjfault.errors import ConfigError
 from mjfault.mismatch import Knob
 from mjfault.models import model_path
@@ -14,10 +17,8 @@ from mjfault.models import model_path
 from ..base import MujocoPlant, register_plant
 from ..kernels import KernelParam, physics_kernel
 from ..mjc import FORCES_FORWARD, advance_rows
-from .design import identified_4ws
+from .common import MIN_SPEED, ROAD_TARGET
 from .road import _curvature, _nearest, _vision, make_road
-from .vehicle import (DISTURBANCE_INPUTS, INPUT_NAMES, ROAD_TARGET, MIN_SPEED, OUTPUT_NAMES,
-                      TIRE_SCALINGS, Tire, UNITS, positive_or_none, tire_at_mu, vehicle_by_name)
 
 __all__ = ['ROLL_LOCK', 'BicycleCarMujoco']
 

@@ -6,16 +6,17 @@ import math
 
 import numpy as np
 
+from mjfault.design_models.car_4ws import FourWheelSteeringDesignModel, design_model_4ws, identified_4ws
+from mjfault.design_models.vehicle import (DISTURBANCE_INPUTS, INPUT_NAMES, OUTPUT_NAMES, TIRE_SCALINGS, TS_CYF,
+                                           TS_CYR, UNITS, Vehicle, pacejka, positive_or_none, tire_at_mu,
+                                           ts_tire_force, vehicle_by_name)
 from mjfault.errors import ConfigError
 from mjfault.mismatch import Knob
 
 from ..nominal import NominalPlant
 from ..base import register_plant
-from .design import FourWheelSteeringDesignModel, design_model_4ws, identified_4ws
+from .common import PHYSICS_DT, ROAD_TARGET
 from .road import Road, make_road
-from .vehicle import (DISTURBANCE_INPUTS, INPUT_NAMES, OUTPUT_NAMES, PHYSICS_DT, ROAD_TARGET,
-                      TIRE_SCALINGS, TS_CYF, TS_CYR, UNITS, Vehicle, pacejka, positive_or_none,
-                      tire_at_mu, ts_tire_force, vehicle_by_name)
 
 __all__ = [
     'NOMINAL_STATE_NAMES', 'NOMINAL_TIRES', 'NOMINAL_MODELS', 'PAPER4WS_DISTURBANCE_INPUTS',

@@ -7,10 +7,10 @@ from functools import lru_cache
 
 import numpy as np
 
+from mjfault.design_models.vehicle import positive_or_none
 from mjfault.errors import ConfigError
 from mjfault.limits import MAX_ROAD_SAMPLES
 from ..kernels import physics_kernel
-from .vehicle import positive_or_none
 
 __all__ = ['Road', 'straight_road', 'double_lane_change', 'ROADS', 'make_road', 'vision_outputs']
 

@@ -1,25 +1,27 @@
-"""The two parameter sets (seeds 001 and 002), the tyres (magic formula, the TS rule
-stiffnesses) and the names and units of the car's signals."""
+"""The car both papers design for: the two parameter sets (seeds 001 and 002), the tyres (magic
+formula, the TS rule stiffnesses), the linear bicycle both papers linearise to, and the names
+and units of the car's signals. The true plants (:mod:`mjfault.plants.bicycle_car`) are built
+on these numbers; the observers' design models (:mod:`.lane_keeping`, :mod:`.car_4ws`) too."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from mjfault.errors import ConfigError
 
 __all__ = [
-    'DEG', 'GRAVITY', 'PHYSICS_DT', 'MIN_SPEED', 'INPUT_NAMES', 'OUTPUT_NAMES',
-    'DISTURBANCE_INPUTS', 'UNITS', 'ROAD_TARGET', 'Tire', 'Vehicle', 'TS_A', 'TS_B', 'TS_C',
+    'DEG', 'GRAVITY', 'INPUT_NAMES', 'OUTPUT_NAMES',
+    'DISTURBANCE_INPUTS', 'UNITS', 'Tire', 'Vehicle', 'TS_A', 'TS_B', 'TS_C',
     'TS_CYF', 'TS_CYR', 'ts_membership', 'ts_tire_force', 'SEED002_K1', 'SEED002_K2',
     'SEED002_G', 'VEHICLES', 'VEHICLE_NAMES', 'TIRE_SCALINGS', 'vehicle_by_name',
-    'positive_or_none', 'pacejka', 'tire_at_mu'
+    'positive_or_none', 'pacejka', 'tire_at_mu', 'linear_bicycle'
 ]
 
 DEG = 180.0 / math.pi  # degrees per radian
 GRAVITY = 9.81  # MuJoCo's gravity [m/s^2] (seed 002 uses 9.8 for its normal loads)
-PHYSICS_DT = 1e-3  # the MJCF timestep; the nominal plant's default step
-MIN_SPEED = 1.0  # [m/s] floor of the longitudinal speed in the slip angles
 
 # --- the car's signals -------------------------------------------------------------------------
 INPUT_NAMES = ("steer_front", "steer_rear")
@@ -34,7 +36,6 @@ UNITS = {"x": "m", "y": "m", "yaw": "rad", "roll": "rad", "vx": "m/s", "vy": "m/
          "steer_rear": "rad", "side_slip": "rad", "beta": "rad", "lateral_accel": "m/s^2", "y_L": "m",
          "psi_L": "rad", "lateral_deviation": "m", "speed": "m/s", "road_curvature": "1/m", "s": "m",
          "gust_force": "N", "d": "deg", "front_tire_force": "N", "rear_tire_force": "N", "mu": "1"}
-ROAD_TARGET = "road"  # geom whose friction[0] is mu
 
 
 # --- parameter sets ------------------------------------------------------------------------
@@ -195,3 +196,29 @@ def tire_at_mu(tire: Tire, mu: float, scaling: str = "similarity") -> tuple[floa
     return tire.B, tire.C, tire.D * mu, tire.E
 
 
+def linear_bicycle(vehicle: str = "seed001", speed: float | None = None, mu: float | None = None,
+                   tire_scaling: str = "similarity"):
+    r"""(A, B) of the linear bicycle in x = (beta, r), u = (delta_f, delta_r), axle stiffnesses from the tyres.
+
+    .. math::
+
+        A = \begin{bmatrix} -\frac{C_f + C_r}{mV} & \frac{b C_r - a C_f}{mV^2} - 1 \\
+                            \frac{b C_r - a C_f}{J} & -\frac{a^2 C_f + b^2 C_r}{J V}\end{bmatrix},\quad
+        B = \begin{bmatrix} \frac{C_f}{mV} & \frac{C_r}{mV} \\ \frac{a C_f}{J} & -\frac{b C_r}{J}\end{bmatrix}
+
+    with :math:`C_i = B_i C_i D_i` at mu (:func:`tire_at_mu`).
+    """
+    where = "linear_bicycle"
+    veh = vehicle_by_name(vehicle, where)
+    V = veh.speed if speed is None else positive_or_none(speed, "speed", where, allow_none=False)
+    mu = veh.mu if mu is None else positive_or_none(mu, "mu", where, allow_none=False)
+    if tire_scaling not in TIRE_SCALINGS:
+        raise ConfigError(f"{where}: tire_scaling = {tire_scaling!r}; allowed: {', '.join(map(repr, TIRE_SCALINGS))}")
+    Bf, Cf_, Df, _ = tire_at_mu(veh.front, mu, tire_scaling)
+    Br, Cr_, Dr, _ = tire_at_mu(veh.rear, mu, tire_scaling)
+    Cf, Cr = Bf * Cf_ * Df, Br * Cr_ * Dr
+    m, J, a, b = veh.mass, veh.yaw_inertia, veh.a, veh.b
+    A = np.array([[-(Cf + Cr) / (m * V), (b * Cr - a * Cf) / (m * V * V) - 1.0],
+                  [(b * Cr - a * Cf) / J, -(a * a * Cf + b * b * Cr) / (J * V)]])
+    B = np.array([[Cf / (m * V), Cr / (m * V)], [a * Cf / J, -b * Cr / J]])
+    return A, B

@@ -55,6 +55,7 @@ from mjfault.kinds import PLANT_KINDS
 from mjfault.limits import (MAX_CONTROL_STEPS, MAX_PHYSICS_STEPS, MAX_SEED, MAX_TOML_BYTES,
                             MAX_TOML_DEPTH)
 from mjfault.metrics_config import validate_config as validate_metrics_config
+from mjfault.spec import is_number
 
 _TOP_LEVEL = {
     "name": str,
@@ -213,7 +214,7 @@ def load_scenario(name: str, overrides: list[str] = (), *, duration: float | Non
     _check_integers(raw, path.name)
     clipped = []
     new = raw.get("duration")
-    if (_number(new) and _number(own) and math.isfinite(new) and new > 0 and new < own):
+    if (is_number(new) and is_number(own) and math.isfinite(new) and new > 0 and new < own):
         clipped = _clip_windows(raw, float(new))
     scenario = validate_scenario(raw, where=path.name)
     if clipped:
@@ -242,10 +243,6 @@ def _check_integers(raw, where: str) -> None:
                               "an integer of TOML's 64-bit range (-2**63 .. 2**63-1), or a float")
 
 
-def _number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
 def _clip_windows(raw: dict, duration: float) -> list[str]:
     """Every [t0, t1] of the raw [metrics] table clipped to [0, duration]; one line per window
     changed or dropped."""
@@ -255,7 +252,7 @@ def _clip_windows(raw: dict, duration: float) -> list[str]:
         return said
 
     def clip(w, key):
-        if isinstance(w, list) and len(w) == 2 and all(_number(v) for v in w):
+        if isinstance(w, list) and len(w) == 2 and all(is_number(v) for v in w):
             t0, t1 = max(0.0, float(w[0])), min(duration, float(w[1]))
             if t0 > t1:
                 said.append(f"{key} = {w} dropped (outside the run's {duration:g} s)")

@@ -40,7 +40,8 @@ import scipy.linalg
 from mjfault.errors import ConfigError
 from mjfault.kernels import matvec
 from mjfault.kinds import PLANT_KINDS
-from mjfault.faults.profiles import check_keys, make_profile
+from mjfault.faults.profiles import make_profile
+from mjfault.spec import check_keys
 
 __all__ = ["Disturbances", "validate_disturbances"]
 

@@ -71,7 +71,7 @@ def code_fingerprint() -> str:
 def run_id(scenario: dict, plant_kind: str, seed: int) -> str:
     """What identifies a run's result: the resolved scenario, the plant kind, the seed and the
     versions of everything numerical (the three files of a run carry it)."""
-    from mjfault.synthesis.common import fingerprint
+    from mjfault.hashing import fingerprint
 
     resolved = {k: v for k, v in scenario.items() if not k.startswith("_")}
     return fingerprint(resolved, plant_kind, int(seed), versions(), thresholds_identity(scenario))[:16]

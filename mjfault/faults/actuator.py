@@ -55,7 +55,8 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 
-from .profiles import as_float, get_float, make_profile
+from .profiles import make_profile
+from mjfault.spec import as_float, get_float
 
 __all__ = [
     "FaultCommon", "Fault", "ChannelFault", "ProfiledFault", "Bias", "LossOfEffectiveness", "Gain",

@@ -47,7 +47,8 @@ from mjfault.kinds import PLANT_KINDS
 
 from .actuator import ACTUATOR_KINDS, ChannelFault, Fault, FaultCommon
 from .parameter import PARAMETER_KINDS, ParameterAccess, ParameterFault
-from .profiles import ScaledProfile, ShiftedProfile, as_float, check_keys, get_float, get_str
+from .profiles import ScaledProfile, ShiftedProfile
+from mjfault.spec import as_float, check_keys, get_float, get_str
 from .sensor import SENSOR_KINDS
 
 __all__ = ["make_fault", "FaultInjector", "PORTS", "PLANT_KINDS", "healthy_twin", "has_twin"]

@@ -33,7 +33,7 @@ import numpy as np
 from mjfault.errors import ConfigError
 
 from .actuator import Fault, FaultCommon
-from .profiles import as_float, get_str
+from mjfault.spec import as_float, get_str
 
 __all__ = ["ParameterAccess", "ParameterFault", "SetParameter", "ScaleParameter",
            "PARAMETER_KINDS"]

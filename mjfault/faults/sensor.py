@@ -40,7 +40,7 @@ from mjfault.errors import ConfigError
 from mjfault.limits import MAX_CONTROL_STEPS
 
 from .actuator import Bias, ChannelFault, Drift, FaultCommon, FaultRows, Freeze, Gain
-from .profiles import get_float, get_int, get_str
+from mjfault.spec import get_float, get_int, get_str
 
 __all__ = ["Noise", "Dropout", "Delay", "Quantization", "Spikes", "SENSOR_KINDS"]
 

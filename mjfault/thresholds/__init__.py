@@ -29,7 +29,7 @@ MAX_FILE_BYTES = 10_000_000
 
 def observer_fingerprint(spec: dict, observer) -> str:
     """What a calibration is of: the observer's table and its design (hash), not its run."""
-    from mjfault.synthesis.common import fingerprint
+    from mjfault.hashing import fingerprint
 
     design = getattr(getattr(observer, "design", None), "design_hash", None)
     return fingerprint({k: v for k, v in spec.items()}, design)[:16]

@@ -27,7 +27,8 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from mjfault.errors import ConfigError  # noqa: E402
-from mjfault.record import observer_colour, observer_order, read_npz  # noqa: E402
+from mjfault.record import read_npz  # noqa: E402
+from mjfault.style import observer_colour, observer_order  # noqa: E402
 
 
 def _estimates_of(mapping: dict, name: str) -> dict[str, np.ndarray]:

@@ -363,7 +363,7 @@ def _line_styles(entries: list[dict], knob: str, set_keys: list[str], observers:
     figures and recordings (``record.observer_colour`` in the scenario's order, then the
     table's); its estimates and residuals, and the other swept values, by line style and
     marker."""
-    from mjfault.record import observer_colour
+    from mjfault.style import observer_colour
 
     observers = list(observers)
     styles: dict[str, tuple] = {}
@@ -458,7 +458,7 @@ def roc_figures(scores: list[dict]) -> dict:
     the healthy twins' measured false-alarm rate at each calibrated level, one line per D (of the
     group that sets nothing, else of the table's first group)."""
     from mjfault.plotting import plt
-    from mjfault.record import observer_colour
+    from mjfault.style import observer_colour
 
     out = {}
     by_system: dict[tuple, list[dict]] = {}

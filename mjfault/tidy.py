@@ -26,40 +26,34 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 
+from mjfault.signals import TIDY_ORDER, group
 from mjfault.sim.result import SimResult
 
 __all__ = ["tidy_table"]
 
 
-def _keyed(group: dict, signal: str) -> list:
-    """``"<observer>/<name>"`` arrays as (signal, source, name, values)."""
-    out = []
-    for key, values in group.items():
-        source, _, name = key.partition("/")
-        out.append((signal, source, name, values))
-    return out
+def _blocks(result: SimResult) -> list:
+    """(signal, source, name, values) of every channel, group by group in TIDY_ORDER."""
+    blocks = []
+    for field in TIDY_ORDER:
+        g = group(field)
+        value = getattr(result, field)
+        if g.kind == "matrix":
+            blocks += [(g.tidy, "", name, value[:, j]) for j, name in enumerate(getattr(result, g.names))]
+        elif g.kind == "observer_matrix":
+            for observer, xhat in value.items():
+                blocks += [(g.tidy, observer, name, xhat[:, j]) for j, name in enumerate(getattr(result, g.names))]
+        elif g.kind == "observer_dict":
+            blocks += [(g.tidy, *key.partition("/")[::2], v) for key, v in value.items()]
+        else:  # the truth's own names; the controller's signals have the controller as source
+            source = "controller" if field == "controller_signals" else ""
+            blocks += [(g.tidy, source, name, v) for name, v in value.items()]
+    return blocks
 
 
 def tidy_table(result: SimResult) -> pa.Table:
     """Every signal of a run as rows of (t, signal, source, name, value), module docstring."""
-    blocks = []
-    for signal, names, array in (("state", result.state_names, result.state),
-                                 ("output_clean", result.output_names, result.y_clean),
-                                 ("output_measured", result.output_names, result.y_meas),
-                                 ("input_commanded", result.input_names, result.u_cmd),
-                                 ("input_applied", result.input_names, result.u_applied)):
-        blocks += [(signal, "", name, array[:, j]) for j, name in enumerate(names)]
-    blocks += [("fault", "", name, v) for name, v in result.faults_true.items()]
-    blocks += [("fault_active", "", name, v) for name, v in result.faults_active.items()]
-    blocks += [("disturbance", "", name, v) for name, v in result.disturbances_true.items()]
-    for observer, xhat in result.state_est.items():
-        blocks += [("state_estimate", observer, name, xhat[:, j]) for j, name in enumerate(result.state_names)]
-    blocks += _keyed(result.faults_est, "fault_estimate")
-    blocks += _keyed(result.disturbances_est, "disturbance_estimate")
-    blocks += _keyed(result.outputs_est, "output_estimate")
-    blocks += _keyed(result.residuals, "residual")
-    blocks += _keyed(result.alarms, "alarm")
-    blocks += [("controller", "controller", name, v) for name, v in result.controller_signals.items()]
+    blocks = _blocks(result)
     n = result.n
     count = len(blocks)
     values = np.empty(n * count)

@@ -95,7 +95,7 @@ class Page:
 def rendered(png: bytes) -> bool:
     """Whether a screenshot of rerun's web viewer shows a recording, not its loading screen: the
     loading screen is a dark page with one line of text; the viewer with plots is light, with
-    many colours and the threshold's red (mjfault.record.THRESHOLD) among them."""
+    many colours and the threshold's red (mjfault.style.THRESHOLD) among them."""
     import io
 
     import matplotlib.image as mpimg

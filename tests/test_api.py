@@ -157,7 +157,7 @@ def test_an_outside_command_must_have_one_number_per_input():
     assert session.step(np.zeros(2)) and session.k == 1
     # a refused command leaves the instant as it was: it is not sensed twice
     first = session.observe()
-    before = session.est_faults["smo/fa"][1]
+    before = session.faults_est["smo/fa"][1]
     with pytest.raises(mjfault.ConfigError):
         session.step(np.zeros(3))
-    assert session.observe() is first and session.est_faults["smo/fa"][1] == before
+    assert session.observe() is first and session.faults_est["smo/fa"][1] == before

@@ -186,8 +186,8 @@ def _session_twice(name: str, plant_kind: str, overrides=(), steps: int = 40) ->
         session.reset()
         for _ in range(steps):
             session.step()
-        arrays = {"u_cmd": session.u_cmd[:steps], **session.est_faults, **session.residuals,
-                  **{f"xhat/{k}": v for k, v in session.est_state.items()},
+        arrays = {"u_cmd": session.u_cmd[:steps], **session.faults_est, **session.residuals,
+                  **{f"xhat/{k}": v for k, v in session.state_est.items()},
                   **{f"signal/{k}": v for k, v in session.controller_signals.items()}}
         passes.append({k: np.asarray(v)[:steps].tobytes() for k, v in arrays.items()})
     return session, passes

@@ -133,13 +133,15 @@ def test_a_sweep_row_and_the_report_count_lost_control_apart(tmp_path):
 
 def test_a_recording_of_a_run_that_lost_control_opens_on_how_it_ended(tmp_path):
     from mjfault import record
+    from mjfault.record.blueprint import make_blueprint
+    from mjfault.record.layout import channels_of
     from mjfault.api import load, run
 
     r = run(load("uav-model-1", **{"envelope.outputs.pitch": [-10.0, 1.5]}, duration=3.0), "nominal")
     assert r.status == "lost_control" and r.stop["channel"] == "output pitch"
     meta = record.run_meta(r.result)
     assert meta["envelope"]["outputs"]["pitch"] == [-10.0, 1.5]
-    tabs = record._blueprint(record._channels(meta), meta).root_container.contents
+    tabs = make_blueprint(channels_of(meta), meta).root_container.contents
     assert tabs[0].name == "status" and tabs[1].name == "summary"
     views = tabs[0].contents
     assert views[0].name == "status: lost control" and views[1].name == "pitch [deg] and its envelope"

@@ -156,7 +156,7 @@ def test_the_scenarios_own_controller_from_outside_reproduces_the_run(scenario, 
     for name in ("u_cmd", "u_applied"):
         np.testing.assert_allclose(getattr(s, name)[:n - 1], getattr(run, name)[:n - 1], rtol=0, atol=1e-12)
     for key, v in run.faults_est.items():
-        np.testing.assert_allclose(s.est_faults[key][:n], v, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(s.faults_est[key][:n], v, rtol=0, atol=1e-12)
     for key, v in run.residuals.items():
         np.testing.assert_allclose(s.residuals[key][:n], v, rtol=0, atol=1e-12)
     # the observation is the measured output the controller saw, at every instant

@@ -66,6 +66,7 @@ def test_a_kill_after_the_commit_point_is_rolled_forward(tmp_path, monkeypatch):
 
     from mjfault import record
     from mjfault.cli import main
+    from mjfault.record import writer
 
     old, new = _runs()
     record.write_run(*old, tmp_path, STEM)
@@ -77,12 +78,12 @@ def test_a_kill_after_the_commit_point_is_rolled_forward(tmp_path, monkeypatch):
         renames.append(Path(dst).name)
         real_replace(src, dst)
 
-    monkeypatch.setattr(record.os, "replace", dies_after_the_journal)
+    monkeypatch.setattr(writer.os, "replace", dies_after_the_journal)
     try:
         record.write_run(*new, tmp_path, STEM)
     except _Killed:
         pass
-    monkeypatch.setattr(record.os, "replace", real_replace)
+    monkeypatch.setattr(writer.os, "replace", real_replace)
     assert f".{STEM}.commit" in renames and (tmp_path / f".{STEM}.commit").exists()
     # a mix on disk until someone touches the set: inspect completes the commit first
     assert main(["inspect", str(tmp_path / f"{STEM}.rrd")]) == 0
@@ -92,23 +93,24 @@ def test_a_kill_after_the_commit_point_is_rolled_forward(tmp_path, monkeypatch):
 
 def test_a_kill_before_the_commit_point_leaves_the_old_set(tmp_path, monkeypatch):
     from mjfault import record
+    from mjfault.record import writer
 
     old, new = _runs()
     record.write_run(*old, tmp_path, STEM)
-    real = record._write_json_raw
+    real = writer._write_json_raw
 
     def dies_writing_the_json(doc, path):
         real(doc, path)
         raise _Killed  # the temporaries are complete, the journal not yet written
 
-    monkeypatch.setattr(record, "_write_json_raw", dies_writing_the_json)
-    monkeypatch.setattr(record.Path, "unlink", lambda self, missing_ok=False: None)  # SIGKILL cleans nothing
+    monkeypatch.setattr(writer, "_write_json_raw", dies_writing_the_json)
+    monkeypatch.setattr(writer.Path, "unlink", lambda self, missing_ok=False: None)  # SIGKILL cleans nothing
     try:
         record.write_run(*new, tmp_path, STEM)
     except _Killed:
         pass
     monkeypatch.undo()
-    record._temp_for(tmp_path / f".{STEM}.commit")  # as if killed while writing the journal
+    writer.temp_for(tmp_path / f".{STEM}.commit")  # as if killed while writing the journal
     assert len([p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]) == 4
     assert _ids(tmp_path) == {old[0].run_id}
     record.write_run(*new, tmp_path, STEM)  # the next run removes them

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import mjfault.record as record
+from mjfault.record import writer
 from mjfault.errors import ConfigError
 from mjfault.metrics import compute_metrics, metrics_for
 from mjfault.sim.result import SimResult
@@ -194,7 +195,7 @@ def test_failure_while_writing_leaves_no_final_file(tmp_path, monkeypatch):
     r = synthetic_result(n=100)
     out = tmp_path / "out"
     calls = {"n": 0}
-    real = record.rr.Scalars.columns
+    real = writer.rr.Scalars.columns
 
     def flaky(*a, **kw):
         calls["n"] += 1
@@ -202,7 +203,7 @@ def test_failure_while_writing_leaves_no_final_file(tmp_path, monkeypatch):
             raise RuntimeError("disk on fire")
         return real(*a, **kw)
 
-    monkeypatch.setattr(record.rr.Scalars, "columns", flaky)
+    monkeypatch.setattr(writer.rr.Scalars, "columns", flaky)
     with pytest.raises(RuntimeError, match="disk on fire"):
         record.write_run(r, metrics_for(r), out, "run")
     assert list(out.iterdir()) == []
@@ -216,7 +217,7 @@ def test_failure_while_writing_leaves_no_final_file(tmp_path, monkeypatch):
     def boom(*a, **kw):
         raise OSError("no space left")
 
-    monkeypatch.setattr(record.np, "savez", boom)
+    monkeypatch.setattr(writer.np, "savez", boom)
     with pytest.raises(OSError, match="no space"):
         record.write_run(r, metrics_for(r), out, "run")
     assert list(out.iterdir()) == []
@@ -225,7 +226,7 @@ def test_failure_while_writing_leaves_no_final_file(tmp_path, monkeypatch):
     monkeypatch.undo()
     record.write_npz(r, out / "keep.npz")
     before = (out / "keep.npz").read_bytes()
-    monkeypatch.setattr(record.np, "savez", boom)
+    monkeypatch.setattr(writer.np, "savez", boom)
     with pytest.raises(OSError):
         record.write_npz(r, out / "keep.npz")
     assert (out / "keep.npz").read_bytes() == before
@@ -247,10 +248,10 @@ def test_bad_inputs(tmp_path):
         record.read_rrd(tmp_path / "missing.rrd")
 
     # a valid .rrd of another application is refused by name
-    rec = record.rr.RecordingStream("not_mjfault", recording_id="x")
+    rec = writer.rr.RecordingStream("not_mjfault", recording_id="x")
     with rec:
         rec.save(tmp_path / "other.rrd")
-        rec.log("/a", record.rr.Scalars(1.0))
+        rec.log("/a", writer.rr.Scalars(1.0))
     rec.disconnect()
     with pytest.raises(ConfigError, match="'mjfault'; found \\['not_mjfault'\\]"):
         record.read_rrd(tmp_path / "other.rrd")
@@ -312,7 +313,7 @@ def test_reading_a_recording_leaves_no_file_open(written, tmp_path):
             "good, broken = sys.argv[1:]\n"
             "r.read_rrd(good)\n"
             "try:\n    r.read_rrd(broken)\nexcept r.ConfigError as e:\n    print('refused:', e)\n"
-            "d = r._DECODER\n"
+            "from mjfault.record.decoder import DECODER as d\n"
             "d._proc.kill(); d._proc.wait()\n"
             "r.read_rrd(good)\n"
             "d._proc.kill(); d._proc.wait(); d._proc.poll = lambda: None\n"

@@ -7,6 +7,8 @@ import pytest
 
 import mjfault
 from mjfault import record
+from mjfault.record.blueprint import make_blueprint
+from mjfault.record.layout import channels_of, colour_of
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +27,7 @@ def _views(container):
 def test_tabs_start_with_the_summary_and_views_name_their_units(run):
     r, _ = run
     meta = record.run_meta(r.result)
-    bp = record._blueprint(record._channels(meta), meta)
+    bp = make_blueprint(channels_of(meta), meta)
     tabs = bp.root_container.contents
     assert [t.name for t in tabs] == ["summary", "faults", "residuals", "states", "disturbances", "sensors",
                                       "control"]
@@ -46,10 +48,10 @@ def test_tabs_start_with_the_summary_and_views_name_their_units(run):
 def test_colours_are_fixed_and_distinct_where_they_must_be(run):
     r, _ = run
     meta = record.run_meta(r.result)
-    channels = {c.path: c for c in record._channels(meta)}
+    channels = {c.path: c for c in channels_of(meta)}
     observers = record.observer_order(meta["channels"])
     assert observers == ["smo", "uio"]
-    colour = {p: record._colour(c, observers) for p, c in channels.items()}
+    colour = {p: colour_of(c, observers) for p, c in channels.items()}
     assert colour["/faults/true/fa"] == record.TRUTH != colour["/faults/estimated/smo/fa"]
     assert colour["/faults/estimated/smo/fa"] != colour["/faults/estimated/uio/fp"]  # one per observer
     assert colour["/control/commanded/load_pressure"] != colour["/control/applied/load_pressure"]

@@ -198,7 +198,7 @@ class FaultEnv(gym.Env):
             label = {"faults": "fault_estimate", "disturbances": "disturbance_estimate",
                      "outputs": "output_estimate"}
             names += [f"{label[group]}/{session.observers[j].name}/{key}"
-                      for j, group, key in session._scalar_columns]
+                      for j, group, key in session.view.scalar_columns]
             names += [f"residual/{key}" for key in session.residuals]
         if self.observe_reference:
             names.append(f"reference/{self.tracking.name}")
@@ -239,7 +239,7 @@ class FaultEnv(gym.Env):
         self.session, self._reference, self.episode_faults = session, reference, faults
         s = session
         self._u = np.zeros(len(self.input_names))
-        self._track_array = s.state if self.tracking.signal == "state" else s.y_clean
+        self._track_array = s.view.state if self.tracking.signal == "state" else s.view.y_clean
         # the names of what the info reads at an instant, resolved once per episode
         self._fault_names = tuple(s.injector.names)
         self._residual_keys, self._alarm_keys = tuple(s.residuals), tuple(s.alarms)
@@ -292,7 +292,7 @@ class FaultEnv(gym.Env):
             if ref is None:
                 raise ConfigError(f"FaultEnv: tracking reference 'controller': controller kind "
                                   f"{scenario['controller']['kind']!r} has no reference")
-            reference = np.array([ref(t) for t in s._times])
+            reference = np.array([ref(t) for t in s.view.times])
         elif tr.reference == "zero":
             reference = np.zeros(s.n)
         else:
@@ -301,13 +301,13 @@ class FaultEnv(gym.Env):
 
     def _observation(self) -> np.ndarray:
         s = self.session
-        y = s._y_held[self._out_index]  # (a new array)
+        y = s.view.held_outputs[self._out_index]  # (a new array)
         if not (self.observer_outputs or self.observe_reference):
             return y
         k = s.k
         parts = [y]
         if self.observer_outputs:
-            parts += [s._scalar_block[k], s._residual_block[k]]
+            parts += [s.view.estimate_rows[k], s.view.residual_rows[k]]
         if self.observe_reference:
             parts.append(self._reference[k:k + 1])
         return np.concatenate(parts)
@@ -320,9 +320,9 @@ class FaultEnv(gym.Env):
         else:
             faults = dict(zip(names, s.fault_values[k - 1].tolist()))
             active = dict(zip(names, s.fault_active[k - 1].tolist()))
-        return {"t": s._times[k], "faults": faults, "faults_active": active, "y_clean": s.y_clean[k].copy(),
-                "residuals": dict(zip(self._residual_keys, s._residual_block[k].tolist())),
-                "alarms": dict(zip(self._alarm_keys, s._alarm_block[k].tolist())),
+        return {"t": s.view.times[k], "faults": faults, "faults_active": active, "y_clean": s.view.y_clean[k].copy(),
+                "residuals": dict(zip(self._residual_keys, s.view.residual_rows[k].tolist())),
+                "alarms": dict(zip(self._alarm_keys, s.view.alarm_rows[k].tolist())),
                 "reference": self._reference.item(k),
                 "tracking_error": self._track_array.item(k, self._tracked) - self._reference.item(k)}
 
@@ -350,7 +350,7 @@ class FaultEnv(gym.Env):
         obs = self._observation()
         info = self._info(k)
         error = info["tracking_error"]
-        verdict = self._judge(obs, error, s._times[k])
+        verdict = self._judge(obs, error, s.view.times[k])
         if verdict is not None and verdict[0] == "diverged":
             return self._end(verdict[1], info)
         self._obs = obs
@@ -390,7 +390,7 @@ class FaultEnv(gym.Env):
         self._done = True
         s = self.session
         if info is None:
-            info = {"t": s._times[min(s.k, s.n - 1)]}
+            info = {"t": s.view.times[min(s.k, s.n - 1)]}
         elif not stopped:  # (an observation the env itself refused)
             s.stop(reason)
         info["reason"] = reason

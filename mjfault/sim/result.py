@@ -2,15 +2,19 @@
 
 All time series share the control-instant grid ``t[k] = k * control_dt``
 (k = 0 .. n-1). A run that stopped early (divergence) has ``n`` equal to the
-number of instants actually simulated and ``status`` says why.
+number of instants actually simulated and ``status`` says why. The signal groups (the
+array fields from ``state`` to ``controller_signals``) are those of :mod:`mjfault.signals`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from mjfault.signals import GROUPS
 
 
 @dataclass
@@ -81,26 +85,15 @@ class SimResult:
 
     def truncated(self, n: int) -> "SimResult":
         """A copy holding only the first ``n`` instants (for partial results)."""
+        return dataclasses.replace(self, t=self.t[:n].copy(), control_steps=min(self.control_steps, n),
+                                   **signal_arrays(self, n))
 
-        def cut(d):
-            return {k: v[:n].copy() for k, v in d.items()}
 
-        return SimResult(
-            scenario=self.scenario, plant=self.plant, seed=self.seed,
-            physics_dt=self.physics_dt, control_dt=self.control_dt,
-            t=self.t[:n].copy(), state_names=self.state_names, state=self.state[:n].copy(),
-            output_names=self.output_names, y_clean=self.y_clean[:n].copy(),
-            y_meas=self.y_meas[:n].copy(), input_names=self.input_names,
-            u_cmd=self.u_cmd[:n].copy(), u_applied=self.u_applied[:n].copy(),
-            faults_true=cut(self.faults_true), faults_active=cut(self.faults_active),
-            disturbances_true=cut(self.disturbances_true),
-            faults_est=cut(self.faults_est), disturbances_est=cut(self.disturbances_est),
-            state_est=cut(self.state_est), residuals=cut(self.residuals), alarms=cut(self.alarms),
-            controller_signals=cut(self.controller_signals), outputs_est=cut(self.outputs_est),
-            physics_steps=self.physics_steps, control_steps=min(self.control_steps, n),
-            wall_time_s=self.wall_time_s, status=self.status, status_message=self.status_message,
-            stop=self.stop,
-            metrics_config=self.metrics_config, envelope=self.envelope, thresholds=self.thresholds,
-            designs=self.designs, run_id=self.run_id,
-            units=self.units, fault_kinds=self.fault_kinds,
-        )
+def signal_arrays(source, n: int) -> dict:
+    """Copies of the first ``n`` instants of every signal group (mjfault.signals) of
+    ``source``: a SimResult, or a Session, which holds its groups under the same names."""
+    out = {}
+    for g in GROUPS:
+        value = getattr(source, g.field)
+        out[g.field] = value[:n].copy() if g.kind == "matrix" else {k: v[:n].copy() for k, v in value.items()}
+    return out

@@ -36,7 +36,8 @@ from mjfault.kinds import PLANT_KINDS, per_plant_value
 from mjfault.limits import DIVERGENCE_BOUND, MAX_RUN_BYTES, MAX_SEED
 from mjfault.mismatch import apply_mismatch
 from mjfault.plants import make_plant
-from mjfault.sim.result import SimResult
+from mjfault.signals import GROUPS
+from mjfault.sim.result import SimResult, signal_arrays
 from mjfault.sim.wall import check_wall
 from mjfault.units import joint as joint_unit
 
@@ -86,6 +87,43 @@ def identifier(scenario: dict, plant_kind: str) -> Callable[..., Any]:
         return fresh.identified_design_model(kind, **params)
 
     return identify
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+class SessionView:
+    """A read-only window on a Session's arrays as they fill: what the envs and the batched
+    engine read of a run (refreshed by every ``reset()``).
+
+    Every signal group of :mod:`mjfault.signals` under its field name (a matrix, or a read-only
+    mapping of arrays); ``t`` and ``times`` (the instants as Python floats); ``scalar_columns``
+    ((observer index, "faults" | "disturbances" | "outputs", name) per column of
+    ``estimate_rows``); ``estimate_rows``, ``residual_rows``, ``alarm_rows`` (one row an
+    instant, columns in the order of the groups' keys); ``estimated_mask`` (observers x states:
+    which states each observer estimates); ``held_outputs`` (what the observers see now, the
+    last reading held through a dropout); ``controller_signal_names``.
+    """
+
+    def __init__(self, session: "Session"):
+        from types import MappingProxyType
+
+        for g in GROUPS:
+            value = getattr(session, g.field)
+            setattr(self, g.field, _read_only(value) if g.kind == "matrix" else
+                    MappingProxyType({k: _read_only(v) for k, v in value.items()}))
+        self.t = _read_only(session.t)
+        self.times = session._times
+        self.scalar_columns = tuple(session._scalar_columns)
+        self.estimate_rows = _read_only(session._scalar_block)
+        self.residual_rows = _read_only(session._residual_block)
+        self.alarm_rows = _read_only(session._alarm_block)
+        self.estimated_mask = _read_only(session._estimated_mask)
+        self.held_outputs = _read_only(session._y_held)
+        self.controller_signal_names = tuple(session._controller_signals)
 
 
 class Session:
@@ -283,21 +321,26 @@ class Session:
         self.disturbances.reset(self.t)
         self.disturbance_names = self._disturbance_names()
         self.disturbance_values = np.full((n, len(self.disturbance_names)), np.nan)
+        # the truth's groups by name (mjfault.signals): columns of the blocks written per instant
+        names = self.injector.names
+        self.faults_true = {f: self.fault_values[:, j] for j, f in enumerate(names)}
+        self.faults_active = {f: self.fault_active[:, j] for j, f in enumerate(names)}
+        self.disturbances_true = {d: self.disturbance_values[:, j] for j, d in enumerate(self.disturbance_names)}
         # every estimate the divergence checks read, in two blocks (one compiled check per
         # instant): the observers' state estimates (n, observers, nx), and the scalar estimates
         # (n, m), whose columns are the per-name arrays
         # (the batch keeps its rows in the same blocks, mjfault.sim.vector)
         self._xhat_block = np.full((n, len(self.observers), nx), np.nan)
-        self.est_state = {o.name: self._xhat_block[:, j] for j, o in enumerate(self.observers)}
+        self.state_est = {o.name: self._xhat_block[:, j] for j, o in enumerate(self.observers)}
         # (observer position, group, name) of each scalar estimate, in the block's column order
         self._scalar_columns = [(j, group, key) for j, o in enumerate(self.observers)
                                 for group, keys in (("faults", o.fault_names), ("disturbances", o.disturbance_names),
                                                     ("outputs", o.output_estimates)) for key in keys]
         self._scalar_block = np.full((n, len(self._scalar_columns)), np.nan)
-        self.est_faults, self.est_dist, self.est_outputs = {}, {}, {}
+        self.faults_est, self.disturbances_est, self.outputs_est = {}, {}, {}
         for c, (j, group, key) in enumerate(self._scalar_columns):
-            {"faults": self.est_faults, "disturbances": self.est_dist,
-             "outputs": self.est_outputs}[group][f"{self.observers[j].name}/{key}"] = self._scalar_block[:, c]
+            {"faults": self.faults_est, "disturbances": self.disturbances_est,
+             "outputs": self.outputs_est}[group][f"{self.observers[j].name}/{key}"] = self._scalar_block[:, c]
         # the residuals and alarms as columns of one block each: an instant's are one row (an
         # outside controller, the gymnasium env, reads them so)
         residual_keys = [f"{o.name}/{r}" for o in self.observers for r in o.residual_names]
@@ -308,18 +351,18 @@ class Session:
         # a controller may publish internal signals (dict ``signals``, fixed keys)
         self._controller_signals = self.controller.signals
         self.controller_signals = {key: np.full(n, np.nan) for key in self._controller_signals}
-        self._times = self.t.tolist()  # Python floats for the scalar code of faults and profiles
+        self._times = tuple(self.t.tolist())  # Python floats for the scalar code of faults and profiles
         self._u_prev = np.zeros(nu)
         self._y_held = np.full(ny, np.nan)  # what the observers see through a dropout
         # (array, key-or-None, threshold, alarm array) per estimate value, resolved once
         self._slots = []
         for o in self.observers:
-            slots = [(self.est_faults[f"{o.name}/{f}"], "faults", f) for f in o.fault_names]
-            slots += [(self.est_dist[f"{o.name}/{d}"], "disturbances", d) for d in o.disturbance_names]
-            slots += [(self.est_outputs[f"{o.name}/{y}"], "outputs", y) for y in o.output_estimates]
+            slots = [(self.faults_est[f"{o.name}/{f}"], "faults", f) for f in o.fault_names]
+            slots += [(self.disturbances_est[f"{o.name}/{d}"], "disturbances", d) for d in o.disturbance_names]
+            slots += [(self.outputs_est[f"{o.name}/{y}"], "outputs", y) for y in o.output_estimates]
             residuals = [(self.residuals[f"{o.name}/{r}"], r, self.thresholds.get(f"{o.name}/{r}"),
                           self.alarms.get(f"{o.name}/{r}")) for r in o.residual_names]
-            self._slots.append((o, self.est_state[o.name], slots, residuals))
+            self._slots.append((o, self.state_est[o.name], slots, residuals))
         self._estimates = {}
         # an observer may estimate only some plant states (its design model's); the rest stay NaN
         self._estimated = {o.name: list(range(nx) if o.estimated_states is None else o.estimated_states)
@@ -334,6 +377,7 @@ class Session:
         self._worst = np.zeros(1)
         self._env_flags, self._env_counts, self._env_out = self.envelope.rows(n, 1)
         self._units = None
+        self.view = SessionView(self)
         self.k = 0
         self.physics_steps = 0
         self._wall = 0.0
@@ -484,12 +528,12 @@ class Session:
         worst_rows(k, state, u_cmd, u_applied, xhat, self._estimated_mask, scalars, self._worst)
         if self._worst.item(0) <= DIVERGENCE_BOUND:  # also False for NaN
             return
-        estimates = {**self.est_faults, **self.est_dist, **self.est_outputs}
+        estimates = {**self.faults_est, **self.disturbances_est, **self.outputs_est}
         checks = [("plant state", self.plant.state_names, self.state[k]),
                   ("control/commanded", self.plant.input_names, self.u_cmd[k]),
                   ("control/applied", self.plant.input_names, self.u_applied[k])]
         checks += [(f"estimate {name}", [self.plant.state_names[i] for i in self._estimated[name]],
-                    arr[k, self._estimated[name]]) for name, arr in self.est_state.items()]
+                    arr[k, self._estimated[name]]) for name, arr in self.state_est.items()]
         checks += [(f"estimate {key}", ("value",), arr[k:k + 1]) for key, arr in estimates.items()]
         for label, names, vals in checks:
             bad = ~(np.abs(vals) <= DIVERGENCE_BOUND)
@@ -531,25 +575,12 @@ class Session:
     def result(self) -> SimResult:
         """The run so far (all of it once ``step()`` returned False)."""
         n = self.k
-        names = self.injector.names
         plant = self.plant
         return SimResult(
             scenario=self.scenario["name"], plant=self.plant_kind, seed=self.seed,
             physics_dt=self.physics_dt, control_dt=self.control_dt, t=self.t[:n].copy(),
-            state_names=tuple(plant.state_names), state=self.state[:n].copy(),
-            output_names=tuple(plant.output_names), y_clean=self.y_clean[:n].copy(),
-            y_meas=self.y_meas[:n].copy(), input_names=tuple(plant.input_names),
-            u_cmd=self.u_cmd[:n].copy(), u_applied=self.u_applied[:n].copy(),
-            faults_true={f: self.fault_values[:n, j].copy() for j, f in enumerate(names)},
-            faults_active={f: self.fault_active[:n, j].copy() for j, f in enumerate(names)},
-            disturbances_true={d: self.disturbance_values[:n, j].copy() for j, d in enumerate(self.disturbance_names)},
-            faults_est={k: v[:n].copy() for k, v in self.est_faults.items()},
-            disturbances_est={k: v[:n].copy() for k, v in self.est_dist.items()},
-            state_est={k: v[:n].copy() for k, v in self.est_state.items()},
-            residuals={k: v[:n].copy() for k, v in self.residuals.items()},
-            alarms={k: v[:n].copy() for k, v in self.alarms.items()},
-            controller_signals={k: v[:n].copy() for k, v in self.controller_signals.items()},
-            outputs_est={k: v[:n].copy() for k, v in self.est_outputs.items()},
+            state_names=tuple(plant.state_names), output_names=tuple(plant.output_names),
+            input_names=tuple(plant.input_names), **signal_arrays(self, n),
             physics_steps=self.physics_steps, control_steps=n, wall_time_s=self._wall,
             status=self._status, status_message=self._status_message, stop=self._stop,
             metrics_config=self.metrics_config, envelope=self.scenario.get("envelope", {}),

@@ -38,7 +38,7 @@ def _signature(s) -> tuple:
     return (type(s.plant), tuple(s.plant.input_names), tuple(s.plant.output_names),
             tuple((type(o), o.name, o.fault_names, o.disturbance_names, o.residual_names,
                    o.output_estimates, o.estimated_states) for o in s.observers),
-            type(s.controller), s.scenario.get("ftc", "none"), tuple(s._controller_signals),
+            type(s.controller), s.scenario.get("ftc", "none"), s.view.controller_signal_names,
             tuple((type(f), f.name, f.port, getattr(f, "index", ())) for f in inj.faults),
             tuple(s.thresholds), s.disturbances.names, s.disturbances.active, s.disturbance_names,
             repr(s.envelope.table))
@@ -68,7 +68,7 @@ def _parts(sessions, physics) -> "dict | str":
     if s0.injector._parameter:
         return "a parameter fault changes a run's model at a time"
     plants = [s.plant for s in sessions]
-    times = s0._times
+    times = s0.view.times
     parts = {"plant": type(s0.plant).rows(plants, physics)}
     for j, o in enumerate(s0.observers):
         parts[f"observer {o.name}"] = type(o).rows([s.observers[j] for s in sessions])
@@ -90,7 +90,7 @@ class VectorControl:
         plant = s0.plant
         N, n = len(sessions), s0.n
         self.N, self.n = N, n
-        self.times = s0._times
+        self.times = s0.view.times
         self.plant_rows = parts["plant"]
         self.observer_rows = [parts[f"observer {o.name}"] for o in s0.observers]
         self.controller_rows = parts["controller"]
@@ -126,15 +126,15 @@ class VectorControl:
         # are the per-observer and per-name arrays
         self._xhat_block = np.full((n, N, len(s0.observers), nx), np.nan)
         self.est_state = [self._xhat_block[:, :, j] for j in range(len(s0.observers))]
-        self._estimated_mask = s0._estimated_mask
-        self._scalar_block = np.full((n, N, len(s0._scalar_columns)), np.nan)
+        self._estimated_mask = s0.view.estimated_mask.copy()  # (a writable array: one compiled signature)
+        self._scalar_block = np.full((n, N, len(s0.view.scalar_columns)), np.nan)
         self.est = [{"faults": {}, "disturbances": {}, "outputs": {},
                      "residuals": {key: np.full((n, N), np.nan) for key in o.residual_names}} for o in s0.observers]
-        for c, (j, group, key) in enumerate(s0._scalar_columns):
+        for c, (j, group, key) in enumerate(s0.view.scalar_columns):
             self.est[j][group][key] = self._scalar_block[:, :, c]
         self.thresholds = {key: np.array([s.thresholds[key] for s in sessions]) for key in s0.thresholds}
         self.alarms = {key: np.zeros((n, N), dtype=bool) for key in s0.thresholds}
-        self.signals = {key: np.full((n, N), np.nan) for key in s0._controller_signals}
+        self.signals = {key: np.full((n, N), np.nan) for key in s0.view.controller_signal_names}
         self._worst = np.zeros(N)
         self.envelope = s0.envelope  # (the same table in every run: _signature)
         self._env_flags, self._env_counts, self._env_out = self.envelope.rows(n, N)
@@ -289,9 +289,9 @@ class VectorControl:
                      "disturbance_values"):
             getattr(s, name)[r] = getattr(self, name)[r, i]
         for o, xhat, est in zip(s.observers, self.est_state, self.est):
-            s.est_state[o.name][r] = xhat[r, i]
-            for group, target in (("faults", s.est_faults), ("disturbances", s.est_dist),
-                                  ("outputs", s.est_outputs), ("residuals", s.residuals)):
+            s.state_est[o.name][r] = xhat[r, i]
+            for group, target in (("faults", s.faults_est), ("disturbances", s.disturbances_est),
+                                  ("outputs", s.outputs_est), ("residuals", s.residuals)):
                 for key, arr in est[group].items():
                     target[f"{o.name}/{key}"][r] = arr[r, i]
         for key, arr in self.alarms.items():

@@ -19,8 +19,10 @@ from mjfault.models import unnamed_elements
 from mjfault.observers.base import Observer
 from mjfault.observers.registry import observer_kinds
 from mjfault.plants import MujocoPlant, Plant, make_plant, plant_names
-from mjfault.plants.base import PLANTS
+from mjfault.plants.base import plants
 from mjfault.sim.runner import Session
+
+PLANTS = plants()
 
 plant_names()  # imports the built-in plants
 PLANT_CASES = [(name, kind) for name in sorted(PLANTS) for kind in PLANT_KINDS if kind in PLANTS[name]]

@@ -22,7 +22,7 @@ from mjfault.errors import ConfigError
 from mjfault.linear import LinearModel, discretize, signals
 from mjfault.observers.base import OBSERVERS, Estimate, Observer, design_units, register_observer, require_input
 from mjfault.plants import make_plant
-from mjfault.plants.base import PLANTS, MujocoPlant, register_plant
+from mjfault.plants.base import PLANT_CLASSES, MujocoPlant, register_plant
 from mjfault.plants.nominal import NominalPlant
 from mjfault.sim.runner import run_scenario
 
@@ -144,9 +144,10 @@ def cart_kinds():
     register_plant("test_cart")(CartNominal)
     register_observer("test_cart_luenberger", plant="test_cart", keys={"poles"})(_build_observer)
     register_controller("test_cart_pd", ftc_modes=("none", "compensate"))(
-        lambda spec, where, inputs, outputs, ftc, plant_kind: CartPD(spec, where, ftc))
+        lambda spec, where, context: CartPD(spec, where, context.ftc))
     yield
-    PLANTS.pop("test_cart")
+    PLANT_CLASSES.pop(("test_cart", "mujoco"))
+    PLANT_CLASSES.pop(("test_cart", "nominal"))
     OBSERVERS.pop("test_cart_luenberger")
     CONTROLLERS.pop("test_cart_pd")
 

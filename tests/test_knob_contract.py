@@ -16,9 +16,11 @@ from mjfault.config import load_scenario
 from mjfault.errors import ConfigError, RunStopped
 from mjfault.mismatch import GENERIC_KNOBS
 from mjfault.plants import MujocoPlant, plant_names
-from mjfault.plants.base import PLANTS
+from mjfault.plants.base import plants
 from mjfault.sim.batch import BatchSession
 from mjfault.sim.runner import Session
+
+PLANTS = plants()
 
 plant_names()
 # per plant kind: a shipped scenario (and overrides) on which every knob of the kind can act,

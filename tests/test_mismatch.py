@@ -11,8 +11,10 @@ from mjfault.errors import ConfigError
 from mjfault.kinds import PLANT_KINDS
 from mjfault.mismatch import apply_mismatch
 from mjfault.plants import MujocoPlant, make_plant, plant_names
-from mjfault.plants.base import _MODEL_ARRAYS, PLANTS
+from mjfault.plants.base import _MODEL_ARRAYS, plants
 from mjfault.sim.runner import Session, run_scenario
+
+PLANTS = plants()
 
 ROOT = Path(__file__).resolve().parents[1]
 plant_names()

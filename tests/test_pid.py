@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from mjfault.control import make_controller
+from mjfault.control import ControllerContext, make_controller
 from mjfault.errors import ConfigError
 
 INPUTS, OUTPUTS = ("pump", "other"), ("position", "velocity")
@@ -21,7 +21,7 @@ def estimates(fa=0.0, fp=0.0, r_smo=0.0, r_uio=0.0):
 
 
 def controller(ftc="none", **extra):
-    c = make_controller({**BASE, **extra}, "test.toml", INPUTS, OUTPUTS, ftc=ftc)
+    c = make_controller({**BASE, **extra}, "test.toml", ControllerContext(INPUTS, OUTPUTS, ftc))
     c.bind(0.01)
     c.reset()
     return c
@@ -79,7 +79,7 @@ def test_velocity_derivative_uses_the_compensated_rate():
 ])
 def test_bad_pid_specs(extra, ftc, needle):
     with pytest.raises(ConfigError, match=needle.replace("[", r"\[").replace("]", r"\]")):
-        make_controller({**BASE, **extra}, "test.toml", INPUTS, OUTPUTS, ftc=ftc)
+        make_controller({**BASE, **extra}, "test.toml", ControllerContext(INPUTS, OUTPUTS, ftc))
 
 
 def test_switch_hysteresis_holds_until_quiet_long_enough():

@@ -31,7 +31,7 @@ class Bang(Controller):
 @pytest.fixture(scope="module", autouse=True)
 def bang_kind():
     register_controller("test_bang", ftc_modes=("none", "boost"))(
-        lambda spec, where, inputs, outputs, ftc, plant_kind: Bang(spec, where, inputs, outputs, ftc))
+        lambda spec, where, c: Bang(spec, where, c.input_names, c.output_names, c.ftc))
     yield
     CONTROLLERS.pop("test_bang")
 
@@ -56,3 +56,21 @@ def test_its_keys_and_modes_are_checked_like_a_builtin():
             "controller={kind='test_bang', input='motor', output='theta_m', amplitude=1.0, bogus=1}"]))
     with pytest.raises(ConfigError, match="ftc"):
         load_scenario("flexible-link-healthy", ["controller.kind='test_bang'", "ftc='turbo'"])
+
+
+def test_one_registration_helper_holds_every_kind():
+    """Plants, observers, controllers, faults and envs are one kind of table (mjfault.registry):
+    filled where each entry is defined, a second registration of a name refused."""
+    from mjfault.envs import ENVS
+    from mjfault.faults.registry import PORTS
+    from mjfault.observers.base import OBSERVERS
+    from mjfault.plants.base import PLANT_CLASSES
+    from mjfault.registry import Registry
+
+    tables = [PLANT_CLASSES.load(), OBSERVERS.load(), CONTROLLERS.load(), ENVS, *PORTS.values()]
+    assert all(isinstance(t, Registry) and len(t) > 0 for t in tables)
+    for table in tables:
+        name = next(iter(table))
+        with pytest.raises(ValueError, match="registered twice"):
+            table.add(name, table[name])
+    assert dict(PORTS["actuator"])["lock"] is dict(PORTS["sensor"])["stuck"]  # one class, two kinds

@@ -1,11 +1,10 @@
 """Controllers: what the plant's inputs are commanded to, from measurements and estimates.
 
-Each kind registers itself in its module (:mod:`mjfault.control.base`); importing this
-package imports the built-in ones, in the order their names are listed in errors.
+Each kind registers itself in its module (:mod:`mjfault.control.base`); the built-in kinds
+are the modules of this package, loaded on the first lookup (here: by ``FTC_MODES``).
 """
 
-from mjfault.control import open_loop, pid, uav_smc, lane_keeping, car_4ws  # noqa: F401 (register)
-from mjfault.control.base import (CONTROLLERS, Controller, ftc_modes, make_controller,
+from mjfault.control.base import (CONTROLLERS, Controller, ControllerContext, ftc_modes, make_controller,
                                   register_controller)
 from mjfault.control.open_loop import OpenLoop
 from mjfault.control.pid import PID
@@ -14,5 +13,5 @@ from mjfault.control.pid import PID
 # (the built-in ones; ftc_modes() also has those of kinds registered later)
 FTC_MODES = ftc_modes()
 
-__all__ = ["CONTROLLERS", "Controller", "FTC_MODES", "OpenLoop", "PID", "ftc_modes",
+__all__ = ["CONTROLLERS", "Controller", "ControllerContext", "FTC_MODES", "OpenLoop", "PID", "ftc_modes",
            "make_controller", "register_controller"]

@@ -4,7 +4,7 @@ A controller kind is a module that defines a :class:`Controller` subclass and re
 factory for it with :func:`register_controller` (the kind's name, the FTC modes it takes).
 The runner, the config and the CLI only look kinds up here (:func:`make_controller`,
 :func:`ftc_modes`): a new controller, in the package or in a user's module, touches no
-other file. The built-in kinds register when ``mjfault.control`` is imported.
+other file. The built-in kinds are the modules of this package, loaded on the first lookup.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.registry import Registry
 
 
 class Controller(ABC):
@@ -61,8 +62,20 @@ class Controller(ABC):
         """The commanded inputs into ``out``."""
 
 
-# factory(spec, where, input_names, output_names, ftc, plant_kind) -> Controller
-Factory = Callable[[dict, str, tuple, tuple, object, str], Controller]
+@dataclass(frozen=True)
+class ControllerContext:
+    """What a controller is built from besides its table: the plant's input and output names,
+    the scenario's FTC mode and the plant kind (which resolves values given per kind). Never the
+    plant itself (the wall: mjfault.sim.wall)."""
+
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...] = ()
+    ftc: object = "none"
+    plant_kind: str = "mujoco"
+
+
+# factory(spec, where, context) -> Controller, as an observer's build(spec, where, context)
+Factory = Callable[[dict, str, ControllerContext], Controller]
 
 
 @dataclass(frozen=True)
@@ -71,31 +84,26 @@ class ControllerKind:
     ftc_modes: tuple  # the scenario's top-level ftc values it takes ("none" first)
 
 
-CONTROLLERS: dict[str, ControllerKind] = {}
+CONTROLLERS = Registry("controller kind", "mjfault.control")
 
 
 def register_controller(kind: str, ftc_modes: tuple = ("none",)):
-    """Decorator of a factory ``(spec, where, input_names, output_names, ftc, plant_kind)``."""
-    def register(factory: Factory) -> Factory:
-        if kind in CONTROLLERS:
-            raise ValueError(f"controller kind {kind!r} is registered twice")
-        CONTROLLERS[kind] = ControllerKind(factory, tuple(ftc_modes))
-        return factory
-
-    return register
+    """Decorator of a factory ``(spec, where, context)`` (context: :class:`ControllerContext`)."""
+    return CONTROLLERS.register(kind, lambda factory: ControllerKind(factory, tuple(ftc_modes)))
 
 
 def ftc_modes() -> tuple:
     """Every registered controller's FTC modes: the names in order, then false and true."""
+    CONTROLLERS.load()
     names = [m for k in CONTROLLERS.values() for m in k.ftc_modes if not isinstance(m, bool)]
     bools = any(isinstance(m, bool) for k in CONTROLLERS.values() for m in k.ftc_modes)
     return (*dict.fromkeys(names), *((False, True) if bools else ()))
 
 
-def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
-                    output_names: tuple[str, ...] = (), ftc="none", plant_kind: str = "mujoco"):
-    """The scenario's controller; ``ftc`` is the scenario's top-level FTC mode; ``plant_kind``
-    resolves values given per plant kind (kind 'car_4ws': its diagnosis thresholds)."""
+def make_controller(spec: dict, where: str, context: ControllerContext):
+    """The scenario's controller; ``context.ftc`` is the scenario's top-level FTC mode."""
+    CONTROLLERS.load()
+    ftc = context.ftc
     kinds = ", ".join(CONTROLLERS)
     if "kind" not in spec:
         raise ConfigError(f"{where}: key 'controller.kind' is missing; allowed: {kinds}")
@@ -111,8 +119,7 @@ def make_controller(spec: dict, where: str, input_names: tuple[str, ...],
     if modes == ("none",) and ftc != "none":
         raise ConfigError(f"{where}: key 'ftc' = {ftc!r}: controller kind {kind!r} has no FTC modes; "
                           "allowed: 'none' (or a controller that takes the mode)")
-    controller = CONTROLLERS[kind].factory(spec, where, tuple(input_names), tuple(output_names), ftc,
-                                           plant_kind)
+    controller = CONTROLLERS[kind].factory(spec, where, context)
     if not isinstance(controller, Controller):
         raise TypeError(f"controller kind {kind!r}: its factory returned a {type(controller).__name__}, "
                         "not a mjfault.control.Controller")

@@ -425,6 +425,6 @@ def _law_rows(M, xh, ff, present, limits, ii, un, u, out, clip):
 
 
 @register_controller("car_4ws", ftc_modes=CAR_4WS_FTC_MODES)
-def _car_4ws(spec, where, input_names, output_names, ftc, plant_kind):
-    return Car4WSController(spec, where, input_names, output_names, ftc=ftc,
-                            plant_kind=plant_kind)
+def _car_4ws(spec, where, context):
+    return Car4WSController(spec, where, context.input_names, context.output_names, ftc=context.ftc,
+                            plant_kind=context.plant_kind)

@@ -249,5 +249,5 @@ class LaneKeepingControllerRows:
 
 
 @register_controller("lane_keeping", ftc_modes=(False, True))
-def _lane_keeping(spec, where, input_names, output_names, ftc, plant_kind):
-    return LaneKeepingController(spec, where, input_names, output_names, ftc=ftc)
+def _lane_keeping(spec, where, context):
+    return LaneKeepingController(spec, where, context.input_names, context.output_names, ftc=context.ftc)

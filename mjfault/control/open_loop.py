@@ -77,14 +77,14 @@ class OpenLoopRows:
 
 
 @register_controller("none")
-def _none(spec, where, input_names, output_names, ftc, plant_kind):
+def _none(spec, where, context):
     unknown = sorted(set(spec) - {"kind"})
     if unknown:
         raise ConfigError(f"{where}: unknown key 'controller.{unknown[0]}' for kind 'none'; "
                           "allowed: kind")
-    return OpenLoop({"kind": "none"}, where, input_names)
+    return OpenLoop({"kind": "none"}, where, context.input_names)
 
 
 @register_controller("open_loop")
-def _open_loop(spec, where, input_names, output_names, ftc, plant_kind):
-    return OpenLoop(spec, where, input_names)
+def _open_loop(spec, where, context):
+    return OpenLoop(spec, where, context.input_names)

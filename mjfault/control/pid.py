@@ -358,5 +358,5 @@ class PIDRows:
 
 
 @register_controller("pid", ftc_modes=FTC_MODES)
-def _pid(spec, where, input_names, output_names, ftc, plant_kind):
-    return PID(spec, where, input_names, output_names, ftc=ftc)
+def _pid(spec, where, context):
+    return PID(spec, where, context.input_names, context.output_names, ftc=context.ftc)

@@ -275,5 +275,5 @@ class UavSMCRows:
 
 
 @register_controller("uav_smc", ftc_modes=UAV_FTC_MODES)
-def _uav_smc(spec, where, input_names, output_names, ftc, plant_kind):
-    return UavSMC(spec, where, input_names, output_names, ftc=ftc)
+def _uav_smc(spec, where, context):
+    return UavSMC(spec, where, context.input_names, context.output_names, ftc=context.ftc)

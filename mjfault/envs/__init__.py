@@ -19,13 +19,15 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 
+from mjfault.registry import Registry
+
 from .env import FaultEnv, ScenarioController, Tracking
 from .faults import FaultCandidate, FaultDistribution
 from .recording import RecordEpisodes
 from .vector import FaultVectorEnv
 
 __all__ = ["ENVS", "FaultEnv", "FaultCandidate", "FaultDistribution", "FaultVectorEnv", "RecordEpisodes",
-           "ScenarioController", "Tracking", "register_envs"]
+           "ScenarioController", "Tracking", "register_env", "register_envs"]
 
 
 @dataclass(frozen=True)
@@ -38,36 +40,42 @@ class EnvSpec:
 
 # Magnitudes: the ranges of the scenario's own faults (each scenario file gives their source);
 # onsets inside each scenario's run, after its observers' start-up transients.
-ENVS: dict[str, EnvSpec] = {
-    "HydraulicSlider-v0": EnvSpec(
-        "hydraulic-slider-combined",
-        FaultDistribution((FaultCandidate("fa", "actuator", ("load_pressure",), 5e3, 2.5e4),
-                           FaultCandidate("fp", "sensor", ("position",), 2e-3, 6e-3),
-                           FaultCandidate("fv", "sensor", ("velocity",), 2e-3, 6e-3)), onset=(1.0, 12.0)),
-        None),
-    "FlexibleLink-v0": EnvSpec(
-        "flexible-link-paper",
-        FaultDistribution((FaultCandidate("fa", "actuator", {"mujoco": ("motor",), "nominal": ("fault_input",)},
-                                          0.2, 2.0),
-                           FaultCandidate("fs", "sensor", {"mujoco": ("theta_m", "omega_l"),
-                                                           "nominal": ("omega_m", "omega_l")}, 0.5, 1.5,
-                                          weights=(0.1, 0.2))), onset=(1.0, 15.0)),
-        Tracking("state", "theta_l", "healthy")),
-    "Car4WS-v0": EnvSpec(
-        "car-4ws-faults-apart-dry",
-        FaultDistribution((FaultCandidate("f_front", "actuator", ("steer_front",), 0.005, 0.02),
-                           FaultCandidate("f_rear", "actuator", ("steer_rear",), 0.003, 0.01)), onset=(1.0, 7.0)),
-        None, ("yaw_rate", "side_slip")),  # seed 002 measures these two only
-    "CarLaneKeeping-v0": EnvSpec(
-        "car-lane-keeping-sensor-faults",
-        FaultDistribution((FaultCandidate("f_psiL", "sensor", ("psi_L",), 0.3, 1.0),
-                           FaultCandidate("f_yL", "sensor", ("y_L",), 0.2, 0.6)), onset=(0.5, 10.0)),
-        None, ("side_slip", "yaw_rate", "psi_L", "y_L")),  # seed 001's measured outputs
-    "UAVLongitudinal-v0": EnvSpec(
-        "uav-model-1",
-        FaultDistribution((FaultCandidate("F", "actuator", ("elevator",), 0.5, 2.0),), onset=(5.0, 20.0)),
-        Tracking("output", "pitch", "healthy")),
-}
+ENVS = Registry("environment id")
+
+
+def register_env(env_id: str, spec: EnvSpec) -> EnvSpec:
+    """Add ``mjfault/<env_id>`` (the table ``ENVS``, gymnasium's registry at ``register_envs``)."""
+    return ENVS.add(env_id, spec)
+
+
+register_env("HydraulicSlider-v0", EnvSpec(
+    "hydraulic-slider-combined",
+    FaultDistribution((FaultCandidate("fa", "actuator", ("load_pressure",), 5e3, 2.5e4),
+                       FaultCandidate("fp", "sensor", ("position",), 2e-3, 6e-3),
+                       FaultCandidate("fv", "sensor", ("velocity",), 2e-3, 6e-3)), onset=(1.0, 12.0)),
+    None))
+register_env("FlexibleLink-v0", EnvSpec(
+    "flexible-link-paper",
+    FaultDistribution((FaultCandidate("fa", "actuator", {"mujoco": ("motor",), "nominal": ("fault_input",)},
+                                      0.2, 2.0),
+                       FaultCandidate("fs", "sensor", {"mujoco": ("theta_m", "omega_l"),
+                                                       "nominal": ("omega_m", "omega_l")}, 0.5, 1.5,
+                                      weights=(0.1, 0.2))), onset=(1.0, 15.0)),
+    Tracking("state", "theta_l", "healthy")))
+register_env("Car4WS-v0", EnvSpec(
+    "car-4ws-faults-apart-dry",
+    FaultDistribution((FaultCandidate("f_front", "actuator", ("steer_front",), 0.005, 0.02),
+                       FaultCandidate("f_rear", "actuator", ("steer_rear",), 0.003, 0.01)), onset=(1.0, 7.0)),
+    None, ("yaw_rate", "side_slip")))  # seed 002 measures these two only
+register_env("CarLaneKeeping-v0", EnvSpec(
+    "car-lane-keeping-sensor-faults",
+    FaultDistribution((FaultCandidate("f_psiL", "sensor", ("psi_L",), 0.3, 1.0),
+                       FaultCandidate("f_yL", "sensor", ("y_L",), 0.2, 0.6)), onset=(0.5, 10.0)),
+    None, ("side_slip", "yaw_rate", "psi_L", "y_L")))  # seed 001's measured outputs
+register_env("UAVLongitudinal-v0", EnvSpec(
+    "uav-model-1",
+    FaultDistribution((FaultCandidate("F", "actuator", ("elevator",), 0.5, 2.0),), onset=(5.0, 20.0)),
+    Tracking("output", "pitch", "healthy")))
 
 
 def table_rows() -> list[str]:

@@ -446,12 +446,12 @@ class ScenarioController:
         self.controller = None
 
     def reset(self) -> None:
-        from mjfault.control import make_controller
+        from mjfault.control import ControllerContext, make_controller
 
         s = self.env.session
         scenario = s.scenario
-        c = make_controller(scenario["controller"], "ScenarioController", s.plant.input_names,
-                            s.plant.output_names, ftc=scenario.get("ftc", "none"), plant_kind=s.plant_kind)
+        c = make_controller(scenario["controller"], "ScenarioController", ControllerContext(
+            tuple(s.plant.input_names), tuple(s.plant.output_names), scenario.get("ftc", "none"), s.plant_kind))
         c.bind(s.control_dt)
         c.check_references(s.observers)
         c.reset()

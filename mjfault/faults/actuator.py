@@ -54,9 +54,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.spec import as_float, get_float
 
 from .profiles import make_profile
-from mjfault.spec import as_float, get_float
+from .registry import PORTS, register_fault
 
 __all__ = [
     "FaultCommon", "Fault", "ChannelFault", "ProfiledFault", "Bias", "LossOfEffectiveness", "Gain",
@@ -452,13 +453,12 @@ class Intermittent(ChannelFault):
         return f
 
 
-ACTUATOR_KINDS: dict[str, type[ChannelFault]] = {
-    "bias": Bias,
-    "loss_of_effectiveness": LossOfEffectiveness,
-    "gain": Gain,
-    "lock": Freeze,
-    "float": Float,
-    "hard_over": HardOver,
-    "drift": Drift,
-    "intermittent": Intermittent,
-}
+register_fault("actuator", "bias")(Bias)
+register_fault("actuator", "loss_of_effectiveness")(LossOfEffectiveness)
+register_fault("actuator", "gain")(Gain)
+register_fault("actuator", "lock")(Freeze)
+register_fault("actuator", "float")(Float)
+register_fault("actuator", "hard_over")(HardOver)
+register_fault("actuator", "drift")(Drift)
+register_fault("actuator", "intermittent")(Intermittent)
+ACTUATOR_KINDS = PORTS["actuator"]  # (kind -> class; the injector reads PORTS)

@@ -4,7 +4,7 @@ Every fault table has the common keys
 
 name      str, required: the true fault signal's name (``fa``, ``fs``, ...), unique per plant
 port      "actuator" | "sensor" | "parameter"
-kind      one of the port's kinds (``ACTUATOR_KINDS``, ``SENSOR_KINDS``, ``PARAMETER_KINDS``)
+kind      one of the port's kinds (``mjfault.faults.registry.PORTS``)
 channels  actuator/sensor: list of channel names of that port (required)
 weights   actuator/sensor kinds with a scalar signal: one float per channel,
           default 1.0 each (the paper's distribution column, e.g. D of seed 004 eq. (1))
@@ -44,20 +44,16 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.kinds import PLANT_KINDS
-
-from .actuator import ACTUATOR_KINDS, ChannelFault, Fault, FaultCommon
-from .parameter import PARAMETER_KINDS, ParameterAccess, ParameterFault
-from .profiles import ScaledProfile, ShiftedProfile
 from mjfault.spec import as_float, check_keys, get_float, get_str
-from .sensor import SENSOR_KINDS
+
+from . import sensor  # noqa: F401 (its kinds register)
+from .actuator import ChannelFault, Fault, FaultCommon
+from .parameter import ParameterAccess, ParameterFault
+from .profiles import ScaledProfile, ShiftedProfile
+from .registry import PORTS
 
 __all__ = ["make_fault", "FaultInjector", "PORTS", "PLANT_KINDS", "healthy_twin", "has_twin"]
 
-PORTS: dict[str, dict[str, type[Fault]]] = {
-    "actuator": ACTUATOR_KINDS,
-    "sensor": SENSOR_KINDS,
-    "parameter": PARAMETER_KINDS,
-}
 _COMMON_KEYS = frozenset({"name", "port", "kind", "start", "end", "plants", "episode", "enabled", "shift",
                           "scale"})
 

@@ -31,9 +31,10 @@ from typing import Protocol
 import numpy as np
 
 from mjfault.errors import ConfigError
+from mjfault.spec import as_float, get_str
 
 from .actuator import Fault, FaultCommon
-from mjfault.spec import as_float, get_str
+from .registry import PORTS, register_fault
 
 __all__ = ["ParameterAccess", "ParameterFault", "SetParameter", "ScaleParameter",
            "PARAMETER_KINDS"]
@@ -172,4 +173,6 @@ class ScaleParameter(ParameterFault):
         return original * self._shaped(original)
 
 
-PARAMETER_KINDS: dict[str, type[ParameterFault]] = {"set": SetParameter, "scale": ScaleParameter}
+register_fault("parameter", "set")(SetParameter)
+register_fault("parameter", "scale")(ScaleParameter)
+PARAMETER_KINDS = PORTS["parameter"]  # (kind -> class; the injector reads PORTS)

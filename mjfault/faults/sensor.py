@@ -38,9 +38,10 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.limits import MAX_CONTROL_STEPS
+from mjfault.spec import get_float, get_int, get_str
 
 from .actuator import Bias, ChannelFault, Drift, FaultCommon, FaultRows, Freeze, Gain
-from mjfault.spec import get_float, get_int, get_str
+from .registry import PORTS, register_fault
 
 __all__ = ["Noise", "Dropout", "Delay", "Quantization", "Spikes", "SENSOR_KINDS"]
 
@@ -240,14 +241,13 @@ class Spikes(ChannelFault):
         return float(signal[self._i0] - clean0)
 
 
-SENSOR_KINDS: dict[str, type[ChannelFault]] = {
-    "bias": Bias,
-    "drift": Drift,
-    "gain": Gain,
-    "noise": Noise,
-    "stuck": Freeze,
-    "dropout": Dropout,
-    "delay": Delay,
-    "quantization": Quantization,
-    "spikes": Spikes,
-}
+register_fault("sensor", "bias")(Bias)
+register_fault("sensor", "drift")(Drift)
+register_fault("sensor", "gain")(Gain)
+register_fault("sensor", "noise")(Noise)
+register_fault("sensor", "stuck")(Freeze)
+register_fault("sensor", "dropout")(Dropout)
+register_fault("sensor", "delay")(Delay)
+register_fault("sensor", "quantization")(Quantization)
+register_fault("sensor", "spikes")(Spikes)
+SENSOR_KINDS = PORTS["sensor"]  # (kind -> class; the injector reads PORTS)

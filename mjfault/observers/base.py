@@ -11,6 +11,7 @@ import numpy as np
 
 from mjfault.errors import ConfigError
 from mjfault.kernels import gather, scatter
+from mjfault.registry import Registry
 from mjfault.units import norm as norm_unit
 
 
@@ -119,7 +120,7 @@ class ObserverKind:
     baseline: bool = False  # a comparison the paper does not make (left out of timed pipelines)
 
 
-OBSERVERS: dict[str, ObserverKind] = {}
+OBSERVERS = Registry("observer kind", "mjfault.observers")
 
 
 def register_observer(kind: str, plant: str, keys, design: DesignOf | None = None,
@@ -130,13 +131,7 @@ def register_observer(kind: str, plant: str, keys, design: DesignOf | None = Non
     control period, never its true state). ``design`` gives the LMI design a table asks for
     without building the observer (None for observers without one, e.g. a Kalman filter).
     """
-    def register(build: Build) -> Build:
-        if kind in OBSERVERS:
-            raise ValueError(f"observer kind {kind!r} is registered twice")
-        OBSERVERS[kind] = ObserverKind(plant, frozenset(keys), build, design, baseline)
-        return build
-
-    return register
+    return OBSERVERS.register(kind, lambda build: ObserverKind(plant, frozenset(keys), build, design, baseline))
 
 
 def spec_number(spec: dict, key: str, default: float, where: str, positive: bool = True) -> float:

@@ -25,25 +25,14 @@ defined elsewhere registers when its module is imported.
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-
 import numpy as np
 
 from mjfault.errors import ConfigError, InfeasibleDesign
 from mjfault.observers.base import COMMON_KEYS, OBSERVERS, ObserverKind
 
-_NOT_KINDS = {"base", "registry", "super_twisting"}
-
-
 def observer_kinds() -> dict[str, ObserverKind]:
     """Every registered kind, the built-in ones imported first."""
-    import mjfault.observers as package
-
-    for info in pkgutil.iter_modules(package.__path__):
-        if info.name not in _NOT_KINDS:
-            importlib.import_module(f"{package.__name__}.{info.name}")
-    return OBSERVERS
+    return OBSERVERS.load()
 
 
 def _checked(spec: dict, where: str) -> ObserverKind:

@@ -9,39 +9,28 @@ defined elsewhere registers when its module is imported.
 
 from __future__ import annotations
 
-import importlib
 import inspect
-import pkgutil
 
 from mjfault.errors import ConfigError
 from mjfault.kinds import PLANT_KINDS
 
-from .base import PLANTS, MujocoPlant, Plant, register_plant
+from .base import MujocoPlant, Plant, plants, register_plant
 
 __all__ = ["PLANT_KINDS", "MujocoPlant", "Plant", "make_plant", "plant_class", "plant_names",
-           "register_plant"]
-
-_NOT_PLANTS = {"base", "nominal"}
-
-
-def _registered() -> dict[str, dict[str, type]]:
-    for info in pkgutil.iter_modules(__path__):
-        if info.name not in _NOT_PLANTS:
-            importlib.import_module(f"{__name__}.{info.name}")
-    return PLANTS
+           "plants", "register_plant"]
 
 
 def plant_names() -> tuple[str, ...]:
     """Every registered plant's name, sorted."""
-    return tuple(sorted(_registered()))
+    return tuple(sorted(plants()))
 
 
 def plant_class(plant_name: str, kind: str) -> type[Plant]:
     """The class ``make_plant`` would instantiate, or ConfigError naming what is allowed."""
-    plants = _registered()
-    if plant_name not in plants:
+    registered = plants()
+    if plant_name not in registered:
         raise ConfigError(f"plant = {plant_name!r}; allowed: {', '.join(plant_names())}")
-    classes = plants[plant_name]
+    classes = registered[plant_name]
     if kind not in classes:
         raise ConfigError(f"plant {plant_name!r}: kind = {kind!r}; allowed: "
                           f"{', '.join(k for k in PLANT_KINDS if k in classes)}")

@@ -25,13 +25,14 @@ import mujoco
 import numpy as np
 
 from mjfault.errors import ConfigError, SimulationDiverged
-from mjfault.kinds import PLANT_KINDS
 from mjfault.kernels import gather
+from mjfault.kinds import PLANT_KINDS
 from mjfault.linear import LinearModel, signals
 from mjfault.plants import mjc
 from mjfault.plants.kernels import gather_state, new_params
+from mjfault.registry import Registry
 
-__all__ = ["Plant", "MujocoPlant", "PARAMETER_ELEMENTS", "PLANTS", "check_physics_dt", "register_plant"]
+__all__ = ["Plant", "MujocoPlant", "PARAMETER_ELEMENTS", "PLANT_CLASSES", "check_physics_dt", "plants", "register_plant"]
 
 # element -> (mjtObj used to resolve the target name, prefix of the mjModel arrays)
 _MODEL_ARRAYS = {
@@ -76,8 +77,8 @@ def check_physics_dt(physics_dt, where: str) -> float:
     return value
 
 
-# plant name -> {kind: class}; filled by register_plant where each class is defined
-PLANTS: dict[str, dict[str, type]] = {}
+# (plant name, kind) -> class; filled by register_plant where each class is defined
+PLANT_CLASSES = Registry("plant", "mjfault.plants")
 
 
 def register_plant(name: str):
@@ -85,14 +86,19 @@ def register_plant(name: str):
     def register(cls):
         if cls.kind not in PLANT_KINDS:
             raise ValueError(f"{cls.__name__}.kind = {cls.kind!r}; allowed: {', '.join(PLANT_KINDS)}")
-        kinds = PLANTS.setdefault(name, {})
-        if cls.kind in kinds:
-            raise ValueError(f"plant {name!r} ({cls.kind}) is registered twice")
-        kinds[cls.kind] = cls
+        PLANT_CLASSES.add((name, cls.kind), cls)
         cls.plant_name = name
         return cls
 
     return register
+
+
+def plants() -> dict[str, dict[str, type]]:
+    """plant name -> {kind: class} of every registered plant, the built-in ones loaded first."""
+    out: dict[str, dict[str, type]] = {}
+    for (name, kind), cls in PLANT_CLASSES.load().items():
+        out.setdefault(name, {})[kind] = cls
+    return out
 
 
 class Plant(ABC):

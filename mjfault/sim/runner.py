@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from mjfault.control import make_controller
+from mjfault.control import ControllerContext, make_controller
 from mjfault.disturbances import Disturbances
 from mjfault.envelope import Envelope
 from mjfault.errors import ConfigError, LostControl, RunStopped, SimulationDiverged
@@ -183,9 +183,8 @@ class Session:
         if clash:
             raise ConfigError(f"{where}: disturbance name(s) {sorted(clash)} are taken by the plant's own "
                               f"disturbances ({', '.join(plant.disturbances())})")
-        self.controller = make_controller(scenario["controller"], where, plant.input_names,
-                                          plant.output_names, ftc=scenario.get("ftc", "none"),
-                                          plant_kind=plant_kind)
+        self.controller = make_controller(scenario["controller"], where, ControllerContext(
+            tuple(plant.input_names), tuple(plant.output_names), scenario.get("ftc", "none"), plant_kind))
         self.controller.bind(self.control_dt)
         context = ObserverContext(
             scenario["plant"], plant_kind, self.control_dt, plant.input_names,
@@ -256,8 +255,8 @@ class Session:
                                       f"{key.split('_')[0]}; known: {', '.join(known) or 'none'}")
         if tracking is not None:  # every mode must be one the controller takes, before the run
             for mode in tracking["modes"]:
-                make_controller(scenario["controller"], f"{where}: metrics.tracking.modes",
-                                plant.input_names, plant.output_names, ftc=mode, plant_kind=plant_kind)
+                make_controller(scenario["controller"], f"{where}: metrics.tracking.modes", ControllerContext(
+                    tuple(plant.input_names), tuple(plant.output_names), mode, plant_kind))
         # (a fault of the other plant kind only is checked in full by that kind's session)
         declared = {f.get("name") for f in scenario["faults"]
                     if isinstance(f, dict) and isinstance(f.get("name"), str)}

@@ -41,6 +41,7 @@ chromium:
 bench: install
 	$(VENV)/bin/mjfault bench flexible-link-paper --out benchmarks/results
 	$(PY) benchmarks/flexible_link_peer.py flexible-link-paper --out benchmarks/results
+	$(PY) benchmarks/plant_io_speed.py --out benchmarks/results
 
 # The shipped robustness benchmark: first each system's thresholds, calibrated on 40 healthy runs
 # of its design point (benchmarks/robustness/*.calibrate.toml -> mjfault/thresholds/<scenario>.json),

@@ -32,7 +32,7 @@ def compiled(fn):
 
 @compiled
 def gather(src, index, out):
-    """``out[j] = src[index[j]]`` (``ndarray.take(out=)`` costs ~1.5 us of checks for a few entries)."""
+    """``out[j] = src[index[j]]`` (``ndarray.take(out=)`` spends more on its argument checks than on a few entries)."""
     for j in range(index.shape[0]):
         out[j] = src[index[j]]
 

@@ -13,10 +13,13 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 def test_wheel_ships_models_and_scenarios(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(tmp_path), str(ROOT)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--verbose", "-w", str(tmp_path), str(ROOT)],
         capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
+    # the build's own warnings (pip shows them with --verbose): none about the package layout
+    assert "would be ignored" not in proc.stdout + proc.stderr
+    assert "BuildBackendWarning" not in proc.stdout + proc.stderr
     (wheel,) = tmp_path.glob("mjfault-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     for model in sorted((ROOT / "models").glob("*/*.xml")):

@@ -1,7 +1,6 @@
 """Plant layer behaviour (mjfault.plants.base / nominal / make_plant), on the flexible link."""
 
 import math
-import time
 
 import mujoco
 import numpy as np
@@ -282,43 +281,3 @@ def test_missing_names_in_the_model_are_config_errors(tmp_path):
         FlexibleLinkMujoco(xml_path=xml)
 
 
-# --- cost -------------------------------------------------------------------------------------
-def best_of(fn, repeats=5, number=2000):
-    best = math.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t) / number)
-    return best
-
-
-def test_cost_of_advance(capsys):
-    """advance(u, 10) of both plants next to bare MuJoCo (printed; run with -s to see)."""
-    mj, nom = FlexibleLinkMujoco(), FlexibleLinkNominal()
-    mj.reset(PAPER_X0)
-    nom.reset(PAPER_X0)
-    u1, u2, y = np.array([0.5]), np.array([0.5, 0.0]), np.zeros(3)
-    m, d = mujoco.MjModel.from_xml_path(mj.xml_path), None
-    d = mujoco.MjData(m)
-
-    def bare_loop():
-        for _ in range(10):
-            mujoco.mj_step(m, d)
-
-    t_bare = best_of(bare_loop)
-    t_bare_c = best_of(lambda: mujoco.mj_step(m, d, 10))
-    t_mj = best_of(lambda: mj.advance(u1, 10))
-    t_mj_io = best_of(lambda: (mj.advance(u1, 10), mj.outputs(y)))
-    t_nom = best_of(lambda: nom.advance(u2, 10))
-    with capsys.disabled():
-        print(f"\n  bare mj_step Python loop: {t_bare / 10 * 1e6:.2f} us/step "
-              f"({10 / t_bare / 1e3:.0f} k steps/s); mj_step(nstep=10): {t_bare_c * 1e6:.1f} us")
-        print(f"  FlexibleLinkMujoco.advance(u, 10): {t_mj * 1e6:.1f} us "
-              f"(+ outputs(): {t_mj_io * 1e6:.1f} us)")
-        print(f"  FlexibleLinkNominal.advance(u, 10): {t_nom * 1e6:.1f} us")
-    # The plant adds its checks (~3-6 us) to MuJoCo's C loop; the nominal unrolled
-    # RK4 (~1 us/step) is faster than MuJoCo's RK4 (~6 us/step). Loose bounds,
-    # min-of-5 timings, so that a loaded CI machine does not fail them.
-    assert t_mj < 1.5 * t_bare_c + 20e-6
-    assert t_nom < t_bare_c

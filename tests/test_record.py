@@ -1,7 +1,6 @@
 """Recording round trips: .rrd (read back with rerun's reader), .npz, .json."""
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -257,24 +256,18 @@ def test_bad_inputs(tmp_path):
         record.read_rrd(tmp_path / "other.rrd")
 
 
-def test_write_rrd_timing_n20000(tmp_path, capsys):
+def test_a_long_run_records_every_sample(tmp_path):
+    """20 000 instants of 33 scalar entities: every sample of every entity comes back (the
+    write and read times are benchmarks/plant_io_speed.py's)."""
     # 33 scalar entities: 4 states (+8 estimates), the 19 other channels of the fixture and
     # its 2 detection thresholds
     r = synthetic_result(n=20000, extra_states=1)
     n_entities = len(expected_paths(r)) - 1
     assert n_entities == 33
-    t0 = time.perf_counter()
     record.write_rrd(r, tmp_path / "big.rrd")
-    dt = time.perf_counter() - t0
-    size = (tmp_path / "big.rrd").stat().st_size
-    t1 = time.perf_counter()
     rec = record.read_rrd(tmp_path / "big.rrd")
-    dt_read = time.perf_counter() - t1
-    with capsys.disabled():
-        print(f"\nwrite_rrd n=20000, {n_entities} entities: {dt * 1e3:.1f} ms, "
-              f"{size / 1e6:.2f} MB; read_rrd {dt_read * 1e3:.1f} ms")
     assert all(c == 20000 for c in rec.sample_counts.values())
-    assert dt < 10.0  # generous CI bound; measured value is printed above
+    np.testing.assert_array_equal(rec.state, r.state)
 
 
 def test_runs_recorded_before_the_newer_groups_still_read(tmp_path):

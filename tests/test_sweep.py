@@ -82,12 +82,18 @@ def test_process_pool_gives_the_same_table_bit_for_bit(sweep_file, serial, tmp_p
     assert _bytes(tmp_path) == _bytes(serial)
 
 
-def test_a_finished_sweep_reruns_nothing(sweep_file, serial):
+def test_a_finished_sweep_reruns_nothing(sweep_file, serial, monkeypatch):
+    import mjfault.sweep as sweep_module
+
     before = {p.name: p.stat().st_mtime_ns for p in (serial / "cells").iterdir()}
-    start = time.monotonic()
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("a finished cell was run again")
+
+    monkeypatch.setattr(sweep_module, "run_cell", no_run)
+    monkeypatch.setattr(sweep_module, "run_batch", no_run)
     run_sweep(sweep_file, serial, executor="serial", progress=False)
     assert {p.name: p.stat().st_mtime_ns for p in (serial / "cells").iterdir()} == before
-    assert time.monotonic() - start < 30  # checks only: 4 runs would take longer on a loaded machine
 
 
 def test_a_killed_sweep_restarted_ends_with_the_same_table(sweep_file, serial, tmp_path):

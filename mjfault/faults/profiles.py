@@ -3,8 +3,7 @@
 A profile is the scalar fault signal f(t) of the papers (fa, fs, fp, ...)
 before it is distributed over channels. ``make_profile(spec, where)`` builds
 one from a TOML table; the result is a callable ``p(t) -> float`` of the
-absolute simulation time, cheap enough (a few hundred ns) to be evaluated at
-every control step.
+absolute simulation time, cheap enough to be evaluated at every control step.
 
 Kinds and keys
 --------------
@@ -35,8 +34,8 @@ later piece, which only matters on a measure-zero set of instants.
 Expressions allow numbers, ``t``, ``pi``, ``+ - * / **``, unary minus,
 parentheses and the functions sin cos tan exp log sqrt abs tanh sign. They are
 parsed with :mod:`ast`, checked against that whitelist and compiled once into
-a plain Python function over :mod:`math` (no numpy: scalar numpy calls cost
-~1 us each). ``**`` is evaluated by ``math.pow`` so that a negative base with a
+a plain Python function over :mod:`math` (no numpy: a scalar numpy call costs
+more than the arithmetic). ``**`` is evaluated by ``math.pow`` so that a negative base with a
 fractional exponent is an error instead of a complex number.
 """
 

@@ -253,18 +253,17 @@ class MujocoPlant(Plant):
     Sensors: after ``mj_step`` ``data.sensordata`` belongs to the state
     *before* the last step (MuJoCo evaluates sensors inside the step's first
     ``mj_forward``). ``outputs()`` therefore runs ``mj_forward`` once, lazily,
-    when the state changed since the last evaluation. Measured on the flexible
-    link (MuJoCo 4.0.1): ``mj_forward`` 1.5 us, the position+velocity stages
-    with their sensors 1.6 us (no cheaper), one RK4 step 5.9 us; so it costs
-    about 2.5 % of a 10-step control period, and it never changes the
-    trajectory (``mj_step`` recomputes the same quantities).
+    when the state changed since the last evaluation: one ``mj_forward`` a
+    control period, a small part of the period's physics steps (the
+    position+velocity stages with their sensors are no cheaper), and it never
+    changes the trajectory (``mj_step`` recomputes the same quantities).
 
     Divergence: after every ``advance`` the final state gets MuJoCo's own
     checks (``mj_checkPos``/``mj_checkVel``: NaN, Inf or |value| > 1e10) and
     the warning counters are tested; act (which MuJoCo never checks) is
     tested for NaN/Inf. MuJoCo resets ``mjData`` when it
     meets a bad qpos/qvel/qacc, so ``advance`` keeps the state it started
-    from (``mj_getState``, 0.9 us) and on failure replays the interval one
+    from (``mj_getState``, cheap next to a step) and on failure replays the interval one
     step at a time to report the exact time. This needs ``custom_physics`` to
     depend on ``mjData`` only (keep its integrator states in ``data.act`` or
     ``data.userdata``).
@@ -360,7 +359,7 @@ class MujocoPlant(Plant):
         self._qacc, self._act_dot = data.qacc, data.act_dot
         self._ctrl, self._sensordata = data.ctrl, data.sensordata
         self._warnings = data.warning.number  # live (strided) view of the 7 warning counters
-        self._no_warnings = bytes(self._warnings.nbytes)  # tobytes() compare: 0.2 us vs any() 1.2 us
+        self._no_warnings = bytes(self._warnings.nbytes)  # (a bytes compare is cheaper than any())
         self._has_act = model.na > 0
         self._save_spec = mujoco.mjtState.mjSTATE_INTEGRATION
         self._saved = np.zeros(mujoco.mj_stateSize(model, self._save_spec))
@@ -488,7 +487,7 @@ class MujocoPlant(Plant):
         self._sensors_stale = True
         # MuJoCo checks qpos/qvel (NaN, Inf, |x| > 1e10) at the start of each
         # step, so only the final state is unchecked: run the same checks on it
-        # (0.3 us; act, which MuJoCo never checks, only if the model has any).
+        # (act, which MuJoCo never checks, only if the model has any).
         # Test counters, not deltas: MuJoCo's own mj_resetData on a bad state
         # zeroes them before counting the new warning; reset() zeroes them too.
         if self._kernel_only:

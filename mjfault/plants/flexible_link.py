@@ -121,7 +121,7 @@ def _nominal_rhs(x, u, c):
 
 
 def _nominal_stepper(x, u, c, h, n):
-    """``n`` classic RK4 steps of :func:`_nominal_rhs`, unrolled (1.0 us/step vs 4.1 generic)."""
+    """``n`` classic RK4 steps of :func:`_nominal_rhs`, unrolled (several times faster than the generic RK4)."""
     a21, a22, b1, a41, g4, d4, e1, e2, e3, e4 = c
     x1, x2, x3, x4 = x
     v, fa = u

@@ -2,7 +2,7 @@
 
 MuJoCo leaves some physics to the plants (tyre forces, hydraulic chambers,
 aerodynamics): it runs once before every ``mj_step``. Written in Python it cost
-10-20 us per physics step, three to four times MuJoCo's own step, and it is
+several times MuJoCo's own step, and it is
 what a batch of runs must do for all runs at once. So each plant writes it once,
 as a numba kernel over arrays with a leading axis of N runs, and both engines
 call the same compiled code: a single run with N = 1 (views of its own

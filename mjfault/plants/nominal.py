@@ -7,11 +7,11 @@ what the design model leaves out.
 
 Speed: the state is a Python list of floats and the right-hand side works on
 scalars (``math.sin``), because at 1e-4 s steps over a 20 s run (2e5 steps)
-numpy's per-call overhead on 4-vectors (~1 us per operation) would dominate.
+numpy's per-call overhead on 4-vectors would dominate.
 A plant module may also pass ``stepper``, an unrolled n-step RK4 of its own
 ODE; it must agree with the generic RK4 (:meth:`NominalPlant.rk4`) to
-rounding, which its tests check. Measured for the flexible link on this
-machine: generic RK4 4.1 us/step, unrolled 1.0 us/step (MuJoCo RK4: 5.9).
+rounding, which its tests check (the flexible link's is several times faster than
+the generic one: ``benchmarks/flexible_link_peer.py``).
 """
 
 from __future__ import annotations

@@ -135,7 +135,7 @@ class _Stepped:
     def _shared_models(self, sessions) -> list:
         """The model each run is stepped on: runs whose models are identical (MuJoCo's binary
         model file, byte for byte) share one, which keeps it in the cache when the batch goes
-        round all runs once per physics step (measured: 5.1 -> 3.0 us per run-step at N = 256);
+        round all runs once per physics step (``benchmarks/batch_speed.py`` measures the batch);
         not when a parameter fault is to change some run's own model during the run."""
         if any(s.injector._parameter for s in sessions):
             return self.models

@@ -1,8 +1,8 @@
 """The control instants of a batch over (N, .) arrays: the batched engine's control half.
 
 ``Session._control`` does steps 1-5 of :mod:`mjfault.sim.runner` for one run, through its
-Python objects: ~250 us per instant on the car, ten times what MuJoCo needs to step it over
-the period. Here the same steps run for all N runs at once, each component in its batched
+Python objects, which costs several times what MuJoCo needs to step the plant over the
+period (``benchmarks/batch_speed.py``). Here the same steps run for all N runs at once, each component in its batched
 form (``rows``), defined next to it: the plant's I/O (``MujocoPlant.rows``), each fault
 (``Fault.rows``), observer (``Observer.rows``) and controller (``Controller.rows``). A row
 form computes, run by run, the same float operations as the single object (shared compiled

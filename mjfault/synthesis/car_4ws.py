@@ -227,7 +227,7 @@ def observability_rank(Abar: np.ndarray, Cbar: np.ndarray) -> int:
 def _ctrl_parts(model, gamma, al):
     """Constant and weight terms of the congruence-transformed (27) on the x subsystem."""
     a1, a2, a3, a4, a5, a6, a7, a8, a9 = al
-    A, B, C = model.A, model.B, model.C
+    C = model.C
     D1, D2, E1, E2 = model.D1, model.D2, model.E1, model.E2
     eps2 = model.lipschitz
     # coefficient of -Q B B^T Q in Omega_4 (47) with E2 = I: 2 gamma - (a4 + a7) gamma - gamma/a9

@@ -1,8 +1,8 @@
 """What every synthesis returns, the one way an LMI design is solved, and its numpy rechecks.
 
-Every LMI design in :mod:`mjfault.synthesis` follows the same three rules (DESIGN.md,
-"Portable numerics"); they are what make a design give the same answer on another
-machine, whose solver takes another floating-point path:
+Every LMI design in :mod:`mjfault.synthesis` follows the same three rules; they are what
+make a design give the same answer on another machine, whose solver takes another
+floating-point path (``tests/test_design_portability.py`` perturbs the solver to check it):
 
 1. **Margins in the problem.** Every constraint that a recheck holds to a sign is
    imposed with a margin well above the solver's accuracy: ``P >> (1 + eps) I``
@@ -298,14 +298,6 @@ def eigen_scale(X: np.ndarray, lowest: bool = True) -> float:
     v = V[:, 0 if lowest else -1]
     d = np.sqrt(np.abs(np.diag(X)))
     return max(float(np.abs(v) @ d) ** 2, 1.0)
-
-
-def require_margin(value: float, minimum: float, what: str) -> None:
-    """Raise InfeasibleDesign when a rechecked figure is below ``minimum``."""
-    if not np.isfinite(value) or value < minimum:
-        raise InfeasibleDesign(
-            f"{what}: rechecked margin {value:.3e} < required {minimum:.3e}", residual=value
-        )
 
 
 def require_small(value: float, tol: float, what: str) -> None:
@@ -624,8 +616,7 @@ def solve_lmi(where: str, stage: str, build: Callable, *, optional: bool = False
 
     Every status but "optimal", every ``SolverError`` and a missing value raise
     InfeasibleDesign naming ``where`` and the stage; with ``optional=True`` they
-    return None instead (the record says what failed; the caller states its
-    fallback with :func:`record_fallback`).
+    return None instead (the record says what failed).
     """
     settings = current_settings()
     call = _CALL.get()
@@ -671,14 +662,4 @@ def solve_lmi(where: str, stage: str, build: Callable, *, optional: bool = False
                                f"{detail}; accepted: {', '.join(ACCEPTED_STATUSES)}")
     return Solution({k: (float(v) if v.ndim == 0 else v) for k, v in values.items()}, (record,))
 
-
-def record_fallback(stage: str, why: str) -> None:
-    """Mark the last record of ``stage`` as not used, saying what the design used instead."""
-    call = _CALL.get()
-    if call is None:
-        return
-    for i in range(len(call.records) - 1, -1, -1):
-        if call.records[i].stage == stage:
-            call.records[i] = dataclasses.replace(call.records[i], fallback=why)
-            return
 

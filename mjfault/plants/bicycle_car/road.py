@@ -15,10 +15,6 @@ from ..kernels import physics_kernel
 __all__ = ['Road', 'straight_road', 'double_lane_change', 'ROADS', 'make_road', 'vision_outputs']
 
 # --- road --------------------------------------------------------------------------------------
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 class Road:
     r"""A centreline (x, y, heading, curvature) along arc length s, tabulated every ``ds``.
 

@@ -76,6 +76,7 @@ import numpy as np
 
 from mjfault.control.base import Controller, register_controller
 from mjfault.errors import ConfigError
+from mjfault.spec import check_keys
 from mjfault.kernels import compiled, dot, matvec
 from mjfault.linear import discretize
 
@@ -110,9 +111,7 @@ class Car4WSController(Controller):
         from mjfault.faults.profiles import make_profile
 
         where = f"{where}: controller"
-        unknown = sorted(set(spec) - _KEYS)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(_KEYS))}")
+        check_keys(spec, where, _KEYS)
         if isinstance(ftc, bool) or ftc not in CAR_4WS_FTC_MODES:
             raise ConfigError(f"{where}: ftc = {ftc!r}; allowed for kind 'car_4ws': {', '.join(CAR_4WS_FTC_MODES)}")
         missing = [n for n in INPUTS if n not in input_names] + [

@@ -57,6 +57,7 @@ import numpy as np
 from mjfault.control.base import Controller, register_controller
 from mjfault.control.pid import _number, pid_gains
 from mjfault.errors import ConfigError
+from mjfault.spec import check_keys
 
 _KEYS = {"kind", "input", "psi_output", "y_output", "sigma", "kp", "ki", "kd", "derivative_tau",
          "limits", "estimates"}
@@ -100,9 +101,7 @@ class LaneKeepingController(Controller):
         where = f"{where}: controller"
         if not isinstance(spec, dict):
             raise ConfigError(f"{where}: expected a table")
-        unknown = sorted(set(spec) - _KEYS)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(_KEYS))}")
+        check_keys(spec, where, _KEYS)
         input_names, output_names = tuple(input_names), tuple(output_names)
 
         def channel(key, default, names, what):

@@ -43,6 +43,7 @@ import numpy as np
 
 from mjfault.control.base import Controller, register_controller
 from mjfault.errors import ConfigError
+from mjfault.spec import check_keys
 
 FTC_MODES = ("none", "sensor", "actuator-sensor")
 _PID_KEYS = {"kind", "input", "output", "reference", "kp", "ki", "kd", "derivative_tau",
@@ -105,9 +106,7 @@ class _Compensation:
         if not isinstance(spec, dict):
             raise ConfigError(f"{where} must be a table")
         allowed = set(estimate_keys) | {"residual", "threshold", "gain", "release", "hold"}
-        unknown = sorted(set(spec) - allowed)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+        check_keys(spec, where, allowed)
         self.residual = _estimate_ref(spec.get("residual"), f"{where}.residual")
         self.threshold = _number(spec, "threshold", where, minimum=0.0)
         self.release = _number(spec, "release", where, self.threshold, minimum=0.0)
@@ -154,9 +153,7 @@ class PID(Controller):
         from mjfault.faults.profiles import make_profile
 
         where = f"{where}: controller"
-        unknown = sorted(set(spec) - _PID_KEYS)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(_PID_KEYS))}")
+        check_keys(spec, where, _PID_KEYS)
         if ftc not in FTC_MODES:
             raise ConfigError(f"{where}: key 'ftc' = {ftc!r}; allowed: {', '.join(FTC_MODES)}")
         self.iu = input_names.index(_name(spec, "input", where, tuple(input_names)))

@@ -63,6 +63,7 @@ from mjfault.control.base import Controller, register_controller
 from mjfault.design_models.uav_longitudinal import (ELEVATOR_LIMIT_DEG, STATE_NAMES, THRUST_MAX, model_parameters,
                                                      trim)
 from mjfault.errors import ConfigError
+from mjfault.spec import check_keys
 from mjfault.kernels import matvec
 
 UAV_FTC_MODES = ("none", "fault-disturbance")
@@ -88,9 +89,7 @@ class UavSMC(Controller):
         from mjfault.observers.uav_composite import uav_composite_design
 
         where = f"{where}: controller"
-        unknown = sorted(set(spec) - _KEYS)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(sorted(_KEYS))}")
+        check_keys(spec, where, _KEYS)
         if ftc not in UAV_FTC_MODES:
             raise ConfigError(f"{where}: ftc = {ftc!r}; allowed for kind 'uav_smc': {', '.join(UAV_FTC_MODES)}")
         model = spec.get("model", 1)

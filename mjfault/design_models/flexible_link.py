@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjfault.design_models.base import NamedStates
 from mjfault.errors import ConfigError
 from mjfault.linear import LinearModel, signals
 from mjfault.units import joint
@@ -49,7 +50,7 @@ MOTOR_D = np.array([0.1, 0.0, 0.2])
 
 
 @dataclass(frozen=True)
-class DesignModel:
+class DesignModel(NamedStates):
     """Eq. (1) of seed 004: x' = A x + B phi(x, u) + E fa + Gamma xi, y = C x + D fs.
 
     ``phi(x, u) = [u, sin(x3)]`` (the u column of B is the amplifier, the
@@ -72,10 +73,6 @@ class DesignModel:
     @staticmethod
     def phi(x: np.ndarray, u: float) -> np.ndarray:
         return np.array([u, np.sin(x[2])])
-
-    @property
-    def nx(self) -> int:
-        return self.A.shape[0]
 
     @property
     def linear(self) -> LinearModel:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjfault.design_models.base import NamedStates
 from mjfault.errors import ConfigError
 from mjfault.linear import LinearModel, signals
 
@@ -39,7 +40,7 @@ LOAD_PRESSURE = "load_pressure"
 
 
 @dataclass(frozen=True)
-class DesignModel:
+class DesignModel(NamedStates):
     r"""Eq. (9) of seed 000 with the matrices of section 6.1.
 
     .. math::
@@ -68,10 +69,6 @@ class DesignModel:
     disturbance_units: str
     state_names: tuple[str, ...] = STATE_NAMES
     output_names: tuple[str, ...] = OUTPUT_NAMES
-
-    @property
-    def nx(self) -> int:
-        return self.Phi.shape[0]
 
     @property
     def linear(self) -> LinearModel:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjfault.design_models.base import NamedStates
 from mjfault.errors import ConfigError
 from mjfault.linear import LinearModel, signals
 
@@ -18,7 +19,7 @@ LANE_STATE_NAMES = ("beta", "yaw_rate", "psi_L", "y_L")
 
 
 @dataclass(frozen=True)
-class LaneKeepingDesignModel:
+class LaneKeepingDesignModel(NamedStates):
     r"""Seed 001's TS lateral + vision model (13) at speed V, two rules i = 1, 2.
 
     .. math::
@@ -74,10 +75,6 @@ class LaneKeepingDesignModel:
     def membership(abs_alpha_f: float) -> tuple[float, float]:
         """h_1, h_2 of eqs. (11)-(12)."""
         return ts_membership(abs_alpha_f)
-
-    @property
-    def nx(self) -> int:
-        return 4
 
     @property
     def linear(self) -> LinearModel:

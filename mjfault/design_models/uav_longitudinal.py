@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjfault.design_models.base import NamedStates
 from mjfault.errors import ConfigError
 from mjfault.linear import LinearModel, signals
 
@@ -105,7 +106,7 @@ def model_parameters(model: int) -> dict[str, float]:
 
 
 @dataclass(frozen=True)
-class DesignModel:
+class DesignModel(NamedStates):
     r"""Eq. (26) of seed 003 with the recovered signs, states and inputs in the paper's units.
 
     .. math::
@@ -129,10 +130,6 @@ class DesignModel:
     B1_abs: np.ndarray
     B2_abs: np.ndarray
     state_names: tuple[str, ...] = STATE_NAMES
-
-    @property
-    def nx(self) -> int:
-        return self.A.shape[0]
 
     @property
     def linear(self) -> LinearModel:

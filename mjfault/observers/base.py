@@ -100,6 +100,35 @@ class Observer(ABC):
         """Integrate over [t_prev, t] with u held, correct with y; the estimate at t."""
 
 
+class RowBacked(Observer):
+    """An observer whose one run is row 0 of its own batched form, ``self._rows`` (made when it
+    is built): a single run and a batch then compute the same floats by the same code. A
+    subclass builds ``_rows``, writes ``reset`` and ``_fill()`` (row 0 into ``self.est``), and
+    may check a measurement's shape in ``_as_row``."""
+
+    def _as_row(self, y) -> np.ndarray:
+        return np.asarray(y, dtype=float).reshape(1, -1)
+
+    def update(self, t: float, u, y) -> Estimate:
+        self._rows.update(t, np.asarray(u, dtype=float).reshape(1, -1), self._as_row(y))
+        return self._fill()
+
+    row_form: Any = None  # the class of its batched form (named by :func:`row_form_of`)
+
+    @classmethod
+    def rows(cls, observers):
+        return super().rows(observers) if cls.row_form is None else cls.row_form(observers)
+
+
+def row_form_of(observer_class: type):
+    """Class decorator: the decorated class is ``observer_class``'s batched form (its ``rows``)."""
+    def mark(rows_class: type) -> type:
+        observer_class.row_form = rows_class
+        return rows_class
+
+    return mark
+
+
 # -- registration ------------------------------------------------------------------------------
 
 COMMON_KEYS = frozenset({"name", "kind", "enabled"})

@@ -38,10 +38,10 @@ import numpy as np
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, mv
 from mjfault.linear import discretize
-from mjfault.observers.base import Estimate, EstimateRows, Observer, design_units, register_observer
+from mjfault.observers.base import Estimate, EstimateRows, RowBacked, design_units, register_observer, row_form_of
 
 
-class Car4WSObserver(Observer):
+class Car4WSObserver(RowBacked):
     """H-infinity observer (18) of seed ``002_836f6228d3cfd55a.txt`` on the augmented 4WS
     model (15), state :math:`\\bar x = [\\omega_r, \\beta, f_{af}, f_{ar}]`:
 
@@ -162,15 +162,15 @@ class Car4WSObserver(Observer):
             self.estimated_states = tuple(i for i, _ in self._si)
             self._nx = int(nx)
         # the single observer is its own row (N = 1): one computation for a run and a batch
-        self._r = Car4WSRows([self])
-        self.xbar, self.z = self._r.xbar[0], self._r.z[0]
-        self.xhat = self._r.est.xhat[0]
+        self._rows = Car4WSRows([self])
+        self.xbar, self.z = self._rows.xbar[0], self._rows.z[0]
+        self.xhat = self._rows.est.xhat[0]
         self.est = Estimate(xhat=self.xhat, faults={f: 0.0 for f in self.fault_names},
                             residuals={r: 0.0 for r in self.residual_names},
                             outputs={"yaw_rate": 0.0, "side_slip": 0.0})
         self._ff, self._fr = fn
 
-    def _row(self, y) -> np.ndarray:
+    def _as_row(self, y) -> np.ndarray:
         y = np.asarray(y, dtype=float)
         if self.oi is None and y.shape != (self.p,):
             raise ConfigError(f"Car4WSObserver: y has shape {y.shape}; allowed: ({self.p},)"
@@ -178,7 +178,7 @@ class Car4WSObserver(Observer):
         return y.reshape(1, -1)
 
     def _fill(self) -> Estimate:
-        r, est = self._r, self.est
+        r, est = self._rows, self.est
         est.residuals["output"] = r.res_out.item(0)
         ff, fr = r.xbar.item(0, 2), r.xbar.item(0, 3)
         est.faults[self._ff] = ff
@@ -197,19 +197,11 @@ class Car4WSObserver(Observer):
             if xb.shape != (self.n,):
                 raise ConfigError(f"Car4WSObserver.reset: xbar0 has shape {xb.shape}; "
                                   f"allowed: ({self.n},)")
-            self._r.reset(t0, self._row(y0), xb[None])
+            self._rows.reset(t0, self._as_row(y0), xb[None])
         else:
-            self._r.reset(t0, self._row(y0))
+            self._rows.reset(t0, self._as_row(y0))
         return self._fill()
 
-    def update(self, t: float, u, y) -> Estimate:
-        """Advance over [t_{k-1}, t_k] with u = u_{k-1} held, z ramping to y_k."""
-        self._r.update(t, np.asarray(u, dtype=float).reshape(1, -1), self._row(y))
-        return self._fill()
-
-    @classmethod
-    def rows(cls, observers):
-        return Car4WSRows(observers)
 
 
 # what the kernel does at an instant
@@ -267,6 +259,7 @@ def _hinf_rows(Phi, Gprev, G1, Cbar, c, ii, oi, fm, xbar, v, z, a, b, ez, res_ou
             v[r, 4 + j] = z[r, j]
 
 
+@row_form_of(Car4WSObserver)
 class Car4WSRows:
     """N runs' :class:`Car4WSObserver` as rows of one compiled step (the single observer is its
     own row), each run's own design matrices (the runs may differ in design, not in structure)."""

@@ -32,7 +32,7 @@ import numpy as np
 from mjfault.design_models.vehicle import TS_A, TS_B, TS_C, VEHICLES
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, mv
-from mjfault.observers.base import Estimate, EstimateRows, Observer, design_units, register_observer
+from mjfault.observers.base import Estimate, EstimateRows, RowBacked, design_units, register_observer, row_form_of
 from mjfault.linear import discretize
 
 SCHEDULES = ("measured", "estimated")
@@ -121,7 +121,7 @@ def from_spec(spec: dict, where: str, context) -> "LaneKeepingObserver":
     return observer
 
 
-class LaneKeepingObserver(Observer):
+class LaneKeepingObserver(RowBacked):
     r"""TS descriptor observer (20) of seed ``001_c599f710974b27ab.txt`` with (27), (31).
 
     .. math::
@@ -256,8 +256,8 @@ class LaneKeepingObserver(Observer):
             self.estimated_states = tuple(j for j, _ in self._map)
             self._xplant = np.full(len(names), np.nan)
         # the single observer is its own row (N = 1): one computation for a run and a batch
-        self._r = LaneKeepingRows([self])
-        r0 = self._r
+        self._rows = LaneKeepingRows([self])
+        r0 = self._rows
         self.xe, self.xhat, self.fbar, self.fhat, self.y_prev, self.h = (
             getattr(r0, k)[0] for k in ("xe", "xhat", "fbar", "fhat", "y_prev", "h"))
         self._xplant = r0.est.xhat[0]
@@ -265,7 +265,7 @@ class LaneKeepingObserver(Observer):
                             residuals={k: 0.0 for k in self.residual_names},
                             outputs={o: 0.0 for o in self.output_estimates})
 
-    def _row(self, y) -> np.ndarray:
+    def _as_row(self, y) -> np.ndarray:
         """``y`` as a (1, .) row, checked: the plant's outputs (with output_index) or the
         observer's (p + 1) measurements."""
         y = np.asarray(y, float)
@@ -279,7 +279,7 @@ class LaneKeepingObserver(Observer):
         return y.reshape(1, -1)
 
     def _fill(self) -> Estimate:
-        r, est = self._r, self.est
+        r, est = self._rows, self.est
         outs = est.outputs
         for o, i in zip(self.output_estimates, self._out_rows):
             outs[o] = r.xhat.item(0, i)
@@ -302,22 +302,15 @@ class LaneKeepingObserver(Observer):
         synthesis): an error in x-hat(t0) is never corrected, and one of psi_L makes
         y_L drift at V times it. With "measured" the first sample's noise is that
         error (1e-3 rad of psi_L noise: 0.02 m/s of y_L drift at 20 m/s)."""
-        y = self._row(y0)
+        y = self._as_row(y0)
         if xhat0 is not None:
             x0 = np.asarray(xhat0, float)
             if x0.shape != (self.n,):
                 raise ConfigError(f"LaneKeepingObserver.reset: xhat0 has shape {x0.shape}; allowed: ({self.n},)")
             x0 = x0[None]
-        self._r.reset(t0, y, x0 if xhat0 is not None else None)
+        self._rows.reset(t0, y, x0 if xhat0 is not None else None)
         return self._fill()
 
-    def update(self, t: float, u, y) -> Estimate:
-        self._r.update(t, np.asarray(u, dtype=float).reshape(1, -1), self._row(y))
-        return self._fill()
-
-    @classmethod
-    def rows(cls, observers):
-        return LaneKeepingRows(observers)
 
 
 # how the kernel below starts x-hat at a reset (or advances it)
@@ -402,6 +395,7 @@ def _ts_rows(Ad1, dAd, Bd1, dBd, C, Cpinv, Fpinv, lfv, lpf, ts, iy, ib, ir, iu, 
             y_prev[r, j] = y[j]
 
 
+@row_form_of(LaneKeepingObserver)
 class LaneKeepingRows:
     """N runs' :class:`LaneKeepingObserver` as rows of one compiled step (the single observer is
     its own row), each run's own design matrices (the runs may differ in design, not in

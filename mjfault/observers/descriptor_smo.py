@@ -15,7 +15,7 @@ from mjfault.design_models.flexible_link import design_model, design_variant
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, matvec, mv
 from mjfault.linear import discretize
-from mjfault.observers.base import (Estimate, EstimateRows, Observer, design_units, register_observer,
+from mjfault.observers.base import (Estimate, EstimateRows, RowBacked, design_units, register_observer,
                                     require_input, spec_number)
 from mjfault.observers.super_twisting import STORows, SuperTwistingObserver
 
@@ -251,7 +251,7 @@ def _dsmo_rows(Phi, Psi, SiL1, NC, C11inv, Tinv, H, D2pinv, p, nm, rr, q, m1, np
 DEFAULT_SMO_KWARGS = {"eps": 0.02, "beta_max": 5.0}
 
 
-class FlexibleLinkObserver(Observer):
+class FlexibleLinkObserver(RowBacked):
     """Seed 004's full scheme: descriptor SMO (10)-(14) + adaptive STO (21)-(25).
 
     At each ``update(t_k, u_{k-1}, y_k)``: the SMO advances over
@@ -315,10 +315,6 @@ class FlexibleLinkObserver(Observer):
         """Estimates at t0 from y0 with x̂(0) = 0 (paper); ``u0`` is accepted and unused
         (phi is evaluated with the held input at each update)."""
         self._rows.reset(t0, np.asarray(y0, float).reshape(1, -1))
-        return self._fill()
-
-    def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:
-        self._rows.update(t, np.asarray(u, float).reshape(1, -1), np.asarray(y, float).reshape(1, -1))
         return self._fill()
 
     @classmethod

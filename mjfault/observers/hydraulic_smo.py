@@ -14,12 +14,12 @@ from mjfault.design_models.hydraulic_slider import (LOAD_PRESSURE, OUTPUT_NAMES,
                                                     design_variant)
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot, mv, solve
-from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, design_units,
-                                    register_observer, require_input, spec_number)
+from mjfault.observers.base import (Estimate, EstimateRows, RowBacked, Selecting, design_units,
+                                    register_observer, row_form_of, require_input, spec_number)
 from mjfault.linear import discretize
 
 
-class HydraulicSMO(Observer):
+class HydraulicSMO(RowBacked):
     """SMO (18) with the boundary-layer injection (46) and the reconstruction (50).
 
     Seed ``000_8930b98878fd397e.txt``, in the coordinates z = T T_Y chi of (16)-(17):
@@ -148,15 +148,8 @@ class HydraulicSMO(Observer):
         self._rows.reset(t0, y0[None], z0)
         return self._fill()
 
-    def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:
-        self._rows.update(t, u.reshape(1, -1), y.reshape(1, -1))
-        return self._fill()
 
-    @classmethod
-    def rows(cls, observers):
-        return SMORows(observers)
-
-
+@row_form_of(HydraulicSMO)
 class SMORows:
     """(18), (46), (50) and the implicit step above over rows of runs: the single observer is
     its own row (N = 1), a batch stacks the runs' (the same computation, mjfault.kernels)."""

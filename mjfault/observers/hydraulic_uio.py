@@ -14,12 +14,12 @@ from mjfault.design_models.hydraulic_slider import (LOAD_PRESSURE, OUTPUT_NAMES,
                                                     design_variant)
 from mjfault.errors import ConfigError
 from mjfault.kernels import compiled, dot
-from mjfault.observers.base import (Estimate, EstimateRows, Observer, Selecting, design_units,
-                                    register_observer, require_input)
+from mjfault.observers.base import (Estimate, EstimateRows, RowBacked, Selecting, design_units,
+                                    register_observer, row_form_of, require_input)
 from mjfault.linear import discretize
 
 
-class HydraulicUIO(Observer):
+class HydraulicUIO(RowBacked):
     """UIO (53) of seed ``000_8930b98878fd397e.txt`` on the augmented descriptor system (52).
 
     .. math::
@@ -96,7 +96,7 @@ class HydraulicUIO(Observer):
         """[xhat; eps], the exact-discretisation state."""
         return self._rows.xe[0]
 
-    def _post(self) -> Estimate:
+    def _fill(self) -> Estimate:
         rows, est = self._rows, self.est
         est.residuals["output"] = rows.res_out.item(0)
         est.residuals["sensor"] = rows.res_sensor.item(0)
@@ -114,17 +114,10 @@ class HydraulicUIO(Observer):
             raise ConfigError(f"HydraulicUIO.reset: y0 has shape {y0.shape}; allowed: ({self.p},)")
         x0 = None if xhat0 is None else np.asarray(xhat0, float)[None]
         self._rows.reset(t0, y0[None], x0)
-        return self._post()
-
-    def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:
-        self._rows.update(t, u.reshape(1, -1), y.reshape(1, -1))
-        return self._post()
-
-    @classmethod
-    def rows(cls, observers):
-        return UIORows(observers)
+        return self._fill()
 
 
+@row_form_of(HydraulicUIO)
 class UIORows:
     """The exact step of [xhat; eps] and the estimates of (53) over rows of runs: the single
     observer is its own row (N = 1), a batch stacks the runs'."""

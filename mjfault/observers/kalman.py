@@ -14,11 +14,11 @@ from mjfault.design_models.flexible_link import design_model, design_variant
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
 from mjfault.kernels import compiled, dot
-from mjfault.observers.base import (Estimate, EstimateRows, Observer, design_units, register_observer,
+from mjfault.observers.base import (Estimate, EstimateRows, RowBacked, design_units, register_observer, row_form_of,
                                     require_input, spec_number)
 
 
-class AugmentedKalmanFilter(Observer):
+class AugmentedKalmanFilter(RowBacked):
     """Discrete EKF on z = [x; fa; fs] for x' = A x + B phi(x, u) + E fa + Gamma xi, y = C x + D fs.
 
     .. math::
@@ -108,15 +108,8 @@ class AugmentedKalmanFilter(Observer):
         self._rows.reset(t0, np.asarray(y0, float).reshape(1, -1))
         return self._fill()
 
-    def update(self, t: float, u: np.ndarray, y: np.ndarray) -> Estimate:
-        self._rows.update(t, np.asarray(u, float).reshape(1, -1), np.asarray(y, float).reshape(1, -1))
-        return self._fill()
 
-    @classmethod
-    def rows(cls, observers):
-        return KalmanRows(observers)
-
-
+@row_form_of(AugmentedKalmanFilter)
 class KalmanRows:
     """The EKF's predict and correct steps over rows of runs (one compiled kernel): the single
     filter is its own row (N = 1), a batch stacks the runs'."""

@@ -37,13 +37,13 @@ from mjfault.design_models.uav_longitudinal import (DISTURBANCE_INPUT, STATE_NAM
 from mjfault.errors import ConfigError
 from mjfault.linear import discretize
 from mjfault.kernels import matvec
-from mjfault.observers.base import (Estimate, EstimateRows, Observer, design_units, register_observer,
+from mjfault.observers.base import (Estimate, EstimateRows, RowBacked, design_units, register_observer, row_form_of,
                                     require_input, spec_number)
 
 __all__ = ["CompositeObserver"]
 
 
-class CompositeObserver(Observer):
+class CompositeObserver(RowBacked):
     """FDO (2) + DO (7)-(8) on a :class:`~mjfault.synthesis.uav_composite.CompositeDesign`.
 
     Parameters
@@ -102,7 +102,7 @@ class CompositeObserver(Observer):
         self.est = Estimate(xhat=self.xhat, faults={fault_name: 0.0},
                             disturbances={disturbance_name: 0.0}, residuals={fault_name: 0.0})
 
-    def _publish(self) -> Estimate:
+    def _fill(self) -> Estimate:
         rows, e = self._rows, self.est
         e.faults[self._fault] = rows.F.item(0)
         e.disturbances[self._dist] = rows.d.item(0)
@@ -112,17 +112,10 @@ class CompositeObserver(Observer):
     def reset(self, t0: float, y0) -> Estimate:
         """F̂ = 0 and ŵ = 0 at t0: v = L1 x0, r = L2 x0."""
         self._rows.reset(t0, np.asarray(y0, dtype=float).reshape(1, -1))
-        return self._publish()
-
-    def update(self, t: float, u, y) -> Estimate:
-        self._rows.update(t, np.asarray(u, dtype=float).reshape(1, -1), np.asarray(y, dtype=float).reshape(1, -1))
-        return self._publish()
-
-    @classmethod
-    def rows(cls, observers):
-        return CompositeRows(observers)
+        return self._fill()
 
 
+@row_form_of(CompositeObserver)
 class CompositeRows:
     """The FDO/DO step and estimates over rows of runs: the single observer is its own row
     (N = 1), a batch stacks the runs' (mjfault.kernels)."""

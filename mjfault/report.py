@@ -170,7 +170,8 @@ def matched(rows: list[dict], where: str = "table") -> list[dict]:
             delays = [r.get(f"{base}.detection_delay_s") for r in finished]
             far = [r.get(f"{base}.false_alarm_rate") for r in finished if _finite(r.get(f"{base}.false_alarm_rate"))]
             alarmed = [r.get(f"{base}.alarmed") for r in finished if r.get(f"{base}.alarmed") is not None]
-            within = sorted({c.rsplit(".", 1)[1] for c in finished[0] if c.startswith(f"{base}.detected_within.")},
+            prefix = f"{base}.detected_within."  # (the delay itself has a decimal point: 0.05)
+            within = sorted({c[len(prefix):] for c in finished[0] if c.startswith(prefix)},
                             key=float) if finished else []
             out.append({
                 "scenario": scenario, "plant": plant, "set": {c[4:]: json.loads(v) for c, v in zip(sets, values)},
@@ -457,6 +458,8 @@ def roc_figures(scores: list[dict]) -> dict:
     """(scenario, plant kind) -> the delay-aware ROC: per residual, P(detected within D) against
     the healthy twins' measured false-alarm rate at each calibrated level, one line per D (of the
     group that sets nothing, else of the table's first group)."""
+    from matplotlib.ticker import NullFormatter
+
     from mjfault.plotting import plt
     from mjfault.style import observer_colour
 
@@ -480,7 +483,12 @@ def roc_figures(scores: list[dict]) -> dict:
             for i, d in enumerate(delays):
                 ax.plot([m["twin_far"] for m in mine], [m["within"][d] for m in mine], marker="o", ms=3,
                         color=colour, alpha=0.35 + 0.65 * (i + 1) / len(delays), label=f"within {d} s")
-            ax.set_xscale("log")
+            # symlog: a level whose twins never alarmed (rate 0) stays on the axis; decade ticks
+            # only (the log scale's minor labels ran into each other over less than a decade)
+            ax.set_xscale("symlog", linthresh=1e-4)
+            ax.set_xlim(0.0, 1.0)
+            ax.set_xticks([0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0], ["0", "1e-4", "1e-3", "0.01", "0.1", "1"])
+            ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_xlabel("healthy twins' false-alarm rate [1]", fontsize=8)
             ax.set_ylabel("P(detected within D) [1]", fontsize=8)
             ax.set_ylim(-0.02, 1.02)

@@ -368,3 +368,24 @@ def test_a_sampled_sweep_killed_and_resumed_is_the_same_bytes(tmp_path):
     assert 1 <= len(list(cells.glob("*.json"))) < 8
     run_sweep(path, tmp_path / "killed", executor="serial", progress=False)
     assert _csv(tmp_path / "killed") == _csv(tmp_path / "whole")
+
+
+def test_the_delay_aware_roc_keeps_every_delay_of_the_table():
+    """The report's P(detected within D) for each D of DETECTION_DELAYS, from the table's own
+    columns: a delay's decimal point is no separator (0.05 and 0.5 were once read as '05' and
+    '5', columns that do not exist, and 0.1 and 1 as one)."""
+    from mjfault.metrics import DETECTION_DELAYS, level_key
+    from mjfault.report import matched
+    from mjfault.sweep import read_table
+
+    table = Path(__file__).resolve().parents[1] / "docs" / "robustness" / "uav" / "results.parquet"
+    rows = read_table(table).to_pylist()
+    entry = matched(rows)[0]
+    assert list(entry["within"]) == [level_key(d) for d in DETECTION_DELAYS]
+    members = [r for r in rows if r["status"] == "ok" and all(r[f"set.{k}"] == v for k, v in entry["set"].items())]
+    base = f"matched.{entry['rule']}.{entry['level']}.{entry['name']}"
+    episodes = sum(int(r[f"{base}.episodes"] or 0) for r in members)
+    assert members and episodes
+    for d, value in entry["within"].items():
+        assert value == sum(int(r[f"{base}.detected_within.{d}"] or 0) for r in members) / episodes
+    assert list(entry["within"].values()) == sorted(entry["within"].values())

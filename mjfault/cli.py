@@ -151,6 +151,10 @@ def _cmd_run(args) -> int:
             print(f"  wrote {path}")
         if error is not None:
             print(f"mjfault: {error}", file=sys.stderr)
+        for name, check in doc.get("injection", {}).items():
+            if check["active_instants"] and not check["acted"]:
+                print(f"mjfault: {kind}: fault {name!r} ({check['port']} {check['kind']}) was active for "
+                      f"{check['active_instants']} instants and never changed its port", file=sys.stderr)
         statuses.append(doc["status"])
     return exit_for(statuses)
 
@@ -367,6 +371,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override a scenario key (dotted TOML path); repeatable")
     run.add_argument("--twin", action="store_true",
                      help="also run the healthy twin (the faults disabled): the false alarms come from it")
+    run.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
+                     help="a module of your own that registers observers, controllers, fault kinds or plants; repeatable")
     run.set_defaults(func=_cmd_run)
 
     inspect = sub.add_parser("inspect", help="summarise a recording and recompute its metrics")
@@ -386,6 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     design.add_argument("name")
     design.add_argument("--plant", choices=("mujoco", "nominal"), default="mujoco")
     design.add_argument("--set", action="append", metavar="KEY=VALUE")
+    design.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
+                     help="a module of your own that registers observers, controllers, fault kinds or plants; repeatable")
     design.set_defaults(func=_cmd_design)
 
     plot = sub.add_parser("plot", help="PNG figures of runs (.npz files)")
@@ -407,6 +415,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--address", default=None, help="with --executor ray: a running cluster's address")
     sweep.add_argument("--batch", type=int, default=BATCH,
                        help=f"MuJoCo cells run together by the batched engine (default {BATCH}; 1: one by one)")
+    sweep.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
+                     help="a module of your own that registers observers, controllers, fault kinds or plants; repeatable")
     sweep.set_defaults(func=_cmd_sweep)
 
     calibrate = sub.add_parser("calibrate", help="thresholds for a target false-alarm rate from healthy runs, "
@@ -429,6 +439,8 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument("--workers", type=int, default=None)
     calibrate.add_argument("--work", default=None,
                            help="the healthy runs' sweep folder (default OUT.runs; resumable)")
+    calibrate.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
+                     help="a module of your own that registers observers, controllers, fault kinds or plants; repeatable")
     calibrate.set_defaults(func=_cmd_calibrate)
 
     report = sub.add_parser("report", help="a sweep table over seeds: medians, intervals, plots")
@@ -476,6 +488,10 @@ def main(argv: list[str] | None = None) -> int:
     # reported through the run's status / the error, not as extra stderr lines.
     warnings.simplefilter("ignore")
     try:
+        from mjfault import plugins
+
+        plugins.load_entry_points()  # the installed distributions' (entry point group mjfault.plugins)
+        plugins.load(getattr(args, "plugin", None) or ())
         with np.errstate(all="ignore"):
             return args.func(args)
     except BrokenPipeError:  # `mjfault inspect ... | head`

@@ -306,9 +306,10 @@ def apply_override(raw: dict, item: str, where: str) -> None:
 
 def set_path(raw: dict, key: str, value: Any, where: str) -> None:
     """``raw[key] = value`` along a dotted path (``observers.0.delta``); tables on the way are
-    made, array indices must exist, but the last may be one past the end: that appends
-    (``faults.3={...}`` after three faults adds a fourth). What the value may be is the
-    validation's business."""
+    made, array indices must exist, but an index may be one past the end: that appends
+    (``faults.3={...}`` after three faults adds a fourth, as does ``faults.3.name=...``, whose
+    table the next keys of ``faults.3`` fill). What the value may be is the validation's
+    business."""
     parts = key.split(".")
     if not all(parts):
         raise ConfigError(f"{where}: {key!r} is not a dotted path of keys")
@@ -330,7 +331,10 @@ def set_path(raw: dict, key: str, value: Any, where: str) -> None:
 
 def _child(node: Any, part: str, path: str, where: str) -> Any:
     if isinstance(node, list):
-        return node[_index(node, part, path, where)]
+        if part.isdigit() and int(part) == len(node):  # a new element, its keys set one by one
+            node.append({})
+            return node[-1]
+        return node[_index(node, part, path, where, append=True)]
     if isinstance(node, dict):
         if part not in node:
             node[part] = {}

@@ -48,7 +48,8 @@ CODE_SUFFIXES = (".py", ".xml", ".toml", ".json")  # (.json: the shipped calibra
 def code_fingerprint() -> str:
     """A hash of this installation's own code and models (``CODE_SUFFIXES`` under the package and
     its ``models``): what ``versions()`` cannot tell apart, an edit within one version. A sweep
-    keeps it with each finished cell and runs the cells of other code again. Not cached (~10 ms):
+    keeps it with each finished cell and runs the cells of other code again; the loaded plugins'
+    sources count too (:mod:`mjfault.plugins`). Not cached:
     models and scenarios are read at run time, so an edit in a long-lived process counts."""
     import hashlib
     from importlib.util import find_spec
@@ -65,6 +66,11 @@ def code_fingerprint() -> str:
     for name in sorted(files):
         data = files[name].read_bytes()
         h.update(f"{name}\0{len(data)}\0".encode() + data)
+    from mjfault.plugins import fingerprint as plugins_fingerprint
+
+    plugins = plugins_fingerprint()
+    if plugins:  # (no plugin: the same fingerprint as before plugins existed)
+        h.update(f"plugins\0{plugins}".encode())
     return h.hexdigest()[:16]
 
 
@@ -243,6 +249,9 @@ def finish_run(scenario: dict, plant_kind: str, out_dir: Path, seed, session: Se
 
     result.run_id = run_id(scenario, plant_kind, result.seed)
     doc = run_document(result, twin, session.calibration)
+    # each accepted fault: did it change its port while active (a sweep row leaves it out: the
+    # run's JSON and `mjfault run` say it)
+    doc["injection"] = session.injection()
     tracking = scenario["metrics"].get("tracking") if tracking else None
     if tracking is not None and error is None:
         try:

@@ -307,7 +307,7 @@ def _scalars(doc: Any, prefix: str, out: dict) -> None:
 
 # identification and cost keys of a run document that the row carries its own way
 _NOT_RESULTS = {"run_id", "scenario", "plant", "seed", "wall_time_s", "versions", "designs", "units", "stop",
-                "status_message", "thresholds"}
+                "status_message", "thresholds", "injection"}
 
 
 def run_cell(sweep: Sweep, cell: Cell, out_dir: str | None) -> tuple[dict, dict]:
@@ -403,7 +403,11 @@ def _run_job(job: tuple) -> list:
     files (the worker writes them, so a killed driver loses no finished cell)."""
     from mjfault.pipeline import code_fingerprint
 
-    sweep, cells, out_dir, threads, inputs = job
+    from mjfault import plugins
+
+    sweep, cells, out_dir, threads, inputs, plugin_specs = job
+    plugins.load_entry_points()
+    plugins.load(plugin_specs)  # the driver's plugins, before anything is looked up
     code = code_fingerprint()  # before the cells: what they run is what is read now
     done = [run_cell(sweep, cells[0], out_dir)] if len(cells) == 1 else run_batch(sweep, cells, out_dir, threads)
     for row, timing in done:
@@ -415,6 +419,9 @@ def _jobs(sweep: Sweep, cells: list[Cell], scenarios: dict, out_dir: str, batch:
           inputs: str) -> list:
     """The cells to run as jobs: MuJoCo cells sharing the plant and the clock in batches of up to
     ``batch`` (in cell order within each group), every other cell alone."""
+    from mjfault.plugins import loaded as loaded_plugins
+
+    loaded = loaded_plugins()  # each worker loads the driver's plugins (mjfault.plugins)
     groups: dict = {}
     jobs = []
     for cell in cells:
@@ -422,10 +429,10 @@ def _jobs(sweep: Sweep, cells: list[Cell], scenarios: dict, out_dir: str, batch:
         if cell.plant == "mujoco" and batch > 1:
             groups.setdefault((sc["plant"], sc["duration"], sc["physics_dt"], sc["control_dt"]), []).append(cell)
         else:
-            jobs.append((sweep, [cell], out_dir, threads, inputs))
+            jobs.append((sweep, [cell], out_dir, threads, inputs, loaded))
     for group in groups.values():
         for i in range(0, len(group), batch):
-            jobs.append((sweep, group[i:i + batch], out_dir, threads, inputs))
+            jobs.append((sweep, group[i:i + batch], out_dir, threads, inputs, loaded))
     return sorted(jobs, key=lambda job: job[1][0].index)
 
 

@@ -50,12 +50,11 @@ from . import sensor  # noqa: F401 (its kinds register)
 from .actuator import ChannelFault, Fault, FaultCommon
 from .parameter import ParameterAccess, ParameterFault
 from .profiles import ScaledProfile, ShiftedProfile
-from .registry import PORTS
+from .registry import COMMON_KEYS, PORTS
 
 __all__ = ["make_fault", "FaultInjector", "PORTS", "PLANT_KINDS", "healthy_twin", "has_twin"]
 
-_COMMON_KEYS = frozenset({"name", "port", "kind", "start", "end", "plants", "episode", "enabled", "shift",
-                          "scale"})
+_COMMON_KEYS = COMMON_KEYS
 
 
 def _channels(spec: dict, where: str, port: str, available: Sequence[str]) -> tuple[tuple[str, ...], tuple[int, ...]]:

@@ -80,6 +80,7 @@ class ParameterFault(Fault):
         self._clear()
 
     def _clear(self) -> None:
+        self.field_changed = False
         self._state = _PENDING
         self._original: np.ndarray | None = None
         self._change = 0.0
@@ -130,6 +131,9 @@ class ParameterFault(Fault):
                 original = self._read(plant)
                 new = self._new_value(original)
                 plant.set_parameter(self.element, self.target, self.field, new)
+                # read back: a plant that accepted the write but kept its value is an injection
+                # that never acted (Session.injection)
+                self.field_changed = not np.array_equal(self._read(plant), original)
                 self._original = original
                 self._change = float(new.flat[0] - original.flat[0])
                 self._state = _APPLIED

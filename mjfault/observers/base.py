@@ -160,7 +160,26 @@ def register_observer(kind: str, plant: str, keys, design: DesignOf | None = Non
     control period, never its true state). ``design`` gives the LMI design a table asks for
     without building the observer (None for observers without one, e.g. a Kalman filter).
     """
-    return OBSERVERS.register(kind, lambda build: ObserverKind(plant, frozenset(keys), build, design, baseline))
+    if not isinstance(kind, str) or not kind or "/" in kind:
+        raise ValueError(f"register_observer: kind = {kind!r}; allowed: a non-empty name without '/'")
+    if not isinstance(plant, str) or not plant:
+        raise ValueError(f"register_observer({kind!r}): plant = {plant!r}; allowed: a plant's name")
+    keys = frozenset(keys)
+    if not all(isinstance(k, str) and k for k in keys):
+        raise ValueError(f"register_observer({kind!r}): keys = {sorted(map(repr, keys))}; allowed: names (strings)")
+    if keys & COMMON_KEYS:
+        raise ValueError(f"register_observer({kind!r}): keys {sorted(keys & COMMON_KEYS)} are every observer's "
+                         f"own ({', '.join(sorted(COMMON_KEYS))}); allowed: the kind's other keys")
+    if design is not None and not callable(design):
+        raise ValueError(f"register_observer({kind!r}): design = {design!r}; allowed: a function or None")
+
+    def entry(build):
+        if not callable(build):
+            raise ValueError(f"register_observer({kind!r}) decorates {build!r}; allowed: a build function "
+                             "(spec, where, context) -> Observer")
+        return ObserverKind(plant, keys, build, design, baseline)
+
+    return OBSERVERS.register(kind, entry)
 
 
 def spec_number(spec: dict, key: str, default: float, where: str, positive: bool = True) -> float:

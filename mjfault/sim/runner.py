@@ -443,6 +443,7 @@ class Session:
                 estimate = observer.update(t, self._u_prev, y)
             else:
                 estimate = observer.reset(t, y)
+                self._check_first_estimate(observer, estimate)
             estimates[observer.name] = estimate
             xhat[k] = estimate.xhat
             for array, group, key in slots:
@@ -457,6 +458,43 @@ class Session:
             self.envelope.check_bounds(k, self._checked[0], self._y_rows, self._env_out)
             if self._env_out[0]:
                 self.envelope_failed(k, t)
+
+    def _check_first_estimate(self, observer, estimate) -> None:
+        """An observer's first estimate has the plant's state shape and is finite where it says
+        it estimates: a one-line error naming what to set, not a divergence at t = 0."""
+        nx = len(self.plant.state_names)
+        xhat = np.asarray(getattr(estimate, "xhat", None), dtype=float)
+        where = f"{self.scenario.get('_where', self.scenario['name'])}: observer {observer.name!r}"
+        if xhat.shape != (nx,):
+            raise ConfigError(f"{where}: its Estimate.xhat has shape {xhat.shape}; allowed: ({nx},), the plant's "
+                              f"states {', '.join(self.plant.state_names)} (NaN where it estimates none)")
+        bad = [self.plant.state_names[i] for i in self._estimated[observer.name] if not math.isfinite(xhat[i])]
+        if bad:
+            raise ConfigError(f"{where}: its first state estimate is not finite on {', '.join(bad)}; an observer "
+                              "that does not estimate every plant state sets estimated_states (the indices of "
+                              "those it does, () for none)")
+
+    def injection(self) -> dict:
+        """Whether each fault the run accepted acted on its port while active (module docstring of
+        :mod:`mjfault.faults.injector`): fault name -> active instants, instants on which its port
+        differed (applied from commanded, measured from clean, the field from its original) and
+        ``acted``. Several faults active on one channel at once share its difference."""
+        n = self.k
+        out = {}
+        for j, f in enumerate(self.injector.faults):
+            active = self.fault_active[:n, j]
+            count = int(active.sum())
+            if f.port == "parameter":
+                acting = count if getattr(f, "field_changed", False) else 0
+            else:
+                a, b = (self.u_cmd, self.u_applied) if f.port == "actuator" else (self.y_clean, self.y_meas)
+                idx = list(f.index)
+                x, y = a[:n, idx], b[:n, idx]
+                differ = ~((x == y) | (np.isnan(x) & np.isnan(y)))
+                acting = int((differ.any(axis=1) & active).sum())
+            out[f.name] = {"port": f.port, "kind": f.kind, "active_instants": count, "acting_instants": acting,
+                           "acted": acting > 0}
+        return out
 
     def _control(self, u_outside=None):
         """Steps 1-5 of the module docstring at t_k; the input the plant is to hold next (None

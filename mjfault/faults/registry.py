@@ -42,14 +42,29 @@ def register_fault(port: str, kind: str):
     return register
 
 
-def _check_fault_class(port: str, kind: str, cls) -> None:
-    from .actuator import ChannelFault
-    from .parameter import ParameterFault
+def _base(cls, module: str, name: str):
+    """The class ``module.name`` among ``cls``'s bases, or None (by name: this table is below the
+    modules that define the fault classes and imports none of them)."""
+    return next((c for c in getattr(cls, "__mro__", ()) if c.__module__ == module and c.__name__ == name), None)
 
-    base = ParameterFault if port == "parameter" else ChannelFault
+
+def _defines(cls, attribute: str, base) -> bool:
+    """Whether ``cls`` or a class between it and ``base`` defines ``attribute``."""
+    for c in cls.__mro__:
+        if c is base:
+            return False
+        if attribute in vars(c):
+            return True
+    return False
+
+
+def _check_fault_class(port: str, kind: str, cls) -> None:
+    base_name, module = (("ParameterFault", "mjfault.faults.parameter") if port == "parameter"
+                         else ("ChannelFault", "mjfault.faults.actuator"))
     where = f"register_fault({port!r}, {kind!r})"
-    if not (isinstance(cls, type) and issubclass(cls, base)):
-        raise ValueError(f"{where}: {cls!r} is not a subclass of mjfault.faults.{base.__name__}")
+    base = _base(cls, module, base_name) if isinstance(cls, type) else None
+    if base is None:
+        raise ValueError(f"{where}: {cls!r} is not a subclass of mjfault.faults.{base_name}")
     keys = cls.keys
     if not isinstance(keys, frozenset) or not all(isinstance(k, str) for k in keys):
         raise ValueError(f"{where}: {cls.__name__}.keys = {keys!r}; allowed: a frozenset of key names")
@@ -59,8 +74,10 @@ def _check_fault_class(port: str, kind: str, cls) -> None:
     missing = [k for k in cls.required if k not in keys]
     if missing:
         raise ValueError(f"{where}: {cls.__name__}.required {missing} are not among its keys {sorted(keys)}")
-    if base is ChannelFault and cls._act is ChannelFault._act and cls.apply in (ChannelFault.apply,
-                                                                               ChannelFault._apply_recording):
+    # (ChannelFault.__init_subclass__ gives every subclass one of its two apply templates: a kind
+    # writes _act, or an apply of its own)
+    own_apply = port != "parameter" and cls.apply not in (base.apply, base._apply_recording)
+    if port != "parameter" and not (_defines(cls, "_act", base) or own_apply):
         raise ValueError(f"{where}: {cls.__name__} defines no _act(signal, t) (its formula)")
-    if base is ParameterFault and (not cls.value_key or cls._new_value is ParameterFault._new_value):
+    if port == "parameter" and (not cls.value_key or not _defines(cls, "_new_value", base)):
         raise ValueError(f"{where}: {cls.__name__} needs value_key and _new_value(original)")

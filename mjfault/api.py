@@ -72,6 +72,17 @@ def _frozen(value: Any) -> Any:
     return value
 
 
+def _check_deeply(resolved: dict) -> None:
+    """What a run would refuse, refused when the scenario is loaded: every fault, observer and
+    the controller is built on each plant kind (``check_only``: a mismatch knob a kind lacks is
+    the other kind's), nothing run."""
+    from mjfault.kinds import PLANT_KINDS
+    from mjfault.sim.runner import Session
+
+    for kind in PLANT_KINDS:
+        Session(resolved, kind, check_only=True)
+
+
 class Scenario(Mapping):
     """A validated scenario (read-only). Build it with :func:`load`; change it with
     :meth:`override`, which validates again from the file. ``scenario[key]`` reads the resolved
@@ -81,6 +92,7 @@ class Scenario(Mapping):
         self.source = str(source)
         self.overrides: dict[str, Any] = dict(overrides or {})
         self._resolved = load_scenario(self.source, values=self.overrides)
+        _check_deeply(self._resolved)
         self._view = _frozen({k: v for k, v in self._resolved.items() if not k.startswith("_")})
 
     @property

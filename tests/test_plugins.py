@@ -150,3 +150,18 @@ def test_injection_is_verified_on_every_port():
     r = mjfault.run(mjfault.load("hydraulic-slider-healthy", duration=3.0, **{"faults.1": same, "faults.2": moved}),
                     "mujoco")
     assert not r.metrics["injection"]["same"]["acted"] and r.metrics["injection"]["moved"]["acted"]
+
+
+@pytest.mark.parametrize(("overrides", "needle"), [
+    ({"faults.0.kind": "bogus"}, "key 'kind' = 'bogus' is not supported on port 'actuator'"),
+    ({"faults.0.channels": ["nope"]}, "unknown actuator channel 'nope'"),
+    ({"observers.0.rho_a": -1.0}, "rho_a"),
+])
+def test_load_refuses_what_a_run_would(overrides, needle):
+    """mjfault.load builds every fault, observer and the controller on each plant kind (nothing
+    run): a bad key is refused where it is written, not when the run starts."""
+    import mjfault
+    from mjfault.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        mjfault.load("hydraulic-slider-combined", **overrides)

@@ -118,8 +118,9 @@ class FaultDistribution:
 
     @staticmethod
     def _table(c: FaultCandidate, plant_kind: str, start: float, profile: dict) -> dict:
+        # (this episode's plant kind only: its channels may be that kind's, the nominal fault input)
         table = {"name": c.name, "port": c.port, "kind": "bias", "channels": c.channels_for(plant_kind),
-                 "start": start, "profile": profile}
+                 "start": start, "profile": profile, "plants": [plant_kind]}
         weights = c.weights_for(plant_kind)
         if weights is not None:
             table["weights"] = weights

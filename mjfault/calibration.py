@@ -175,11 +175,16 @@ def calibrate(target: str | os.PathLike, out: str | os.PathLike, *, plants=("muj
         seeds = tuple(int(s) for s in seeds)
         if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
             raise ConfigError(f"calibrate: seeds {list(seeds)[:10]}; allowed: distinct integers >= 0")
-    path = Path(target)
-    from_sweep = path.suffix == ".toml" and path.is_file() and _is_sweep_file(path)
-    if from_sweep:
+    if isinstance(target, Sweep):  # (mjfault score: a benchmark's sweep with an observer added)
+        from_sweep = True
+        sweep = dataclasses.replace(target, name=f"calibrate-{target.name}", healthy=True, twins=False,
+                                    record=False, tracking=False, **({} if seeds is None else {"seeds": tuple(seeds)}))
+        target = target.where
+    elif (path := Path(target)).suffix == ".toml" and path.is_file() and _is_sweep_file(path):
+        from_sweep = True
         sweep = calibration_sweep(path, seeds)
     else:
+        from_sweep = False
         if any(p not in PLANT_KINDS for p in plants) or not plants:
             raise ConfigError(f"calibrate: plants {list(plants)}; allowed: some of {', '.join(PLANT_KINDS)}")
         name = str(target)

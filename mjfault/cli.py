@@ -1,4 +1,4 @@
-"""``mjfault list | run | inspect | view | design | plot | bench | sweep | calibrate | report``.
+"""``mjfault list | run | inspect | view | design | plot | bench | sweep | calibrate | report | score``.
 
 Exit status (README, "Exit status"): 0 ok; 1 a run diverged (its partial result was
 written); 4 a run lost control (it left its operating envelope; written too); 2 bad input (one
@@ -345,6 +345,28 @@ def _cmd_calibrate(args) -> int:
     return EXIT_OK
 
 
+def _cmd_score(args) -> int:
+    import tomllib
+
+    from mjfault.score import score
+
+    try:
+        observer = tomllib.loads(f"observer = {args.observer}")["observer"]
+    except tomllib.TOMLDecodeError as exc:
+        raise MjfaultError(f"--observer = {args.observer!r}: not a TOML inline table ({exc}); allowed: "
+                           "'{name = \"mine\", kind = \"...\", ...}'") from None
+    detect = []
+    for item in args.detect:
+        residual, sep, fault = item.partition("=")
+        if not sep or not residual.strip() or not fault.strip():
+            raise MjfaultError(f"--detect = {item!r}; allowed: RESIDUAL=FAULT (the observer's residual, a fault)")
+        detect.append((residual.strip(), fault.strip()))
+    path = score(args.system, observer, detect, _out_dir(args.out), draws=args.draws, cases=args.cases,
+                 executor=args.executor, workers=args.workers)
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
 def _cmd_report(args) -> int:
     from mjfault.report import write_report
 
@@ -442,6 +464,21 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
                      help="a module of your own that registers observers, controllers, fault kinds or plants; repeatable")
     calibrate.set_defaults(func=_cmd_calibrate)
+
+    score_ = sub.add_parser("score", help="your observer through a system's benchmark, beside the papers': a scorecard")
+    score_.add_argument("system", help="a benchmark (hydraulic-slider, ... in benchmarks/robustness) or a sweep file")
+    score_.add_argument("--observer", required=True, metavar="TABLE",
+                        help="the observer as a TOML inline table: '{name = \"mine\", kind = \"...\", ...}'")
+    score_.add_argument("--detect", action="append", default=[], metavar="RESIDUAL=FAULT",
+                        help="one of its residuals and the fault it detects; repeatable")
+    score_.add_argument("--out", required=True)
+    score_.add_argument("--draws", type=int, default=None, help="sampled draws per level (default: the benchmark's)")
+    score_.add_argument("--cases", type=int, default=None, help="only the benchmark's first N cases")
+    score_.add_argument("--executor", choices=("serial", "process", "ray"), default="process")
+    score_.add_argument("--workers", type=int, default=None)
+    score_.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
+                        help="the module that registers the observer's kind; repeatable")
+    score_.set_defaults(func=_cmd_score)
 
     report = sub.add_parser("report", help="a sweep table over seeds: medians, intervals, plots")
     report.add_argument("table", help="a sweep's results.parquet or its folder")

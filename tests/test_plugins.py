@@ -165,3 +165,62 @@ def test_load_refuses_what_a_run_would(overrides, needle):
 
     with pytest.raises(ConfigError, match=re.escape(needle)):
         mjfault.load("hydraulic-slider-combined", **overrides)
+
+
+@pytest.fixture(scope="module")
+def small_benchmark(tmp_path_factory):
+    """A benchmark pair of the shipped shape, small: 20 healthy runs, 4 cells, on the nominal
+    slider for 4 s."""
+    folder = tmp_path_factory.mktemp("bench")
+    common = ('scenario = "hydraulic-slider-combined"\nplants = ["nominal"]\nduration = 4.0\ntracking = false\n'
+              "set = ['metrics.detection.3={residual = \"uio/sensor\", fault = \"fp\", threshold = 1.0}']\n")
+    (folder / "tiny.calibrate.toml").write_text(
+        'name = "tiny"\n' + common + '[sample]\nn = 20\nmethod = "random"\nseed = 11\nseeds_from = 1000\n'
+        '[sample.axes]\n"initial_state.position" = { normal = [0.0, 0.001] }\n')
+    (folder / "tiny.toml").write_text(
+        'name = "tiny"\n' + common.replace("set = [", "set = [\n    'thresholds=\"calibrated\"',\n")
+        + '[sample]\nn = 2\nmethod = "sobol"\nseed = 1\nseeds_from = 0\n[sample.axes]\n'
+        '"faults.1.scale" = { uniform = [0.5, 1.5], signed = true }\n\n'
+        '[[cases]]\n"mismatch.viscous_damping" = 1.0\n\n[[cases]]\n"mismatch.viscous_damping" = 1.5\n')
+    return folder
+
+
+def test_score_puts_a_plugins_observer_beside_the_papers(small_benchmark, tmp_path):
+    """mjfault score: the observer calibrated with the shipped ones on the benchmark's healthy
+    runs, scored at matched rates on its cells, paired with each shipped residual of its fault."""
+    python, _ = _readme_blocks()
+    (tmp_path / "my_plugin.py").write_text(python)
+    proc = subprocess.run(["mjfault", "score", str(small_benchmark / "tiny.toml"), "--plugin", "my_plugin.py",
+                           "--observer", '{name = "mine", kind = "lowpass_position", tau = 0.02}',
+                           "--detect", "position=fp", "--out", "card", "--executor", "serial"],
+                          cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    card = (tmp_path / "card" / "scorecard.md").read_text()
+    thresholds = json.loads((tmp_path / "card" / "thresholds.json").read_text())
+    assert {"mine", "smo", "uio"} <= set(thresholds["observers"])
+    assert "mine/position" in thresholds["kinds"]["nominal"]["sample"]["0.01"]
+    rows = [line for line in card.splitlines() if line.startswith("| mismatch.viscous_damping")]
+    assert any("| mine/position |" in r for r in rows) and any("| uio/fp |" in r for r in rows)
+    assert any("| mine/position | uio/fp |" in r for r in rows)  # a paired comparison on the same cells
+    assert not any("smo/fa" in r for r in rows)  # another fault's residuals stay out
+
+
+@pytest.mark.parametrize(("observer", "detect", "needle"), [
+    ({"name": "smo", "kind": "lowpass_position"}, [("position", "fp")], "observer name 'smo' is taken"),
+    ({"name": "mine", "kind": "lowpass_position"}, [("position", "nope")], "no fault 'nope'"),
+    ({"name": "mine", "kind": "lowpass_position"}, [], "no --detect"),
+    ({"kind": "lowpass_position"}, [("position", "fp")], "a table with name and kind"),
+])
+def test_score_refuses_bad_input_in_one_line_before_running(small_benchmark, tmp_path, observer, detect, needle):
+    from mjfault.errors import ConfigError
+    from mjfault.score import score
+
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        score(small_benchmark / "tiny.toml", observer, detect, tmp_path / "card")
+    assert not (tmp_path / "card" / "calibration").exists()
+
+
+def test_the_example_plugin_is_the_readmes():
+    python, _ = _readme_blocks()
+    example = (ROOT / "examples" / "plugins" / "my_plugin.py").read_text()
+    assert example.endswith(python) and '"""' in example.split(python)[0]

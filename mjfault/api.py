@@ -88,11 +88,12 @@ class Scenario(Mapping):
     :meth:`override`, which validates again from the file. ``scenario[key]`` reads the resolved
     value (defaults filled in); :meth:`to_dict` gives a plain copy."""
 
-    def __init__(self, source: str, overrides: Mapping[str, Any] | None = None):
+    def __init__(self, source: str, overrides: Mapping[str, Any] | None = None, *, deep: bool = True):
         self.source = str(source)
         self.overrides: dict[str, Any] = dict(overrides or {})
         self._resolved = load_scenario(self.source, values=self.overrides)
-        _check_deeply(self._resolved)
+        if deep:
+            _check_deeply(self._resolved)
         self._view = _frozen({k: v for k, v in self._resolved.items() if not k.startswith("_")})
 
     @property
@@ -108,6 +109,12 @@ class Scenario(Mapping):
     def override(self, overrides: Mapping[str, Any] | None = None, /, **keys: Any) -> "Scenario":
         """A new scenario: this one's overrides, then these (same rules as :func:`load`)."""
         return Scenario(self.source, {**self.overrides, **_overrides(overrides, keys, self.source)})
+
+    def variant(self, overrides: Mapping[str, Any]) -> "Scenario":
+        """:meth:`override` for a caller that builds the run's Session at once, which checks it
+        on its own plant kind: the keys are validated, the sessions of every kind are not built
+        (an env's episode would otherwise build three sessions instead of one)."""
+        return Scenario(self.source, {**self.overrides, **_overrides(overrides, {}, self.source)}, deep=False)
 
     def to_dict(self) -> dict:
         """A plain, independent copy of the resolved scenario (editing it changes nothing here)."""

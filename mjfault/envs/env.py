@@ -211,7 +211,7 @@ class FaultEnv(gym.Env):
         share it)."""
         from mjfault.pipeline import run_id
 
-        healthy = self.scenario.override(faults=[]).resolved()
+        healthy = self.scenario.variant({"faults": []}).resolved()
         key = (run_id(healthy, self.plant_kind, healthy["seed"]), self.tracking.signal, self._tracked)
         if key not in _HEALTHY:
             try:
@@ -282,7 +282,7 @@ class FaultEnv(gym.Env):
         else:
             keep = self.faults.keep if isinstance(self.faults, FaultDistribution) else ("noise",)
             kept = [f for f in base["faults"] if f.get("kind") in keep]
-            scenario = self.scenario.override(faults=kept + drawn).resolved()
+            scenario = self.scenario.variant({"faults": kept + drawn}).resolved()
             faults = FaultDistribution.acting(drawn, base["duration"]) if "faults" not in options else drawn
         s = Session(scenario, self.plant_kind, seed=run_seed)
         s.reset()

@@ -108,13 +108,16 @@ class Scenario(Mapping):
 
     def override(self, overrides: Mapping[str, Any] | None = None, /, **keys: Any) -> "Scenario":
         """A new scenario: this one's overrides, then these (same rules as :func:`load`)."""
-        return Scenario(self.source, {**self.overrides, **_overrides(overrides, keys, self.source)})
+        return self._with(_overrides(overrides, keys, self.source), deep=True)
 
     def variant(self, overrides: Mapping[str, Any]) -> "Scenario":
         """:meth:`override` for a caller that builds the run's Session at once, which checks it
         on its own plant kind: the keys are validated, the sessions of every kind are not built
         (an env's episode would otherwise build three sessions instead of one)."""
-        return Scenario(self.source, {**self.overrides, **_overrides(overrides, {}, self.source)}, deep=False)
+        return self._with(_overrides(overrides, {}, self.source), deep=False)
+
+    def _with(self, overrides: dict, deep: bool) -> "Scenario":
+        return Scenario(self.source, {**self.overrides, **overrides}, deep=deep)
 
     def to_dict(self) -> dict:
         """A plain, independent copy of the resolved scenario (editing it changes nothing here)."""

@@ -368,6 +368,22 @@ def _detection_delays(t, alarm, episodes) -> list[float]:
     return delays
 
 
+def _episode_outcomes(t, alarm, episodes) -> tuple[dict, list[float]]:
+    """The counts of ``episodes`` an ``alarm`` detected, missed or was on at already, their mean
+    delay (section ``detection``, and ``matched`` at each calibrated threshold), and the
+    delays themselves."""
+    delays = _detection_delays(t, alarm, episodes)
+    at_onset = sum(1 for s, _ in episodes if _alarm_at_onset(alarm, s))
+    return {"episodes": len(episodes), "detected_episodes": len(delays),
+            "missed_episodes": len(episodes) - len(delays) - at_onset, "alarm_at_onset_episodes": at_onset,
+            "detection_delay_s": float(np.mean(delays)) if delays else None}, delays
+
+
+def _detected_within(delays: list[float]) -> dict:
+    """Per D of ``DETECTION_DELAYS``, the episodes detected within D of their onset."""
+    return {level_key(d): sum(1 for x in delays if x <= d + 1e-12) for d in DETECTION_DELAYS}
+
+
 def _fault_episodes(t, window, faults_active, fault) -> list[tuple[int, int]]:
     """The episodes of ``fault`` that belong to the window: by their onset, so that one
     straddling t0 or t1 is counted once, whole, or not at all."""
@@ -388,23 +404,14 @@ def _detection(t, window, faults_active, residuals, alarms, det_cfg, fault_free,
         res_key, fault, thr = entry["residual"], entry["fault"], entry["threshold"]
         alarm = _checked_alarm(f"detection[{i}]", res_key, residuals, alarms, n)
         eps = _fault_episodes(t, window, faults_active, fault)
-        delays = _detection_delays(t, alarm, eps)
-        at_onset = sum(1 for s, _ in eps if _alarm_at_onset(alarm, s))
+        outcomes, _ = _episode_outcomes(t, alarm, eps)
         residual = np.asarray(residuals[res_key], float)
         within = {"fault_free_samples": n_free,
                   "false_alarms": int((alarm & fault_free).sum()),
                   "false_alarm_rate": (float((alarm & fault_free).sum()) / n_free) if n_free else None,
                   # threshold-free: how well the residual separates the episodes from fault-free time
                   "auc": auc(residual[_episode_samples(n, eps)], residual[fault_free])}
-        entry_out = {
-            "fault": fault,
-            "threshold": float(thr),
-            "episodes": len(eps),
-            "detected_episodes": len(delays),
-            "missed_episodes": len(eps) - len(delays) - at_onset,
-            "alarm_at_onset_episodes": at_onset,
-            "detection_delay_s": float(np.mean(delays)) if delays else None,
-        }
+        entry_out = {"fault": fault, "threshold": float(thr), **outcomes}
         if twin is None:
             entry_out.update(within, false_alarm_source="within")
         else:
@@ -461,7 +468,6 @@ def _residual_stats(t, residuals, det_cfg, fault_free) -> dict:
 
 def _matched(t, window, faults_active, residuals, det_cfg, fault_free, calibration, twin) -> dict:
     """Section ``matched`` (module docstring): the detection figures at calibrated thresholds."""
-    n = t.shape[0]
     out: dict[str, Any] = {}
     for rule, levels in calibration.items():
         for level, thresholds in levels.items():
@@ -473,21 +479,14 @@ def _matched(t, window, faults_active, residuals, det_cfg, fault_free, calibrati
                 tau = float(thresholds[key])
                 residual = np.asarray(residuals[key], float)
                 alarm = residual > tau
-                eps = _fault_episodes(t, window, faults_active, fault)
-                delays = _detection_delays(t, alarm, eps)
-                at_onset = sum(1 for s, _ in eps if _alarm_at_onset(alarm, s))
+                outcomes, delays = _episode_outcomes(t, alarm, _fault_episodes(t, window, faults_active, fault))
                 if twin is not None:
                     free = twin["window"]
-                    negatives = np.asarray(twin["residuals"][key], float)[free] > tau
+                    negatives = twin["residuals"][key][free] > tau  # (float arrays: _twin_arrays)
                 else:
                     negatives = alarm[fault_free]
                 block[key] = {
-                    "threshold": tau, "episodes": len(eps), "detected_episodes": len(delays),
-                    "missed_episodes": len(eps) - len(delays) - at_onset,
-                    "alarm_at_onset_episodes": at_onset,
-                    "detection_delay_s": float(np.mean(delays)) if delays else None,
-                    "detected_within": {level_key(d): sum(1 for x in delays if x <= d + 1e-12)
-                                        for d in DETECTION_DELAYS},
+                    "threshold": tau, **outcomes, "detected_within": _detected_within(delays),
                     "false_alarm_rate": float(negatives.mean()) if negatives.size else None,
                     "alarmed": bool(negatives.any()) if negatives.size else None,
                 }
@@ -543,8 +542,8 @@ def roc_curve(t, residual, episodes, fault_free, far_levels=ROC_FAR_LEVELS) -> d
             "detection_probability": float(alarm[positive].mean()) if positive.any() else None,
             "detected_episodes": len(delays), "episodes": len(episodes),
             "detection_delay_s": float(np.mean(delays)) if delays else None,
-            "detected_within": {level_key(d): (sum(1 for x in delays if x <= d + 1e-12) / len(episodes)
-                                               if episodes else None) for d in DETECTION_DELAYS},
+            "detected_within": {d: (count / len(episodes) if episodes else None)
+                                for d, count in _detected_within(delays).items()},
         })
     return {"auc": auc(residual[positive], residual[fault_free]), "points": rows}
 

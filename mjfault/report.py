@@ -145,6 +145,13 @@ def summarise(rows: list[dict], where: str = "table") -> list[dict]:
 _MATCHED = re.compile(r"^matched\.(?P<rule>sample|run)\.(?P<level>\d+(?:\.\d+)?(?:e-\d+)?)\.(?P<name>.+)\.episodes$")
 
 
+def _matched_keys(rows: list[dict]) -> list[tuple[str, str, str]]:
+    """(rule, level, residual) of every ``matched.*`` column, in column order (a table's rows
+    share its columns)."""
+    return list(dict.fromkeys((m.group("rule"), m.group("level"), m.group("name"))
+                              for c in rows[0] if (m := _MATCHED.match(c))))
+
+
 def matched(rows: list[dict], where: str = "table") -> list[dict]:
     """Per group, rule, level and residual: the scores at that calibrated threshold (module
     docstring), from the ``matched.*`` columns of the group's finished runs."""
@@ -154,8 +161,7 @@ def matched(rows: list[dict], where: str = "table") -> list[dict]:
         return []
     _check_rows(rows, where)
     sets, groups = _groups(rows)
-    keys = list(dict.fromkeys((m.group("rule"), m.group("level"), m.group("name"))
-                              for row in rows[:1] for c in row if (m := _MATCHED.match(c))))
+    keys = _matched_keys(rows)
     out = []
     for (scenario, plant, values), members in groups.items():
         finished = [r for r in members if r.get("status", "ok") == "ok"]
@@ -205,8 +211,7 @@ def compare(rows: list[dict], where: str = "table") -> list[dict]:
         m = re.match(r"^detection\.(?P<name>.+)\.fault$", c)
         if m:
             faults.setdefault(rows[0][c], []).append(m.group("name"))
-    keys = list(dict.fromkeys((m.group("rule"), m.group("level"), m.group("name"))
-                              for c in rows[0] if (m := _MATCHED.match(c))))
+    keys = _matched_keys(rows)
     out = []
     for (scenario, plant, values), members in groups.items():
         finished = [r for r in members if r.get("status", "ok") == "ok"]

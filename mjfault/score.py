@@ -147,7 +147,7 @@ def _relative(paths) -> list[str]:
 def _scorecard(rows: list[dict], name: str, command: str, sweep_path: Path, out: Path) -> Path:
     """The new residuals' scores beside the shipped residuals of the same fault, and every
     paired comparison with them, in the report's own tables."""
-    from mjfault.report import _matched_markdown, _pairs_markdown, compare, matched
+    from mjfault.report import _groups, _matched_markdown, _pairs_markdown, compare, matched
 
     fault_of = {c[len("detection."):-len(".fault")]: v for c, v in rows[0].items()
                 if c.startswith("detection.") and c.endswith(".fault")}
@@ -155,7 +155,7 @@ def _scorecard(rows: list[dict], name: str, command: str, sweep_path: Path, out:
     scores = [s for s in matched(rows) if fault_of.get(s["name"]) in faults]
     pairs = [c for c in compare(rows) if f"{name}/" in (c["a"][:len(name) + 1], c["b"][:len(name) + 1])]
     mine = [s for s in scores if s["name"].startswith(f"{name}/")]
-    groups = {json.dumps({k: v for k, v in r.items() if k.startswith("set.")}, sort_keys=True) for r in rows}
+    groups = _groups(rows)[1]
     lines = [f"# Scorecard: observer `{name}` on the `{sweep_path.stem}` benchmark\n",
              f"```\n{command}\n```\n",
              f"`mjfault score` (`mjfault/score.py`): {len(rows)} cells in {len(groups)} groups "

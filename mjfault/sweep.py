@@ -263,15 +263,13 @@ def cell_scenario(sweep: Sweep, cell: Cell) -> dict:
 def _check_disjoint(sweep: Sweep, cell: Cell, scenario: dict, seed: int, calibrations: dict) -> None:
     """An evaluation's seeds and its thresholds' calibration seeds must be disjoint (else its
     false alarms would be measured on the runs that set the thresholds)."""
-    from mjfault.thresholds import load_thresholds, shipped_thresholds
+    from mjfault.thresholds import load_thresholds, thresholds_path
 
-    selection = scenario.get("thresholds", "scenario")
-    name = selection.get("file") if isinstance(selection, dict) else selection
-    if name in (None, "scenario") or sweep.healthy:
+    if sweep.healthy:
         return
-    path = shipped_thresholds(scenario["name"]) if name == "calibrated" else Path(name)
-    if not path.is_absolute() and scenario.get("_dir"):
-        path = Path(scenario["_dir"]) / path
+    path = thresholds_path(scenario.get("thresholds", "scenario"), scenario)
+    if path is None:
+        return
     if str(path) not in calibrations:
         calibrations[str(path)] = set(load_thresholds(path)["seeds"])
     if seed in calibrations[str(path)]:

@@ -2,9 +2,10 @@
 
 ``Session._control`` does steps 1-5 of :mod:`mjfault.sim.runner` for one run, through its
 Python objects, which costs several times what MuJoCo needs to step the plant over the
-period (``benchmarks/batch_speed.py``). Here the same steps run for all N runs at once, each component in its batched
-form (``rows``), defined next to it: the plant's I/O (``MujocoPlant.rows``), each fault
-(``Fault.rows``), observer (``Observer.rows``) and controller (``Controller.rows``). A row
+period (``benchmarks/batch_speed.py``). Here the same steps run for all N runs at once, each
+component in its batched form (``rows``), defined next to it: the plant's I/O
+(``MujocoPlant.rows``), each fault (``Fault.rows``), observer (``Observer.rows``) and
+controller (``Controller.rows``). A row
 form computes, run by run, the same float operations as the single object (shared compiled
 row kernels, :mod:`mjfault.kernels`, where there is linear algebra or a C library function;
 elementwise numpy, which rounds as Python does, elsewhere), so run i still equals the single

@@ -32,7 +32,7 @@ def observer_fingerprint(spec: dict, observer) -> str:
     from mjfault.hashing import fingerprint
 
     design = getattr(getattr(observer, "design", None), "design_hash", None)
-    return fingerprint({k: v for k, v in spec.items()}, design)[:16]
+    return fingerprint(dict(spec), design)[:16]
 
 
 def file_hash(path: Path) -> str:
@@ -107,6 +107,18 @@ def check_selection(value, where: str):
                       "of a thresholds file (mjfault calibrate), or {file = ..., rule = ..., far = ...}")
 
 
+def thresholds_path(selection, scenario: dict) -> Path | None:
+    """The thresholds file a scenario's ``thresholds`` selects (the shipped one for
+    "calibrated", a relative path from the scenario's folder), or None for its own."""
+    name = selection.get("file") if isinstance(selection, dict) else selection
+    if name in (None, "scenario"):
+        return None
+    if name == "calibrated":
+        return shipped_thresholds(scenario["name"])
+    path = Path(name)
+    return Path(scenario["_dir"]) / path if not path.is_absolute() and scenario.get("_dir") else path
+
+
 def resolve_thresholds(selection, scenario: dict, plant_kind: str, observers, specs, where: str,
                        other_kind: bool = False):
     """(the detection thresholds to use, residual -> threshold; the matched levels, rule -> level
@@ -119,12 +131,7 @@ def resolve_thresholds(selection, scenario: dict, plant_kind: str, observers, sp
         return None, None, {"source": "scenario"}
     table = selection if isinstance(selection, dict) else {"file": selection}
     name = table["file"]
-    if name == "calibrated":
-        path = shipped_thresholds(scenario["name"])
-    else:
-        path = Path(name)
-        if not path.is_absolute() and scenario.get("_dir"):
-            path = Path(scenario["_dir"]) / path
+    path = thresholds_path(selection, scenario)
     doc = load_thresholds(path)
     here = f"{where}: thresholds file {path}"
     if doc["scenario"] != scenario["name"]:

@@ -252,6 +252,8 @@ def finish_run(scenario: dict, plant_kind: str, out_dir: Path, seed, session: Se
     # each accepted fault: did it change its port while active (a sweep row leaves it out: the
     # run's JSON and `mjfault run` say it)
     doc["injection"] = session.injection()
+    if session.injector.triggered:  # when each trigger fired, its episodes' onsets and stops
+        doc["triggers"] = session.triggers()
     tracking = scenario["metrics"].get("tracking") if tracking else None
     if tracking is not None and error is None:
         try:

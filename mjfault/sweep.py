@@ -305,7 +305,7 @@ def _scalars(doc: Any, prefix: str, out: dict) -> None:
 
 # identification and cost keys of a run document that the row carries its own way
 _NOT_RESULTS = {"run_id", "scenario", "plant", "seed", "wall_time_s", "versions", "designs", "units", "stop",
-                "status_message", "thresholds", "injection"}
+                "status_message", "thresholds", "injection", "triggers"}
 
 
 def run_cell(sweep: Sweep, cell: Cell, out_dir: str | None) -> tuple[dict, dict]:

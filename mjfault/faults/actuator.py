@@ -92,6 +92,7 @@ class Fault:
     keys: frozenset[str] = frozenset()
     required: tuple[str, ...] = ()
     uses_weights = False
+    trigger = None  # a Trigger (mjfault.faults.triggers) moves start/end/episode during a run
 
     def __init__(self, common: FaultCommon, spec: dict):
         self.name = common.name
@@ -114,6 +115,11 @@ class Fault:
 
     def _clear(self) -> None:
         pass
+
+    def restart(self) -> None:
+        """A triggered fault's next episode begins (a re-armed trigger fired again): forget what
+        the last episode held at its onset. The default keeps everything (a kind that records
+        history while idle, ``delay``, needs it at the new onset too)."""
 
     def is_active(self, t: float) -> bool:
         return self.start <= t < self.end
@@ -335,6 +341,9 @@ class Freeze(ChannelFault):
         super().__init__(common, spec)
         self._clear()
 
+    def restart(self) -> None:
+        self._clear()  # a new episode holds the value at its own onset
+
     def _act(self, signal: np.ndarray, t: float) -> float:
         clean0 = signal[self._i0]
         held = self._held
@@ -382,6 +391,9 @@ class HardOver(ChannelFault):
     def _clear(self) -> None:
         self._onset: list | None = None
         self._t_on = 0.0
+
+    def restart(self) -> None:
+        self._clear()  # a new episode runs away from the value at its own onset
 
     def _act(self, signal: np.ndarray, t: float) -> float:
         clean0 = signal[self._i0]

@@ -17,6 +17,8 @@ shift     [s], default 0: the whole fault that much later (start, end, episode, 
 scale     a factor on a profiled fault's signal, default 1 (a sampled size, its sign negative)
 enabled   bool, default true; false: the fault is validated and keeps its random stream but
           never acts and is never present (a run's healthy twin: :func:`healthy_twin`)
+trigger   table: the fault starts and stops on conditions over the run's signals instead of at
+          ``start``/``end`` (:mod:`mjfault.faults.triggers`; not with start, end, episode, shift)
 profile   table, for the profiled kinds (see :mod:`mjfault.faults.profiles`)
 
 plus the kind's own keys (see the port modules). Anything else is a
@@ -51,6 +53,7 @@ from .actuator import ChannelFault, Fault, FaultCommon
 from .parameter import ParameterAccess, ParameterFault
 from .profiles import ScaledProfile, ShiftedProfile
 from .registry import COMMON_KEYS, PORTS
+from .triggers import OnsetProfile, parse_trigger
 
 __all__ = ["make_fault", "FaultInjector", "PORTS", "PLANT_KINDS", "healthy_twin", "has_twin"]
 
@@ -123,6 +126,7 @@ def make_fault(spec: Any, where: str, channel_names_by_port: dict[str, Sequence[
             raise ConfigError(f"{where}: key 'weights' = {spec['weights']!r} has no meaning for kind "
                               f"{kind!r} (it has no scalar signal to distribute); remove it")
     check_keys(spec, where, allowed, required)
+    trigger = parse_trigger(spec, where, name)
 
     start = get_float(spec, "start", where, 0.0)
     end = math.inf if "end" not in spec else as_float(spec["end"], "end", where, lo=start, lo_open=True,
@@ -166,6 +170,12 @@ def make_fault(spec: Any, where: str, channel_names_by_port: dict[str, Sequence[
         fault.profile = ShiftedProfile(fault.profile, shift)
     fault.enabled = enabled
     fault.episode = episode
+    if trigger is not None and enabled:  # (a disabled fault's trigger was checked and never fires)
+        fault.trigger = trigger
+        fault.start = fault.end = math.inf
+        fault.episode = (math.inf, math.inf)
+        if getattr(fault, "profile", None) is not None:
+            fault.profile = OnsetProfile(fault.profile, fault)
     if isinstance(fault, ParameterFault) and plant is not None:
         fault.bind(plant)
     return fault
@@ -265,6 +275,7 @@ class FaultInjector:
         self._parameter = by["parameter"]
         self.true_values = np.zeros(len(self.faults))
         self.active = np.zeros(len(self.faults), dtype=bool)
+        self.triggered = tuple(f for f in self.faults if f.trigger is not None)
 
     def __len__(self) -> int:
         return len(self.faults)
@@ -275,8 +286,16 @@ class FaultInjector:
         children = rng.spawn(self.n_declared)
         for fault, i in zip(self.faults, self._declared_index):
             fault.reset(children[i])
+        for fault in self.triggered:
+            fault.trigger.reset(fault)
         self.true_values[:] = 0.0
         self.active[:] = False
+
+    def update_triggers(self, k: int) -> None:
+        """At control instant k, before any port acts: each trigger fires, starts or stops its
+        fault (:mod:`mjfault.faults.triggers`)."""
+        for fault in self.triggered:
+            fault.trigger.update(k, fault)
 
     def restore_parameters(self) -> None:
         """Undo parameter changes still in place, latest first (so stacked changes unwind)."""

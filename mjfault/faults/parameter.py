@@ -154,6 +154,11 @@ class ParameterFault(Fault):
         self.restore()
         super().reset(rng)
 
+    def restart(self) -> None:
+        # a triggered fault's next episode changes the field again (field_changed: ever changed)
+        if self._state == _DONE:
+            self._state = _PENDING
+
     def __repr__(self) -> str:
         return (super().__repr__()[:-1]
                 + f", element={self.element!r}, target={self.target!r}, field={self.field!r})")

@@ -13,7 +13,8 @@ __all__ = ["COMMON_KEYS", "PORTS", "register_fault"]
 
 # the keys every fault table has (mjfault.faults.injector; a channel kind also has channels and,
 # where it uses them, weights); a kind's own keys are the rest
-COMMON_KEYS = frozenset({"name", "port", "kind", "start", "end", "plants", "episode", "enabled", "shift", "scale"})
+COMMON_KEYS = frozenset({"name", "port", "kind", "start", "end", "plants", "episode", "enabled", "shift", "scale",
+                         "trigger"})
 
 # port -> fault kind -> class
 PORTS: dict[str, Registry] = {port: Registry(f"{port} fault kind") for port in ("actuator", "sensor", "parameter")}

@@ -271,6 +271,7 @@ class Session:
                     f"{where}: key {key!r} names fault {name!r}, which the scenario does not declare "
                     f"and no observer estimates; known: {', '.join(sorted(declared | estimated)) or 'none'}"
                 )
+        self._check_triggers(where)
         x0 = scenario.get("initial_state")
         if isinstance(x0, dict):
             x0 = plant.initial_state(x0, where)
@@ -282,6 +283,49 @@ class Session:
         self._x0 = None if x0 is None else np.array(x0, dtype=float)
         self.k = 0
         self._check_size(where)
+
+    def _trigger_names(self) -> dict[str, tuple[str, ...]]:
+        """The names a trigger's signal may take per group (mjfault.faults.triggers)."""
+        plant = self.plant
+        residuals = tuple(f"{o.name}/{r}" for o in self.observers for r in o.residual_names)
+        return {"state": tuple(plant.state_names), "output_clean": tuple(plant.output_names),
+                "output_measured": tuple(plant.output_names), "input_commanded": tuple(plant.input_names),
+                "input_applied": tuple(plant.input_names), "fault": self.injector.names,
+                "fault_active": self.injector.names, "residual": residuals, "alarm": tuple(self.thresholds),
+                "time": ("",)}
+
+    def _check_triggers(self, where: str) -> None:
+        names = self._trigger_names()
+        for fault in self.injector.triggered:
+            for c in fault.trigger.comparisons():
+                known = names[c.group]
+                if c.name not in known:
+                    what = "residuals with a threshold" if c.group == "alarm" else f"{c.group} names"
+                    raise ConfigError(f"{c.where}: key 'signal' = {c.signal!r}: no {c.group} {c.name!r} on the "
+                                      f"{self.plant_kind} plant; {what}: {', '.join(known) or 'none'}")
+
+    def _trigger_reader(self, c):
+        """What comparison ``c`` reads at instant k: the value recorded at t_{k-1} (t_k for time)."""
+        if c.group == "time":
+            times = self._times
+            return lambda k: times[k]
+        if c.group in ("residual", "alarm"):
+            column = (self.residuals if c.group == "residual" else self.alarms)[c.name]
+            start = False if c.group == "alarm" else math.nan
+            return lambda k: column[k - 1] if k else start
+        array, names = {"state": (self.state, "state_names"), "output_clean": (self.y_clean, "output_names"),
+                        "output_measured": (self.y_meas, "output_names"),
+                        "input_commanded": (self.u_cmd, "input_names"),
+                        "input_applied": (self.u_applied, "input_names"),
+                        "fault": (self.fault_values, None), "fault_active": (self.fault_active, None)}[c.group]
+        j = (self.injector.names if names is None else getattr(self.plant, names)).index(c.name)
+        start = False if c.group == "fault_active" else math.nan
+        return lambda k: array[k - 1, j] if k else start
+
+    def triggers(self) -> dict:
+        """Each triggered fault's firings so far: fault name -> [{fired_s, onset_s, stop_s}, ...]
+        (onset None while its delay runs, stop None while it acts)."""
+        return {f.name: [dict(e) for e in f.trigger.firings] for f in self.injector.triggered}
 
     def _check_size(self, where: str) -> None:
         """Refuse a run whose arrays would not fit, before anything is allocated: each control
@@ -351,6 +395,8 @@ class Session:
         self._controller_signals = self.controller.signals
         self.controller_signals = {key: np.full(n, np.nan) for key in self._controller_signals}
         self._times = tuple(self.t.tolist())  # Python floats for the scalar code of faults and profiles
+        for fault in self.injector.triggered:
+            fault.trigger.bind(self._trigger_reader, self._times, self.control_dt)
         self._u_prev = np.zeros(nu)
         self._y_held = np.full(ny, np.nan)  # what the observers see through a dropout
         # (array, key-or-None, threshold, alarm array) per estimate value, resolved once
@@ -432,6 +478,8 @@ class Session:
     def _sense(self) -> None:
         """Steps 1-4 of the module docstring at t_k."""
         k, t, plant, injector = self.k, self._times[self.k], self.plant, self.injector
+        if injector.triggered:
+            injector.update_triggers(k)
         injector.apply_parameters(t)
         plant.state(self.state[k])
         plant.outputs(self.y_clean[k])

@@ -37,9 +37,12 @@ def assert_same_run(a, b):
 
 def engine_of(name, kind):
     """How a batch steps the plants: MuJoCo plants with per-step physics in one compiled period
-    (mjfault.plants.mjc), the flexible link (none) by mujoco.batch, the nominal ODEs run by run."""
+    (mjfault.plants.mjc), the flexible link (none) by mujoco.batch, the nominal ODEs run by run,
+    and so the plants of runs whose triggered faults' control runs run by run."""
     if kind == "nominal":
         return "run by run: the nominal plant integrates its own ODE"
+    if any("trigger" in f for f in load_scenario(name)["faults"]):  # each run's own fault windows
+        return "run by run: its control runs run by run"
     compiled = load_scenario(name)["plant"] != "flexible_link" and mjc.FUNCTIONS is not None
     return "compiled" if compiled else "mujoco.batch"
 

@@ -4,7 +4,8 @@ The false-alarm rate needs fault-free samples inside the metrics window and the
 detection delay needs an episode whose onset lies in it (``mjfault.metrics``: an
 episode belongs to the window by its first sample). Both follow from the fault tables
 alone, so this reads them through the injector the runner uses, on each plant kind,
-without simulating.
+without simulating; a scenario with triggered faults, whose episodes follow the run's own
+signals, is simulated and read from its recorded ground truth.
 """
 
 import numpy as np
@@ -26,6 +27,10 @@ def _timeline(name, kind):
     t = np.arange(int(round(scenario["duration"] / scenario["control_dt"])) + 1) * scenario["control_dt"]
     t0, t1 = scenario["metrics"].get("window", (t[0], t[-1]))
     episodes = {f.name: (f.episode[0] <= t) & (t < f.episode[1]) for f in injector.faults}
+    if injector.triggered:
+        from mjfault.sim.runner import Session
+
+        episodes = dict(Session(scenario, kind).run().faults_active)
     return scenario, t, (t0 <= t) & (t <= t1), episodes
 
 

@@ -28,7 +28,8 @@ def register_fault(port: str, kind: str):
     ``_act(signal, t) -> true value`` (the formula, in place on its channels of ``signal``); a
     parameter kind a :class:`~mjfault.faults.parameter.ParameterFault` subclass with
     ``value_key`` and ``_new_value(original)``. What is missing is a one-line error here, at
-    registration, not at a run.
+    registration, not at a run. A kind that keeps state from its onset (``lock`` holds the value
+    it saw there) forgets it in ``restart()``, which a re-armed trigger calls at each new episode.
     """
     if port not in PORTS:
         raise ValueError(f"register_fault: port = {port!r}; allowed: {', '.join(PORTS)}")

@@ -14,6 +14,7 @@ from gymnasium.utils.env_checker import check_env
 import mjfault
 import mjfault.envs
 from mjfault.envs import ENVS, FaultEnv, RecordEpisodes, ScenarioController
+from mjfault.envs.baselines import BASELINES, episode_return
 
 IDS = [f"mjfault/{name}" for name in ENVS]
 
@@ -145,7 +146,9 @@ def test_the_scenarios_own_controller_from_outside_reproduces_the_run(scenario, 
     env, is the run of ``mjfault run`` (the API's run, the same pipeline): to 1e-12 (in fact
     bit for bit: the same operations in the same order)."""
     run = mjfault.run(scenario, plant=plant, seed=0)
-    env = FaultEnv(scenario, plant, faults="scenario", tracking=mjfault.envs.Tracking("state", run.state_names[0], "zero"))
+    # (the reward is not what is compared: a cap for a tracked state the envelope may not bound)
+    env = FaultEnv(scenario, plant, faults="scenario", tracking=mjfault.envs.Tracking("state", run.state_names[0], "zero"),
+                   error_cap=1e3)
     out = _episode(env, seed=0, policy=ScenarioController(env))
     assert out[3][-1] and not any(out[2])
     s = env.session
@@ -333,3 +336,53 @@ def test_bad_env_and_vector_env_inputs_are_one_line_errors():
     with pytest.raises(mjfault.ConfigError, match="complex"):
         envs.step(np.zeros((2, 2)) + 1j)
     envs.close()
+
+
+@pytest.mark.parametrize("env_id", sorted(f"mjfault/{name}" for name in ENVS))
+def test_no_fixed_policy_beats_the_scenarios_controller_and_leaving_at_once_is_worst(env_id):
+    """Issue 29's reward hacking: leaving the safe set early used to cost nothing. Over two seeds
+    (the fault distribution's draws), MuJoCo plant, measured margins (README, Environments): the
+    controller's mean return is the best and leaving the envelope at once the worst."""
+    overrides = {"duration": 5.0} if env_id == "mjfault/FlexibleLink-v0" else None  # (20 000 steps a run)
+    env = gym.make(env_id, plant="mujoco", overrides=overrides)
+    returns, lengths = {}, {}
+    for name in BASELINES:
+        got = []
+        for seed in (0, 1):
+            total, lengths[name, seed] = episode_return(env, name, seed)
+            got.append(total)
+        returns[name] = float(np.mean(got))
+    others = [returns[n] for n in ("zero", "random", "leave")]
+    assert returns["controller"] > max(others), returns
+    assert returns["leave"] < min(returns[n] for n in ("zero", "random", "controller")), returns
+    n = env.unwrapped.session.n
+    assert all(lengths["controller", s] == n - 1 for s in (0, 1))  # it keeps the plant in its envelope
+    assert all(lengths["leave", s] < n - 1 for s in (0, 1))  # and the full action leaves it
+    env.close()
+
+
+def test_the_reward_is_per_unit_time_and_an_early_end_costs_every_step_left():
+    returns = {}
+    for dt in (0.01, 0.02):
+        env = gym.make("mjfault/CarLaneKeeping-v0", plant="nominal", overrides={"control_dt": dt})
+        u = env.unwrapped
+        assert u.error_cap == 6.0  # lateral_deviation in [-3, 3] m
+        obs, info = env.reset(seed=3)
+        controller = ScenarioController(env)
+        controller.reset()
+        total, done, errors = 0.0, False, []
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(controller(obs, info))
+            assert reward == -min(abs(info["tracking_error"]), u.error_cap) * dt
+            total, done = total + reward, terminated or truncated
+        returns[dt] = total
+    # the integral of |e| over the run: the same whatever the control period (within 5 %)
+    assert returns[0.01] == pytest.approx(returns[0.02], rel=0.05)
+    env = gym.make("mjfault/CarLaneKeeping-v0", plant="nominal")
+    u = env.unwrapped
+    env.reset(seed=3)
+    for k in range(100):
+        env.step(np.zeros(2))
+    _, reward, terminated, _, info = env.step(np.array([np.nan, 0.0]))
+    assert terminated and "diverged" in info["reason"]
+    assert reward == pytest.approx(-u.error_cap * (u.duration - 100 * u.control_dt + u.control_dt), rel=1e-12)

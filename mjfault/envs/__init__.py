@@ -90,7 +90,7 @@ def table_rows() -> list[str]:
         actions = ", ".join(f"{a} [{lo:g}, {hi:g}] {env.units.get(a, '')}".rstrip()
                             for a, lo, hi in zip(env.action_names, env.action_space.low, env.action_space.high))
         rows.append(f"| `mjfault/{name}` | `{spec.scenario}` | {', '.join(env.observed_outputs)} | {actions} | "
-                    f"{env.tracking.signal} {env.tracking.name} [{unit}] - {reference} | "
+                    f"{env.tracking.signal} {env.tracking.name} [{unit}] - {reference}; cap {env.error_cap:g} | "
                     f"{spec.faults.describe(env.units)} | {env.envelope.describe(env.units)} |")
         env.close()
     return rows

@@ -15,12 +15,21 @@ act on the command and the plant holds it until t_{k+1}:
   ``observer_outputs=True`` also every observer's fault, disturbance and output estimates and
   residuals, and with ``observe_reference=True`` the tracking reference at t_k (last), float64
   (``observation_names``).
-* **reward**: minus the tracking error at the new instant, -|e(t_{k+1})| in the tracked
-  signal's unit: e = (the tracked state or clean output) - (its reference). The tracked signal
-  and reference come from the scenario's ``metrics.tracking`` (a state against the
-  controller's reference, or an output against 0) or from the environment's ``tracking``:
-  ``Tracking(signal, name, "healthy")`` scores against the fault-free run of the same scenario
-  under its own controller (computed once per environment).
+* **reward**, per unit time: the step from t_k to t_{k+1} earns
+  ``-min(|e(t_{k+1})|, cap) * control_dt`` [unit s], so an episode's return is minus the
+  integral of |e| over it, whatever the control period: e = (the tracked state or clean output)
+  - (its reference). The tracked signal and reference come from the scenario's
+  ``metrics.tracking`` (a state against the controller's reference, or an output against 0) or
+  from the environment's ``tracking``: ``Tracking(signal, name, "healthy")`` scores against the
+  fault-free run of the same scenario under its own controller (computed once per environment).
+  ``cap`` (``error_cap``) is the largest |e| the episode can reach without ending: the width of
+  the tracked signal's bounds in the operating envelope (both inside it: |e| <= hi - lo), or
+  ``safe_error``, or the ``error_cap`` given.
+* **the cost of ending early**: a step that ends the episode (terminated, below) earns
+  ``-cap * (T - t_k + control_dt) + divergence_reward`` (T the duration): every step left at the
+  worst rate, and one more. Staying in the envelope costs at most ``cap * (T - t_k)`` from t_k
+  on, so no episode that ends early can return more than one that goes on (``divergence_reward``,
+  default 0, is added on top).
 * **terminated**: the run diverged (NaN/Inf, a MuJoCo warning, a value past 1e10: the
   session's own checks) or left the scenario's operating envelope (the safe set: the run's
   ``lost_control``, :mod:`mjfault.envelope`), the observation is NaN, Inf or past 1e10 (the
@@ -101,6 +110,7 @@ class FaultEnv(gym.Env):
                  faults: str | FaultDistribution = "scenario", observer_outputs: bool = False,
                  observe_reference: bool = False, outputs=None, tracking: Tracking | None = None,
                  safe_error: float | None = None, divergence_reward: float = 0.0, overrides=None,
+                 error_cap: float | None = None,
                  render_mode: str | None = None, width: int = 480, height: int = 360):
         if plant not in PLANT_KINDS:
             raise ConfigError(f"FaultEnv: plant = {plant!r}; allowed: {', '.join(PLANT_KINDS)}")
@@ -113,6 +123,9 @@ class FaultEnv(gym.Env):
                               "is an ODE with no geometry (use plant = 'mujoco')")
         if safe_error is not None and not (_real(safe_error) and safe_error > 0):
             raise ConfigError(f"FaultEnv: safe_error = {safe_error!r}; allowed: None or a number > 0")
+        if error_cap is not None and not (_real(error_cap) and math.isfinite(error_cap) and error_cap > 0):
+            raise ConfigError(f"FaultEnv: error_cap = {error_cap!r}; allowed: None (from the envelope) or a "
+                              "finite number > 0")
         if not (_real(divergence_reward) and math.isfinite(divergence_reward)):
             raise ConfigError(f"FaultEnv: divergence_reward = {divergence_reward!r}; allowed: a finite number")
         for key, value in (("width", width), ("height", height)):
@@ -147,6 +160,8 @@ class FaultEnv(gym.Env):
             raise ConfigError(f"FaultEnv: tracking {self.tracking.signal} {self.tracking.name!r}; the plant's "
                               f"{self.tracking.signal}s: {', '.join(names)}")
         self._tracked = names.index(self.tracking.name)
+        self.error_cap = self._error_cap(error_cap, probe)
+        self._n = probe.n
         observed = p.output_names if outputs is None else tuple(outputs)
         unknown = [n for n in observed if n not in p.output_names]
         if unknown or not observed:
@@ -190,6 +205,31 @@ class FaultEnv(gym.Env):
         lo = np.array([low[names.index(n)] if n in names else -np.inf for n in self.action_names])
         hi = np.array([high[names.index(n)] if n in names else np.inf for n in self.action_names])
         return lo, hi
+
+    def _error_cap(self, given, probe) -> float:
+        """The largest |e| a step is charged (module docstring, reward)."""
+        if given is not None:
+            return float(given)
+        if self.safe_error is not None:
+            return self.safe_error
+        # its bound in the envelope, or that of the sensor (state) of the same name: the sensors
+        # named after a state measure it (the slider's position, the car's yaw rate)
+        bounds = sorted((group != self.tracking.signal, hi - lo) for group, name, lo, hi in self.envelope.labels
+                        if name == self.tracking.name and math.isfinite(hi - lo))
+        if bounds:
+            return float(bounds[0][1])
+        raise ConfigError(f"FaultEnv: the tracked {self.tracking.signal} {self.tracking.name!r} has no finite bounds in "
+                          f"scenario {self.scenario.name!r}'s envelope, so nothing caps the reward; give "
+                          "error_cap (the largest |error| a step is charged) or safe_error")
+
+    def step_reward(self, error: float) -> float:
+        """A step's reward from the tracking error at its end (module docstring)."""
+        return -min(abs(error), self.error_cap) * self.control_dt
+
+    def termination_reward(self, k: int) -> float:
+        """The reward of a step from instant k that ends the episode (module docstring): every step
+        left (n - 1 - k) at the cap, and one more."""
+        return -self.error_cap * self.control_dt * (self._n - k) + self.divergence_reward
 
     def _observation_names(self, session: Session) -> list[str]:
         names = [f"y/{n}" for n in self.observed_outputs]
@@ -331,6 +371,7 @@ class FaultEnv(gym.Env):
             raise ConfigError("FaultEnv.step: the episode is over (terminated or truncated); call reset()")
         s = self.session
         u = self._u
+        k0 = s.k  # the instant the action is taken at
         try:
             if np.shape(action) != self._action_shape or np.iscomplexobj(action):  # no broadcasting, no
                 raise ValueError                                                  # imaginary part dropped
@@ -341,25 +382,25 @@ class FaultEnv(gym.Env):
         try:
             s.step(u)
         except RunStopped as exc:  # diverged, or an actuator pinned at its limit (the envelope)
-            return self._end(str(exc))
+            return self._end(str(exc), k0)
         k = s.k
         try:
             s.observe()
         except RunStopped as exc:  # the plant at the new instant outside its operating envelope
-            return self._end(str(exc), self._info(k), stopped=True)
+            return self._end(str(exc), k0, self._info(k), stopped=True)
         obs = self._observation()
         info = self._info(k)
         error = info["tracking_error"]
         verdict = self._judge(obs, error, s.view.times[k])
         if verdict is not None and verdict[0] == "diverged":
-            return self._end(verdict[1], info)
+            return self._end(verdict[1], k0, info)
         self._obs = obs
-        reward = -abs(error)
         if verdict is not None:  # left the safe set
             self._done = True
             info["reason"] = verdict[1]
             s.stop(info["reason"])  # the episode's result says why it ended
-            return obs, reward, True, False, info
+            return obs, self.termination_reward(k0), True, False, info
+        reward = self.step_reward(error)
         truncated = k >= s.n - 1
         self._done = truncated
         # (obs is a new array each step; the env keeps it only to return it again on divergence)
@@ -384,9 +425,10 @@ class FaultEnv(gym.Env):
                                 f"{abs(error):.6g} > {self.safe_error:g}")
         return None
 
-    def _end(self, reason: str, info: dict | None = None, stopped: bool = False):
-        """An episode that diverged or left its envelope: the last finite observation,
-        ``terminated`` and why. ``stopped``: the session has its status already."""
+    def _end(self, reason: str, k0: int, info: dict | None = None, stopped: bool = False):
+        """An episode that diverged or left its envelope on the step from instant ``k0``: the last
+        finite observation, its cost, ``terminated`` and why. ``stopped``: the session has its
+        status already."""
         self._done = True
         s = self.session
         if info is None:
@@ -394,7 +436,7 @@ class FaultEnv(gym.Env):
         elif not stopped:  # (an observation the env itself refused)
             s.stop(reason)
         info["reason"] = reason
-        return self._obs.copy(), self.divergence_reward, True, False, info
+        return self._obs.copy(), self.termination_reward(k0), True, False, info
 
     def episode_result(self):
         """The episode so far as a :class:`~mjfault.sim.result.SimResult` (every instant at which

@@ -171,6 +171,7 @@ class FaultVectorEnv(VectorEnv):
             raise ConfigError("FaultVectorEnv.step: every episode is over; call reset()")
         self._U[:, t._action_index] = actions
         was = vc.alive.copy()
+        k0 = vc.k  # the instant the actions are taken at
         b.step(self._U)
         k = vc.k
         if vc.alive.any():
@@ -178,17 +179,15 @@ class FaultVectorEnv(VectorEnv):
         stopped = was & ~vc.alive
         for i in np.flatnonzero(stopped):
             reasons[i] = b.results[i].status_message
-            rewards[i] = t.divergence_reward
+            rewards[i] = t.termination_reward(k0)
         obs = self._rows_observation(k)
         infos = self._rows_info(k)
         error = infos["tracking_error"]
         for i in np.flatnonzero(vc.alive):
             verdict = t._judge(obs[i], error[i], vc.times[k])  # (the single env's own verdict)
-            if verdict is not None and verdict[0] == "diverged":
-                rewards[i] = t.divergence_reward
-            else:
+            if verdict is None or verdict[0] != "diverged":
                 self._obs[i] = obs[i]
-                rewards[i] = -abs(error[i])
+            rewards[i] = t.step_reward(error[i]) if verdict is None else t.termination_reward(k0)
             if verdict is not None:
                 reasons[i] = verdict[1]
                 vc.stop(i, k, reasons[i])

@@ -386,3 +386,18 @@ def test_the_reward_is_per_unit_time_and_an_early_end_costs_every_step_left():
     _, reward, terminated, _, info = env.step(np.array([np.nan, 0.0]))
     assert terminated and "diverged" in info["reason"]
     assert reward == pytest.approx(-u.error_cap * (u.duration - 100 * u.control_dt + u.control_dt), rel=1e-12)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_the_spec_serialises_pickles_and_limits_the_episode_where_it_ends(env_id):
+    import pickle
+
+    spec = gym.spec(env_id)
+    assert spec.entry_point == "mjfault.envs:make_env" and spec.vector_entry_point == "mjfault.envs:make_vector_env"
+    assert gym.envs.registration.EnvSpec.from_json(spec.to_json()) == spec
+    assert pickle.loads(pickle.dumps(spec)) == spec
+    env = gym.make(env_id, plant="nominal")
+    # the env's own truncation: after n - 1 steps (the last instant takes no action)
+    assert env.spec.max_episode_steps == int(round(env.unwrapped.duration / env.unwrapped.control_dt))
+    json.loads(env.spec.to_json())  # the made env's spec too (its kwargs: plant = "nominal")
+    env.close()

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 
+from mjfault.errors import ConfigError
 from mjfault.registry import Registry
 
 from .env import FaultEnv, ScenarioController, Tracking
@@ -27,7 +28,7 @@ from .recording import RecordEpisodes
 from .vector import FaultVectorEnv
 
 __all__ = ["ENVS", "FaultEnv", "FaultCandidate", "FaultDistribution", "FaultVectorEnv", "RecordEpisodes",
-           "ScenarioController", "Tracking", "register_env", "register_envs"]
+           "ScenarioController", "Tracking", "register_env", "register_envs", "make_env", "make_vector_env"]
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,7 @@ def table_rows() -> list[str]:
     README to it)."""
     rows = []
     for name, spec in ENVS.items():
-        env = _make(name)()
+        env = make_env(name)
         unit = env.units.get(env.tracking.name, "?")
         reference = {"controller": "the controller's reference", "zero": "0",
                      "healthy": "the fault-free run's"}[env.tracking.reference]
@@ -96,34 +97,46 @@ def table_rows() -> list[str]:
     return rows
 
 
-def _make(env_id: str):
+def make_env(env_id: str, **kwargs) -> FaultEnv:
+    """The env ``mjfault/<env_id>`` (gymnasium's entry point ``"mjfault.envs:make_env"``, with
+    ``env_id`` in the spec's kwargs: a string entry point, so the spec serialises and pickles)."""
+    if env_id not in ENVS:
+        raise ConfigError(f"make_env: env_id = {env_id!r}; allowed: {', '.join(ENVS)}")
     spec = ENVS[env_id]
-
-    def make(**kwargs) -> FaultEnv:
-        kwargs.setdefault("faults", spec.faults)
-        kwargs.setdefault("tracking", spec.tracking)
-        kwargs.setdefault("outputs", spec.outputs)
-        return FaultEnv(spec.scenario, **kwargs)
-
-    return make
+    kwargs.setdefault("faults", spec.faults)
+    kwargs.setdefault("tracking", spec.tracking)
+    kwargs.setdefault("outputs", spec.outputs)
+    return FaultEnv(spec.scenario, **kwargs)
 
 
-def _make_vector(env_id: str):
-    def make(num_envs: int = 1, **kwargs):
-        from .vector import FaultVectorEnv
+def make_vector_env(env_id: str, num_envs: int = 1, max_episode_steps=None, **kwargs):
+    """The native vector env of ``mjfault/<env_id>`` (the vector entry point; gymnasium passes
+    the spec's ``max_episode_steps``, which the episodes' own truncation already is)."""
+    from .vector import FaultVectorEnv
 
-        return FaultVectorEnv(f"mjfault/{env_id}", num_envs, **kwargs)
+    return FaultVectorEnv(f"mjfault/{env_id}", num_envs, **kwargs)
 
-    return make
+
+def episode_steps(env_id: str) -> int:
+    """Steps in an episode of ``mjfault/<env_id>``: its scenario's control instants less one (the
+    last instant takes no action), gymnasium's ``max_episode_steps``."""
+    from mjfault.config import load_scenario
+
+    scenario = load_scenario(ENVS[env_id].scenario)
+    return int(round(scenario["duration"] / scenario["control_dt"]))
 
 
 def register_envs() -> None:
     """Register every id of ``ENVS`` as ``mjfault/<id>`` (again: no-op); ``gym.make_vec(id, n,
-    vectorization_mode="vector_entry_point")`` gives the native vector env on the batched engine."""
+    vectorization_mode="vector_entry_point")`` gives the native vector env on the batched engine.
+    ``max_episode_steps`` is the scenario's: an env made with another ``duration`` or
+    ``control_dt`` (``overrides``) truncates at its own last instant, and one with more steps
+    needs ``max_episode_steps=`` in ``gym.make`` too (gymnasium's time limit would cut it)."""
     for env_id in ENVS:
         full = f"mjfault/{env_id}"
         if full not in gym.registry:
-            gym.register(full, entry_point=_make(env_id), vector_entry_point=_make_vector(env_id))
+            gym.register(full, entry_point="mjfault.envs:make_env", vector_entry_point="mjfault.envs:make_vector_env",
+                         kwargs={"env_id": env_id}, max_episode_steps=episode_steps(env_id))
 
 
 register_envs()

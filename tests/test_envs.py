@@ -232,6 +232,38 @@ def test_render_rgb_array():
         gym.make("mjfault/Car4WS-v0", plant="nominal", render_mode="rgb_array")
 
 
+RENDER_ERROR = """
+import gymnasium as gym, mjfault, mjfault.envs
+env = gym.make("mjfault/Car4WS-v0", render_mode="rgb_array", width=64, height=48)
+env.reset(seed=0)
+try:
+    print("image", env.render().shape)
+except mjfault.ConfigError as exc:
+    print("error", exc)
+"""
+
+
+@pytest.mark.parametrize("gl", [None, "osmesa"])
+def test_rendering_without_an_opengl_context_is_a_one_line_error_naming_mujoco_gl(gl):
+    """Without MUJOCO_GL (and no display) MuJoCo cannot make a context; with osmesa it needs a
+    library that may be missing. Either way: an image, or one line naming MUJOCO_GL."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
+    if gl is not None:
+        env["MUJOCO_GL"] = gl
+    out = subprocess.run([sys.executable, "-c", RENDER_ERROR], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr
+    line = out.stdout.strip().splitlines()[-1]
+    if line.startswith("error"):
+        assert "MUJOCO_GL" in line and "egl" in line
+    else:
+        assert line == "image (48, 64, 3)"
+    if "DISPLAY" not in os.environ:
+        with pytest.raises(mjfault.ConfigError, match="needs a display"):
+            gym.make("mjfault/Car4WS-v0", render_mode="human")
+
+
 @pytest.mark.parametrize("vector", ["sync", "async"])
 def test_gymnasium_vector_envs(vector):
     make = [lambda: gym.make("mjfault/UAVLongitudinal-v0", plant="nominal", observer_outputs=True)] * 2

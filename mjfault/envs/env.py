@@ -51,6 +51,7 @@ from the environment's generator. ``options={"faults": [tables]}`` fixes one epi
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -104,7 +105,7 @@ class FaultEnv(gym.Env):
     """Module docstring. ``scenario``: a name, a TOML path or a :class:`~mjfault.api.Scenario`;
     ``overrides``: as :func:`mjfault.load`; ``plant``: ``"mujoco"`` or ``"nominal"``."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
 
     def __init__(self, scenario: str | Scenario = "hydraulic-slider-combined", plant: str = "mujoco", *,
                  faults: str | FaultDistribution = "scenario", observer_outputs: bool = False,
@@ -116,11 +117,15 @@ class FaultEnv(gym.Env):
             raise ConfigError(f"FaultEnv: plant = {plant!r}; allowed: {', '.join(PLANT_KINDS)}")
         if not (faults == "scenario" or isinstance(faults, FaultDistribution)):
             raise ConfigError(f"FaultEnv: faults = {faults!r}; allowed: 'scenario' or a FaultDistribution")
-        if render_mode not in (None, "rgb_array"):
-            raise ConfigError(f"FaultEnv: render_mode = {render_mode!r}; allowed: None, 'rgb_array'")
+        if render_mode not in (None, "human", "rgb_array"):
+            raise ConfigError(f"FaultEnv: render_mode = {render_mode!r}; allowed: None, 'human', 'rgb_array'")
         if render_mode is not None and plant != "mujoco":
-            raise ConfigError("FaultEnv: render_mode = 'rgb_array' draws the MJCF model; the nominal plant "
+            raise ConfigError(f"FaultEnv: render_mode = {render_mode!r} draws the MJCF model; the nominal plant "
                               "is an ODE with no geometry (use plant = 'mujoco')")
+        if render_mode == "human" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise ConfigError("FaultEnv: render_mode = 'human' opens MuJoCo's viewer and needs a display (DISPLAY "
+                              "is not set); allowed here: 'rgb_array', with MUJOCO_GL=egl (or osmesa) set before "
+                              "Python starts")
         if safe_error is not None and not (_real(safe_error) and safe_error > 0):
             raise ConfigError(f"FaultEnv: safe_error = {safe_error!r}; allowed: None or a number > 0")
         if error_cap is not None and not (_real(error_cap) and math.isfinite(error_cap) and error_cap > 0):
@@ -401,6 +406,8 @@ class FaultEnv(gym.Env):
             s.stop(info["reason"])  # the episode's result says why it ended
             return obs, self.termination_reward(k0), True, False, info
         reward = self.step_reward(error)
+        if self.render_mode == "human":
+            self.render()
         truncated = k >= s.n - 1
         self._done = truncated
         # (obs is a new array each step; the env keeps it only to return it again on divergence)
@@ -447,14 +454,23 @@ class FaultEnv(gym.Env):
 
     # -- rendering -----------------------------------------------------------------------------
     def render(self):
-        if self.render_mode != "rgb_array" or self.session is None:
+        if self.render_mode is None or self.session is None:
             return None
         import mujoco
 
         plant = self.session.plant
+        if self.render_mode == "human":
+            return self._render_human(mujoco, plant)
         if self._renderer is None:
             height, width = self._size
-            self._renderer = mujoco.Renderer(plant.model, height, width)
+            try:
+                self._renderer = mujoco.Renderer(plant.model, height, width)
+            except Exception as exc:  # no OpenGL context: mujoco.FatalError, PyOpenGL's errors, ...
+                gl = os.environ.get("MUJOCO_GL")
+                first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+                raise ConfigError(f"FaultEnv.render: no OpenGL context could be made (MUJOCO_GL = "
+                                  f"{gl if gl is not None else 'unset'}: {first}); set MUJOCO_GL=egl (EGL, headless) "
+                                  "or MUJOCO_GL=osmesa (software, needs libosmesa) before Python starts") from None
             self._render_data = mujoco.MjData(plant.model)
             self._camera = camera = mujoco.MjvCamera()
             camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
@@ -469,6 +485,25 @@ class FaultEnv(gym.Env):
         mujoco.mj_forward(plant.model, d)
         self._renderer.update_scene(d, self._camera)
         return self._renderer.render()
+
+    def _render_human(self, mujoco, plant):
+        """MuJoCo's passive viewer on a copy of the plant's state, synced at each call."""
+        import mujoco.viewer
+
+        if self._renderer is None:
+            self._render_data = mujoco.MjData(plant.model)
+            try:
+                self._renderer = mujoco.viewer.launch_passive(plant.model, self._render_data)
+            except Exception as exc:
+                first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+                raise ConfigError(f"FaultEnv.render: MuJoCo's viewer did not open on display "
+                                  f"{os.environ.get('DISPLAY')!r}: {first}") from None
+        d = self._render_data
+        with self._renderer.lock():
+            d.qpos[:], d.qvel[:] = plant.data.qpos, plant.data.qvel
+            mujoco.mj_forward(plant.model, d)
+        self._renderer.sync()
+        return None
 
     def close(self):
         if self._renderer is not None:

@@ -308,7 +308,9 @@ def test_native_vector_env_is_the_single_envs_bit_for_bit(env_id, plant, steps):
     """Sub-env i of the native vector env (the batched engine: compiled, mujoco.batch; one by one
     on the nominal plant) is the single env's episode with seed 11 + i and the same actions."""
     N = 3
-    venv = gym.make_vec(env_id, N, plant=plant, observer_outputs=True, observe_reference=True)
+    # (autoreset off: an episode that ends stays the one compared; autoresets: the tests below)
+    venv = gym.make_vec(env_id, N, plant=plant, observer_outputs=True, observe_reference=True,
+                        autoreset_mode="Disabled")
     assert isinstance(venv, mjfault.envs.FaultVectorEnv)
     obs, infos = venv.reset(seed=11)
     drawn = infos["faults_drawn"]
@@ -335,8 +337,79 @@ def test_native_vector_env_is_the_single_envs_bit_for_bit(env_id, plant, steps):
                 break
         single, batched = env.unwrapped.episode_result(), venv.episode_result(i)
         assert single.n == batched.n and single.state.tobytes() == batched.state.tobytes()
-    with pytest.raises(mjfault.ConfigError, match="reset_mask"):
-        venv.reset(options={"reset_mask": np.array([True, False, True])})
+    venv.close()
+
+
+def _replay(env_id, kwargs, i, seed, trace):
+    """Sub-env i's trace [(kind, action, obs, reward, terminated, truncated)] against the single env:
+    reset(seed=seed) first, then reset() (its own generator) at each restart, the same actions."""
+    env = gym.make(env_id, **kwargs)
+    o, _ = env.reset(seed=seed)
+    for k, (kind, action, obs, reward, terminated, truncated) in enumerate(trace):
+        if kind == "restart":
+            o, _ = env.reset()
+            assert (reward, terminated, truncated) == (0.0, False, False), (i, k)
+        else:
+            o, r, te, tr, _ = env.step(action)
+            assert np.float64(r).tobytes() == np.float64(reward).tobytes(), (i, k)
+            assert (te, tr) == (terminated, truncated), (i, k)
+        assert o.tobytes() == obs.tobytes(), (i, k)
+    env.close()
+
+
+def test_the_native_vector_env_autoresets_each_sub_env_as_the_single_env_resets():
+    """gymnasium's next-step autoreset: sub-env 1 leaves its envelope (full steering) and restarts
+    while the others run on; every episode truncates after 2 s and restarts. Each sub-env is the
+    single env with reset(seed=11 + i), then reset() at each restart, bit for bit."""
+    env_id, N = "mjfault/CarLaneKeeping-v0", 3
+    kwargs = {"plant": "mujoco", "overrides": {"duration": 2.0}, "observer_outputs": True}
+    venv = gym.make_vec(env_id, N, **kwargs)
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    obs, _ = venv.reset(seed=11)
+    assert venv.engine.startswith("batch")
+    traces = [[] for _ in range(N)]
+    ended = np.zeros(N, dtype=bool)
+    space = venv.single_action_space
+    for k in range(450):
+        actions = np.stack([space.high if i == 1 else 0.1 * np.sin(0.02 * k + i) * space.high for i in range(N)])
+        obs, rewards, terminated, truncated, _ = venv.step(actions)
+        for i in range(N):
+            traces[i].append(("restart" if ended[i] else "step", actions[i], obs[i].copy(), rewards[i],
+                              terminated[i], truncated[i]))
+        ended = terminated | truncated
+    assert sum(t[0] == "restart" for t in traces[1]) >= 5  # sub-env 1 restarted many times
+    assert sum(t[0] == "restart" for t in traces[0]) == 2  # the others at each truncation
+    assert venv.cohorts > 3
+    for i in range(N):
+        _replay(env_id, kwargs, i, 11 + i, traces[i])
+    venv.close()
+
+
+def test_a_partial_reset_restarts_only_the_masked_sub_envs():
+    """autoreset mode DISABLED and reset_mask: sub-env 1 restarts at step 60 (its own generator),
+    the others go on in their cohort; each is the single env bit for bit."""
+    env_id, N = "mjfault/Car4WS-v0", 3
+    kwargs = {"plant": "mujoco"}
+    venv = gym.make_vec(env_id, N, autoreset_mode="Disabled", **kwargs)
+    obs, _ = venv.reset(seed=5)
+    traces = [[] for _ in range(N)]
+    space = venv.single_action_space
+    for k in range(120):
+        if k == 60:
+            last = obs
+            obs, infos = venv.reset(options={"reset_mask": np.array([False, True, False])})
+            assert infos["_seed"].tolist() == [False, True, False]
+            assert obs[0].tobytes() == last[0].tobytes() and obs[2].tobytes() == last[2].tobytes()
+            traces[1].append(("restart", None, obs[1].copy(), 0.0, False, False))
+            continue
+        actions = np.stack([0.05 * np.sin(0.05 * k + i) * space.high for i in range(N)])
+        obs, rewards, terminated, truncated, _ = venv.step(actions)
+        for i in range(N):
+            traces[i].append(("step", actions[i], obs[i].copy(), rewards[i], terminated[i], truncated[i]))
+    for i in range(N):
+        _replay(env_id, kwargs, i, 5 + i, traces[i])
+    with pytest.raises(mjfault.ConfigError, match="autoreset_mode"):
+        gym.make_vec(env_id, 2, autoreset_mode="sometimes")
     venv.close()
 
 

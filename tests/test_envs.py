@@ -506,3 +506,42 @@ def test_the_spec_serialises_pickles_and_limits_the_episode_where_it_ends(env_id
     assert env.spec.max_episode_steps == int(round(env.unwrapped.duration / env.unwrapped.control_dt))
     json.loads(env.spec.to_json())  # the made env's spec too (its kwargs: plant = "nominal")
     env.close()
+
+
+def test_normalised_spaces_act_as_the_physical_ones():
+    """normalize=True: actions in [-1, 1], observations scaled by the envelope or the healthy run;
+    the scenario's controller through it gets the physical run's return (to round-off: 4.5e-15
+    relative measured on the slider), the vector env is still the single env bit for bit."""
+    env_id = "mjfault/HydraulicSlider-v0"
+    kwargs = {"plant": "nominal", "observer_outputs": True, "overrides": {"duration": 3.0}}
+    env = gym.make(env_id, normalize=True, **kwargs)
+    u = env.unwrapped
+    assert env.action_space.low.tolist() == [-1.0] and env.action_space.high.tolist() == [1.0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(u, skip_render_check=True)
+    assert u.observation_scale[0] == 0.034  # position: its envelope [-0.034, 0.034] m
+    assert u.observation_scale.shape == (len(u.observation_names),) and np.all(u.observation_scale > 0)
+    normal, steps = episode_return(env, "controller", 0)
+    physical, _ = episode_return(gym.make(env_id, **kwargs), "controller", 0)
+    assert normal == pytest.approx(physical, rel=1e-9, abs=0)
+    obs, info = env.reset(seed=0)
+    policy = ScenarioController(env)
+    policy.reset()
+    worst, done = 0.0, False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy(obs, info))
+        worst, done = max(worst, abs(obs[0])), terminated or truncated
+    assert worst < 1.0  # the position inside its envelope: inside [-1, 1]
+    venv = gym.make_vec(env_id, 2, normalize=True, **kwargs)
+    obs, _ = venv.reset(seed=3)
+    trace, ended = [[], []], np.zeros(2, dtype=bool)
+    for k in range(200):
+        a = np.array([[0.1 * np.sin(0.01 * k)], [0.02]])
+        obs, rewards, terminated, truncated, _ = venv.step(a)
+        for i in range(2):
+            trace[i].append(("restart" if ended[i] else "step", a[i], obs[i].copy(), rewards[i], terminated[i],
+                             truncated[i]))
+        ended = terminated | truncated
+    for i in range(2):
+        _replay(env_id, dict(kwargs, normalize=True), i, 3 + i, trace[i])

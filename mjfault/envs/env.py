@@ -15,6 +15,12 @@ act on the command and the plant holds it until t_{k+1}:
   ``observer_outputs=True`` also every observer's fault, disturbance and output estimates and
   residuals, and with ``observe_reference=True`` the tracking reference at t_k (last), float64
   (``observation_names``).
+* **normalize=True**: actions in [-1, 1] (mapped affinely onto the actuators' ranges) and each
+  observation entry as (x - center) / scale (``observation_center``, ``observation_scale``): an
+  output with two-sided bounds in the operating envelope by their middle and half-width, every
+  other entry by its range on the fault-free run under the scenario's own controller (noise
+  kept), so 1 is the envelope's edge or the largest value a healthy run shows. The reward,
+  terminations and ``info`` stay in physical units.
 * **reward**, per unit time: the step from t_k to t_{k+1} earns
   ``-min(|e(t_{k+1})|, cap) * control_dt`` [unit s], so an episode's return is minus the
   integral of |e| over it, whatever the control period: e = (the tracked state or clean output)
@@ -87,6 +93,10 @@ class Tracking:
                               "signal 'state' or 'output', reference 'controller', 'zero' or 'healthy'")
 
 
+def _display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 def _real(value) -> bool:
     """A real number (not a bool, a complex or a string)."""
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
@@ -111,7 +121,7 @@ class FaultEnv(gym.Env):
                  faults: str | FaultDistribution = "scenario", observer_outputs: bool = False,
                  observe_reference: bool = False, outputs=None, tracking: Tracking | None = None,
                  safe_error: float | None = None, divergence_reward: float = 0.0, overrides=None,
-                 error_cap: float | None = None,
+                 error_cap: float | None = None, normalize: bool = False,
                  render_mode: str | None = None, width: int = 480, height: int = 360):
         if plant not in PLANT_KINDS:
             raise ConfigError(f"FaultEnv: plant = {plant!r}; allowed: {', '.join(PLANT_KINDS)}")
@@ -122,7 +132,7 @@ class FaultEnv(gym.Env):
         if render_mode is not None and plant != "mujoco":
             raise ConfigError(f"FaultEnv: render_mode = {render_mode!r} draws the MJCF model; the nominal plant "
                               "is an ODE with no geometry (use plant = 'mujoco')")
-        if render_mode == "human" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        if render_mode == "human" and not _display():
             raise ConfigError("FaultEnv: render_mode = 'human' opens MuJoCo's viewer and needs a display (DISPLAY "
                               "is not set); allowed here: 'rgb_array', with MUJOCO_GL=egl (or osmesa) set before "
                               "Python starts")
@@ -139,6 +149,8 @@ class FaultEnv(gym.Env):
         if tracking is not None and not isinstance(tracking, Tracking):
             raise ConfigError(f"FaultEnv: tracking = {tracking!r}; allowed: None (the scenario's "
                               "metrics.tracking) or Tracking(signal, name, reference)")
+        if not _display():  # (gymnasium's checker tries every mode the metadata lists)
+            self.metadata = {**self.metadata, "render_modes": ["rgb_array"]}
         self.scenario = load(scenario, overrides)
         self.plant_kind = plant
         self.faults = faults
@@ -187,6 +199,14 @@ class FaultEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-DIVERGENCE_BOUND, DIVERGENCE_BOUND,
                                                 (len(self.observation_names),), np.float64)
         self._healthy = self._healthy_reference() if self.tracking.reference == "healthy" else None
+        self.normalize = bool(normalize)
+        self.action_low, self.action_high = low, high  # the physical box
+        if self.normalize:
+            if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+                raise ConfigError(f"FaultEnv: normalize = True needs finite actuator ranges; {self.action_names} "
+                                  f"have [{low.tolist()}, {high.tolist()}]")
+            self.observation_center, self.observation_scale = self._observation_scaling()
+            self.action_space = gym.spaces.Box(-1.0, 1.0, low.shape, dtype=np.float64)
         self.session: Session | None = None
         self._done = True
         self._renderer = None
@@ -249,6 +269,54 @@ class FaultEnv(gym.Env):
             names.append(f"reference/{self.tracking.name}")
         return names
 
+    def _observation_scaling(self) -> tuple[np.ndarray, np.ndarray]:
+        """(center, scale) per observation entry, for ``normalize``: an output bounded on both sides
+        in the envelope by its bounds' middle and half-width; every other entry by its range on the
+        fault-free run under the scenario's own controller (its measurement noise kept): the middle
+        and half the range, a constant entry by 1. Computed once per env."""
+        from mjfault.faults.injector import healthy_twin
+
+        healthy = self.scenario.variant({"faults": healthy_twin(self.scenario.resolved())["faults"]}).resolved()
+        try:
+            s = Session(healthy, self.plant_kind)
+            s.run()
+        except RunStopped as exc:
+            raise ConfigError(f"FaultEnv: normalize: the fault-free run of {self.scenario.name!r} did not finish, "
+                              f"so it sets no scale: {exc}") from None
+        n = s.n
+        y = s.y_meas[:n][:, self._out_index]
+        columns = [y]
+        if self.observer_outputs:
+            columns += [s.view.estimate_rows[:n], s.view.residual_rows[:n]]
+        if self.observe_reference:
+            columns.append((s.view.state if self.tracking.signal == "state" else s.view.y_clean)[:n, self._tracked:
+                                                                                                  self._tracked + 1])
+        values = np.concatenate(columns, axis=1)
+        with np.errstate(invalid="ignore"):
+            lo, hi = np.nanmin(values, axis=0), np.nanmax(values, axis=0)
+        center, scale = (hi + lo) / 2, (hi - lo) / 2
+        bounds = {name: (b_lo, b_hi) for group, name, b_lo, b_hi in self.envelope.labels if group == "output"}
+        for j, name in enumerate(self.observed_outputs):
+            b = bounds.get(name)
+            if b is not None and math.isfinite(b[1] - b[0]):
+                center[j], scale[j] = (b[1] + b[0]) / 2, (b[1] - b[0]) / 2
+        bad = ~(np.isfinite(scale) & (scale > 0))
+        center[bad & ~np.isfinite(center)] = 0.0
+        scale[bad] = 1.0
+        return center, scale
+
+    def _present(self, obs: np.ndarray) -> np.ndarray:
+        """An observation as the agent gets it (normalised where asked; a new array)."""
+        if self.normalize:
+            return (obs - self.observation_center) / self.observation_scale
+        return obs.copy()
+
+    def raw_action(self, action: np.ndarray) -> np.ndarray:
+        """The physical command of an action (from [-1, 1] where normalised)."""
+        if self.normalize:
+            return self.action_low + (np.asarray(action, dtype=float) + 1.0) * 0.5 * (self.action_high - self.action_low)
+        return action
+
     def _healthy_reference(self) -> np.ndarray:
         """The tracked signal of the fault-free run (no fault, no noise) under the scenario's
         own controller: the trajectory an FTC policy should keep the faulted plant on. Computed
@@ -294,7 +362,7 @@ class FaultEnv(gym.Env):
         info = self._info(0, at_reset=True)
         info["faults_drawn"] = [dict(f) for f in self.episode_faults]
         info["seed"] = run_seed
-        return self._obs.copy(), info
+        return self._present(self._obs), info
 
     def _clone(self) -> "FaultEnv":
         """Another env of the same construction (spaces, tracking reference), no episode yet."""
@@ -380,7 +448,7 @@ class FaultEnv(gym.Env):
         try:
             if np.shape(action) != self._action_shape or np.iscomplexobj(action):  # no broadcasting, no
                 raise ValueError                                                  # imaginary part dropped
-            u[self._action_index] = action
+            u[self._action_index] = self.raw_action(action) if self.normalize else action
         except (TypeError, ValueError):
             raise ConfigError(f"FaultEnv.step: action {str(action)[:60]} of shape {np.shape(action)}; allowed: "
                               f"{len(self.action_names)} real numbers ({', '.join(self.action_names)})") from None
@@ -404,14 +472,14 @@ class FaultEnv(gym.Env):
             self._done = True
             info["reason"] = verdict[1]
             s.stop(info["reason"])  # the episode's result says why it ended
-            return obs, self.termination_reward(k0), True, False, info
+            return self._present(obs), self.termination_reward(k0), True, False, info
         reward = self.step_reward(error)
         if self.render_mode == "human":
             self.render()
         truncated = k >= s.n - 1
         self._done = truncated
         # (obs is a new array each step; the env keeps it only to return it again on divergence)
-        return obs, reward, False, truncated, info
+        return self._present(obs), reward, False, truncated, info
 
     def _judge(self, obs: np.ndarray, error: float, t: float) -> tuple[str, str] | None:
         """Whether the episode ends at this new instant, and why: ("diverged", reason) for an
@@ -443,7 +511,7 @@ class FaultEnv(gym.Env):
         elif not stopped:  # (an observation the env itself refused)
             s.stop(reason)
         info["reason"] = reason
-        return self._obs.copy(), self.termination_reward(k0), True, False, info
+        return self._present(self._obs), self.termination_reward(k0), True, False, info
 
     def episode_result(self):
         """The episode so far as a :class:`~mjfault.sim.result.SimResult` (every instant at which
@@ -538,4 +606,8 @@ class ScenarioController:
     def __call__(self, obs, info) -> np.ndarray:
         seen = self.env.session.observe()
         self.controller.command(seen.t, seen.y, seen.estimates, self._u)
-        return self._u[self.env._action_index].copy()
+        u = self._u[self.env._action_index].copy()
+        env = self.env
+        if env.normalize:  # (the env maps it back: equal to the command up to round-off)
+            return 2.0 * (u - env.action_low) / (env.action_high - env.action_low) - 1.0
+        return u

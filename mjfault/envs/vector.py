@@ -157,6 +157,8 @@ class _OneByOne:
 
     def __init__(self, template: FaultEnv, episodes):
         self.envs = [template._clone() for _ in episodes]
+        for env in self.envs:  # (the vector env maps actions and observations itself)
+            env.normalize = False
         results = [env._adopt(*e) for env, e in zip(self.envs, episodes)]
         self.done = np.zeros(len(episodes), dtype=bool)
         self.obs = np.stack([o for o, _ in results])
@@ -295,7 +297,7 @@ class FaultVectorEnv(VectorEnv):
         part = self._start(which, [seeds[i] for i in which])
         if len(which) == N:
             self.engine = part.engine
-        obs = self._obs.copy()
+        obs = self.template._present(self._obs)
         infos = _empty_infos(part.first_info, N)
         self._fill_start(infos, which, part)
         infos["_reason"] = infos["reason"] != ""
@@ -357,6 +359,9 @@ class FaultVectorEnv(VectorEnv):
             raise ConfigError(f"FaultVectorEnv.step: actions of shape {actions.shape}; allowed: "
                               f"{self.action_space.shape}")
         N = self.num_envs
+        t = self.template
+        if t.normalize:
+            actions = t.raw_action(actions)
         mode = self.autoreset_mode
         if mode == AutoresetMode.DISABLED and self._done.all():
             raise ConfigError("FaultVectorEnv.step: every episode is over; call reset()")
@@ -388,7 +393,7 @@ class FaultVectorEnv(VectorEnv):
             final_obs = np.full(N, None, dtype=object)
             final_info = np.full(N, None, dtype=object)
             for i in np.flatnonzero(ended):
-                final_obs[i] = self._obs[i].copy()
+                final_obs[i] = t._present(self._obs[i])
                 final_info[i] = {"reason": infos["reason"][i], "t": infos["t"][i],
                                  "tracking_error": infos["tracking_error"][i]}
             restart = np.flatnonzero(ended)
@@ -405,7 +410,7 @@ class FaultVectorEnv(VectorEnv):
         if mode == AutoresetMode.NEXT_STEP:
             self._autoreset = ended.copy()
         infos["_reason"] = infos["reason"] != ""
-        return self._obs.copy(), rewards, terminated, truncated, infos
+        return t._present(self._obs), rewards, terminated, truncated, infos
 
     def episode_result(self, i: int):
         """Sub-env i's current (or last) episode so far as a SimResult (every instant at which an

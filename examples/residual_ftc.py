@@ -9,6 +9,15 @@ while only the UIO's position-sensor residual ``uio/fp`` is (an actuator fault l
 it), the PI tracks the measured position less the UIO's estimate of the sensor fault (the estimates are in the observation with
 ``observer_outputs=True``). The same episodes (same seeds, same faults) run with the PI alone
 and with the compensation; each line prints both returns and the faults seen.
+
+What it shows (nominal plant, seeds 0-7, measured): the compensation does not pay here. It
+costs 0.1-2.6 % of the return in 6 of 8 episodes, changes nothing in the healthy one and gains
+2 % in one. The PI's integral action already rejects a constant actuator bias, so subtracting
+the SMO's estimate adds only its noise and the switching transients; and the position-sensor
+faults the env draws (2-6 mm) mostly stay below uio/fp's 3.3 mm threshold, so the sensor
+compensation seldom engages. A fault the loop does not reject by itself, or a lower, calibrated
+threshold, is where such a policy could earn its keep: a negative result worth knowing before
+training an FTC agent on this env.
 """
 
 import argparse
@@ -58,7 +67,7 @@ def main() -> None:
         ftc = episode(env, seed, compensate=True)
         seen = ", ".join(f"{f['name']} {f['profile']['value']:.3g} from {f['start']:.2f} s"
                          for f in env.unwrapped.episode_faults) or "healthy"
-        print(f"episode {seed}: return PI alone {alone:9.4f}, PI + residual-switched FTC {ftc:9.4f}  ({seen})")
+        print(f"episode {seed}: return PI alone {alone:.6g}, PI + residual-switched FTC {ftc:.6g}  ({seen})")
 
 
 if __name__ == "__main__":

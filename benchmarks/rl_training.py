@@ -34,7 +34,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-import mjfault.envs
+import mjfault.envs  # noqa: F401  (registers the mjfault/ ids)
 from mjfault.envs.baselines import baseline_policy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,19 +50,21 @@ def train(env_id: str, steps: int, n_envs: int, seed: int):
     torch.set_num_threads(1)
 
     class Curve(BaseCallback):
+        """The returns of the episodes that ended in each rollout (SB3's Monitor puts an ended
+        episode's return in its step's info)."""
+
         def __init__(self):
             super().__init__()
-            self.points, self._seen = [], 0
+            self.points, self._returns = [], []
 
         def _on_step(self) -> bool:
+            self._returns += [info["episode"]["r"] for info in self.locals["infos"] if "episode" in info]
             return True
 
         def _on_rollout_end(self) -> None:
-            infos = list(self.model.ep_info_buffer)
-            new = infos[-min(len(infos), max(0, self.model._episode_num - self._seen)):] if infos else []
-            self._seen = self.model._episode_num
-            if new:
-                self.points.append((self.num_timesteps, float(np.mean([e["r"] for e in new])), len(new)))
+            if self._returns:
+                self.points.append((self.num_timesteps, float(np.mean(self._returns)), len(self._returns)))
+            self._returns = []
 
     venv = make_vec_env(f"mjfault/{env_id}", n_envs=n_envs, seed=seed, env_kwargs=KWARGS)
     model = PPO("MlpPolicy", venv, n_steps=256, seed=seed, device="cpu", verbose=0)

@@ -475,13 +475,14 @@ def test_the_reward_is_per_unit_time_and_an_early_end_costs_every_step_left():
         obs, info = env.reset(seed=3)
         controller = ScenarioController(env)
         controller.reset()
-        total, done, errors = 0.0, False, []
+        total, done = 0.0, False
         while not done:
             obs, reward, terminated, truncated, info = env.step(controller(obs, info))
             assert reward == -min(abs(info["tracking_error"]), u.error_cap) * dt
             total, done = total + reward, terminated or truncated
         returns[dt] = total
-    # the integral of |e| over the run: the same whatever the control period (within 5 %)
+    # the integral of |e| over the run: the same whatever the control period (measured: 1.0 %
+    # apart, -1.1522 and -1.1405 m s; the control loop itself differs at 20 ms; 5 % allowed)
     assert returns[0.01] == pytest.approx(returns[0.02], rel=0.05)
     env = gym.make("mjfault/CarLaneKeeping-v0", plant="nominal")
     u = env.unwrapped
@@ -545,3 +546,49 @@ def test_normalised_spaces_act_as_the_physical_ones():
         ended = terminated | truncated
     for i in range(2):
         _replay(env_id, dict(kwargs, normalize=True), i, 3 + i, trace[i])
+
+
+def test_vector_env_ends_as_the_single_env_ends():
+    """Review findings: a sub-env that left its safe set kept growing its episode result; a
+    one-by-one cohort whose first sub-env diverged inside its step raised KeyError; DISABLED
+    reported a truncated sub-env as terminated; SAME_STEP's final_info lacked the info's fields."""
+    venv = gym.make_vec("mjfault/CarLaneKeeping-v0", 2, plant="mujoco", safe_error=0.05, autoreset_mode="Disabled")
+    venv.reset(seed=1)
+    ended_at = None
+    for k in range(200):
+        _, _, terminated, truncated, _ = venv.step(np.array([[0.3, 0.0], [0.0, 0.0]]))
+        if terminated[0] and ended_at is None:
+            ended_at = k
+    assert ended_at is not None
+    single = gym.make("mjfault/CarLaneKeeping-v0", plant="mujoco", safe_error=0.05)
+    single.reset(seed=1)
+    for _ in range(ended_at + 1):
+        single.step(np.array([0.3, 0.0]))
+    want = single.unwrapped.episode_result()
+    got = venv.episode_result(0)
+    assert got.n == want.n and got.state.tobytes() == want.state.tobytes() and got.status == want.status
+    venv.close()
+    venv = gym.make_vec("mjfault/HydraulicSlider-v0", 2, plant="nominal", autoreset_mode="Disabled")
+    venv.reset(seed=0)
+    _, _, terminated, truncated, infos = venv.step(np.array([[np.nan], [0.0]]))
+    assert terminated.tolist() == [True, False] and "diverged" in infos["reason"][0]
+    assert np.isfinite(infos["y_clean"][1]).all() and np.isnan(infos["y_clean"][0]).all()
+    venv.close()
+    short = {"plant": "mujoco", "overrides": {"duration": 1.5}}  # (its tracking period still inside)
+    venv = gym.make_vec("mjfault/Car4WS-v0", 2, autoreset_mode="Disabled", **short)
+    venv.reset(seed=0)
+    for _ in range(150):
+        _, _, terminated, truncated, _ = venv.step(np.zeros((2, 2)))
+    assert truncated.all() and not terminated.any()
+    with pytest.raises(mjfault.ConfigError, match="every episode is over"):
+        venv.step(np.zeros((2, 2)))
+    venv.close()
+    venv = gym.make_vec("mjfault/Car4WS-v0", 2, autoreset_mode="SameStep", **short)
+    venv.reset(seed=0)
+    for _ in range(150):
+        obs, _, terminated, truncated, infos = venv.step(np.zeros((2, 2)))
+    assert truncated.all() and infos["_final_obs"].all()
+    final = infos["final_info"][0]
+    assert {"t", "reason", "y_clean", "faults", "alarms", "tracking_error"} <= set(final)
+    assert final["t"] == pytest.approx(1.5) and infos["t"][0] == 0.0  # the ended and the new episode
+    venv.close()

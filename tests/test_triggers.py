@@ -292,3 +292,61 @@ def test_the_readmes_trigger_is_the_shipped_lane_keeping_one():
     block = re.sub(r"(?m)^\s+", "", block)
     readme = tomllib.loads(block)["faults"]["trigger"]
     assert readme == load_scenario("car-lane-keeping-triggered")["faults"][0]["trigger"]
+
+
+def test_a_rearmed_band_fires_again_after_a_one_instant_dip_and_a_stop_dwell_counts_from_the_onset():
+    """Review findings: stop = "release" with rearm missed the episode after a one-instant dip;
+    a stop condition's dwell could be met before the onset."""
+    from mjfault.faults.triggers import Trigger
+
+    class Fault:
+        start = end = math.inf
+        episode = (math.inf, math.inf)
+
+        def restart(self):
+            pass
+
+    def active(spec, signals, dt=0.1):
+        trigger, fault = Trigger(spec, "test", "f"), Fault()
+        trigger.bind(lambda c: (lambda k: signals[c.name][k]), tuple(k * dt for k in range(len(signals["a"]))), dt)
+        trigger.reset(fault)
+        out = []
+        for k in range(len(signals["a"])):
+            trigger.update(k, fault)
+            out.append(int(fault.start <= k * dt < fault.end))
+        return "".join(map(str, out))
+
+    a = [int(c) for c in "011011111000"]
+    spec = {"start": {"signal": "state.a", "above": 0.5}, "stop": "release", "rearm": True}
+    assert active(spec, {"a": a}) == "011011111000"
+    b = [1] * 12
+    spec = {"start": {"signal": "state.a", "above": 0.5}, "delay": 0.5,
+            "stop": {"signal": "state.b", "above": 0.5, "for": 0.3}}
+    # onset at instant 6 (fired at 1, 5 instants of delay); the stop's 0.3 s dwell from there: 4 instants on
+    assert active(spec, {"a": a, "b": b}) == "000000111100"
+
+
+def test_a_batch_whose_first_run_has_no_trigger_still_runs_run_by_run():
+    from mjfault.faults.injector import healthy_twin
+
+    scenario = load_scenario("hydraulic-slider-triggered", duration=2.0)
+    cells = [(healthy_twin(scenario), 0), (scenario, 0)]
+    batch = BatchSession(cells=cells, plant_kind="mujoco")
+    assert batch.control.startswith("run by run: run 1: fault 'fa' starts on a trigger")
+    got = batch.run()[1]
+    want = Session(scenario, "mujoco", seed=0).run()
+    assert want.faults_active["fa"].any()
+    np.testing.assert_array_equal(got.faults_active["fa"], want.faults_active["fa"])
+    np.testing.assert_array_equal(got.state, want.state)
+
+
+def test_a_disabled_triggered_faults_signals_are_checked_too():
+    d = hydraulic({"start": {"signal": "state.altitude", "above": 1.0}}, enabled=False)
+    with pytest.raises(ConfigError, match="no state 'altitude'"):
+        Session(d, "nominal")
+
+
+def test_a_dropped_sample_never_holds_a_latched_comparison_on():
+    xs = [0.0, 0.3, float("nan"), 0.15]
+    assert comparison_run({"signal": "output_measured.x", "above": 0.2, "release": 0.1}, xs) == [
+        False, True, False, False]

@@ -450,7 +450,7 @@ class FaultEnv(gym.Env):
                 raise ValueError                                                  # imaginary part dropped
             u[self._action_index] = self.raw_action(action) if self.normalize else action
         except (TypeError, ValueError):
-            raise ConfigError(f"FaultEnv.step: action {str(action)[:60]} of shape {np.shape(action)}; allowed: "
+            raise ConfigError(f"FaultEnv.step: action {' '.join(str(action).split())[:60]} of shape {np.shape(action)}; allowed: "
                               f"{len(self.action_names)} real numbers ({', '.join(self.action_names)})") from None
         try:
             s.step(u)

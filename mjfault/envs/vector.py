@@ -101,7 +101,7 @@ class _Rows:
             rewards[i] = t.step_reward(error[i]) if verdict is None else t.termination_reward(k0)
             if verdict is not None:
                 reasons[i] = verdict[1]
-                vc.stop(i, k, reasons[i])
+                b.results[i] = vc.stop(i, k, reasons[i])  # (its result ends here, as the single env's)
         ended = (reasons != "") & live_mask(live, M)
         terminated |= ended
         if k >= vc.n - 1:
@@ -163,6 +163,7 @@ class _OneByOne:
         self.done = np.zeros(len(episodes), dtype=bool)
         self.obs = np.stack([o for o, _ in results])
         self.first_info = _stack([i for _, i in results])
+        self.first_info["reason"] = np.full(len(episodes), "", dtype=object)
 
     def leave(self, j: int) -> None:
         self.done[j] = True
@@ -176,16 +177,21 @@ class _OneByOne:
             obs, rewards[i], terminated[i], truncated[i], infos[i] = self.envs[i].step(actions[i])
             self.obs[i] = obs
         self.done |= terminated | truncated
-        return self.obs.copy(), rewards, terminated, truncated, _stack(infos)
+        return self.obs.copy(), rewards, terminated, truncated, _stack(infos, self.first_info)
 
     def result(self, j: int):
         return self.envs[j].episode_result()
 
 
-def _stack(infos: list) -> dict:
-    """Single envs' infos as arrays (a sub-env not stepped: NaN, 0, "")."""
-    first = next(i for i in infos if i is not None)
-    out = {"t": np.array([i["t"] if i else np.nan for i in infos]),
+def _stack(infos: list, like: dict | None = None) -> dict:
+    """Single envs' infos as arrays (a sub-env not stepped, or ended inside its session's step
+    with only ``t`` and ``reason``: NaN, 0). ``like``: a full info of the same envs (its names)."""
+    full = [i for i in infos if i is not None and "y_clean" in i]
+    if like is not None:
+        first = {"y_clean": like["y_clean"][0], **{g: like[g] for g in ("faults", "faults_active", "residuals", "alarms")}}
+    else:
+        first = full[0]
+    out = {"t": np.array([i["t"] if i else np.nan for i in infos], dtype=float),
            "tracking_error": np.array([i.get("tracking_error", np.nan) if i else np.nan for i in infos]),
            "reference": np.array([i.get("reference", np.nan) if i else np.nan for i in infos]),
            "y_clean": np.stack([i["y_clean"] if i and "y_clean" in i else np.full_like(first["y_clean"], np.nan)
@@ -214,6 +220,13 @@ def _scatter(out: dict, part: dict, to: np.ndarray, rows: np.ndarray) -> None:
     for group in ("faults", "faults_active", "residuals", "alarms"):
         for key, arr in part[group].items():
             out[group][key][to] = arr[rows]
+
+
+def _short(value) -> str:
+    """A value for a one-line message (an array by its shape and type)."""
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape} and dtype {value.dtype}"
+    return " ".join(repr(value).split())[:80]
 
 
 class FaultVectorEnv(VectorEnv):
@@ -262,16 +275,16 @@ class FaultVectorEnv(VectorEnv):
 
         if whole(seed):
             if int(seed) + N - 1 > MAX_SEED:
-                raise ConfigError(f"FaultVectorEnv.reset: seed = {seed!r}: seeds {seed}..{seed}+{N - 1} pass "
+                raise ConfigError(f"FaultVectorEnv.reset: seed = {_short(seed)}: seeds {seed}..{seed}+{N - 1} pass "
                                   "2**63-1; allowed: a smaller seed")
             return [int(seed) + i for i in range(N)]
         try:
             seeds = list(seed)
         except TypeError:
-            raise ConfigError(f"FaultVectorEnv.reset: seed = {seed!r}; allowed: an integer 0..2**63-1 or "
+            raise ConfigError(f"FaultVectorEnv.reset: seed = {_short(seed)}; allowed: an integer 0..2**63-1 or "
                               f"{N} of them") from None
         if len(seeds) != N or not all(s is None or whole(s) for s in seeds):
-            raise ConfigError(f"FaultVectorEnv.reset: seed = {seed!r}; allowed: one integer 0..2**63-1 or a "
+            raise ConfigError(f"FaultVectorEnv.reset: seed = {_short(seed)}; allowed: one integer 0..2**63-1 or a "
                               f"list of {N} (integers or None; a float is no seed)")
         return [None if s is None else int(s) for s in seeds]
 
@@ -281,7 +294,7 @@ class FaultVectorEnv(VectorEnv):
         N = self.num_envs
         if mask is not None and not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_
                                      and mask.shape == (N,) and mask.any()):
-            raise ConfigError(f"FaultVectorEnv.reset: reset_mask = {mask!r}; allowed: a numpy bool array of "
+            raise ConfigError(f"FaultVectorEnv.reset: reset_mask = {_short(mask)}; allowed: a numpy bool array of "
                               f"shape ({N},) with at least one True")
         if options:
             raise ConfigError(f"FaultVectorEnv.reset: option {sorted(options)[0]!r}; allowed: reset_mask")
@@ -293,6 +306,7 @@ class FaultVectorEnv(VectorEnv):
             self._member = [None] * N
             self._done = np.zeros(N, dtype=bool)
             self._autoreset = np.zeros(N, dtype=bool)
+            self._ended = np.zeros((N, 2), dtype=bool)  # (terminated, truncated) of each ended sub-env
             self._obs = np.zeros((N, len(self.template.observation_names)))
         part = self._start(which, [seeds[i] for i in which])
         if len(which) == N:
@@ -331,6 +345,7 @@ class FaultVectorEnv(VectorEnv):
         self._obs[which] = part.obs
         self._done[which] = False
         self._autoreset[which] = False
+        self._ended[which] = False
         self.cohorts += 1
         return part
 
@@ -366,8 +381,9 @@ class FaultVectorEnv(VectorEnv):
         if mode == AutoresetMode.DISABLED and self._done.all():
             raise ConfigError("FaultVectorEnv.step: every episode is over; call reset()")
         rewards = np.zeros(N)
-        terminated = self._done & ~self._autoreset if mode == AutoresetMode.DISABLED else np.zeros(N, dtype=bool)
-        truncated = np.zeros(N, dtype=bool)
+        terminated, truncated = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
+        if mode == AutoresetMode.DISABLED:  # an ended sub-env keeps saying how it ended
+            terminated[self._done], truncated[self._done] = self._ended[self._done, 0], self._ended[self._done, 1]
         restart = np.flatnonzero(self._autoreset) if mode == AutoresetMode.NEXT_STEP else np.array([], dtype=int)
         stepping = ~self._done
         infos = None
@@ -389,13 +405,16 @@ class FaultVectorEnv(VectorEnv):
             _scatter(infos, part, subs, rows)
         ended = stepping & (terminated | truncated)
         self._done |= ended
+        self._ended[ended, 0], self._ended[ended, 1] = terminated[ended], truncated[ended]
         if mode == AutoresetMode.SAME_STEP and ended.any():
             final_obs = np.full(N, None, dtype=object)
             final_info = np.full(N, None, dtype=object)
             for i in np.flatnonzero(ended):
                 final_obs[i] = t._present(self._obs[i])
-                final_info[i] = {"reason": infos["reason"][i], "t": infos["t"][i],
-                                 "tracking_error": infos["tracking_error"][i]}
+                final_info[i] = {key: infos[key][i] for key in ("t", "reason", "reference", "tracking_error")}
+                final_info[i]["y_clean"] = infos["y_clean"][i].copy()
+                for group in ("faults", "faults_active", "residuals", "alarms"):
+                    final_info[i][group] = {key: arr[i] for key, arr in infos[group].items()}
             restart = np.flatnonzero(ended)
         if len(restart):
             part = self._start(restart, [None] * len(restart))

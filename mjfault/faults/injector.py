@@ -170,7 +170,8 @@ def make_fault(spec: Any, where: str, channel_names_by_port: dict[str, Sequence[
         fault.profile = ShiftedProfile(fault.profile, shift)
     fault.enabled = enabled
     fault.episode = episode
-    if trigger is not None and enabled:  # (a disabled fault's trigger was checked and never fires)
+    fault.checked_trigger = trigger  # (the session checks its signal names, even a disabled fault's)
+    if trigger is not None and enabled:  # (a disabled fault's trigger never fires)
         fault.trigger = trigger
         fault.start = fault.end = math.inf
         fault.episode = (math.inf, math.inf)

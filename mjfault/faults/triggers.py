@@ -39,7 +39,8 @@ itself (a band [a, b] is acted on from the first instant >= a). Delays, dwells a
 count whole control instants (rounded up). An episode acts at least at its onset instant; its
 stop condition is read from the next one. The fault's ``start``/``end``/``episode`` follow the
 firing, so the ground truth (``faults_active``) and the detection metrics follow it too; a
-profile is evaluated at the time since the episode's onset (t = 0 at the onset). Each firing is
+profile is evaluated at the time since the episode's onset (t = 0 at the onset; a kind's own absolute times, ``intermittent``'s
+``windows``, stay absolute). Each firing is
 recorded (``Session.triggers``; a run's JSON ``triggers``): fired, onset and stop times [s].
 
 A batch runs the control of triggered faults run by run (each run's window depends on its own
@@ -83,9 +84,10 @@ class Comparison:
         if group not in NUMBER_GROUPS + FLAG_GROUPS:
             raise ConfigError(f"{where}: key 'signal' = {signal!r}: unknown group {group!r}; allowed: "
                               f"{', '.join(NUMBER_GROUPS + FLAG_GROUPS)}")
-        if (group == "time") != (name == ""):
-            raise ConfigError(f"{where}: key 'signal' = {signal!r}; allowed: \"time\" alone, or "
-                              f"\"{group}.<name>\" with a name")
+        if group == "time" and name:
+            raise ConfigError(f"{where}: key 'signal' = {signal!r}; allowed: \"time\" alone (no name)")
+        if group != "time" and not name:
+            raise ConfigError(f"{where}: key 'signal' = {signal!r}; allowed: \"{group}.<name>\" with a name")
         self.signal, self.group, self.name, self.where = signal, group, name, where
         given = [k for k in ("above", "below", "between") if k in spec]
         self.flag = group in FLAG_GROUPS
@@ -136,10 +138,10 @@ class Comparison:
             on = bool(x)
         elif self.op == "between":
             on = self.lo <= x < self.hi
-        elif self.op == "above":
-            on = x > self.lo or (self._latched and self.release is not None and not x < self.release)
+        elif self.op == "above":  # (a NaN, a dropped sample, is never on)
+            on = x > self.lo or (self._latched and self.release is not None and x >= self.release)
         else:
-            on = x < self.hi or (self._latched and self.release is not None and not x > self.release)
+            on = x < self.hi or (self._latched and self.release is not None and x <= self.release)
         self._latched = on
         self._count = self._count + 1 if on else 0
         self.holds = self._count >= self._needed
@@ -151,7 +153,7 @@ class Condition:
     def __init__(self, spec: Any, where: str):
         tables = spec if isinstance(spec, list) else [spec]
         if not tables:
-            raise ConfigError(f"{where}: = []; allowed: a condition table or a non-empty list of them")
+            raise ConfigError(f"{where} = []; allowed: a condition table or a non-empty list of them")
         self.parts = tuple(Comparison(t, f"{where}[{i}]" if isinstance(spec, list) else where)
                            for i, t in enumerate(tables))
         self.holds = False
@@ -237,11 +239,15 @@ class Trigger:
             self._onset_k = k
             self.firings[-1]["onset_s"] = t
             _set_window(fault, t, math.inf)
+            if self.stop is not None:  # its dwell counts from the onset, not from before it
+                self.stop.reset()
             phase = _ACTIVE
         elif phase == _ACTIVE and self._stops(k):
             self.firings[-1]["stop_s"] = t
             _set_window(fault, fault.start, t)
-            phase = _DONE
+            # re-armed and already released (stop = "release" ends on the release itself): the
+            # next instant the start condition holds fires again
+            phase = _IDLE if self.rearm and not self.start.holds else _DONE
         self._phase = phase
 
     def _stops(self, k: int) -> bool:

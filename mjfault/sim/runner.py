@@ -296,8 +296,9 @@ class Session:
 
     def _check_triggers(self, where: str) -> None:
         names = self._trigger_names()
-        for fault in self.injector.triggered:
-            for c in fault.trigger.comparisons():
+        for fault in self.injector.faults:
+            trigger = getattr(fault, "checked_trigger", None)
+            for c in (trigger.comparisons() if trigger is not None else ()):
                 known = names[c.group]
                 if c.name not in known:
                     what = "residuals with a threshold" if c.group == "alarm" else f"{c.group} names"

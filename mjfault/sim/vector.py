@@ -68,8 +68,9 @@ def _parts(sessions, physics) -> "dict | str":
             return f"run {j} differs from run 0 in its plant, observers, controller, faults or disturbances"
     if s0.injector._parameter:
         return "a parameter fault changes a run's model at a time"
-    if s0.injector.triggered:
-        return f"fault {s0.injector.triggered[0].name!r} starts on a trigger of its own run's signals"
+    for j, s in enumerate(sessions):  # (a healthy twin beside its faulted run has no trigger)
+        if s.injector.triggered:
+            return f"run {j}: fault {s.injector.triggered[0].name!r} starts on a trigger of its own run's signals"
     plants = [s.plant for s in sessions]
     times = s0.view.times
     parts = {"plant": type(s0.plant).rows(plants, physics)}

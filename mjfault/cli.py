@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import sys
 import tempfile
@@ -43,8 +44,10 @@ def metrics_table(doc: dict) -> str:
     status = doc["status"].replace("_", " ")
     if doc.get("stop"):
         status += f" at t = {doc['stop']['time_s']:.6g} s ({doc['stop']['channel'] or 'no channel'})"
+    wall = doc.get("wall_time_s")
+    took = f" in {wall:.3g} s" if isinstance(wall, (int, float)) and math.isfinite(wall) else ""
     lines = [f"{doc['scenario']} [{doc['plant']}] seed {doc['seed']}: {status}, "
-             f"{doc['sim_time_s']:.3g} s simulated in {doc['wall_time_s']:.3g} s"]
+             f"{doc['sim_time_s']:.3g} s simulated{took}"]
     if doc.get("faults"):
         lines.append(f"  {'estimate':<16}{'rmse':>10}{'nrmse':>10}{'peak':>10}{'conv [s]':>10}")
         for key, m in doc["faults"].items():
@@ -60,16 +63,30 @@ def metrics_table(doc: dict) -> str:
 
 
 class _ProgressBar:
-    """A tqdm bar on stderr per run (and per tracking rerun), shown only when stderr is a
-    terminal and the run takes more than a second, so pipes and logs stay clean."""
+    """A tqdm bar on stderr per run (and per tracking rerun) where stderr is a terminal and the
+    run takes more than a second; elsewhere (a log, a pipe) one line per 10 % or per 10 s once
+    the run has taken 2 s, so a long run in a log says how far it is and a short one stays quiet."""
 
-    def __init__(self):
+    def __init__(self, stream=None):
         self.bar, self.label, self.started = None, None, 0.0
+        self.stream = stream if stream is not None else sys.stderr
+        self.lines = not (hasattr(self.stream, "isatty") and self.stream.isatty())
+        self._next_decile, self._next_time = 1, 0.0
 
     def update(self, label: str, k: int, n: int) -> None:
         if label != self.label:
             self.close()
             self.label, self.started = label, time.monotonic()
+            self._next_decile, self._next_time = 1, self.started + 10.0
+        if self.lines:  # (silent for a run shorter than 2 s, as the bar for one under 1 s)
+            now, fraction = time.monotonic(), k / n if n else 1.0
+            if 0.0 < fraction < 1.0 and now - self.started >= 2.0 and (
+                    fraction * 10 >= self._next_decile - 1e-9 or now >= self._next_time):
+                print(f"mjfault: {label}: {fraction:.0%} ({k} of {n} control steps, {now - self.started:.1f} s)",
+                      file=self.stream, flush=True)
+                self._next_decile = math.floor(fraction * 10 + 1e-9) + 1
+                self._next_time = now + 10.0
+            return
         if self.bar is None and time.monotonic() - self.started > 1.0 and k < n:
             from tqdm import tqdm
 
@@ -79,7 +96,7 @@ class _ProgressBar:
 
     def say(self, text: str) -> None:
         self.close()
-        print(text, file=sys.stderr)
+        print(text, file=self.stream, flush=True)
 
     def close(self) -> None:
         if self.bar is not None:
@@ -208,7 +225,7 @@ def _cmd_inspect(args) -> int:
         print(f"  {entity:<48} {count} samples" + (f"  [{unit}]" if unit else ""))
     doc = {"scenario": run.meta["scenario"], "plant": run.meta["plant"], "seed": run.meta["seed"],
            "status": run.meta["status"], "sim_time_s": report["time_range_s"][1] if report["time_range_s"] else 0.0,
-           "wall_time_s": float("nan"), **metrics}
+           **metrics}  # (a recording keeps no wall time: none is printed)
     print(metrics_table(doc))
     for key, curve in report.get("roc", {}).items():
         print(f"  ROC of {key} (fault {curve['fault']}): AUC {_fmt(curve['auc'])}")
@@ -265,8 +282,45 @@ def _cmd_design(args) -> int:
 
     check_every_plant_kind(scenario)
     summaries = design_summaries(scenario, args.plant, identifier(scenario, args.plant))
-    print(json.dumps(summaries, indent=2, allow_nan=False))
+    if args.json:
+        print(json.dumps(summaries, indent=2, allow_nan=False))
+    else:
+        print(design_table(scenario["name"], args.plant, summaries))
     return 0
+
+
+def design_table(name: str, plant: str, summaries: dict) -> str:
+    """``mjfault design`` as a reader wants it: per observer its solves, every recheck with the
+    value it met and what was required, and the gains' shapes (``--json`` prints everything)."""
+    lines = [f"{name} [{plant}]: {len(summaries)} observer design(s)"]
+    for observer, d in summaries.items():
+        if not isinstance(d, dict):
+            lines.append(f"{observer}: {d}")
+            continue
+        head = f"{observer} ({d.get('kind', '?')}" + (f", design {d['design']}" if d.get("design") else "") + ")"
+        lines.append(f"{head}: {d.get('solver_status', 'no solve')}, margin {_fmt(d.get('margin'))}"
+                     + (f", fallback {d['fallback']}" if d.get("fallback") else ""))
+        for solve in d.get("solves") or ():
+            lines.append(f"  solve {solve.get('stage', '')}: {solve.get('solver')} {solve.get('status')}, "
+                         f"{solve.get('iterations')} iterations" + (" (cached)" if solve.get("cached") else ""))
+        checks = d.get("checks") or {}
+        if checks:
+            width = max(len(k) for k in checks) + 2
+            lines.append(f"  {'check':<{width}}{'value':>12}{'required':>12}  met")
+            for key, c in checks.items():
+                value, required = c.get("value"), c.get("required")
+                met = "yes" if isinstance(value, (int, float)) and isinstance(required, (int, float)) \
+                    and value >= required else "NO"
+                lines.append(f"  {key:<{width}}{_fmt(value):>12}{_fmt(required):>12}  {met}")
+        gains = d.get("gains") or {}
+        if gains:
+            lines.append("  gains: " + ", ".join(f"{k} {_shape(v)}" for k, v in gains.items()))
+    return "\n".join(lines)
+
+
+def _shape(value) -> str:
+    shape = np.shape(value)
+    return "x".join(str(n) for n in shape) if shape else "scalar"
 
 
 def _cmd_plot(args) -> int:
@@ -285,7 +339,15 @@ def _cmd_bench(args) -> int:
     from mjfault.bench import run_benchmark
 
     doc, path = run_benchmark(args.name, _out_dir(args.out), duration=args.duration)
-    print(json.dumps(doc["ratios"], indent=2))
+    print(f"{doc['scenario']}: {doc['duration']:g} s simulated, {doc['repeats']} interleaved rounds, medians")
+    for key, m in doc["measurements"].items():
+        rate = m.get("steps_per_s", {}).get("median") if isinstance(m, dict) else None
+        if rate is not None:
+            print(f"  {key:<20} {rate:>12.4g} physics steps/s")
+    for key, ratio in doc["ratios"].items():
+        target = doc["targets"].get(key)
+        verdict = "" if target is None else f"  (target >= {target:g}: {'met' if doc['pass'][key] else 'NOT met'})"
+        print(f"  {key:<20} {ratio:>12.3f}{verdict}")
     print(f"wrote {path}")
     return 0
 
@@ -380,15 +442,20 @@ def _cmd_report(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from mjfault.sweep import BATCH
 
+    from mjfault import __version__
+
     parser = _Parser(prog="mjfault", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"mjfault {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     sub.add_parser("list", help="one scenario per line: name, description").set_defaults(func=_cmd_list)
 
     run = sub.add_parser("run", help="run a scenario, write DIR/NAME.<plant>.{rrd,npz,json}")
-    run.add_argument("name")
-    run.add_argument("--plant", choices=("mujoco", "nominal", "both"), default="mujoco")
-    run.add_argument("--seed", type=int, default=None)
-    run.add_argument("--out", default="runs")
+    run.add_argument("name", help="a shipped scenario (mjfault list) or a scenario TOML file")
+    run.add_argument("--plant", choices=("mujoco", "nominal", "both"), default="mujoco",
+                     help="the true plant (MuJoCo), the paper's own model as an ODE (nominal), or both")
+    run.add_argument("--seed", type=int, default=None,
+                     help="the run's random seed (noise, random faults; default: the scenario's seed)")
+    run.add_argument("--out", default="runs", help="the folder the .rrd, .npz and .json go to (default: runs)")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a scenario key (dotted TOML path); repeatable")
     run.add_argument("--twin", action="store_true",
@@ -398,8 +465,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=_cmd_run)
 
     inspect = sub.add_parser("inspect", help="summarise a recording and recompute its metrics")
-    inspect.add_argument("file")
-    inspect.add_argument("--json", action="store_true")
+    inspect.add_argument("file", help="a .rrd written by mjfault run")
+    inspect.add_argument("--json", action="store_true", help="everything as JSON")
     inspect.add_argument("--roc", action="store_true",
                          help="each detection residual judged at every threshold (ROC, AUC)")
     inspect.set_defaults(func=_cmd_inspect)
@@ -411,28 +478,33 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--seconds", type=float, default=None, help="stop after this long (default: at Ctrl-C)")
     view.set_defaults(func=_cmd_view)
     design = sub.add_parser("design", help="solve and print the observer designs of a scenario")
-    design.add_argument("name")
-    design.add_argument("--plant", choices=("mujoco", "nominal"), default="mujoco")
-    design.add_argument("--set", action="append", metavar="KEY=VALUE")
+    design.add_argument("name", help="a shipped scenario (mjfault list) or a scenario TOML file")
+    design.add_argument("--plant", choices=("mujoco", "nominal"), default="mujoco",
+                        help="the plant kind whose observers are designed (default: mujoco)")
+    design.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="override a scenario key (dotted TOML path); repeatable")
+    design.add_argument("--json", action="store_true", help="every number of every design as JSON")
     design.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
                      help="a module of your own that registers observers, controllers, fault kinds or plants; repeatable")
     design.set_defaults(func=_cmd_design)
 
     plot = sub.add_parser("plot", help="PNG figures of runs (.npz files)")
-    plot.add_argument("files", nargs="+")
-    plot.add_argument("--out", default="runs/plots")
+    plot.add_argument("files", nargs="+", help="the .npz files of runs")
+    plot.add_argument("--out", default="runs/plots", help="the folder for the PNGs (default: runs/plots)")
     plot.set_defaults(func=_cmd_plot)
 
     bench = sub.add_parser("bench", help="speed benchmark, side by side in one run")
-    bench.add_argument("name", nargs="?", default="flexible-link-paper")
-    bench.add_argument("--out", default="benchmarks/results")
+    bench.add_argument("name", nargs="?", default="flexible-link-paper",
+                       help="the scenario to time (default: flexible-link-paper)")
+    bench.add_argument("--out", default="runs/bench", help="the folder for the JSON of timings (default: runs/bench)")
     bench.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
     bench.set_defaults(func=_cmd_bench)
 
     sweep = sub.add_parser("sweep", help="run a sweep file's cells into one table (resumable)")
-    sweep.add_argument("file")
-    sweep.add_argument("--out", default="sweeps/out")
-    sweep.add_argument("--executor", choices=("serial", "process", "ray"), default="process")
+    sweep.add_argument("file", help="a sweep TOML file")
+    sweep.add_argument("--out", default="sweeps/out", help="the sweep's folder: table, cells, report (default: sweeps/out)")
+    sweep.add_argument("--executor", choices=("serial", "process", "ray"), default="process",
+                       help="where the cells run: this process, a process pool, or Ray (default: process)")
     sweep.add_argument("--workers", type=int, default=None, help="parallel runs (default: the CPUs)")
     sweep.add_argument("--address", default=None, help="with --executor ray: a running cluster's address")
     sweep.add_argument("--batch", type=int, default=BATCH,
@@ -457,8 +529,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="sample-wise: the allowed probability that a new healthy run exceeds the rate")
     calibrate.add_argument("--delta", type=float, default=None,
                            help="state each guarantee with confidence 1 - delta over the calibration runs")
-    calibrate.add_argument("--executor", choices=("serial", "process", "ray"), default="process")
-    calibrate.add_argument("--workers", type=int, default=None)
+    calibrate.add_argument("--executor", choices=("serial", "process", "ray"), default="process",
+                           help="where the healthy runs run (default: a process pool)")
+    calibrate.add_argument("--workers", type=int, default=None, help="parallel runs (default: the CPUs)")
     calibrate.add_argument("--work", default=None,
                            help="the healthy runs' sweep folder (default OUT.runs; resumable)")
     calibrate.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
@@ -471,11 +544,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the observer as a TOML inline table: '{name = \"mine\", kind = \"...\", ...}'")
     score_.add_argument("--detect", action="append", default=[], metavar="RESIDUAL=FAULT",
                         help="one of its residuals and the fault it detects; repeatable")
-    score_.add_argument("--out", required=True)
+    score_.add_argument("--out", required=True, help="the scorecard's folder")
     score_.add_argument("--draws", type=int, default=None, help="sampled draws per level (default: the benchmark's)")
     score_.add_argument("--cases", type=int, default=None, help="only the benchmark's first N cases")
-    score_.add_argument("--executor", choices=("serial", "process", "ray"), default="process")
-    score_.add_argument("--workers", type=int, default=None)
+    score_.add_argument("--executor", choices=("serial", "process", "ray"), default="process",
+                        help="where the cells run (default: a process pool)")
+    score_.add_argument("--workers", type=int, default=None, help="parallel runs (default: the CPUs)")
     score_.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
                         help="the module that registers the observer's kind; repeatable")
     score_.set_defaults(func=_cmd_score)

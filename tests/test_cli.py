@@ -97,7 +97,7 @@ def test_run_both_plants_then_inspect_recomputes_the_metrics(tmp_path):
     ("hydraulic-slider-combined", "mujoco", {"smo", "uio"}),
 ])
 def test_design_prints_every_lmi_certificate_as_strict_json(name, plant, lmis):
-    proc = mjfault("design", name, "--plant", plant)
+    proc = mjfault("design", name, "--plant", plant, "--json")
     assert proc.returncode == 0, proc.stderr
     summaries = json.loads(proc.stdout)  # strict: no NaN/Infinity tokens
     for observer in lmis:
@@ -110,3 +110,61 @@ def test_design_prints_every_lmi_certificate_as_strict_json(name, plant, lmis):
             assert solve["solver"] == "CLARABEL" and solve["solver_version"][0].isdigit()
             assert solve["status"] == "optimal" and solve["stage"]
         assert entry["checks"] and all(c["value"] >= c["required"] for c in entry["checks"].values())
+
+
+def test_design_prints_a_readable_table_by_default():
+    proc = mjfault("design", "hydraulic-slider-combined", "--plant", "nominal")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0] == "hydraulic-slider-combined [nominal]: 2 observer design(s)"
+    assert any(line.startswith("smo (hydraulic_smo") and "optimal" in line for line in lines)
+    checks = [line for line in lines if line.rstrip().endswith((" yes", " NO"))]
+    assert checks and all(line.rstrip().endswith(" yes") for line in checks)
+    assert len(lines) < 40  # (the JSON was 274 lines, one number per line)
+
+
+def test_version_and_help_on_every_option():
+    import argparse
+
+    from mjfault import __version__
+    from mjfault.cli import build_parser
+
+    proc = mjfault("--version")
+    assert proc.returncode == 0 and proc.stdout.strip() == f"mjfault {__version__}"
+    parser = build_parser()
+    missing = []
+    for action in parser._actions:
+        for name, sub in getattr(action, "choices", None).items() if isinstance(action, argparse._SubParsersAction) else ():
+            missing += [(name, a.dest) for a in sub._actions if not a.help and not isinstance(a, argparse._HelpAction)]
+    assert missing == []
+
+
+def test_progress_lines_in_a_log_once_a_run_takes_two_seconds(monkeypatch):
+    import io
+
+    from mjfault import cli
+
+    clock = [0.0]
+    monkeypatch.setattr(cli.time, "monotonic", lambda: clock[0])
+    stream = io.StringIO()  # not a terminal
+    bar = cli._ProgressBar(stream)
+    n = 1000
+    for k in range(0, n + 1, 10):
+        clock[0] = 0.05 * k  # 50 s for the whole run
+        bar.update("mujoco", k, n)
+    lines = stream.getvalue().splitlines()
+    # one line per 10 % (and none in the first 2 s: below 4 %): 10 %, 20 %, ..., 90 %
+    assert [line.split(": ")[2].split()[0] for line in lines] == [f"{p}%" for p in range(10, 100, 10)]
+    stream = io.StringIO()
+    bar = cli._ProgressBar(stream)
+    for k in range(0, n + 1, 10):
+        clock[0] = 0.001 * k  # a 1 s run: quiet
+        bar.update("nominal", k, n)
+    assert stream.getvalue() == ""
+
+
+def test_inspect_prints_no_undefined_wall_time(tmp_path):
+    assert mjfault("run", "hydraulic-slider-healthy", "--plant", "nominal", "--set", "duration=2",
+                   "--set", "metrics.window=[1.0, 2.0]", "--out", str(tmp_path)).returncode == 0
+    text = mjfault("inspect", str(tmp_path / "hydraulic-slider-healthy.nominal.rrd"))
+    assert text.returncode == 0 and "nan" not in text.stdout.replace(str(tmp_path), "").lower()

@@ -436,6 +436,15 @@ def _cmd_report(args) -> int:
     out = args.out or str(table if table.is_dir() else table.parent)
     for path in write_report(table, _out_dir(out)):
         print(f"wrote {path}")
+    if args.long:
+        import pyarrow.parquet as pq
+
+        from mjfault.sweep import read_table
+
+        long = read_table(table, form="long")
+        path = Path(out) / "results.long.parquet"
+        pq.write_table(long, path)
+        print(f"wrote {path} ({long.num_rows} rows: one per cell and result)")
     return EXIT_OK
 
 
@@ -557,6 +566,8 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="a sweep table over seeds: medians, intervals, plots")
     report.add_argument("table", help="a sweep's results.parquet or its folder")
     report.add_argument("--out", default=None, help="default: the table's folder")
+    report.add_argument("--long", action="store_true",
+                        help="also write results.long.parquet: one row per cell and result (family, subject, metric, value)")
     report.set_defaults(func=_cmd_report)
     return parser
 

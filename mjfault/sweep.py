@@ -542,12 +542,82 @@ def _csv(columns: list[str], rows: list[dict]) -> str:
     return text.getvalue()
 
 
-def read_table(path: str | os.PathLike):
-    """A sweep's results as a pyarrow Table (``results.parquet`` or its folder)."""
+def read_table(path: str | os.PathLike, form: str = "wide"):
+    """A sweep's results as a pyarrow Table (``results.parquet`` or its folder): one row per cell
+    and one column per result (``form = "wide"``), or one row per cell and result
+    (``form = "long"``, :func:`long_form`)."""
     import pyarrow.parquet as pq
 
+    if form not in ("wide", "long"):
+        raise ConfigError(f"read_table: form = {form!r}; allowed: 'wide', 'long'")
     path = Path(path)
-    return pq.read_table(path / "results.parquet" if path.is_dir() else path)
+    table = pq.read_table(path / "results.parquet" if path.is_dir() else path)
+    return long_form(table) if form == "long" else table
+
+
+# a row's identification and cost (the columns _row writes besides the metrics document)
+_ID_COLUMNS = {"cell", "key", "scenario", "plant", "seed", "draw", "status", "status_message", "stop_time_s",
+               "stop_channel", "thresholds", "control_dt", "control_steps", "physics_dt", "physics_steps",
+               "samples", "sim_time_s", "versions"}
+
+
+def _is_id(column: str) -> bool:
+    return column in _ID_COLUMNS or column.startswith(("set.", "draw.", "design."))
+
+
+def split_result(column: str) -> tuple[str, str, str, str]:
+    """A wide result column's (family, qualifier, subject, metric): the metrics document's
+    section, what selects within it (a matched rule and level), the observer key or name it is
+    about and the quantity. ``detection.hinf/f_front.auc`` is ``("detection", "", "hinf/f_front",
+    "auc")``; ``matched.run.0.05.hinf/f_front.detected_within.0.1`` is ``("matched", "run.0.05",
+    "hinf/f_front", "detected_within.0.1")``; ``states.smo.rmse`` is ``("states", "", "smo", "rmse")``."""
+    family, _, rest = column.partition(".")
+    parts = rest.split(".") if rest else []
+    at = next((i for i, part in enumerate(parts) if "/" in part), None)
+    if at is not None:
+        return family, ".".join(parts[:at]), parts[at], ".".join(parts[at + 1:])
+    if len(parts) >= 2:
+        return family, "", parts[0], ".".join(parts[1:])
+    return family, "", "", rest
+
+
+def long_form(table):
+    """The wide sweep table as one row per (cell, result): its identification columns, then
+    ``family``, ``qualifier``, ``subject``, ``metric`` (:func:`split_result`), ``value`` (float64:
+    a number, a bool as 0/1, null for a string or a missing result) and ``text`` (a string result,
+    else null). Rows are in the wide table's order, result by result within each cell."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    ids = [c for c in table.column_names if _is_id(c)]
+    results = [c for c in table.column_names if not _is_id(c)]
+    n, m = table.num_rows, len(results)
+    order = np.arange(n).repeat(m)  # cell-major: each cell's results together
+    out = {c: table.column(c).take(pa.array(order)) for c in ids}
+    labels = [split_result(c) for c in results]
+    for j, name in enumerate(("family", "qualifier", "subject", "metric")):
+        encoded = pa.array([label[j] for label in labels], pa.string()).dictionary_encode()
+        out[name] = pa.DictionaryArray.from_arrays(  # (the m labels once, repeated over the cells)
+            pa.array(np.tile(encoded.indices.to_numpy(zero_copy_only=False), n), pa.int32()), encoded.dictionary)
+    values = np.full((n, m), np.nan)
+    valid = np.zeros((n, m), dtype=bool)
+    texts: list = [[None] * m for _ in range(n)]
+    for j, c in enumerate(results):
+        col = table.column(c)
+        kind = col.type
+        if pa.types.is_string(kind) or pa.types.is_large_string(kind):
+            for i, v in enumerate(col.to_pylist()):
+                texts[i][j] = v
+        elif pa.types.is_null(kind):
+            continue
+        else:
+            numeric = pc.cast(col, pa.float64()) if not pa.types.is_boolean(kind) else pc.cast(pc.cast(col, pa.int8()), pa.float64())
+            values[:, j] = numeric.to_numpy(zero_copy_only=False)
+            valid[:, j] = numeric.is_valid().to_numpy(zero_copy_only=False)
+    out["value"] = pa.array(values.ravel(), pa.float64(), mask=~valid.ravel())
+    out["text"] = pa.array([t for row in texts for t in row], pa.string())
+    return pa.table(out)
 
 
 MANIFEST = "sweep.json"

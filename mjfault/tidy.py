@@ -2,8 +2,9 @@
 
 Columns: ``t`` [s], ``signal`` (what the value is), ``source`` (the observer or
 controller that produced it; ``""`` for the plant's truth and the sensors), ``name`` (the
-channel: a state, output, input, fault, disturbance or residual name) and ``value``
-(float64; alarms and fault episodes as 0/1). The signals:
+channel: a state, output, input, fault, disturbance or residual name), ``unit`` (its unit,
+``SimResult.units``; ``""`` for 0/1 signals and where none is known) and ``value`` (float64;
+alarms and fault episodes as 0/1). The signals:
 
 =====================  ========================================================
 ``state``              the true plant state
@@ -17,6 +18,7 @@ channel: a state, output, input, fault, disturbance or residual name) and ``valu
 ``fault_estimate``     each observer's fault estimates; ``disturbance_estimate``,
                        ``output_estimate`` likewise
 ``residual``           each observer's residuals; ``alarm`` (0/1) where a threshold is set
+``threshold``          each thresholded residual's detection threshold (constant over t)
 ``controller``         the controller's own signals (source ``controller``)
 =====================  ========================================================
 """
@@ -33,22 +35,37 @@ __all__ = ["tidy_table"]
 
 
 def _blocks(result: SimResult) -> list:
-    """(signal, source, name, values) of every channel, group by group in TIDY_ORDER."""
+    """(signal, source, name, unit, values) of every channel, group by group in TIDY_ORDER, then
+    the thresholds."""
     blocks = []
     for field in TIDY_ORDER:
         g = group(field)
         value = getattr(result, field)
+
+        def unit(key: str) -> str:
+            return "" if g.boolean else result.unit(g.unit, key)
+
         if g.kind == "matrix":
-            blocks += [(g.tidy, "", name, value[:, j]) for j, name in enumerate(getattr(result, g.names))]
+            blocks += [(g.tidy, "", name, unit(name), value[:, j]) for j, name in enumerate(getattr(result, g.names))]
         elif g.kind == "observer_matrix":
             for observer, xhat in value.items():
-                blocks += [(g.tidy, observer, name, xhat[:, j]) for j, name in enumerate(getattr(result, g.names))]
+                blocks += [(g.tidy, observer, name, unit(name), xhat[:, j])
+                           for j, name in enumerate(getattr(result, g.names))]
         elif g.kind == "observer_dict":
-            blocks += [(g.tidy, *key.partition("/")[::2], v) for key, v in value.items()]
+            blocks += [(g.tidy, *key.partition("/")[::2], unit(key), v) for key, v in value.items()]
         else:  # the truth's own names; the controller's signals have the controller as source
             source = "controller" if field == "controller_signals" else ""
-            blocks += [(g.tidy, source, name, v) for name, v in value.items()]
+            blocks += [(g.tidy, source, name, unit(name), v) for name, v in value.items()]
+    for key, threshold in _thresholds(result).items():
+        blocks.append(("threshold", *key.partition("/")[::2], result.unit("estimate", key),
+                       np.full(result.n, threshold)))
     return blocks
+
+
+def _thresholds(result: SimResult) -> dict[str, float]:
+    """residual key -> its detection threshold, for the residuals the run has."""
+    detection = (result.metrics_config or {}).get("detection", [])
+    return {d["residual"]: float(d["threshold"]) for d in detection if d["residual"] in result.residuals}
 
 
 def tidy_table(result: SimResult) -> pa.Table:
@@ -57,7 +74,7 @@ def tidy_table(result: SimResult) -> pa.Table:
     n = result.n
     count = len(blocks)
     values = np.empty(n * count)
-    for b, (_, _, _, v) in enumerate(blocks):
+    for b, (_, _, _, _, v) in enumerate(blocks):
         values[b * n:(b + 1) * n] = v
     # the labels as dictionary columns: encoded once per block, each index repeated over its rows
 
@@ -71,5 +88,6 @@ def tidy_table(result: SimResult) -> pa.Table:
         "signal": labels(0),
         "source": labels(1),
         "name": labels(2),
+        "unit": labels(3),
         "value": pa.array(values),
     })

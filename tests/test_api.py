@@ -85,7 +85,7 @@ def test_run_result_metrics_tables_files_and_figures(tmp_path):
     back = mjfault.read_npz(paths["npz"])
     assert back.state.tobytes() == run.state.tobytes()
     table = run.to_arrow()
-    assert table.column_names == ["t", "signal", "source", "name", "value"]
+    assert table.column_names == ["t", "signal", "source", "name", "unit", "value"]
     signal = table["signal"].to_pylist()
     name = table["name"].to_pylist()
     value = table["value"].to_numpy()

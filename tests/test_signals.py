@@ -40,6 +40,9 @@ def test_the_npz_holds_exactly_the_schema_groups(written):
     for g in signals.GROUPS:
         value = getattr(result, g.field)
         expected |= {g.field} if g.kind == "matrix" else {f"{g.field}/{k}" for k in value}
+    # and each thresholded residual's threshold (a 0-d array)
+    expected |= {f"thresholds/{d['residual']}" for d in result.metrics_config.get("detection", [])
+                 if d["residual"] in result.residuals}
     assert members == expected
     back = read_npz(files["npz"])
     for g in signals.GROUPS:
@@ -68,9 +71,36 @@ def test_recording_entities_sit_under_their_groups_prefixes(written):
 def test_the_tidy_table_names_its_signals_from_the_schema(written):
     result, _ = written
     table = tidy.tidy_table(result)
-    assert set(table.column("signal").to_pylist()) <= {g.tidy for g in signals.GROUPS}
+    assert set(table.column("signal").to_pylist()) <= {g.tidy for g in signals.GROUPS} | {"threshold"}
     for g in signals.GROUPS:
         assert f"``{g.tidy}``" in tidy.__doc__, g.tidy  # the docstring's table lists it
+
+
+def test_the_tidy_table_and_the_npz_carry_units_and_thresholds(written, tmp_path):
+    """Issue 30: the run's arrays and the tidy table carried no thresholds, the table no units."""
+    import pyarrow.compute as pc
+
+    from mjfault.record import write_npz
+
+    result, _ = written
+    table = tidy.tidy_table(result)
+    rows = table.to_pylist()
+    for row in rows[:: max(1, len(rows) // 500)]:  # a sample of every kind of row
+        group = next((g for g in signals.GROUPS if g.tidy == row["signal"]), None)
+        if group is not None and group.boolean:
+            assert row["unit"] == ""
+    state = table.filter(pc.equal(table["signal"], "state"))
+    names_units = {(r["name"], r["unit"]) for r in state.select(["name", "unit"]).to_pylist()}
+    assert names_units == {(n, result.unit("state", n)) for n in result.state_names}
+    detection = {d["residual"]: d["threshold"] for d in result.metrics_config["detection"]}
+    assert detection
+    thresholds = table.filter(pc.equal(table["signal"], "threshold"))
+    got = {f"{r['source']}/{r['name']}": r["value"] for r in thresholds.to_pylist()}
+    assert got == {k: v for k, v in detection.items() if k in result.residuals}
+    path = write_npz(result, tmp_path / "run.npz")
+    with np.load(path) as z:
+        for key, value in got.items():
+            assert float(z[f"thresholds/{key}"]) == value
 
 
 def test_a_sessions_view_is_read_only_and_follows_the_run():

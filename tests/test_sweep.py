@@ -332,3 +332,37 @@ def test_a_report_of_one_knob_keeps_within_twice_its_width(serial):
     visible = [ax for ax in fig.axes if ax.get_visible()]
     assert {ax.get_xlabel() for ax in visible} - {""} == {"mismatch.load_mass [x]"}
     plt.close(fig)
+
+
+def test_the_long_form_of_the_table_is_the_wide_table_cell_by_cell(serial, tmp_path):
+    """Issue 30: one row per cell and result (family, qualifier, subject, metric, value/text)."""
+    from mjfault.sweep import long_form, split_result
+
+    wide = read_table(serial)
+    long = read_table(serial, form="long")
+    ids = [c for c in long.column_names if c in wide.column_names]
+    results = [c for c in wide.column_names if c not in ids]
+    assert long.num_rows == wide.num_rows * len(results)
+    rows = long.to_pylist()
+    for i, cell in enumerate(wide.to_pylist()):
+        for j, column in enumerate(results):
+            row = rows[i * len(results) + j]
+            assert (row["family"], row["qualifier"], row["subject"], row["metric"]) == split_result(column)
+            value = cell[column]
+            if isinstance(value, str):
+                assert row["text"] == value and row["value"] is None
+            elif value is None or (isinstance(value, float) and np.isnan(value)):
+                assert row["value"] is None or np.isnan(row["value"])
+            else:
+                assert row["value"] == float(value) and row["text"] is None
+            assert all(row[c] == cell[c] for c in ids if not (isinstance(cell[c], float) and np.isnan(cell[c])))
+    assert split_result("matched.run.0.05.hinf/f_front.detected_within.0.1") == (
+        "matched", "run.0.05", "hinf/f_front", "detected_within.0.1")
+    assert split_result("states.smo.rmse") == ("states", "", "smo", "rmse")
+    assert long_form(wide.slice(0, 0)).num_rows == 0
+    with pytest.raises(ConfigError, match="form = 'tall'"):
+        read_table(serial, form="tall")
+    assert main(["report", str(serial / "results.parquet"), "--out", str(tmp_path), "--long"]) == 0
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(tmp_path / "results.long.parquet").num_rows == long.num_rows

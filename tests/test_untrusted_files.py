@@ -149,7 +149,9 @@ def test_plot_forged_npz(data, good_run, tmp_path, capsys):
     if data.draw(st.booleans()):
         arrays["meta"] = np.array(json.dumps(data.draw(forged_meta(good_run["meta"]))))
     else:  # a member dropped, cut short, or of another shape or type
-        key = data.draw(st.sampled_from(sorted(k for k in arrays if k != "meta")))
+        # (the 0-d thresholds/* members are a copy of the meta's thresholds for other readers: the
+        # reader takes the meta's, so forging them changes nothing)
+        key = data.draw(st.sampled_from(sorted(k for k in arrays if k != "meta" and np.ndim(arrays[k]) > 0)))
         how = data.draw(st.sampled_from(["drop", "short", "empty", "text", "3d"]))
         a = arrays.pop(key)
         if how == "short":

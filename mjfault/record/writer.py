@@ -115,6 +115,9 @@ def _npz_arrays(result: SimResult) -> dict[str, np.ndarray]:
         else:
             for key, a in src.items():
                 out[f"{group}/{key}"] = np.asarray(a, dtype=bool if group in BOOL_GROUPS else None)
+    # each thresholded residual's threshold beside its array (the meta's metrics_config has it too)
+    for key, value in thresholds_of(meta).items():
+        out[f"thresholds/{key}"] = np.array(value, dtype=np.float64)
     for key, a in out.items():
         if a.dtype.kind == "O":
             raise ConfigError(f"record: array {key!r} has dtype object; expected numbers or bool")

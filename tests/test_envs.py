@@ -14,7 +14,7 @@ from gymnasium.utils.env_checker import check_env
 import mjfault
 import mjfault.envs
 from mjfault.envs import ENVS, FaultEnv, RecordEpisodes, ScenarioController
-from mjfault.envs.baselines import BASELINES, episode_return
+from mjfault.envs.baselines import BASELINES, baseline_policy, episode_return
 
 IDS = [f"mjfault/{name}" for name in ENVS]
 
@@ -473,8 +473,7 @@ def test_the_reward_is_per_unit_time_and_an_early_end_costs_every_step_left():
         u = env.unwrapped
         assert u.error_cap == 6.0  # lateral_deviation in [-3, 3] m
         obs, info = env.reset(seed=3)
-        controller = ScenarioController(env)
-        controller.reset()
+        controller = baseline_policy("controller", env, 3)
         total, done = 0.0, False
         while not done:
             obs, reward, terminated, truncated, info = env.step(controller(obs, info))
@@ -527,8 +526,7 @@ def test_normalised_spaces_act_as_the_physical_ones():
     physical, _ = episode_return(gym.make(env_id, **kwargs), "controller", 0)
     assert normal == pytest.approx(physical, rel=1e-9, abs=0)
     obs, info = env.reset(seed=0)
-    policy = ScenarioController(env)
-    policy.reset()
+    policy = baseline_policy("controller", env, 0)
     worst, done = 0.0, False
     while not done:
         obs, _, terminated, truncated, info = env.step(policy(obs, info))

@@ -448,7 +448,7 @@ class FaultEnv(gym.Env):
         try:
             if np.shape(action) != self._action_shape or np.iscomplexobj(action):  # no broadcasting, no
                 raise ValueError                                                  # imaginary part dropped
-            u[self._action_index] = self.raw_action(action) if self.normalize else action
+            u[self._action_index] = self.raw_action(action)
         except (TypeError, ValueError):
             raise ConfigError(f"FaultEnv.step: action {' '.join(str(action).split())[:60]} of shape {np.shape(action)}; allowed: "
                               f"{len(self.action_names)} real numbers ({', '.join(self.action_names)})") from None

@@ -102,10 +102,11 @@ class _Rows:
             if verdict is not None:
                 reasons[i] = verdict[1]
                 b.results[i] = vc.stop(i, k, reasons[i])  # (its result ends here, as the single env's)
-        ended = (reasons != "") & live_mask(live, M)
+        stepped = live_mask(live, M)
+        ended = (reasons != "") & stepped
         terminated |= ended
         if k >= vc.n - 1:
-            truncated = live_mask(live, M) & ~ended
+            truncated = stepped & ~ended
             vc.alive[truncated] = False
         self.done |= terminated | truncated
         infos["reason"] = reasons
@@ -186,11 +187,10 @@ class _OneByOne:
 def _stack(infos: list, like: dict | None = None) -> dict:
     """Single envs' infos as arrays (a sub-env not stepped, or ended inside its session's step
     with only ``t`` and ``reason``: NaN, 0). ``like``: a full info of the same envs (its names)."""
-    full = [i for i in infos if i is not None and "y_clean" in i]
     if like is not None:
         first = {"y_clean": like["y_clean"][0], **{g: like[g] for g in ("faults", "faults_active", "residuals", "alarms")}}
     else:
-        first = full[0]
+        first = next(i for i in infos if i is not None and "y_clean" in i)
     out = {"t": np.array([i["t"] if i else np.nan for i in infos], dtype=float),
            "tracking_error": np.array([i.get("tracking_error", np.nan) if i else np.nan for i in infos]),
            "reference": np.array([i.get("reference", np.nan) if i else np.nan for i in infos]),
@@ -375,8 +375,7 @@ class FaultVectorEnv(VectorEnv):
                               f"{self.action_space.shape}")
         N = self.num_envs
         t = self.template
-        if t.normalize:
-            actions = t.raw_action(actions)
+        actions = t.raw_action(actions)
         mode = self.autoreset_mode
         if mode == AutoresetMode.DISABLED and self._done.all():
             raise ConfigError("FaultVectorEnv.step: every episode is over; call reset()")

@@ -170,9 +170,8 @@ def make_fault(spec: Any, where: str, channel_names_by_port: dict[str, Sequence[
         fault.profile = ShiftedProfile(fault.profile, shift)
     fault.enabled = enabled
     fault.episode = episode
-    fault.checked_trigger = trigger  # (the session checks its signal names, even a disabled fault's)
-    if trigger is not None and enabled:  # (a disabled fault's trigger never fires)
-        fault.trigger = trigger
+    fault.trigger = trigger  # (a disabled fault's is checked by the session and never fires)
+    if trigger is not None and enabled:
         fault.start = fault.end = math.inf
         fault.episode = (math.inf, math.inf)
         if getattr(fault, "profile", None) is not None:
@@ -276,7 +275,7 @@ class FaultInjector:
         self._parameter = by["parameter"]
         self.true_values = np.zeros(len(self.faults))
         self.active = np.zeros(len(self.faults), dtype=bool)
-        self.triggered = tuple(f for f in self.faults if f.trigger is not None)
+        self.triggered = tuple(f for f in self.faults if f.trigger is not None and f.enabled)
 
     def __len__(self) -> int:
         return len(self.faults)

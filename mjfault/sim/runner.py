@@ -297,8 +297,7 @@ class Session:
     def _check_triggers(self, where: str) -> None:
         names = self._trigger_names()
         for fault in self.injector.faults:
-            trigger = getattr(fault, "checked_trigger", None)
-            for c in (trigger.comparisons() if trigger is not None else ()):
+            for c in (fault.trigger.comparisons() if fault.trigger is not None else ()):
                 known = names[c.group]
                 if c.name not in known:
                     what = "residuals with a threshold" if c.group == "alarm" else f"{c.group} names"
@@ -314,12 +313,10 @@ class Session:
             column = (self.residuals if c.group == "residual" else self.alarms)[c.name]
             start = False if c.group == "alarm" else math.nan
             return lambda k: column[k - 1] if k else start
-        array, names = {"state": (self.state, "state_names"), "output_clean": (self.y_clean, "output_names"),
-                        "output_measured": (self.y_meas, "output_names"),
-                        "input_commanded": (self.u_cmd, "input_names"),
-                        "input_applied": (self.u_applied, "input_names"),
-                        "fault": (self.fault_values, None), "fault_active": (self.fault_active, None)}[c.group]
-        j = (self.injector.names if names is None else getattr(self.plant, names)).index(c.name)
+        array = {"state": self.state, "output_clean": self.y_clean, "output_measured": self.y_meas,
+                 "input_commanded": self.u_cmd, "input_applied": self.u_applied, "fault": self.fault_values,
+                 "fault_active": self.fault_active}[c.group]
+        j = self._trigger_names()[c.group].index(c.name)  # (the columns are in the names' order)
         start = False if c.group == "fault_active" else math.nan
         return lambda k: array[k - 1, j] if k else start
 

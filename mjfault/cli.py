@@ -172,6 +172,10 @@ def _cmd_run(args) -> int:
             if check["active_instants"] and not check["acted"]:
                 print(f"mjfault: {kind}: fault {name!r} ({check['port']} {check['kind']}) was active for "
                       f"{check['active_instants']} instants and never changed its port", file=sys.stderr)
+        for name, firings in doc.get("triggers", {}).items():  # an accepted trigger that did nothing
+            if not firings:
+                print(f"mjfault: {kind}: fault {name!r}: its trigger never fired, so the fault never acted",
+                      file=sys.stderr)
         statuses.append(doc["status"])
     return exit_for(statuses)
 

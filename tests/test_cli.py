@@ -168,3 +168,14 @@ def test_inspect_prints_no_undefined_wall_time(tmp_path):
                    "--set", "metrics.window=[1.0, 2.0]", "--out", str(tmp_path)).returncode == 0
     text = mjfault("inspect", str(tmp_path / "hydraulic-slider-healthy.nominal.rrd"))
     assert text.returncode == 0 and "nan" not in text.stdout.replace(str(tmp_path), "").lower()
+
+
+def test_run_says_when_a_trigger_never_fired(tmp_path):
+    # hydraulic-slider-triggered fires at 0.84 s on the nominal plant: not within 0.5 s
+    proc = mjfault("run", "hydraulic-slider-triggered", "--plant", "nominal", "--set", "duration=0.5",
+                   "--set", "metrics.window=[0.1, 0.5]", "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    assert "nominal: fault 'fa': its trigger never fired, so the fault never acted" in proc.stderr
+    proc = mjfault("run", "hydraulic-slider-triggered", "--plant", "nominal", "--set", "duration=2",
+                   "--out", str(tmp_path))
+    assert proc.returncode == 0 and "never fired" not in proc.stderr

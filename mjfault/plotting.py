@@ -1,7 +1,7 @@
 """PNG figures of finished runs, from their ``.npz`` arrays (``mjfault plot``).
 
-Per run ``<stem>``: ``<stem>.summary.png`` (one page: each fault's truth against every
-estimate, each detection residual against its threshold), ``<stem>.faults.png`` (each fault
+Per run ``<stem>``: ``<stem>.summary.png`` (one page, a row per fault: its truth against
+every estimate, then each residual that detects it against its threshold), ``<stem>.faults.png`` (each fault
 and disturbance, true against every observer's estimate: seed 004 Fig. 3), ``<stem>.states.png``
 (each state, true against estimates, and the estimation errors: Fig. 2),
 ``<stem>.residuals.png`` (residuals against their thresholds, the detected fault's episodes
@@ -11,7 +11,9 @@ applied, and the controller's own signals such as seed 003's sliding
 variable: seed 003 Figs. 4-6, 9-15), and for a plant with ``x`` and ``y``
 outputs ``<stem>.path.png`` (the path in the plane, seed 001 Fig. 7). Every axis names its
 unit (``SimResult.units``); each observer has its recording's colour; many panels go into
-columns, so no figure is taller than twice its width.
+columns, so no figure is taller than twice its width. Legends sit above their panel, never on
+the data; the truth is drawn dashed over its estimates; ranges come from the metrics window
+(``metrics_config["window"]``), so a start-up transient is clipped, not scored.
 """
 
 from __future__ import annotations
@@ -46,6 +48,31 @@ def _colours(result) -> dict[str, tuple[float, float, float]]:
 def axis_label(name: str, unit: str) -> str:
     """An axis label with its unit (units come from the run: ``SimResult.units``)."""
     return f"{name} [{unit}]" if unit else name
+
+
+def legend_above(ax, fontsize: float = 6, max_columns: int = 4):
+    """The axes' legend in a row (or rows) above its top edge, never on the data; the
+    constrained layout makes room for it."""
+    handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return None
+    return ax.legend(handles, labels, loc="lower left", bbox_to_anchor=(0.0, 1.0), fontsize=fontsize,
+                     ncols=min(len(handles), max_columns), frameon=False, borderaxespad=0.15,
+                     handlelength=1.6, columnspacing=1.0)
+
+
+def window_limits(t: np.ndarray, arrays, t0: float, always=()) -> tuple[float, float]:
+    """Y range of a panel from what the metrics score: every array over ``t >= t0`` (the
+    metrics window's start: the start-up transient is clipped), and ``always`` (e.g. the
+    truth, or a threshold) whole."""
+    keep = t >= t0
+    values = [a[keep & np.isfinite(a)] for a in arrays] + [np.ravel(a)[np.isfinite(np.ravel(a))] for a in always]
+    values = np.concatenate([np.empty(0), *values])
+    if values.size == 0:
+        return -1.0, 1.0
+    lo, hi = float(values.min()), float(values.max())
+    pad = 0.08 * (hi - lo) if hi > lo else max(0.1 * abs(hi), 1e-12 if hi else 1.0)
+    return lo - pad, hi + pad
 
 
 def _limits(true: np.ndarray, estimates) -> tuple[float, float]:
@@ -163,6 +190,28 @@ def _residual_limits(t, residual, threshold, t0) -> tuple[float, float]:
     return lo, (hi if hi > lo else lo + 1.0) * 1.08
 
 
+def _truth(ax, t, true, label="true") -> None:
+    """The true signal drawn over its estimates (dashed, on top), so a good estimate cannot
+    hide it."""
+    ax.plot(t, true, color="k", ls=(0, (4, 2)), lw=1.1, zorder=3, label=label)
+
+
+def _fault_panel(ax, result, name: str, colours: dict) -> None:
+    """One fault: every observer's estimate and the truth over them (zeros where it is not
+    injected), the range the truth's (start-up transients of estimates clipped)."""
+    true = result.faults_true.get(name, np.zeros(result.n))
+    estimates = _estimates_of(result.faults_est, name)
+    for observer, est in estimates.items():
+        ax.plot(result.t, est, color=colours[observer], lw=0.8, label=observer)
+    _truth(ax, result.t, true, "true" if name in result.faults_true else "true (not injected)")
+    ax.set_ylim(*_limits(true, list(estimates.values())))
+    unit = result.unit("fault", name) or (result.unit("estimate", f"{next(iter(estimates))}/{name}")
+                                          if estimates else "")
+    ax.set_ylabel(axis_label(f"fault {name}", unit), fontsize=8)
+    legend_above(ax)
+    ax.grid(alpha=0.3)
+
+
 def faults_figure(result) -> Figure:
     panels = [(f"fault {name}", result.faults_true[name], _estimates_of(result.faults_est, name),
                result.unit("fault", name))
@@ -182,7 +231,6 @@ def faults_figure(result) -> Figure:
     for cell, (title, true, estimates, unit) in zip(cells, panels):
         for c, observer in enumerate(observers):
             ax = cell[c]
-            ax.plot(result.t, true, "k", lw=1.4, label="true")
             if observer in estimates:
                 ax.plot(result.t, estimates[observer], color=colours[observer], lw=0.7,
                         label=f"{observer} estimate")
@@ -190,8 +238,9 @@ def faults_figure(result) -> Figure:
             else:
                 ax.text(0.5, 0.5, f"{observer} does not estimate it", ha="center",
                         transform=ax.transAxes, color="0.5")
+            _truth(ax, result.t, true)
             ax.set_ylabel(axis_label(title, unit), fontsize=8)
-            ax.legend(loc="upper right", fontsize=7)
+            legend_above(ax)
             ax.grid(alpha=0.3)
     _title(fig, result, "faults and their estimates (start-up transients clipped)")
     return fig
@@ -199,23 +248,33 @@ def faults_figure(result) -> Figure:
 
 def states_figure(result) -> Figure:
     nx = len(result.state_names)
-    colours = _colours(result)
+    colours, t0 = _colours(result), _transient_end(result)
     fig, cells = _figure(nx, group=2)
     for i, name in enumerate(result.state_names):
         value, error = cells[i]
         unit = result.unit("state", name)
-        value.plot(result.t, result.state[:, i], "k", lw=1.5, label="true")
+        true = result.state[:, i]
+        errors = []
         for observer, xhat in result.state_est.items():
             value.plot(result.t, xhat[:, i], color=colours[observer], lw=0.9, label=observer)
-            error.plot(result.t, xhat[:, i] - result.state[:, i], color=colours[observer], lw=0.9, label=observer)
+            errors.append(xhat[:, i] - true)
+            error.plot(result.t, errors[-1], color=colours[observer], lw=0.9, label=observer)
+        _truth(value, result.t, true)
+        # the metrics window sets the ranges: the start-up transient of an estimate is clipped
+        value.set_ylim(*window_limits(result.t, [xhat[:, i] for xhat in result.state_est.values()], t0,
+                                      always=[true]))
+        error.set_ylim(*window_limits(result.t, errors, t0))
+        if not any(np.isfinite(e).any() for e in errors):  # (a state of the true plant alone)
+            error.text(0.5, 0.5, f"no observer estimates {name}", ha="center", va="center",
+                       transform=error.transAxes, color="0.5", fontsize=8)
         value.set_ylabel(axis_label(name, unit), fontsize=8)
         error.set_ylabel(axis_label(f"error {name}", unit), fontsize=8)
         for ax in cells[i]:
             ax.grid(alpha=0.3)
-    cells[0][0].legend(loc="upper right", fontsize=7)
+    legend_above(cells[0][0])
     if result.state_est:
-        cells[0][1].legend(loc="upper right", fontsize=7)
-    _title(fig, result, "states, estimates and estimation errors")
+        legend_above(cells[0][1])
+    _title(fig, result, "states, estimates and estimation errors (start-up transients clipped)")
     return fig
 
 
@@ -246,7 +305,7 @@ def _residual_panel(ax, result, key: str, thresholds: dict, targets: dict, t0: f
         _alarm_band(ax, result.t, result.alarms[key])
     ax.set_ylim(*_residual_limits(result.t, residual, threshold, t0))
     ax.set_ylabel(axis_label(key, result.unit("estimate", key)), fontsize=8)
-    ax.legend(loc="upper left", fontsize=6)
+    legend_above(ax)
     ax.grid(alpha=0.3)
 
 
@@ -276,7 +335,7 @@ def control_figure(result) -> Figure:
         for label, values, color in lines:
             ax.plot(result.t, values, color, lw=0.8 if label != "clean" else 1.3, label=label)
         ax.set_ylabel(title, fontsize=8)
-        ax.legend(loc="upper right", fontsize=7)
+        legend_above(ax)
         ax.grid(alpha=0.3)
     _title(fig, result, "outputs, inputs and controller signals")
     return fig
@@ -292,44 +351,35 @@ def path_figure(result) -> Figure | None:
     ax.set_xlabel(axis_label("x", result.unit("output", "x")))
     ax.set_ylabel(axis_label("y", result.unit("output", "y")))
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=7)
+    legend_above(ax)
     _title(fig, result, "path in the plane")
     return fig
 
 
 def summary_figure(result) -> Figure | None:
-    """One page per run, the papers' style: each fault's truth against every estimate (left),
-    each detection residual against its threshold with the fault's episodes (right)."""
+    """One page per run, the papers' style: a row per fault, its truth against every estimate
+    (left), then each residual that detects it against its threshold, with the fault's
+    episodes shaded and the alarms in the top band."""
     faults = [name for name in result.faults_true if _estimates_of(result.faults_est, name)]
     faults += [key.split("/", 1)[1] for key in result.faults_est
                if key.split("/", 1)[1] not in result.faults_true]
-    faults = list(dict.fromkeys(faults))
     thresholds, targets = _detection(result)
     residuals = [key for key in thresholds if key in result.residuals]
-    if not faults and not residuals:
+    faults = list(dict.fromkeys(faults + [targets[key] for key in residuals]))
+    if not faults:
         return None
-    fig, cells = _figure(max(len(faults), len(residuals)), group=2)
-    t0 = _transient_end(result)
-    colours = _colours(result)
-    for r, (left, right) in enumerate(cells):
-        if r < len(faults):
-            name = faults[r]
-            true = result.faults_true.get(name, np.zeros(result.n))
-            estimates = _estimates_of(result.faults_est, name)
-            left.plot(result.t, true, "k", lw=1.4, label="true")
-            for observer, est in estimates.items():
-                left.plot(result.t, est, color=colours[observer], lw=0.8, label=observer)
-            left.set_ylim(*_limits(true, list(estimates.values())))
-            unit = result.unit("fault", name) or result.unit("estimate", f"{next(iter(estimates))}/{name}")
-            left.set_ylabel(axis_label(f"fault {name}", unit), fontsize=8)
-            left.legend(loc="upper right", fontsize=6)
-            left.grid(alpha=0.3)
-        else:
-            left.set_visible(False)
-        if r < len(residuals):
-            _residual_panel(right, result, residuals[r], thresholds, targets, t0, colours)
-        else:
-            right.set_visible(False)
+    rows = [[key for key in residuals if targets[key] == fault] for fault in faults]
+    cols = 1 + max(len(r) for r in rows)
+    fig, axes = plt.subplots(len(rows), cols, figsize=(max(MIN_W, PANEL_W * cols), PANEL_H * len(rows) + 1.2),
+                             sharex=True, squeeze=False, layout="constrained")
+    t0, colours = _transient_end(result), _colours(result)
+    for r, (fault, keys) in enumerate(zip(faults, rows)):
+        _fault_panel(axes[r, 0], result, fault, colours)
+        for c in range(1, cols):
+            if c - 1 < len(keys):
+                _residual_panel(axes[r, c], result, keys[c - 1], thresholds, targets, t0, colours)
+            else:  # (a fault with fewer residuals than another: its row ends early)
+                axes[r, c].set_visible(False)
     _time_labels(fig)
     _title(fig, result, "faults and estimates; residuals and thresholds")
     return fig

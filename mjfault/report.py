@@ -342,6 +342,9 @@ def _numeric(v) -> bool:
 # true fault, the false-alarm rate a fraction of the fault-free samples
 METRIC_UNITS = {"nrmse": "1", "false_alarm_rate": "1", "detection_delay_s": "s", "auc": "1",
                 "eta_percent": "%"}
+# what a figure's axis says of each family (a ratio goes without a "[1]"; report.md defines each)
+METRIC_LABELS = {"nrmse": "NRMSE of the fault estimate", "false_alarm_rate": "false-alarm rate",
+                 "detection_delay_s": "detection delay [s]", "auc": "AUC", "eta_percent": "eta [%]"}
 LINESTYLES = ("-", "--", ":", "-.")
 MARKERS = ("o", "s", "^", "D", "v")
 
@@ -387,9 +390,25 @@ def _line_styles(entries: list[dict], knob: str, set_keys: list[str], observers:
     return styles
 
 
+def _knob_label(knob: str, units: dict) -> str:
+    """A swept knob as an axis says it: a scale knob ("x") as a multiple of the scenario's own
+    value, any other with its unit."""
+    from mjfault.plotting import axis_label
+
+    unit = units.get(knob, "")
+    return f"{knob} (x the scenario's value)" if unit == "x" else axis_label(knob, unit)
+
+
+def display_name(name: str) -> str:
+    """A table name as a figure says it: a per-period entry ``reallocation[0]`` (the tracking
+    periods' list) as ``reallocation, period 1``."""
+    base, bracket, index = name.partition("[")
+    return f"{base}, period {int(index.rstrip(']')) + 1}" if bracket and index.rstrip("]").isdigit() else name
+
+
 def _line_label(e: dict, knob: str, set_keys: list[str]) -> str:
     others = ", ".join(f"{k}={e['set'][k]}" for k in set_keys if k != knob and e["set"][k] is not None)
-    return e["name"] + (f" ({others})" if others else "")
+    return display_name(e["name"]) + (f" ({others})" if others else "")
 
 
 def figures(summary: list[dict]) -> dict[tuple[str, str], object]:
@@ -438,13 +457,19 @@ def figures(summary: list[dict]) -> dict[tuple[str, str], object]:
                                         alpha=0.15, lw=0)
                 if units.get(knob) == "x":
                     ax.axvline(1.0, color="0.4", ls=":", lw=1, label="1 x: the scenario's plant")
-                ax.set_ylabel(axis_label(family, METRIC_UNITS.get(family, "")), fontsize=8)
+                if c == 0:  # (a row of panels shares its family: labelled once, on the left)
+                    ax.set_ylabel(METRIC_LABELS.get(family) or axis_label(family, METRIC_UNITS.get(family, "")),
+                                  fontsize=8)
                 ax.grid(alpha=0.3)
                 ax.tick_params(labelsize=7)
-                if c == 0 and lines:
-                    ax.legend(fontsize=6, loc="best")
-        bottom_labels(fig, lambda column: axis_label(knobs[column % len(knobs)],
-                                                     units.get(knobs[column % len(knobs)], "")))
+        # one legend for the figure, outside every panel (the lines are the same in each)
+        handles = {}
+        for ax in fig.axes:
+            for handle, label in zip(*ax.get_legend_handles_labels()):
+                handles.setdefault(label, handle)
+        if handles:
+            fig.legend(list(handles.values()), list(handles), loc="outside right upper", fontsize=6)
+        bottom_labels(fig, lambda column: _knob_label(knobs[column % len(knobs)], units))
         fig.suptitle(f"{scenario} [{plant}]: median over the runs, order-statistic interval (its level in "
                      "report.md)", fontsize=10)
         out[scenario, plant] = fig
@@ -494,8 +519,8 @@ def roc_figures(scores: list[dict]) -> dict:
             ax.set_xlim(0.0, 1.0)
             ax.set_xticks([0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0], ["0", "1e-4", "1e-3", "0.01", "0.1", "1"])
             ax.xaxis.set_minor_formatter(NullFormatter())
-            ax.set_xlabel("healthy twins' false-alarm rate [1]", fontsize=8)
-            ax.set_ylabel("P(detected within D) [1]", fontsize=8)
+            ax.set_xlabel("healthy twins' false-alarm rate (fraction of samples)", fontsize=8)
+            ax.set_ylabel("P(detected within D)", fontsize=8)
             ax.set_ylim(-0.02, 1.02)
             ax.set_title(name, fontsize=9)
             ax.grid(alpha=0.3)

@@ -167,3 +167,77 @@ def test_each_observer_has_its_recording_colour_on_every_figure(run):
                     seen.setdefault(label, set()).add(to_hex(line.get_color()))
         plt.close(fig)
     assert seen and all(seen[o] == {want[o]} for o in seen), (seen, want)
+
+
+def _drawn(ax) -> bool:
+    """Whether an axes shows data: a line with a finite point, a filled band, or a text."""
+    return (any(np.isfinite(np.asarray(line.get_ydata(), float)).any() for line in ax.get_lines())
+            or bool(ax.collections) or bool(ax.texts))
+
+
+def test_no_empty_axes_no_gaps_and_legends_off_the_data(run):
+    """Issue 30: every figure of each kind, per plant. Each visible axes shows data; a hidden
+    one only ends the last column of a grid (no empty quadrant); every legend lies outside
+    every axes' data area (it cannot cover the alarm band or a curve)."""
+    for name, fig in run.figures().items():
+        fig.canvas.draw()
+        shown = _axes(fig)
+        assert shown and all(_drawn(ax) for ax in shown), name
+        hidden = [ax for ax in fig.axes if not ax.get_visible()]
+        if name == "summary":  # a row per fault: a cell is left only where a row has fewer residuals
+            assert len(hidden) < len(shown) / 2, name
+        for ax in hidden:  # a hidden cell has nothing shown below it or to its right
+            spec = ax.get_subplotspec()
+            row, col = spec.rowspan.start, spec.colspan.start
+            for other in shown:
+                o = other.get_subplotspec()
+                if name != "summary":  # (grids fill column by column; the summary row by row)
+                    assert not (o.colspan.start == col and o.rowspan.start > row), (name, row, col)
+                assert not (o.rowspan.start == row and o.colspan.start > col), (name, row, col)
+        renderer = fig.canvas.get_renderer()
+        legends = [ax.get_legend() for ax in shown if ax.get_legend()] + list(fig.legends)
+        assert legends, name
+        for legend in legends:
+            box = legend.get_window_extent(renderer)
+            for ax in shown:
+                data = ax.get_window_extent(renderer)
+                overlap = min(box.x1, data.x1) - max(box.x0, data.x0), min(box.y1, data.y1) - max(box.y0, data.y0)
+                assert min(overlap) <= 1.0, (name, ax.get_ylabel(), [t.get_text() for t in legend.get_texts()])
+        plt.close(fig)
+
+
+def test_estimation_error_ranges_come_from_the_metrics_window(run):
+    """The states figure's error panels: their range holds every error the metrics score
+    (t >= the window's start) and is not widened by the start-up transient before it."""
+    fig = run.figures()["states"]
+    t0 = run.metrics_config["window"][0]
+    keep = run.t >= t0
+    errors = {ax.get_ylabel(): ax for ax in _axes(fig) if ax.get_ylabel().startswith("error ")}
+    assert len(errors) == len(run.state_names) if run.state_est else not errors
+    for i, name in enumerate(run.state_names):
+        if not run.state_est:
+            break
+        ax = errors[f"error {name} [{run.units['state'][name]}]"]
+        scored = np.concatenate([(x[:, i] - run.state[:, i])[keep] for x in run.state_est.values()])
+        scored = scored[np.isfinite(scored)]
+        if not scored.size:  # a state of the true plant that no observer estimates
+            assert any("no observer estimates" in t.get_text() for t in ax.texts), name
+            continue
+        lo, hi = ax.get_ylim()
+        assert lo <= scored.min() and scored.max() <= hi, name
+        span = max(scored.max() - scored.min(), 1e-12)
+        assert hi - lo <= 1.2 * span + 2e-12, name  # 8 % of room each side, no more
+    plt.close(fig)
+
+
+def test_the_truth_is_drawn_over_its_estimates(run):
+    """A one-observer summary once hid the true fault under a good estimate: the truth is the
+    top line of every fault panel."""
+    fig = run.figures()["summary"]
+    panels = [ax for ax in _axes(fig) if ax.get_ylabel().startswith("fault ")]
+    assert panels
+    for ax in panels:
+        lines = ax.get_lines()
+        truth = [line for line in lines if line.get_label().startswith("true")]
+        assert len(truth) == 1 and truth[0].get_zorder() > max(line.get_zorder() for line in lines if line not in truth)
+    plt.close(fig)

@@ -295,7 +295,7 @@ def test_report_figures_name_units_and_colour_each_observer_as_the_run_figures_d
     import matplotlib.pyplot as plt
     from matplotlib.colors import to_hex
 
-    from mjfault.report import METRIC_UNITS, figures, summarise
+    from mjfault.report import METRIC_LABELS, figures, summarise
 
     rows = read_table(Path(__file__).parents[1] / "docs/robustness/flexible-link/results.parquet").to_pylist()
     (key, fig), = figures(summarise(rows)).items()
@@ -303,9 +303,12 @@ def test_report_figures_name_units_and_colour_each_observer_as_the_run_figures_d
     width, height = fig.get_size_inches()
     assert height <= 2 * width and fig.get_layout_engine() is not None
     axes = [ax for ax in fig.axes if ax.get_visible()]
-    assert {ax.get_ylabel() for ax in axes} == {f"{m} [{u}]" for m, u in METRIC_UNITS.items() if m != "eta_percent"}
+    # issue 30: the families in words (no "false_alarm_rate [1]"), each row labelled once
+    assert {ax.get_ylabel() for ax in axes} - {""} == {v for m, v in METRIC_LABELS.items() if m != "eta_percent"}
     assert {ax.get_xlabel() for ax in axes} - {""} == {
-        "mismatch.link_mass [x]", "mismatch.joint_stiffness [x]", "mismatch.actuator_delay [s]"}
+        "mismatch.link_mass (x the scenario's value)", "mismatch.joint_stiffness (x the scenario's value)",
+        "mismatch.actuator_delay [s]"}
+    assert len(fig.legends) == 1 and not any(ax.get_legend() for ax in axes)  # one legend, off the panels
     colours = {}
     for ax in axes:
         for line in ax.get_lines():
@@ -315,7 +318,7 @@ def test_report_figures_name_units_and_colour_each_observer_as_the_run_figures_d
 
     assert colours == {"smo": {to_hex([c / 255 for c in OBSERVER_COLOURS[0]])},
                        "kf": {to_hex([c / 255 for c in OBSERVER_COLOURS[1]])}}
-    scale_axes = [ax for ax in axes if ax.get_xlabel().endswith("[x]")]
+    scale_axes = [ax for ax in axes if ax.get_xlabel().endswith("(x the scenario's value)")]
     assert scale_axes and all(any(np.allclose(line.get_xdata(), 1.0) for line in ax.get_lines()) for ax in scale_axes)
     plt.close(fig)
 
@@ -330,7 +333,7 @@ def test_a_report_of_one_knob_keeps_within_twice_its_width(serial):
     width, height = fig.get_size_inches()
     assert height <= 2 * width
     visible = [ax for ax in fig.axes if ax.get_visible()]
-    assert {ax.get_xlabel() for ax in visible} - {""} == {"mismatch.load_mass [x]"}
+    assert {ax.get_xlabel() for ax in visible} - {""} == {"mismatch.load_mass (x the scenario's value)"}
     plt.close(fig)
 
 

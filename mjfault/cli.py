@@ -247,9 +247,10 @@ def _cmd_inspect(args) -> int:
 def _cmd_view(args) -> int:
     from mjfault.record import view_recording
 
-    path = Path(args.file)
-    if not path.is_file():
-        raise MjfaultError(f"no such recording: {path}")
+    paths = [Path(f) for f in args.files]
+    for path in paths:
+        if not path.is_file():
+            raise MjfaultError(f"no such recording: {path}")
     import signal
 
     def stop(signum, frame):  # a terminate stops the viewer too (it runs in a session of its own)
@@ -257,8 +258,25 @@ def _cmd_view(args) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGHUP, stop)
-    viewer = view_recording(path, web=True if args.web else None, tab=args.tab)
+    if args.screenshot:
+        from mjfault.record import screenshot
+
+        if screenshot.chromium() is None:
+            raise MjfaultError("view --screenshot: no chromium here (Debian: apt-get install chromium; "
+                               "`make chromium` does it where it can)")
+    viewer = view_recording(paths if len(paths) > 1 else paths[0], web=True if args.web or args.screenshot else None,
+                            tab=args.tab)
     try:
+        if args.screenshot:
+            try:
+                png = screenshot.wait_for_render(viewer.url, args.screenshot, timeout=args.seconds or 300.0)
+            except (RuntimeError, OSError) as exc:
+                raise MjfaultError(f"view --screenshot: headless Chromium failed: {exc}") from None
+            if not screenshot.rendered(png):
+                raise MjfaultError(f"view --screenshot: the viewer still showed its loading screen after "
+                                   f"{args.seconds or 300.0:g} s; {args.screenshot} holds that last frame")
+            print(f"wrote {args.screenshot}")
+            return 0
         if viewer.url is not None:
             print(f"rerun web viewer: {viewer.url}", flush=True)
             print("(bound to 127.0.0.1; Ctrl-C stops it)", flush=True)
@@ -484,11 +502,18 @@ def build_parser() -> argparse.ArgumentParser:
                          help="each detection residual judged at every threshold (ROC, AUC)")
     inspect.set_defaults(func=_cmd_inspect)
 
-    view = sub.add_parser("view", help="open a recording in rerun's viewer (web viewer on 127.0.0.1 without a display)")
-    view.add_argument("file", help="a .rrd written by mjfault run")
+    view = sub.add_parser("view", help="open recordings in rerun's viewer (web viewer on 127.0.0.1 without a display)")
+    view.add_argument("files", nargs="+", metavar="file",
+                      help="a .rrd written by mjfault run; several runs of one scenario (up to 4) are "
+                           "overlaid, one shade per run")
     view.add_argument("--web", action="store_true", help="the web viewer even where there is a display")
     view.add_argument("--tab", default=None, help="the tab to open on (default: summary)")
-    view.add_argument("--seconds", type=float, default=None, help="stop after this long (default: at Ctrl-C)")
+    view.add_argument("--seconds", type=float, default=None,
+                      help="stop after this long (default: at Ctrl-C); with --screenshot, how long to wait "
+                           "for the page to render (default: 300)")
+    view.add_argument("--screenshot", default=None, metavar="PNG",
+                      help="screenshot the viewer in headless Chromium into PNG once it shows the recording, "
+                           "then stop")
     view.set_defaults(func=_cmd_view)
     design = sub.add_parser("design", help="solve and print the observer designs of a scenario")
     design.add_argument("name", help="a shipped scenario (mjfault list) or a scenario TOML file")

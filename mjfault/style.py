@@ -32,3 +32,31 @@ def observer_order(channels: dict) -> list[str]:
 def observer_colour(observers: list[str], observer: str) -> tuple[int, int, int]:
     """An observer's colour everywhere (recordings, run figures, sweep reports)."""
     return OBSERVER_COLOURS[observers.index(observer) % len(OBSERVER_COLOURS)]
+
+
+# the colours' names, for the titles that say which line is which (the viewer's legend would sit
+# on the data)
+_NAMES = {TRUTH: "black", MEASURED: "cyan", COMMANDED: "blue", APPLIED: "red", EPISODE: "grey",
+          **dict(zip(OBSERVER_COLOURS, ("blue", "orange", "green", "purple", "brown", "pink", "cyan", "olive")))}
+
+
+def colour_name(colour: tuple[int, int, int]) -> str:
+    """A fixed colour's name ("blue"), as a title says it."""
+    return _NAMES.get(tuple(colour), "rgb({}, {}, {})".format(*colour))
+
+
+# an overlay's runs: the first in full colour, each next one lighter (mixed towards white);
+# beyond four the shades are too close to tell apart
+MAX_OVERLAY_RUNS = 4
+
+
+def run_mix(run: int, runs: int) -> float:
+    """How far the ``run``-th of ``runs`` overlaid runs mixes its colours towards white."""
+    return 0.7 * run / max(runs - 1, 1)
+
+
+def run_shade(colour: tuple[int, int, int], run: int, runs: int) -> tuple[int, int, int]:
+    """``colour`` as the ``run``-th of ``runs`` overlaid runs draws it (black, the truth, goes
+    to grey)."""
+    mix = run_mix(run, runs)
+    return tuple(int(round(c + (255 - c) * mix)) for c in colour)

@@ -85,8 +85,8 @@ def test_faults_are_drawn_per_episode_and_act_on_the_plant():
     names = {f[0]["name"] for f in drawn if f}
     assert names == {"f_front", "f_rear"}  # both candidates occur
     assert any(not f for f in drawn)  # and healthy episodes
-    shapes = {f[0]["profile"]["kind"] for f in drawn if f}
-    assert shapes == {"step", "exponential"}
+    shapes = {(f[0]["shape"], f[0]["profile"]["kind"]) for f in drawn if f}
+    assert shapes == {("abrupt", "step"), ("incipient", "exponential")}  # one vocabulary, the profile kept
     for f in drawn:
         if f:
             assert 1.0 <= f[0]["start"] <= 7.0
@@ -425,6 +425,7 @@ def test_bad_env_and_vector_env_inputs_are_one_line_errors():
     """Issue 25's classes: each is refused with a one-line error, never taken (or aborting)."""
     for kwargs, needle in (({"tracking": "x"}, "tracking = 'x'"), ({"divergence_reward": float("nan")},
                                                                    "divergence_reward"),
+                           ({"divergence_reward": 0.5}, "divergence_reward = 0.5; allowed: a finite number <= 0"),
                            ({"render_mode": "rgb_array", "width": -5}, "width = -5"),
                            ({"render_mode": "rgb_array", "height": 0}, "height = 0"),
                            ({"width": True}, "width = True"), ({"safe_error": float("nan")}, "safe_error")):

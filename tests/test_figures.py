@@ -142,7 +142,7 @@ def test_the_docs_figures_exist_and_the_readme_links_them():
     page = (root / "docs" / "figures" / "README.md").read_text()
     images = re.findall(r"\]\(([^)]+\.png)\)", page)
     here = [image for image in images if "/" not in image]
-    assert len(here) == 4 * 4  # one scenario per plant: two figures, two viewer tabs
+    assert len(here) == 4 * 3 + 1  # per plant two figures and the viewer's summary tab; one overlay
     assert len(images) > len(here)  # and the sweep reports' figures, under docs/robustness
     for image in images:
         assert (root / "docs" / "figures" / image).stat().st_size > 10_000, image
@@ -167,6 +167,26 @@ def test_each_observer_has_its_recording_colour_on_every_figure(run):
                     seen.setdefault(label, set()).add(to_hex(line.get_color()))
         plt.close(fig)
     assert seen and all(seen[o] == {want[o]} for o in seen), (seen, want)
+
+
+def test_every_relative_link_of_the_docs_resolves():
+    """Issue 30: the docs' links to the paper texts pointed outside the repository. Every
+    relative link of the markdown files (README, docs/, models/, benchmarks/) names a file of
+    the repository (the papers are cited by DOI in docs/glossary.md)."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    pages = [root / "README.md", *root.glob("docs/**/*.md"), *root.glob("models/*/README.md"),
+             *root.glob("benchmarks/**/*.md")]
+    broken = []
+    for page in pages:
+        for target in re.findall(r"\]\(([^)\s]+)\)", page.read_text()):
+            if re.match(r"[a-z]+:", target) or target.startswith("#"):
+                continue
+            if not (page.parent / target.split("#", 1)[0]).exists():
+                broken.append(f"{page.relative_to(root)}: {target}")
+    assert len(pages) > 10 and not broken, broken
 
 
 def _drawn(ax) -> bool:

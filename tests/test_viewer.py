@@ -13,8 +13,7 @@ import pytest
 
 import mjfault
 
-sys.path.insert(0, os.path.dirname(__file__))
-import chromium  # noqa: E402
+from mjfault.record import screenshot as chromium
 
 NO_CHROMIUM = ("Debian's chromium is not installed: `make test` installs it with apt-get where it can "
                "(root, Debian); here it could not, so the viewer is not screenshot")
@@ -72,3 +71,22 @@ def test_view_refuses_bad_input_in_one_line(recording, tmp_path):
         out = subprocess.run([sys.executable, "-m", "mjfault.cli", "view", *args], capture_output=True, text=True,
                              timeout=120)
         assert out.returncode == code and needle in out.stderr and len(out.stderr.strip().splitlines()) == 1, out
+
+
+def test_the_docs_screenshot_command_renders_an_overlay(recording, tmp_path):
+    """The command docs/figures is made with (``mjfault view A B --screenshot PNG``), on the
+    nominal and MuJoCo runs of one scenario overlaid: it writes a PNG of the rendered recording
+    (not rerun's loading screen) and stops everything it started."""
+    if chromium.chromium() is None:
+        pytest.skip(NO_CHROMIUM)
+    mujoco = mjfault.run("car-4ws-faults-apart-dry", plant="mujoco").write(tmp_path)["rrd"]
+    png, scratch = tmp_path / "overlay.png", tmp_path / "tmp"
+    scratch.mkdir()
+    out = subprocess.run([sys.executable, "-m", "mjfault.cli", "view", str(recording), str(mujoco),
+                          "--screenshot", str(png)], capture_output=True, text=True, timeout=600,
+                         env={**os.environ, "TMPDIR": str(scratch)})
+    assert out.returncode == 0 and out.stdout.strip() == f"wrote {png}", out
+    assert chromium.rendered(png.read_bytes())
+    # the viewer (its command line names the overlay it was given) is gone, and so are its files
+    assert subprocess.run(["pgrep", "-f", str(scratch)], capture_output=True).returncode == 1
+    assert not list(scratch.iterdir())

@@ -1,12 +1,17 @@
-"""Regenerate docs/figures: for one scenario per plant (MuJoCo plant, seed 0), the run's
-summary and residual figures and screenshots of its recording in rerun's web viewer
-(summary and residuals tabs, headless Chromium).
+"""Regenerate docs/figures: for one fault scenario per plant (MuJoCo plant, seed 0), the run's
+summary and residual figures and a screenshot of its recording's summary tab in rerun's web
+viewer, and one overlay of a scenario's nominal and MuJoCo runs.
 
     .venv/bin/python docs/figures/make_figures.py            # from the repository root
 
-The same as, per scenario NAME: ``mjfault run NAME --plant mujoco --out DIR``, ``mjfault plot
-DIR/NAME.mujoco.npz --out docs/figures`` (the summary and residuals PNGs are kept), and
-``mjfault view DIR/NAME.mujoco.rrd --web --tab summary|residuals`` opened in Chromium.
+The same as, per scenario NAME::
+
+    mjfault run NAME --plant both --out DIR
+    mjfault plot DIR/NAME.mujoco.npz --out docs/figures      # the summary and residuals PNGs are kept
+    mjfault view DIR/NAME.mujoco.rrd --screenshot docs/figures/NAME.mujoco.viewer-summary.png
+
+and for the overlay ``mjfault view DIR/NAME.nominal.rrd DIR/NAME.mujoco.rrd --screenshot
+docs/figures/NAME.overlay.viewer-summary.png``.
 """
 
 from __future__ import annotations
@@ -17,14 +22,19 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parents[1] / "tests"))
-
-import chromium  # noqa: E402
 
 import mjfault  # noqa: E402
 from mjfault.plotting import plot_runs  # noqa: E402
 
 SCENARIOS = ("hydraulic-slider-combined", "flexible-link-paper", "car-4ws-faults-apart-dry", "uav-model-1")
+OVERLAY = "flexible-link-paper"  # nominal against MuJoCo: the gap the benchmark is about
+
+
+def _screenshot(recordings: list[Path], png: Path) -> None:
+    out = subprocess.run([sys.executable, "-m", "mjfault.cli", "view", *map(str, recordings), "--screenshot",
+                          str(png), "--seconds", "600"], capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"{png.name}: {out.stderr.strip()}")
 
 
 def main() -> int:
@@ -35,18 +45,11 @@ def main() -> int:
                 kind = png.name.split(".")[-2]
                 if kind in ("summary", "residuals"):
                     png.replace(HERE / f"{name}.mujoco.{kind}.png")
-            for tab in ("summary", "residuals"):
-                proc = subprocess.Popen([sys.executable, "-m", "mjfault.cli", "view", str(paths["rrd"]), "--web",
-                                         "--tab", tab, "--seconds", "600"], stdout=subprocess.PIPE, text=True)
-                try:
-                    url = proc.stdout.readline().split(": ", 1)[1].strip()
-                    png = chromium.wait_for_render(url, str(HERE / f"{name}.mujoco.viewer-{tab}.png"))
-                    if not chromium.rendered(png):
-                        raise SystemExit(f"{name}: the viewer did not render the {tab} tab")
-                finally:
-                    proc.terminate()
-                    proc.wait(30)
-            print(f"{name}: figures and screenshots in {HERE}")
+            _screenshot([paths["rrd"]], HERE / f"{name}.mujoco.viewer-summary.png")
+            print(f"{name}: figures and screenshot in {HERE}")
+        nominal = mjfault.run(OVERLAY, plant="nominal").write(tmp)["rrd"]
+        _screenshot([nominal, Path(tmp) / f"{OVERLAY}.mujoco.rrd"], HERE / f"{OVERLAY}.overlay.viewer-summary.png")
+        print(f"{OVERLAY}: the overlay of its nominal and MuJoCo runs in {HERE}")
     return 0
 
 

@@ -35,7 +35,7 @@ act on the command and the plant holds it until t_{k+1}:
   ``-cap * (T - t_k + control_dt) + divergence_reward`` (T the duration): every step left at the
   worst rate, and one more. Staying in the envelope costs at most ``cap * (T - t_k)`` from t_k
   on, so no episode that ends early can return more than one that goes on (``divergence_reward``,
-  default 0, is added on top).
+  default 0, is added on top: an extra penalty for the end itself; a positive one is refused).
 * **terminated**: the run diverged (NaN/Inf, a MuJoCo warning, a value past 1e10: the
   session's own checks) or left the scenario's operating envelope (the safe set: the run's
   ``lost_control``, :mod:`mjfault.envelope`), the observation is NaN, Inf or past 1e10 (the
@@ -46,7 +46,9 @@ act on the command and the plant holds it until t_{k+1}:
   taken (every fault of the episode, by name; zeros at reset); ``y_clean``, the clean sensors
   at the new instant; ``residuals`` and ``alarms`` by ``"<observer>/<residual>"``;
   ``reference`` and ``tracking_error`` at the new instant; at reset also ``faults_drawn``, the
-  episode's acting fault tables (none: a healthy episode), and ``seed``, the run's seed.
+  episode's acting fault tables (none: a healthy episode), each with its ``shape``
+  (``"abrupt"``: profile kind ``step``; ``"incipient"``: kind ``exponential``), and ``seed``,
+  the run's seed.
 
 ``reset(seed=s)`` seeds the episode: with ``faults="scenario"`` the run is the scenario's
 run with seed s (``mjfault run NAME --seed s``); with a :class:`FaultDistribution` the faults
@@ -141,8 +143,9 @@ class FaultEnv(gym.Env):
         if error_cap is not None and not (_real(error_cap) and math.isfinite(error_cap) and error_cap > 0):
             raise ConfigError(f"FaultEnv: error_cap = {error_cap!r}; allowed: None (from the envelope) or a "
                               "finite number > 0")
-        if not (_real(divergence_reward) and math.isfinite(divergence_reward)):
-            raise ConfigError(f"FaultEnv: divergence_reward = {divergence_reward!r}; allowed: a finite number")
+        if not (_real(divergence_reward) and math.isfinite(divergence_reward) and divergence_reward <= 0):
+            raise ConfigError(f"FaultEnv: divergence_reward = {divergence_reward!r}; allowed: a finite number <= 0 "
+                              "(a positive one could make leaving the envelope pay)")
         for key, value in (("width", width), ("height", height)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= 8192:
                 raise ConfigError(f"FaultEnv: {key} = {value!r}; allowed: an integer 1..8192 (pixels)")
@@ -360,7 +363,8 @@ class FaultEnv(gym.Env):
         self._done = False
         self._obs = self._observation()
         info = self._info(0, at_reset=True)
-        info["faults_drawn"] = [dict(f) for f in self.episode_faults]
+        # each table as the session got it, with its shape in the distribution's words
+        info["faults_drawn"] = [dict(f, shape=FaultDistribution.shape_of(f)) for f in self.episode_faults]
         info["seed"] = run_seed
         return self._present(self._obs), info
 

@@ -117,6 +117,16 @@ class FaultDistribution:
         return tables
 
     @staticmethod
+    def shape_of(table: dict) -> str | None:
+        """The shape a drawn fault table has, in the words of ``shapes``: ``"abrupt"`` (its
+        profile kind ``step``), ``"incipient"`` (kind ``exponential``), None for a candidate
+        not drawn (a zero step after the episode's end)."""
+        profile = table.get("profile") or {}
+        if profile.get("kind") == "exponential":
+            return "incipient"
+        return "abrupt" if profile.get("kind") == "step" and profile.get("value") else None
+
+    @staticmethod
     def _table(c: FaultCandidate, plant_kind: str, start: float, profile: dict) -> dict:
         # (this episode's plant kind only: its channels may be that kind's, the nominal fault input)
         table = {"name": c.name, "port": c.port, "kind": "bias", "channels": c.channels_for(plant_kind),

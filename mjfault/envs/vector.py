@@ -42,6 +42,7 @@ from mjfault.limits import MAX_SEED
 from mjfault.sim.batch import BatchSession
 
 from .env import FaultEnv
+from .faults import FaultDistribution
 
 __all__ = ["FaultVectorEnv"]
 
@@ -339,7 +340,7 @@ class FaultVectorEnv(VectorEnv):
             part.engine = f"one by one: {batch.control}"
         part.members = np.asarray(which)
         part.start_seeds = [e[2] for e in episodes]
-        part.drawn = [[dict(f) for f in e[3]] for e in episodes]
+        part.drawn = [[dict(f, shape=FaultDistribution.shape_of(f)) for f in e[3]] for e in episodes]
         for j, i in enumerate(which):
             self._member[i] = (part, j)
         self._obs[which] = part.obs

@@ -29,11 +29,13 @@ def _free_port() -> int:
 @dataclass
 class Viewer:
     """A rerun viewer started by :func:`view_recording`: ``url`` (the web viewer's, None for the
-    native one), ``process``; :meth:`stop` ends it and everything it started."""
+    native one), ``process``; :meth:`stop` ends it and everything it started, and removes the
+    files it wrote."""
 
     process: Any
     url: str | None
     blueprint: Path | None = None
+    overlay: Path | None = None  # the overlay recording written for this viewer
 
     def stop(self, timeout: float = 10.0) -> None:
         import signal
@@ -50,30 +52,74 @@ class Viewer:
                     break
                 except subprocess.TimeoutExpired:
                     continue
-        if self.blueprint is not None:
-            self.blueprint.unlink(missing_ok=True)
+        for written in (self.blueprint, self.overlay):
+            if written is not None:
+                written.unlink(missing_ok=True)
 
 
-def view_recording(path: str | os.PathLike, *, web: bool | None = None, tab: str | None = None,
+def overlay_recording(paths: list[Path], out: Path, tab: str | None = None):
+    """Write the overlay of the recordings ``paths`` (runs of one scenario: nominal against
+    MuJoCo, seed against seed, knob level against level) to ``out``; returns its blueprint
+    opening on ``tab``. Each recording is read and checked first; a mix of scenarios, too
+    many runs or a bad tab is one ConfigError, before anything is written."""
+    from mjfault.errors import ConfigError
+    from mjfault.style import MAX_OVERLAY_RUNS
+
+    from .writer import overlay_blueprint, overlay_labels, write_overlay
+
+    if len(paths) > MAX_OVERLAY_RUNS:
+        raise ConfigError(f"view: {len(paths)} recordings; an overlay takes 2..{MAX_OVERLAY_RUNS} "
+                          "(the runs' shades are told apart up to that)")
+    results = []
+    for path in paths:
+        recover_for(path)
+        results.append(read_rrd(path).result)
+    scenarios = {r.scenario for r in results}
+    if len(scenarios) > 1:
+        listed = ", ".join(f"{p} is {r.scenario!r}" for p, r in zip(paths, results))
+        raise ConfigError(f"view: an overlay needs runs of one scenario; {listed}")
+    labels = overlay_labels(results, [p.name.removesuffix(".rrd") for p in paths])
+    opening = overlay_blueprint(results, labels, tab)
+    write_overlay(results, out, labels)
+    return opening
+
+
+def view_recording(path, *, web: bool | None = None, tab: str | None = None,
                    port: int | None = None, web_port: int | None = None) -> Viewer:
     """Open a recording in rerun's viewer: the native one where there is a display
     (``DISPLAY`` / ``WAYLAND_DISPLAY``), else (or with ``web=True``) the web viewer, its servers
-    bound to 127.0.0.1. ``tab``: the blueprint's tab to open on (default ``summary``, the
-    first). The recording is read and checked first (a bad file is one ConfigError)."""
+    bound to 127.0.0.1. ``path``: one recording, or a list of recordings of one scenario to
+    overlay in one view (:func:`overlay_recording`, into a temporary file that
+    :meth:`Viewer.stop` removes). ``tab``: the blueprint's tab to open on (default
+    ``summary``, the first). Recordings are read and checked first (a bad file or tab is one
+    ConfigError, before any viewer starts)."""
     import subprocess
 
-    path = Path(path)
-    recover_for(path)
-    run = read_rrd(path)
+    paths = [Path(p) for p in path] if isinstance(path, (list, tuple)) else [Path(path)]
+    temporary = None
+    if len(paths) > 1:
+        fd, name = tempfile.mkstemp(prefix="mjfault-overlay-", suffix=".rrd")
+        os.close(fd)
+        temporary = Path(name)
+        try:
+            opening = overlay_recording(paths, temporary, tab)
+        except BaseException:
+            temporary.unlink(missing_ok=True)
+            raise
+        path = temporary
+    else:
+        path = paths[0]
+        recover_for(path)
+        run = read_rrd(path)
+        opening = make_blueprint(channels_of(run.meta), run.meta, active_tab=tab)
     if web is None:
         web = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    blueprint = None
-    if tab is not None:
-        opening = make_blueprint(channels_of(run.meta), run.meta, active_tab=tab)  # (a bad tab: before any file)
-        fd, name = tempfile.mkstemp(prefix="mjfault-view-", suffix=".rbl")
-        os.close(fd)
-        blueprint = Path(name)
-        opening.save(APPLICATION_ID, blueprint)
+    # this version's blueprint, always: a recording written before a layout change opens in
+    # the current layout too
+    fd, name = tempfile.mkstemp(prefix="mjfault-view-", suffix=".rbl")
+    os.close(fd)
+    blueprint = Path(name)
+    opening.save(APPLICATION_ID, blueprint)
     command = [sys.executable, "-m", "rerun"]
     url = None
     if web:
@@ -84,7 +130,7 @@ def view_recording(path: str | os.PathLike, *, web: bool | None = None, tab: str
     command += [str(path)] + ([str(blueprint)] if blueprint else [])
     process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL, start_new_session=True)
-    viewer = Viewer(process, url, blueprint)
+    viewer = Viewer(process, url, blueprint, temporary)
     if url is not None:
         import urllib.request
 

@@ -19,11 +19,11 @@ import rerun as rr
 from mjfault.errors import ConfigError, MjfaultError
 from mjfault.signals import BOOL_GROUPS
 from mjfault.sim.result import SimResult
-from mjfault.style import THRESHOLD, observer_order
+from mjfault.style import THRESHOLD, observer_order, run_mix, run_shade
 
-from .blueprint import make_blueprint
+from .blueprint import OVERLAY_ENTITY, make_blueprint
 from .layout import (APPLICATION_ID, LAYOUT, META_ENTITY, SIM_TIME, STATUS_ENTITY, STEP,
-                     channels_of, colour_of, envelope_bound, envelope_path, meta_json, run_meta,
+                     channels_of, colour_of, envelope_bound, envelope_path, meta_json, path_of, run_meta,
                      threshold_path, thresholds_of, values_of)
 
 
@@ -45,11 +45,12 @@ def temp_for(path: Path) -> Path:
     return Path(name)
 
 
-def _write_rrd_raw(result: SimResult, path: Path, stem: str) -> None:
-    meta = run_meta(result)
-    meta_text = meta_json(meta)
-    channels = channels_of(meta)
-    blueprint = make_blueprint(channels, meta)
+def _index(result: SimResult) -> list:
+    return [rr.TimeColumn(STEP, sequence=np.arange(result.n, dtype=np.int64)),
+            rr.TimeColumn(SIM_TIME, duration=np.asarray(result.t, dtype=np.float64))]
+
+
+def _stream(name: str) -> rr.RecordingStream:
     # One explicit recording id per file: rerun's default id is shared by every
     # recording of the process, which would merge runs written by one `bench`.
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(uuid.uuid4()))
@@ -58,45 +59,129 @@ def _write_rrd_raw(result: SimResult, path: Path, stem: str) -> None:
             "record: rerun logging is disabled (environment variable RERUN set to off?); "
             "cannot write the .rrd"
         )
-    steps = np.arange(result.n, dtype=np.int64)
-    index = [rr.TimeColumn(STEP, sequence=steps),
-             rr.TimeColumn(SIM_TIME, duration=np.asarray(result.t, dtype=np.float64))]
-    # The context manager finalises the file sink (footer, close) on exit, also
-    # when an exception leaves the block.
-    with rec:
-        rec.save(path, default_blueprint=blueprint)
-        rec.send_recording_name(stem)
-        rec.log(META_ENTITY, rr.TextDocument(meta_text, media_type=rr.MediaType.TEXT),
-                static=True)
-        observers = observer_order(meta["channels"])
-        for ch in channels:
-            step_mode = ch.group in BOOL_GROUPS
-            # 0/1 series keep their maximum when zoomed out (an alarm never renders as 0.5)
-            rec.log(ch.path, rr.SeriesLines(
-                names=ch.label, colors=[colour_of(ch, observers)],
-                aggregation_policy="Max" if step_mode else None,
-                interpolation_mode="StepAfter" if step_mode else None), static=True)
-            rec.send_columns(ch.path, indexes=index,
-                             columns=rr.Scalars.columns(scalars=values_of(result, ch)))
-        if meta.get("status", "ok") != "ok":
+    return rec
+
+
+def _log_run(rec, result: SimResult, meta: dict, channels, prefix: str = "", shade=lambda c: c,
+             tag: str = "") -> None:
+    """One run's entities (under ``prefix``: an overlay's run), each series in its colour as
+    ``shade`` draws it, its name led by ``tag``."""
+    index = _index(result)
+    rec.log(prefix + META_ENTITY, rr.TextDocument(meta_json(meta), media_type=rr.MediaType.TEXT), static=True)
+    observers = observer_order(meta["channels"])
+    for ch in channels:
+        step_mode = ch.group in BOOL_GROUPS
+        # 0/1 series keep their maximum when zoomed out (an alarm never renders as 0.5)
+        rec.log(prefix + ch.path, rr.SeriesLines(
+            names=tag + ch.label, colors=[shade(colour_of(ch, observers))],
+            aggregation_policy="Max" if step_mode else None,
+            interpolation_mode="StepAfter" if step_mode else None), static=True)
+        rec.send_columns(prefix + ch.path, indexes=index,
+                         columns=rr.Scalars.columns(scalars=values_of(result, ch)))
+    constants = [(threshold_path(key), f"threshold {key}", value) for key, value in thresholds_of(meta).items()]
+    if meta.get("status", "ok") != "ok":
+        if not prefix:
             rec.log(STATUS_ENTITY, rr.TextDocument(
                 f"**{meta['status'].replace('_', ' ')}**\n\n{meta.get('status_message', '')}",
                 media_type=rr.MediaType.MARKDOWN), static=True)
-            group, _, name = ((meta.get("stop") or {}).get("channel") or "").partition(" ")
-            bound = envelope_bound(meta, group, name)
-            for side, value in zip(("low", "high"), bound or ()):
-                if math.isfinite(value):
-                    entity = envelope_path(group, name, side)
-                    rec.log(entity, rr.SeriesLines(names=f"envelope {side}", colors=[THRESHOLD], widths=[1.0]),
-                            static=True)
-                    rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=np.full(result.n, value)))
-        for key, value in thresholds_of(meta).items():
-            entity = threshold_path(key)
-            rec.log(entity, rr.SeriesLines(names=f"threshold {key}", colors=[THRESHOLD], widths=[1.0]),
-                    static=True)
-            rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=np.full(result.n, value)))
+        group, _, name = ((meta.get("stop") or {}).get("channel") or "").partition(" ")
+        for side, value in zip(("low", "high"), envelope_bound(meta, group, name) or ()):
+            if math.isfinite(value):
+                constants.append((envelope_path(group, name, side), f"envelope {side}", value))
+    for entity, label, value in constants:
+        rec.log(prefix + entity, rr.SeriesLines(names=tag + label, colors=[shade(THRESHOLD)], widths=[1.0]),
+                static=True)
+        rec.send_columns(prefix + entity, indexes=index,
+                         columns=rr.Scalars.columns(scalars=np.full(result.n, value)))
+
+
+def _write_rrd_raw(result: SimResult, path: Path, stem: str) -> None:
+    meta = run_meta(result)
+    channels = channels_of(meta)
+    rec = _stream(stem)
+    # The context manager finalises the file sink (footer, close) on exit, also
+    # when an exception leaves the block.
+    with rec:
+        rec.save(path, default_blueprint=make_blueprint(channels, meta))
+        rec.send_recording_name(stem)
+        _log_run(rec, result, meta, channels)
     rec.disconnect()
     _fsync(path)
+
+
+def overlay_labels(results: list[SimResult], stems: list[str]) -> list[str]:
+    """What tells overlaid runs apart, as their entity prefixes: the plant kind where it
+    differs, the seed where it differs, else (or where those repeat) the file's stem."""
+    labels = [[] for _ in results]
+    for differs, part in ((len({r.plant for r in results}) > 1, lambda r: r.plant),
+                          (len({r.seed for r in results}) > 1, lambda r: f"seed {r.seed}")):
+        if differs:
+            for words, r in zip(labels, results):
+                words.append(part(r))
+    out = [" ".join(words) for words in labels]
+    if len(set(out)) < len(out):
+        out = list(stems)
+    if len(set(out)) < len(out):
+        out = [f"{i + 1}: {stem}" for i, stem in enumerate(stems)]
+    return out
+
+
+def overlay_meta(metas: list[dict]) -> dict:
+    """The structure of an overlay: the first run's meta, its names and channels the union of
+    every run's (the car's MuJoCo plant has states its nominal plant has not)."""
+    merged = json.loads(json.dumps(metas[0]))
+    for m in metas[1:]:
+        for key in ("state_names", "output_names", "input_names"):
+            merged[key] = list(dict.fromkeys(merged[key] + m[key]))
+        for group, keys in m["channels"].items():
+            merged["channels"][group] = list(dict.fromkeys(merged["channels"].get(group, []) + keys))
+        for group, table in (m.get("units") or {}).items():
+            merged.setdefault("units", {}).setdefault(group, {}).update(table)
+        merged.setdefault("fault_kinds", {}).update(m.get("fault_kinds") or {})
+    return merged
+
+
+def _overlay_parts(results: list[SimResult], labels: list[str]):
+    metas = [run_meta(r) for r in results]
+    per_run = [channels_of(m) for m in metas]
+    channels = list({c.path: c for chans in per_run for c in chans}.values())
+    runs = [(path_of(label), {c.path for c in chans} | {threshold_path(k) for k in thresholds_of(meta)})
+            for label, meta, chans in zip(labels, metas, per_run)]
+    return metas, per_run, channels, overlay_meta(metas), runs
+
+
+def overlay_blueprint(results: list[SimResult], labels: list[str], active_tab: str | None = None):
+    """The blueprint of :func:`write_overlay`'s recording (opening on ``active_tab``)."""
+    _, _, channels, merged, runs = _overlay_parts(results, labels)
+    return make_blueprint(channels, merged, active_tab, runs=runs)
+
+
+def write_overlay(results: list[SimResult], path: str | os.PathLike, labels: list[str]) -> Path:
+    """One recording of several runs of one scenario, each under ``/<label>`` (its series in
+    its shade of every colour: :func:`mjfault.style.run_shade`), with a blueprint whose views
+    hold every run's copy of their channel, one 0/1 lane per run's alarm and episodes, and a
+    ``/overlay`` note saying which run has which shade."""
+    path = Path(path)
+    metas, per_run, channels, merged, runs = _overlay_parts(results, labels)
+    blueprint = make_blueprint(channels, merged, runs=runs)
+    key = "\n".join(f"- **{label}**: {'full colour' if i == 0 else f'{run_mix(i, len(results)):.0%} lighter'}"
+                    f" ({r.plant} plant, seed {r.seed})" for i, (label, r) in enumerate(zip(labels, results)))
+
+    def write(tmp: Path) -> None:
+        rec = _stream(path.stem)
+        with rec:
+            rec.save(tmp, default_blueprint=blueprint)
+            rec.send_recording_name(f"{results[0].scenario}: {' against '.join(labels)}")
+            rec.log(OVERLAY_ENTITY, rr.TextDocument(
+                f"**{results[0].scenario}**, {len(results)} runs overlaid, each in its shade of every colour:\n\n{key}",
+                media_type=rr.MediaType.MARKDOWN), static=True)
+            for i, (result, meta, chans, (prefix, _)) in enumerate(zip(results, metas, per_run, runs)):
+                _log_run(rec, result, meta, chans, prefix, lambda c, i=i: run_shade(c, i, len(results)),
+                         f"{labels[i]} ")
+        rec.disconnect()
+        _fsync(tmp)
+
+    return _atomic(path, write)
 
 
 def _npz_arrays(result: SimResult) -> dict[str, np.ndarray]:

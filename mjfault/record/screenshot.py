@@ -1,6 +1,8 @@
-"""Screenshots of a web page in headless Chromium (Debian's ``chromium``), through the DevTools
-protocol over a pipe (``--remote-debugging-pipe``: no port, no websocket library). Used by the
-viewer test and by ``docs/figures/make_figures.py``."""
+"""Screenshots of rerun's web viewer in headless Chromium (Debian's ``chromium``), through the
+DevTools protocol over a pipe (``--remote-debugging-pipe``: no port, no websocket library):
+``mjfault view --screenshot``, the viewer test and ``docs/figures/make_figures.py``. The page
+is screenshot until it shows the recording, not rerun's loading screen (a fixed delay such as
+Chromium's ``--virtual-time-budget`` captures the loading screen only)."""
 
 from __future__ import annotations
 
@@ -42,17 +44,24 @@ class Page:
                 else:
                     os.set_inheritable(dst, True)
 
-        self.process = subprocess.Popen(
-            [exe, "--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-             "--no-first-run", f"--window-size={size[0]},{size[1]}", "--remote-debugging-pipe",
-             f"--user-data-dir={self._profile}", "about:blank"],
-            preexec_fn=fds, close_fds=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL, start_new_session=True)
+        # its own temporary files inside the profile, so that close() removes them too
+        self._log = os.path.join(self._profile, "stderr.log")
+        with open(self._log, "wb") as log:
+            self.process = subprocess.Popen(
+                [exe, "--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                 "--no-first-run", f"--window-size={size[0]},{size[1]}", "--remote-debugging-pipe",
+                 f"--user-data-dir={self._profile}", "about:blank"],
+                preexec_fn=fds, close_fds=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                stderr=log, start_new_session=True, env={**os.environ, "TMPDIR": self._profile})
         os.close(to_chrome)
         os.close(from_chrome)
         self._buf, self._id = b"", 0
-        target = self._call("Target.createTarget", {"url": url})["targetId"]
-        self._session = self._call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+        try:
+            target = self._call("Target.createTarget", {"url": url})["targetId"]
+            self._session = self._call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+        except BaseException:
+            self.close()
+            raise
 
     def _call(self, method: str, params: dict, session: str | None = None) -> dict:
         self._id += 1
@@ -70,8 +79,16 @@ class Page:
                     return reply["result"]
             chunk = os.read(self._r, 1 << 16)
             if not chunk:
-                raise RuntimeError("chromium closed its protocol pipe")
+                raise RuntimeError(f"chromium closed its protocol pipe ({self._last_words()})")
             self._buf += chunk
+
+    def _last_words(self) -> str:
+        try:
+            with open(self._log, "rb") as f:
+                lines = [ln for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
+        except OSError:
+            lines = []
+        return f"its last message: {lines[-1].strip()}" if lines else "no message"
 
     def screenshot(self) -> bytes:
         return base64.b64decode(self._call("Page.captureScreenshot", {"format": "png"}, self._session)["data"])
@@ -95,21 +112,28 @@ class Page:
 def rendered(png: bytes) -> bool:
     """Whether a screenshot of rerun's web viewer shows a recording, not its loading screen: the
     loading screen is a dark page with one line of text; the viewer with plots is light, with
-    many colours and the threshold's red (mjfault.style.THRESHOLD) among them."""
+    many colours, and the lines of the threshold's red and the first observer's colour
+    (:mod:`mjfault.style`; every summary has both) among them."""
     import io
 
     import matplotlib.image as mpimg
     import numpy as np
 
+    from mjfault.style import OBSERVER_COLOURS, THRESHOLD
+
     image = (mpimg.imread(io.BytesIO(png), format="png")[..., :3] * 255).round().astype(int)
     colours = len(np.unique(image.reshape(-1, 3), axis=0))
-    red = np.all(np.abs(image - np.array([214, 39, 40])) <= 12, axis=-1).sum()
-    return image.mean() > 100 and colours > 500 and red > 50
+    drawn = sum(int(np.all(np.abs(image - np.array(c)) <= 12, axis=-1).sum()) for c in (THRESHOLD, OBSERVER_COLOURS[0]))
+    return image.mean() > 100 and colours > 500 and drawn > 200
 
 
 def wait_for_render(url: str, out: str | None = None, timeout: float = 120.0, size=(1600, 1000)) -> bytes:
-    """Screenshots every 2 s until the viewer shows the recording (or the last one at ``timeout``)."""
-    page = Page(url, size)
+    """Screenshots every 2 s until the viewer shows the recording (or the last one at ``timeout``).
+    A Chromium that dies while starting (it has, under load) is started once more."""
+    try:
+        page = Page(url, size)
+    except RuntimeError:
+        page = Page(url, size)
     try:
         deadline = time.monotonic() + timeout
         while True:

@@ -161,3 +161,20 @@ def test_an_outside_command_must_have_one_number_per_input():
     with pytest.raises(mjfault.ConfigError):
         session.step(np.zeros(3))
     assert session.observe() is first and session.faults_est["smo/fa"][1] == before
+
+
+def test_every_public_name_is_in_the_readme():
+    """Issue 30: mjfault.replace and divergence_reward were undocumented. Every name of
+    mjfault.__all__ and mjfault.envs.__all__, and every keyword of FaultEnv, is in the README."""
+    import inspect
+    import re
+    from pathlib import Path
+
+    import mjfault.envs
+    from mjfault.envs.env import FaultEnv
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    names = [n for n in mjfault.__all__ if not n.startswith("_")] + list(mjfault.envs.__all__)
+    names += [p for p in inspect.signature(FaultEnv.__init__).parameters if p != "self"]
+    missing = [n for n in names if not re.search(rf"`[^`]*\b{re.escape(n)}\b[^`]*`", readme)]
+    assert not missing, missing

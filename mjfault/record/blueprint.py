@@ -136,11 +136,14 @@ def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None =
     rows = []
     for fault in faults:
         keys = [key for key, f in targets.items() if f == fault and key in thresholds]
-        rows.append(rrb.Horizontal(pair_view("faults_true", "faults_est", fault, "fault"),
-                                   stack([residual_view(k) for k in keys], lanes(keys, fault))))
+        fault_view, residual_views = pair_view("faults_true", "faults_est", fault, "fault"), [residual_view(k) for k in keys]
+        if overlay:  # a lane per run and alarm: a column of their own, or they would be slivers
+            rows.append(rrb.Horizontal(fault_view, rrb.Vertical(*residual_views), rrb.Vertical(*lanes(keys, fault))))
+        else:
+            rows.append(rrb.Horizontal(fault_view, stack(residual_views, lanes(keys, fault))))
     if rows:
         top = [rrb.TextDocumentView(origin=OVERLAY_ENTITY, name="runs")] if overlay else []
-        tabs.append(rrb.Vertical(*top, *rows, row_shares=[0.25] * len(top) + [1.0] * len(rows), name="summary"))
+        tabs.append(rrb.Vertical(*top, *rows, row_shares=[0.3] * len(top) + [1.0] * len(rows), name="summary"))
     fault_views = [pair_view("faults_true", "faults_est", nm, "fault")
                    for nm in pair_names("faults_true", "faults_est")]
     if fault_views:

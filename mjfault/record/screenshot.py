@@ -33,7 +33,11 @@ class Page:
         exe = chromium()
         if exe is None:
             raise FileNotFoundError("no chromium")
-        self._profile = tempfile.mkdtemp(prefix="mjfault-chromium-")
+        # Chromium's sockets live in its temporary folder and a socket's path has at most 107
+        # bytes: under a long TMPDIR (pytest's) it dies at start, so the profile stays short
+        base = tempfile.gettempdir()
+        self._profile = tempfile.mkdtemp(prefix="mjfault-chromium-",
+                                         dir=base if len(base) <= 32 or not os.path.isdir("/tmp") else "/tmp")
         to_chrome, self._w = os.pipe()
         self._r, from_chrome = os.pipe()
 

@@ -121,10 +121,15 @@ def _out_dir(text: str) -> Path:
 
 
 def _cmd_list(args) -> int:
-    from mjfault.config import load_scenario, scenario_names
+    import tomllib
 
+    from mjfault.config import scenario_names, scenario_path
+
+    # each file's own description: listing builds no plant and imports neither MuJoCo nor numba
+    # (a shipped file's validation is the tests' and every run's; `mjfault design NAME` checks one)
     for name in scenario_names():
-        print(f"{name}  {load_scenario(name)['description']}")
+        with open(scenario_path(name), "rb") as f:
+            print(f"{name}  {tomllib.load(f).get('description', '')}")
     return 0
 
 

@@ -37,6 +37,24 @@ def test_list_names_and_descriptions():
     lines = dict(line.split("  ", 1) for line in proc.stdout.strip().splitlines())
     assert {"flexible-link-paper", "flexible-link-healthy"} <= set(lines)
     assert all(desc.strip() for desc in lines.values())
+    from mjfault.config import load_scenario
+
+    assert all(lines[name] == load_scenario(name)["description"] for name in lines)  # the validated text
+
+
+@pytest.mark.parametrize("args", [("list",), ("--help",), ("run", "--help")])
+def test_listing_and_help_import_no_heavy_library(args):
+    """Issue 31's start-up: these paths need none of MuJoCo, numba, rerun, scipy, cvxpy,
+    matplotlib or pyarrow (each costs 0.2-0.8 s to import)."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-X", "importtime", "-m", "mjfault.cli", *args], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    imported = {line.rsplit("|", 1)[1].strip() for line in proc.stderr.splitlines() if line.startswith("import time:")}
+    heavy = {"mujoco", "numba", "rerun", "scipy", "cvxpy", "matplotlib", "pyarrow"}
+    assert not heavy & imported, sorted(heavy & imported)
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -128,8 +128,13 @@ def _cmd_list(args) -> int:
     # each file's own description: listing builds no plant and imports neither MuJoCo nor numba
     # (a shipped file's validation is the tests' and every run's; `mjfault design NAME` checks one)
     for name in scenario_names():
-        with open(scenario_path(name), "rb") as f:
-            print(f"{name}  {tomllib.load(f).get('description', '')}")
+        path = scenario_path(name)
+        try:
+            with open(path, "rb") as f:
+                description = tomllib.load(f).get("description", "")
+        except tomllib.TOMLDecodeError as exc:
+            raise MjfaultError(f"{path}: not TOML ({exc})") from None
+        print(f"{name}  {description}")
     return 0
 
 
@@ -266,6 +271,10 @@ def _cmd_view(args) -> int:
     if args.screenshot:
         from mjfault.record import screenshot
 
+        folder = Path(args.screenshot).resolve().parent
+        if not folder.is_dir() or not os.access(folder, os.W_OK):
+            raise MjfaultError(f"view --screenshot: {args.screenshot}: its folder {folder} does not exist or "
+                               "is not writable")
         if screenshot.chromium() is None:
             raise MjfaultError("view --screenshot: no chromium here (Debian: apt-get install chromium; "
                                "`make chromium` does it where it can)")

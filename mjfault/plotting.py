@@ -370,7 +370,8 @@ def summary_figure(result) -> Figure | None:
         return None
     rows = [[key for key in residuals if targets[key] == fault] for fault in faults]
     cols = 1 + max(len(r) for r in rows)
-    fig, axes = plt.subplots(len(rows), cols, figsize=(max(MIN_W, PANEL_W * cols), PANEL_H * len(rows) + 1.2),
+    height = PANEL_H * len(rows) + 1.2
+    fig, axes = plt.subplots(len(rows), cols, figsize=(max(MIN_W, PANEL_W * cols, height / 2), height),
                              sharex=True, squeeze=False, layout="constrained")
     t0, colours = _transient_end(result), _colours(result)
     for r, (fault, keys) in enumerate(zip(faults, rows)):

@@ -175,6 +175,12 @@ def test_every_public_name_is_in_the_readme():
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     names = [n for n in mjfault.__all__ if not n.startswith("_")] + list(mjfault.envs.__all__)
-    names += [p for p in inspect.signature(FaultEnv.__init__).parameters if p != "self"]
-    missing = [n for n in names if not re.search(rf"`[^`]*\b{re.escape(n)}\b[^`]*`", readme)]
-    assert not missing, missing
+    section = readme.split("### Every public name", 1)[1].split("\n## ", 1)[0]
+    keywords = [p for p in inspect.signature(FaultEnv.__init__).parameters if p != "self"]
+    assert not [k for k in keywords if f"`{k}`" not in section], "FaultEnv's keywords, each named"
+    # inside code: fenced blocks, then inline spans (a name in prose does not count)
+    fenced = re.findall(r"```.*?```", readme, flags=re.S)
+    spans = re.findall(r"`([^`\n]+)`", re.sub(r"```.*?```", "", readme, flags=re.S))
+    code = "\n".join(fenced + spans)
+    missing = [n for n in names if not re.search(rf"\b{re.escape(n)}\b", code)]
+    assert len(spans) > 100 and not missing, missing

@@ -259,5 +259,6 @@ def test_the_truth_is_drawn_over_its_estimates(run):
     for ax in panels:
         lines = ax.get_lines()
         truth = [line for line in lines if line.get_label().startswith("true")]
-        assert len(truth) == 1 and truth[0].get_zorder() > max(line.get_zorder() for line in lines if line not in truth)
+        assert len(truth) == 1 and truth[0].get_zorder() > max(
+            (line.get_zorder() for line in lines if line not in truth), default=-1.0)
     plt.close(fig)

@@ -139,11 +139,11 @@ def test_an_overlay_holds_each_run_under_its_label_value_for_value(overlay):
 
     for run in runs:
         label = run.plant  # the plant kinds differ: they name the runs
-        assert np.array_equal(series(f"/{label}/faults/estimated/hinf/f_front", run.n),
+        assert np.array_equal(series(f"/runs/{label}/faults/estimated/hinf/f_front", run.n),
                               run.faults_est["hinf/f_front"])
         for j, name in enumerate(run.state_names):
-            assert np.array_equal(series(f"/{label}/plant/state/{name}", run.n), run.state[:, j])
-        assert np.all(series(f"/{label}/thresholds/hinf/f_front", run.n) == next(
+            assert np.array_equal(series(f"/runs/{label}/plant/state/{name}", run.n), run.state[:, j])
+        assert np.all(series(f"/runs/{label}/thresholds/hinf/f_front", run.n) == next(
             d["threshold"] for d in run.metrics_config["detection"] if d["residual"] == "hinf/f_front"))
     assert "/overlay" in decoded["entities"]
 
@@ -158,7 +158,7 @@ def test_an_overlay_view_holds_every_runs_copy_and_a_lane_per_run(overlay):
     views = {v.name: v for v in _all_views(tabs["summary"])}
     fault_view = next(v for n, v in views.items() if n.startswith("f_front [rad]"))
     contents = str(fault_view.contents)
-    assert "/nominal/faults/true/f_front" in contents and "/mujoco/faults/true/f_front" in contents
+    assert "/runs/nominal/faults/true/f_front" in contents and "/runs/mujoco/faults/true/f_front" in contents
     assert {n for n in views if n.endswith("(0/1)")} >= {"hinf/f_front alarm, nominal (0/1)",
                                                          "hinf/f_front alarm, mujoco (0/1)",
                                                          "f_front episodes, nominal (0/1)",
@@ -167,7 +167,32 @@ def test_an_overlay_view_holds_every_runs_copy_and_a_lane_per_run(overlay):
     only = [n for n in runs[1].state_names if n not in runs[0].state_names]
     assert only
     state_views = {v.name.split(" [")[0].split(":")[0]: v for v in _all_views(tabs["states"])}
-    assert "/mujoco/" in str(state_views[only[0]].contents) and "/nominal/" not in str(state_views[only[0]].contents)
+    assert "/runs/mujoco/" in str(state_views[only[0]].contents)
+    assert "/runs/nominal/" not in str(state_views[only[0]].contents)
+
+
+def test_an_overlay_takes_its_length_and_detections_from_every_run():
+    """Runs that differ in length and in their detection tables, labelled by seed: the time axis
+    spans the longest run, the summary has the detections of any run, lane titles read the
+    labels as written (not their escaped entity paths)."""
+    from mjfault.record.writer import overlay_blueprint, overlay_labels
+
+    first = mjfault.run(mjfault.load("hydraulic-slider-combined", duration=5.0, **{"metrics.detection": []}),
+                        plant="nominal")
+    second = mjfault.run("hydraulic-slider-combined", plant="nominal", seed=3)
+    results = [first.result, second.result]
+    labels = overlay_labels(results, ["a", "b"])
+    assert labels == ["seed 0", "seed 3"]
+    bp = overlay_blueprint(results, labels)
+    tabs = {t.name: t for t in bp.root_container.contents}
+    assert "summary" in tabs
+    views = _all_views(tabs["summary"])
+    lanes = [v.name for v in views if v.name.endswith("(0/1)")]
+    assert "smo/fa alarm, seed 3 (0/1)" in lanes and not any("\\" in n for n in lanes)
+    assert "smo/fa alarm, seed 0 (0/1)" not in lanes  # the first run has no alarms
+    axis = _props(views[1]).get("TimeAxis")
+    end_ns = axis.view_range.as_arrow_array()[0].as_py()["end"]  # [ns]
+    assert end_ns >= (second.n - 1) * second.result.control_dt * 1e9
 
 
 def test_overlaid_runs_are_told_apart_by_shade_and_label():

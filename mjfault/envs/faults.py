@@ -118,9 +118,10 @@ class FaultDistribution:
 
     @staticmethod
     def shape_of(table: dict) -> str | None:
-        """The shape a drawn fault table has, in the words of ``shapes``: ``"abrupt"`` (its
-        profile kind ``step``), ``"incipient"`` (kind ``exponential``), None for a candidate
-        not drawn (a zero step after the episode's end)."""
+        """The shape of a fault table in the words of ``shapes``: ``"abrupt"`` (its profile
+        kind ``step``), ``"incipient"`` (kind ``exponential``); None for a candidate not drawn (a
+        zero step after the episode's end) and for a scenario's own fault of another profile kind
+        (``faults="scenario"``: sine, piecewise, ...)."""
         profile = table.get("profile") or {}
         if profile.get("kind") == "exponential":
             return "incipient"

@@ -9,7 +9,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from mjfault.errors import ConfigError
-from mjfault.style import colour_name, observer_colour, observer_order
+from mjfault.style import (APPLIED, COMMANDED, MEASURED, THRESHOLD, TRUTH, colour_name, observer_colour,
+                           observer_order)
 
 from .layout import (META_ENTITY, SIM_TIME, STATUS_ENTITY, Channel, envelope_bound, envelope_path, path_of,
                      stopped_channel_path, threshold_path, thresholds_of)
@@ -20,17 +21,18 @@ NO_LEGEND = rrb.PlotLegend(visible=False)
 # a 0/1 lane: a fixed range a little wider than [0, 1], so a step sits clear of the frame
 LANE_AXIS = rrb.ScalarAxis(range=(-0.15, 1.15), zoom_lock=True)
 OVERLAY_ENTITY = "/overlay"  # an overlay's key: which run is drawn in which shade
+OVERLAY_RUNS = "runs"  # an overlay's runs live under /runs/<label> (no label can take /overlay)
 
 
 def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None = None,
-                   runs: list[tuple[str, set[str]]] | None = None) -> rrb.Blueprint:
+                   runs: list[tuple[str, str, set[str]]] | None = None) -> rrb.Blueprint:
     """The tabs of a run's recording (``summary`` first: a row per detected fault with its
     truth and estimates, its residuals against their thresholds, and below them one 0/1 lane
     per alarm and one for the fault's episodes, so a detection, a false alarm and a miss
-    look different). ``runs``: an overlay's runs as (entity prefix, the paths it has); each
-    view then holds every run's series of its channel."""
+    look different). ``runs``: an overlay's runs as (entity prefix, label, the paths it has);
+    each view then holds every run's series of its channel."""
     overlay = runs is not None
-    runs = runs or [("", None)]
+    runs = runs or [("", "", None)]
     by_group: dict[str, list[Channel]] = {}
     for ch in channels:
         by_group.setdefault(ch.group, []).append(ch)
@@ -44,7 +46,7 @@ def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None =
         return f" [{u}]" if u else ""
 
     def over(paths):  # every run's copy of the paths it has
-        return [prefix + p for prefix, have in runs for p in paths if have is None or p in have]
+        return [prefix + p for prefix, _, have in runs for p in paths if have is None or p in have]
 
     def paths(group, pred):
         return [c.path for c in by_group.get(group, []) if pred(c)]
@@ -58,8 +60,9 @@ def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None =
     def named(nm):
         return path_of(nm)[1:]
 
-    # the whole run with a margin each side: the last time tick ("+20s") is not cut off
-    end = float(meta["n"] - 1) * float(meta["control_dt"]) if meta.get("n") else 1.0
+    # the whole run with a margin each side: the last time tick ("+20s") is not cut off (an
+    # overlay's meta carries its longest run's n)
+    end = max(float(meta.get("n") or 0) - 1.0, 1.0) * float(meta.get("control_dt") or 1.0)
     time_axis = rrb.TimeAxis(view_range=rr.TimeRange(start=rr.TimeRangeBoundary.absolute(seconds=-0.02 * end),
                                                      end=rr.TimeRangeBoundary.absolute(seconds=1.05 * end)))
 
@@ -72,7 +75,10 @@ def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None =
                                   plot_legend=NO_LEGEND)
 
     def key_of(parts):  # the title's legend: "true (black), smo (blue)"
-        return ": " + ", ".join(f"{label} ({colour})" for label, colour in parts) if parts else ""
+        if not parts:
+            return ""
+        return ": " + ", ".join(f"{label} ({colour})" for label, colour in parts) + (
+            "; each next run lighter" if overlay else "")
 
     def estimators(group, pred):
         found = list(dict.fromkeys(c.key.partition("/")[0] for c in by_group.get(group, []) if pred(c)))
@@ -80,7 +86,7 @@ def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None =
 
     def pair_view(true_group, est_group, nm, unit_group):
         truth = paths(true_group, lambda c: c.key == nm)
-        parts = ([("true", "black")] if truth else []) + estimators(est_group, lambda c: name_of(c) == nm)
+        parts = ([("true", colour_name(TRUTH))] if truth else []) + estimators(est_group, lambda c: name_of(c) == nm)
         return view(f"{nm}{unit(unit_group, nm)}{key_of(parts)}",
                     truth + paths(est_group, lambda c: name_of(c) == nm))
 
@@ -97,14 +103,14 @@ def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None =
         parts = [(key, colour_name(observer_colour(observers, key.partition("/")[0])))]
         if key in thresholds:
             contents.append(threshold_path(key))
-            parts.append(("threshold", "red"))
+            parts.append(("threshold", colour_name(THRESHOLD)))
         return view(f"{key}{unit('estimate', key)}{key_of(parts)}", contents)
 
     def lanes(keys, fault):
         """One 0/1 lane per alarm (per run of an overlay), then the fault's episodes."""
         out = []
-        for prefix, have in runs:
-            tag = f", {prefix.strip('/')}" if overlay else ""
+        for prefix, label, have in runs:
+            tag = f", {label}" if overlay else ""
             for key in keys:
                 alarm = [p for p in paths("alarms", lambda a: a.key == key) if have is None or p in have]
                 if alarm:
@@ -159,7 +165,7 @@ def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None =
     state_views = []
     for nm in meta["state_names"]:
         truth = paths("state", lambda c: last(c) == named(nm))
-        parts = ([("true", "black")] if truth else []) + estimators("state_est", lambda c: last(c) == named(nm))
+        parts = ([("true", colour_name(TRUTH))] if truth else []) + estimators("state_est", lambda c: last(c) == named(nm))
         state_views.append(view(f"{nm}{unit('state', nm)}{key_of(parts)}",
                                 truth + paths("state_est", lambda c: last(c) == named(nm))))
     if state_views:
@@ -169,8 +175,10 @@ def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None =
     if dist_views:
         tabs.append(rrb.Grid(*dist_views, name="disturbances"))
     for title, names_key, g1, g2, unit_group, parts in (
-        ("sensors", "output_names", "y_clean", "y_meas", "output", [("clean", "black"), ("measured", "cyan")]),
-        ("control", "input_names", "u_cmd", "u_applied", "input", [("commanded", "blue"), ("applied", "red")]),
+        ("sensors", "output_names", "y_clean", "y_meas", "output",
+         [("clean", colour_name(TRUTH)), ("measured", colour_name(MEASURED))]),
+        ("control", "input_names", "u_cmd", "u_applied", "input",
+         [("commanded", colour_name(COMMANDED)), ("applied", colour_name(APPLIED))]),
     ):
         views = [view(f"{nm}{unit(unit_group, nm)}{key_of(parts)}",
                       paths(g1, lambda c: last(c) == named(nm)) + paths(g2, lambda c: last(c) == named(nm)))

@@ -9,11 +9,13 @@ from __future__ import annotations
 import base64
 import json
 import os
+import select
 import shutil
 import subprocess
 import tempfile
 import time
 
+CALL_TIMEOUT = 120.0  # [s] for one DevTools call (a screenshot takes ~1 s on the software rasteriser)
 # Debian's /usr/bin/chromium is a shell script; the binary keeps the protocol's pipes open
 CANDIDATES = ("/usr/lib/chromium/chromium", "chromium", "chromium-browser")
 
@@ -50,13 +52,19 @@ class Page:
 
         # its own temporary files inside the profile, so that close() removes them too
         self._log = os.path.join(self._profile, "stderr.log")
-        with open(self._log, "wb") as log:
-            self.process = subprocess.Popen(
-                [exe, "--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-                 "--no-first-run", f"--window-size={size[0]},{size[1]}", "--remote-debugging-pipe",
-                 f"--user-data-dir={self._profile}", "about:blank"],
-                preexec_fn=fds, close_fds=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                stderr=log, start_new_session=True, env={**os.environ, "TMPDIR": self._profile})
+        try:
+            with open(self._log, "wb") as log:
+                self.process = subprocess.Popen(
+                    [exe, "--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                     "--no-first-run", f"--window-size={size[0]},{size[1]}", "--remote-debugging-pipe",
+                     f"--user-data-dir={self._profile}", "about:blank"],
+                    preexec_fn=fds, close_fds=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                    stderr=log, start_new_session=True, env={**os.environ, "TMPDIR": self._profile})
+        except BaseException:
+            for fd in (to_chrome, self._w, self._r, from_chrome):
+                os.close(fd)
+            shutil.rmtree(self._profile, ignore_errors=True)
+            raise
         os.close(to_chrome)
         os.close(from_chrome)
         self._buf, self._id = b"", 0
@@ -81,6 +89,9 @@ class Page:
                     if "error" in reply:
                         raise RuntimeError(f"chromium: {method}: {reply['error']}")
                     return reply["result"]
+            # a Chromium that stops answering is given up on, not waited for forever
+            if not select.select([self._r], [], [], CALL_TIMEOUT)[0]:
+                raise RuntimeError(f"chromium did not answer {method} within {CALL_TIMEOUT:g} s")
             chunk = os.read(self._r, 1 << 16)
             if not chunk:
                 raise RuntimeError(f"chromium closed its protocol pipe ({self._last_words()})")
@@ -103,31 +114,35 @@ class Page:
                 os.close(fd)
             except OSError:
                 pass
-        if self.process.poll() is None:
-            os.killpg(self.process.pid, 15)
+        for sig in (15, 9):  # the process group: Chromium's helpers too
+            try:
+                os.killpg(self.process.pid, sig)
+            except ProcessLookupError:  # (gone already)
+                break
             try:
                 self.process.wait(10)
+                break
             except subprocess.TimeoutExpired:
-                os.killpg(self.process.pid, 9)
-                self.process.wait(10)
+                continue
         shutil.rmtree(self._profile, ignore_errors=True)
 
 
 def rendered(png: bytes) -> bool:
     """Whether a screenshot of rerun's web viewer shows a recording, not its loading screen: the
     loading screen is a dark page with one line of text; the viewer with plots is light, with
-    many colours, and the lines of the threshold's red and the first observer's colour
-    (:mod:`mjfault.style`; every summary has both) among them."""
+    many colours, and lines in the series' colours (:mod:`mjfault.style`: the thresholds' red,
+    the first observer's blue, the measured cyan; every tab has one of them)."""
     import io
 
     import matplotlib.image as mpimg
     import numpy as np
 
-    from mjfault.style import OBSERVER_COLOURS, THRESHOLD
+    from mjfault.style import MEASURED, OBSERVER_COLOURS, THRESHOLD
 
     image = (mpimg.imread(io.BytesIO(png), format="png")[..., :3] * 255).round().astype(int)
     colours = len(np.unique(image.reshape(-1, 3), axis=0))
-    drawn = sum(int(np.all(np.abs(image - np.array(c)) <= 12, axis=-1).sum()) for c in (THRESHOLD, OBSERVER_COLOURS[0]))
+    drawn = sum(int(np.all(np.abs(image - np.array(c)) <= 12, axis=-1).sum())
+                for c in (THRESHOLD, OBSERVER_COLOURS[0], MEASURED))
     return image.mean() > 100 and colours > 500 and drawn > 200
 
 

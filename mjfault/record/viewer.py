@@ -80,7 +80,7 @@ def overlay_recording(paths: list[Path], out: Path, tab: str | None = None):
         raise ConfigError(f"view: an overlay needs runs of one scenario; {listed}")
     labels = overlay_labels(results, [p.name.removesuffix(".rrd") for p in paths])
     opening = overlay_blueprint(results, labels, tab)
-    write_overlay(results, out, labels)
+    write_overlay(results, out, labels, opening)
     return opening
 
 
@@ -96,52 +96,59 @@ def view_recording(path, *, web: bool | None = None, tab: str | None = None,
     import subprocess
 
     paths = [Path(p) for p in path] if isinstance(path, (list, tuple)) else [Path(path)]
-    temporary = None
-    if len(paths) > 1:
-        fd, name = tempfile.mkstemp(prefix="mjfault-overlay-", suffix=".rrd")
-        os.close(fd)
-        temporary = Path(name)
-        try:
-            opening = overlay_recording(paths, temporary, tab)
-        except BaseException:
-            temporary.unlink(missing_ok=True)
-            raise
-        path = temporary
-    else:
-        path = paths[0]
-        recover_for(path)
-        run = read_rrd(path)
-        opening = make_blueprint(channels_of(run.meta), run.meta, active_tab=tab)
-    if web is None:
-        web = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    # this version's blueprint, always: a recording written before a layout change opens in
-    # the current layout too
-    fd, name = tempfile.mkstemp(prefix="mjfault-view-", suffix=".rbl")
-    os.close(fd)
-    blueprint = Path(name)
-    opening.save(APPLICATION_ID, blueprint)
-    command = [sys.executable, "-m", "rerun"]
-    url = None
-    if web:
-        port, web_port = port or _free_port(), web_port or _free_port()
-        command += ["--web-viewer", "--bind", "127.0.0.1", "--port", str(port),
-                    "--web-viewer-port", str(web_port)]
-        url = (f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{port}%2Fproxy")
-    command += [str(path)] + ([str(blueprint)] if blueprint else [])
-    process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL, start_new_session=True)
-    viewer = Viewer(process, url, blueprint, temporary)
-    if url is not None:
-        import urllib.request
+    if not paths:
+        raise MjfaultError("view: no recording given")
+    written: list[Path] = []  # removed on any failure (an interrupt too) before the viewer is handed out
 
-        deadline = time.monotonic() + 30.0
-        while True:  # the web server up before the URL is handed out
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=2):
-                    break
-            except OSError:
-                if process.poll() is not None or time.monotonic() > deadline:
-                    viewer.stop()
-                    raise MjfaultError(f"rerun's web viewer did not start (exit status {process.poll()})") from None
-                time.sleep(0.2)
+    def scratch(prefix: str, suffix: str) -> Path:
+        fd, name = tempfile.mkstemp(prefix=prefix, suffix=suffix)
+        os.close(fd)
+        written.append(Path(name))
+        return written[-1]
+
+    process = None
+    try:
+        if len(paths) > 1:
+            path = scratch("mjfault-overlay-", ".rrd")
+            opening = overlay_recording(paths, path, tab)
+        else:
+            path = paths[0]
+            recover_for(path)
+            run = read_rrd(path)
+            opening = make_blueprint(channels_of(run.meta), run.meta, active_tab=tab)
+        if web is None:
+            web = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        # this version's blueprint, always: a recording written before a layout change opens in
+        # the current layout too
+        blueprint = scratch("mjfault-view-", ".rbl")
+        opening.save(APPLICATION_ID, blueprint)
+        command = [sys.executable, "-m", "rerun"]
+        url = None
+        if web:
+            port, web_port = port or _free_port(), web_port or _free_port()
+            command += ["--web-viewer", "--bind", "127.0.0.1", "--port", str(port),
+                        "--web-viewer-port", str(web_port)]
+            url = (f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{port}%2Fproxy")
+        command += [str(path), str(blueprint)]
+        process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL, start_new_session=True)
+        viewer = Viewer(process, url, blueprint, path if len(paths) > 1 else None)
+        if url is not None:
+            import urllib.request
+
+            deadline = time.monotonic() + 30.0
+            while True:  # the web server up before the URL is handed out
+                try:
+                    with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=2):
+                        break
+                except OSError:
+                    if process.poll() is not None or time.monotonic() > deadline:
+                        raise MjfaultError(f"rerun's web viewer did not start (exit status {process.poll()})") from None
+                    time.sleep(0.2)
+    except BaseException:
+        if process is not None:
+            Viewer(process, None).stop()
+        for p in written:
+            p.unlink(missing_ok=True)
+        raise
     return viewer

@@ -21,7 +21,7 @@ from mjfault.signals import BOOL_GROUPS
 from mjfault.sim.result import SimResult
 from mjfault.style import THRESHOLD, observer_order, run_mix, run_shade
 
-from .blueprint import OVERLAY_ENTITY, make_blueprint
+from .blueprint import OVERLAY_ENTITY, OVERLAY_RUNS, make_blueprint
 from .layout import (APPLICATION_ID, LAYOUT, META_ENTITY, SIM_TIME, STATUS_ENTITY, STEP,
                      channels_of, colour_of, envelope_bound, envelope_path, meta_json, path_of, run_meta,
                      threshold_path, thresholds_of, values_of)
@@ -50,7 +50,7 @@ def _index(result: SimResult) -> list:
             rr.TimeColumn(SIM_TIME, duration=np.asarray(result.t, dtype=np.float64))]
 
 
-def _stream(name: str) -> rr.RecordingStream:
+def _stream() -> rr.RecordingStream:
     # One explicit recording id per file: rerun's default id is shared by every
     # recording of the process, which would merge runs written by one `bench`.
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(uuid.uuid4()))
@@ -98,7 +98,7 @@ def _log_run(rec, result: SimResult, meta: dict, channels, prefix: str = "", sha
 def _write_rrd_raw(result: SimResult, path: Path, stem: str) -> None:
     meta = run_meta(result)
     channels = channels_of(meta)
-    rec = _stream(stem)
+    rec = _stream()
     # The context manager finalises the file sink (footer, close) on exit, also
     # when an exception leaves the block.
     with rec:
@@ -128,8 +128,10 @@ def overlay_labels(results: list[SimResult], stems: list[str]) -> list[str]:
 
 def overlay_meta(metas: list[dict]) -> dict:
     """The structure of an overlay: the first run's meta, its names and channels the union of
-    every run's (the car's MuJoCo plant has states its nominal plant has not)."""
+    every run's (the car's MuJoCo plant has states its nominal plant has not), its detection
+    table every run's (by residual), its length the longest run's."""
     merged = json.loads(json.dumps(metas[0]))
+    detection = merged.setdefault("metrics_config", {}).setdefault("detection", [])
     for m in metas[1:]:
         for key in ("state_names", "output_names", "input_names"):
             merged[key] = list(dict.fromkeys(merged[key] + m[key]))
@@ -138,6 +140,10 @@ def overlay_meta(metas: list[dict]) -> dict:
         for group, table in (m.get("units") or {}).items():
             merged.setdefault("units", {}).setdefault(group, {}).update(table)
         merged.setdefault("fault_kinds", {}).update(m.get("fault_kinds") or {})
+        known = {d["residual"] for d in detection}
+        detection += [d for d in m.get("metrics_config", {}).get("detection", []) if d["residual"] not in known]
+    longest = max(metas, key=lambda m: (int(m["n"]) - 1) * float(m["control_dt"]))
+    merged["n"], merged["control_dt"] = longest["n"], longest["control_dt"]
     return merged
 
 
@@ -145,7 +151,7 @@ def _overlay_parts(results: list[SimResult], labels: list[str]):
     metas = [run_meta(r) for r in results]
     per_run = [channels_of(m) for m in metas]
     channels = list({c.path: c for chans in per_run for c in chans}.values())
-    runs = [(path_of(label), {c.path for c in chans} | {threshold_path(k) for k in thresholds_of(meta)})
+    runs = [(path_of(OVERLAY_RUNS, label), label, {c.path for c in chans} | {threshold_path(k) for k in thresholds_of(meta)})
             for label, meta, chans in zip(labels, metas, per_run)]
     return metas, per_run, channels, overlay_meta(metas), runs
 
@@ -156,26 +162,36 @@ def overlay_blueprint(results: list[SimResult], labels: list[str], active_tab: s
     return make_blueprint(channels, merged, active_tab, runs=runs)
 
 
-def write_overlay(results: list[SimResult], path: str | os.PathLike, labels: list[str]) -> Path:
-    """One recording of several runs of one scenario, each under ``/<label>`` (its series in
-    its shade of every colour: :func:`mjfault.style.run_shade`), with a blueprint whose views
-    hold every run's copy of their channel, one 0/1 lane per run's alarm and episodes, and a
-    ``/overlay`` note saying which run has which shade."""
+def write_overlay(results: list[SimResult], path: str | os.PathLike, labels: list[str],
+                  blueprint=None) -> Path:
+    """One recording of several runs of one scenario, each under ``/runs/<label>`` (its
+    series in its shade of every colour: :func:`mjfault.style.run_shade`), with a blueprint
+    (:func:`overlay_blueprint`, or ``blueprint``) whose views hold every run's copy of their
+    channel, one 0/1 lane per run's alarm and episodes, and a ``/overlay`` note saying which
+    run has which shade and how each ended."""
     path = Path(path)
     metas, per_run, channels, merged, runs = _overlay_parts(results, labels)
-    blueprint = make_blueprint(channels, merged, runs=runs)
+    if blueprint is None:
+        blueprint = make_blueprint(channels, merged, runs=runs)
+
+    def ended(r: SimResult) -> str:
+        if r.status == "ok":
+            return ""
+        stop = r.stop or {}
+        return f"; **{r.status.replace('_', ' ')}** at t = {stop.get('time_s', float('nan')):.4g} s"
+
     key = "\n".join(f"- **{label}**: {'full colour' if i == 0 else f'{run_mix(i, len(results)):.0%} lighter'}"
-                    f" ({r.plant} plant, seed {r.seed})" for i, (label, r) in enumerate(zip(labels, results)))
+                    f" ({r.plant} plant, seed {r.seed}{ended(r)})" for i, (label, r) in enumerate(zip(labels, results)))
 
     def write(tmp: Path) -> None:
-        rec = _stream(path.stem)
+        rec = _stream()
         with rec:
             rec.save(tmp, default_blueprint=blueprint)
             rec.send_recording_name(f"{results[0].scenario}: {' against '.join(labels)}")
             rec.log(OVERLAY_ENTITY, rr.TextDocument(
                 f"**{results[0].scenario}**, {len(results)} runs overlaid, each in its shade of every colour:\n\n{key}",
                 media_type=rr.MediaType.MARKDOWN), static=True)
-            for i, (result, meta, chans, (prefix, _)) in enumerate(zip(results, metas, per_run, runs)):
+            for i, (result, meta, chans, (prefix, _, _)) in enumerate(zip(results, metas, per_run, runs)):
                 _log_run(rec, result, meta, chans, prefix, lambda c, i=i: run_shade(c, i, len(results)),
                          f"{labels[i]} ")
         rec.disconnect()

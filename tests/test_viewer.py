@@ -90,3 +90,5 @@ def test_the_docs_screenshot_command_renders_an_overlay(recording, tmp_path):
     # the viewer (its command line names the overlay it was given) is gone, and so are its files
     assert subprocess.run(["pgrep", "-f", str(scratch)], capture_output=True).returncode == 1
     assert not list(scratch.iterdir())
+    # and the Chromium it started (its profile is a short-named folder of its own) is gone too
+    assert subprocess.run(["pgrep", "-f", "user-data-dir=[^ ]*mjfault-chromium-"], capture_output=True).returncode == 1

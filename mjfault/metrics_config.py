@@ -46,6 +46,14 @@ def _parse_window(value: Any, where: str, duration: float | None = None) -> tupl
     return t0, t1
 
 
+def detection_thresholds(config: Mapping, residuals) -> dict[str, float]:
+    """residual key -> its detection threshold, for the residuals a run has (a validated
+    ``config``: the run's ``metrics_config``)."""
+    residuals = set(residuals)
+    return {d["residual"]: float(d["threshold"]) for d in (config or {}).get("detection", [])
+            if d["residual"] in residuals}
+
+
 def validate_config(config: Any, where: str = "metrics", duration: float | None = None) -> dict:
     """Check a ``[metrics]`` table and fill in its defaults.
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 
+from mjfault.metrics_config import detection_thresholds
 from mjfault.signals import TIDY_ORDER, group
 from mjfault.sim.result import SimResult
 
@@ -56,16 +57,10 @@ def _blocks(result: SimResult) -> list:
         else:  # the truth's own names; the controller's signals have the controller as source
             source = "controller" if field == "controller_signals" else ""
             blocks += [(g.tidy, source, name, unit(name), v) for name, v in value.items()]
-    for key, threshold in _thresholds(result).items():
+    for key, threshold in detection_thresholds(result.metrics_config, result.residuals).items():
         blocks.append(("threshold", *key.partition("/")[::2], result.unit("estimate", key),
                        np.full(result.n, threshold)))
     return blocks
-
-
-def _thresholds(result: SimResult) -> dict[str, float]:
-    """residual key -> its detection threshold, for the residuals the run has."""
-    detection = (result.metrics_config or {}).get("detection", [])
-    return {d["residual"]: float(d["threshold"]) for d in detection if d["residual"] in result.residuals}
 
 
 def tidy_table(result: SimResult) -> pa.Table:

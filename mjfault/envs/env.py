@@ -314,6 +314,12 @@ class FaultEnv(gym.Env):
             return (obs - self.observation_center) / self.observation_scale
         return obs.copy()
 
+    def action_of(self, u: np.ndarray) -> np.ndarray:
+        """The action that commands ``u`` (the inverse of :meth:`raw_action`, up to round-off)."""
+        if self.normalize:
+            return 2.0 * (u - self.action_low) / (self.action_high - self.action_low) - 1.0
+        return u
+
     def raw_action(self, action: np.ndarray) -> np.ndarray:
         """The physical command of an action (from [-1, 1] where normalised)."""
         if self.normalize:
@@ -610,8 +616,4 @@ class ScenarioController:
     def __call__(self, obs, info) -> np.ndarray:
         seen = self.env.session.observe()
         self.controller.command(seen.t, seen.y, seen.estimates, self._u)
-        u = self._u[self.env._action_index].copy()
-        env = self.env
-        if env.normalize:  # (the env maps it back: equal to the command up to round-off)
-            return 2.0 * (u - env.action_low) / (env.action_high - env.action_low) - 1.0
-        return u
+        return self.env.action_of(self._u[self.env._action_index].copy())

@@ -45,8 +45,8 @@ def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None =
         u = units.get(group, {}).get(name, "")
         return f" [{u}]" if u else ""
 
-    def over(paths):  # every run's copy of the paths it has
-        return [prefix + p for prefix, _, have in runs for p in paths if have is None or p in have]
+    def over(paths, among=None):  # every run's (or those ``among``'s) copy of the paths it has
+        return [prefix + p for prefix, _, have in (among or runs) for p in paths if have is None or p in have]
 
     def paths(group, pred):
         return [c.path for c in by_group.get(group, []) if pred(c)]
@@ -109,15 +109,15 @@ def make_blueprint(channels: list[Channel], meta: dict, active_tab: str | None =
     def lanes(keys, fault):
         """One 0/1 lane per alarm (per run of an overlay), then the fault's episodes."""
         out = []
-        for prefix, label, have in runs:
-            tag = f", {label}" if overlay else ""
+        for run in runs:
+            tag = f", {run[1]}" if overlay else ""
             for key in keys:
-                alarm = [p for p in paths("alarms", lambda a: a.key == key) if have is None or p in have]
+                alarm = over(paths("alarms", lambda a: a.key == key), [run])
                 if alarm:
-                    out.append(lane(f"{key} alarm{tag} (0/1)", [prefix + p for p in alarm]))
-            episode = [p for p in paths("faults_active", lambda a: a.key == fault) if have is None or p in have]
-            if fault is not None and episode:
-                out.append(lane(f"{fault} episodes{tag} (0/1)", [prefix + p for p in episode]))
+                    out.append(lane(f"{key} alarm{tag} (0/1)", alarm))
+            episode = over(paths("faults_active", lambda a: a.key == fault), [run]) if fault is not None else []
+            if episode:
+                out.append(lane(f"{fault} episodes{tag} (0/1)", episode))
         return out
 
     def stack(top, bottom):  # the residuals take at least half the height, the lanes the rest

@@ -13,6 +13,7 @@ import rerun as rr
 
 from mjfault.envelope import as_json
 from mjfault.errors import ConfigError
+from mjfault.metrics_config import detection_thresholds
 from mjfault.signals import DICT_GROUPS, GROUPS
 from mjfault.signals import group as signal_group
 from mjfault.sim.result import SimResult
@@ -157,9 +158,7 @@ def colour_of(ch: Channel, observers: list[str]) -> tuple[int, int, int]:
 
 def thresholds_of(meta: dict) -> dict[str, float]:
     """residual key -> its detection threshold (the residuals the run has)."""
-    residuals = set(meta["channels"].get("residuals", []))
-    return {d["residual"]: float(d["threshold"]) for d in meta["metrics_config"].get("detection", [])
-            if d["residual"] in residuals}
+    return detection_thresholds(meta["metrics_config"], meta["channels"].get("residuals", []))
 
 
 def threshold_path(key: str) -> str:
